@@ -1,0 +1,43 @@
+# spa-lite: the two commands of the README are `make study` and `make test`.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.spa-lite-installed
+KERNEL := spa-lite
+export MUJOCO_GL ?= egl
+# Two cores: keep BLAS and torch from oversubscribing them.
+export OMP_NUM_THREADS ?= 2
+export MPLBACKEND ?= Agg
+
+# Budget of `make study`: `default` (minutes to an hour on 2 cores) or `smoke` (seconds).
+BUDGET ?= default
+
+.PHONY: setup study test lab clean-results bench
+
+$(STAMP): environment.txt pyproject.toml scripts/check_system.sh
+	bash scripts/check_system.sh
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r environment.txt
+	$(PY) -m pip install -q --no-deps -e .
+	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (spa-lite)" >/dev/null
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+study: setup
+	$(PY) -m spa_lite.study --budget $(BUDGET)
+
+test: setup
+	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
+	  --nbval-sanitize-with tests/nbval_sanitize.cfg --nbval-cell-timeout 600 notebooks
+
+lab: setup
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+
+bench: setup
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean-results:
+	rm -rf results

@@ -1,0 +1,1 @@
+"""Model parts: ViT encoder (MAE masking), feature upsampler, feature volume, 3D heads."""
