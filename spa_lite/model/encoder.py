@@ -155,7 +155,7 @@ class ViTEncoder(nn.Module):
         self.patch_embed = nn.Conv2d(c.in_chans, c.embed_dim, kernel_size=c.patch_size, stride=c.patch_size)
         self.cls_token = nn.Parameter(torch.zeros(1, 1, c.embed_dim))
         self.mask_token = nn.Parameter(torch.zeros(1, 1, c.embed_dim))
-        dpr = [x.item() for x in torch.linspace(0, c.drop_path, c.depth)]
+        dpr = [c.drop_path * i / max(c.depth - 1, 1) for i in range(c.depth)]  # linear stochastic depth
         self.blocks = nn.ModuleList(Block(c.embed_dim, c.num_heads, c.mlp_ratio, dpr[i]) for i in range(c.depth))
         self.norm = nn.LayerNorm(c.embed_dim, eps=1e-6)
         self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -211,6 +211,7 @@ class ViTEncoder(nn.Module):
         Returns ``cls`` [B, D], ``patch_tokens`` [B, N, D] (all positions, masked ones = mask
         token passed through nothing), ``mask`` [B, N] (1 = masked) and ``grid`` (gh, gw).
         """
+        self.grid_size(images.shape[-2], images.shape[-1])  # validates the size
         x = self.patch_embed(self.normalize(images))  # [B, D, gh, gw]
         b, d, gh, gw = x.shape
         x = x.flatten(2).transpose(1, 2) + self.pos_embed(gh, gw, x.device)  # [B, N, D]
