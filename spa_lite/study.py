@@ -1,0 +1,131 @@
+"""The main study, stage by stage: `make study` runs ``python -m spa_lite.study``.
+
+Every stage is one notebook executed by papermill into ``<out>/<stage>/`` with the
+parameters of the chosen budget; ``smoke`` is the notebooks' own (seconds to a minute
+each), ``default`` is the study's budget on a 2-core CPU. A rerun skips finished stages
+(see :func:`spa_lite.sweep.execute_point`), and the notebooks' caches (datasets, run
+folders with checkpoints, per-seed probe results, per-(task, seed) rollouts) make an
+interrupted stage resume where it stopped.
+
+Parameters may refer to other stages' folders as ``{out}/<stage>``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from spa_lite.sweep import KERNEL, check_parameters, execute_point
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_json
+
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = ROOT / "notebooks"
+BUDGETS = ("smoke", "default")
+
+
+@dataclass
+class Stage:
+    """One notebook of the study and its parameters per budget."""
+
+    name: str  # folder name under the study's out folder
+    notebook: str  # file name under notebooks/
+    budgets: dict[str, dict[str, Any]] = field(default_factory=dict)  # budget → parameters
+
+
+# The default budget fits a 2-core CPU in roughly an hour and a half (measured figures
+# are in the README); smoke leaves every notebook at its committed parameters.
+_DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
+STAGES: list[Stage] = [
+    Stage("00_data_tour", "00_data_tour.ipynb", {"default": dict(scenes=4, views=4, size=128)}),
+    Stage("01_pretrain_spa", "01_pretrain.ipynb", {"default": dict(method="spa", steps=3000, **_DATA)}),
+    Stage("01_pretrain_mae", "01_pretrain.ipynb", {"default": dict(method="mae", steps=3000, **_DATA)}),
+    Stage("02_camera_pose_probe", "02_camera_pose_probe.ipynb", {"default": dict(
+        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"],
+        scenes=64, views=6, size=64, epochs=100, seeds=3)}),
+    Stage("03_feature_maps", "03_feature_maps.ipynb", {"default": dict(
+        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"])}),
+    Stage("04_embodied_eval", "04_embodied_eval.ipynb", {"default": dict(
+        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"],
+        tasks=["button-press-topdown", "drawer-open", "bin-picking", "hammer", "assembly"],
+        demos=25, episodes=10, seeds=[100, 200, 300], epochs=100,
+        probe_results=["{out}/02_camera_pose_probe"])}),
+    Stage("05_paper_figures", "05_paper_figures.ipynb", {"default": {}}),
+]
+
+
+def _resolve(value: Any, out: Path) -> Any:
+    if isinstance(value, str):
+        return value.replace("{out}", str(out))
+    if isinstance(value, list):
+        return [_resolve(v, out) for v in value]
+    if isinstance(value, dict):
+        return {k: _resolve(v, out) for k, v in value.items()}
+    return value
+
+
+def stage_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]:
+    if budget not in BUDGETS:
+        raise ValueError(f"budget={budget!r} is not allowed; choose one of {list(BUDGETS)}")
+    return _resolve(dict(stage.budgets.get(budget, {})), out)
+
+
+def run_study(budget: str = "default", out: str | Path | None = None, only: list[str] | None = None,
+              kernel: str = KERNEL) -> list[dict]:
+    """Execute the study's stages in order; returns one record per stage."""
+    if budget not in BUDGETS:
+        raise ValueError(f"budget={budget!r} is not allowed; choose one of {list(BUDGETS)}")
+    out = Path(out) if out is not None else ROOT / "results" / "study" / budget
+    names = [s.name for s in STAGES]
+    for o in only or []:
+        if o not in names:
+            raise ValueError(f"stage={o!r} does not exist; choose from {names}")
+    stages = [s for s in STAGES if not only or s.name in only]
+    # check every stage's parameters before running the first one
+    plans = []
+    for s in stages:
+        nb = NOTEBOOKS / s.notebook
+        params = stage_parameters(s, budget, out)
+        check_parameters(nb, set(params) | {"out_dir"})
+        plans.append((s, nb, params))
+    records = []
+    for i, (s, nb, params) in enumerate(plans):
+        print(f"[study {budget} {i + 1}/{len(plans)}] {s.name}", file=sys.stderr, flush=True)
+        t0 = time.time()
+        status = execute_point(nb, params, out / s.name, kernel=kernel)
+        records.append({"stage": s.name, "notebook": s.notebook, "status": status,
+                        "params": params, "seconds": round(time.time() - t0, 1)})
+        atomic_write_json(out / "study.json", {"budget": budget, "stages": records,
+                                               "environment": environment_info()})
+    return records
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.study", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--budget", default="default", help=f"one of {list(BUDGETS)} (default: default)")
+    ap.add_argument("--out", default=None, help="study folder (default results/study/<budget>)")
+    ap.add_argument("--only", action="append", default=None, metavar="STAGE",
+                    help="run only this stage (repeatable); see --list")
+    ap.add_argument("--list", action="store_true", help="list the stages and their parameters")
+    ap.add_argument("--kernel", default=KERNEL)
+    args = ap.parse_args(argv)
+    try:
+        if args.list:
+            out = Path(args.out or ROOT / "results" / "study" / args.budget)
+            for s in STAGES:
+                print(f"{s.name:24s} {s.notebook:30s} {stage_parameters(s, args.budget, out)}")
+            return 0
+        records = run_study(args.budget, args.out, args.only, kernel=args.kernel)
+    except ValueError as e:
+        ap.error(str(e))
+    for r in records:
+        print(f"{r['status']:8s} {r['seconds']:8.1f}s  {r['stage']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
