@@ -1,0 +1,183 @@
+"""Build (or reuse, or resume) a dataset folder: validation, seeding, the render loop.
+
+Seeding: scene ``i`` of family ``F`` draws from
+``numpy.random.SeedSequence(seed, spawn_key=(key(F), i))`` — so scenes and families are
+independent streams, and scene ``i`` of ``rooms`` is the same scene in a ``rooms``-only
+dataset and in any mix with the same seed and parameters. The scene's stream is split
+in two: one for the scene and its trajectory, one for the choice of views.
+
+Per scene, one MuJoCo model and one renderer render the union of the frames its samples
+use (App. E.1 view rule, :func:`spa_lite.data.cameras.select_views`), then close.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from spa_lite.data import store
+from spa_lite.data.cameras import intrinsics, select_views
+from spa_lite.data.families import FAMILIES, split_options
+from spa_lite.data.mix import allocate, parse_mix
+from spa_lite.data.render import ViewRenderer, check_gl
+from spa_lite.utils.validate import check_choice, check_range
+
+GENERATOR_VERSION = 1  # bump when scene generation changes: new hash, new folder
+SIZE_RANGE = (64, 224)
+VIEWS_RANGE = (1, 8)
+DEFAULT_FRAMES = 32
+
+
+def data_root() -> Path:
+    """``$SPA_LITE_DATA`` or the repository's ``data/`` folder (independent of the cwd)."""
+    env = os.environ.get("SPA_LITE_DATA")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "data"
+
+
+def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, frames=None,
+                   interval=None, samples_per_scene=1, patch_size=8, **family_options) -> dict:
+    """Validate every parameter (no work done) and return the full, JSON-able parameter set."""
+    if mix is not None:
+        if family not in (None, "mix"):
+            raise ValueError(f"family={family!r} together with mix={mix!r}; allowed: one of them")
+        shares = parse_mix(mix)
+    else:
+        check_choice("family", family, sorted(FAMILIES))
+        shares = {family: 1.0}
+    check_range("scenes", scenes, 1, integer=True)
+    check_range("views", views, *VIEWS_RANGE, integer=True)
+    check_range("patch_size", patch_size, 1, 64, integer=True)
+    check_range("size", size, *SIZE_RANGE, integer=True)
+    if size % patch_size:
+        raise ValueError(f"size={size} is not a multiple of patch_size={patch_size}; allowed: "
+                         f"{[s for s in range(SIZE_RANGE[0], SIZE_RANGE[1] + 1) if s % patch_size == 0]}")
+    check_range("seed", seed, 0, 2**63 - 1, integer=True)
+    check_range("samples_per_scene", samples_per_scene, 1, 64, integer=True)
+    fams = list(shares)
+    intervals = {}
+    for f in fams:
+        iv = FAMILIES[f].interval if interval is None else interval
+        check_range("interval", iv, 1, 64, integer=True)
+        intervals[f] = iv
+    need = (views - 1) * max(intervals.values()) + 1
+    if frames is None:
+        frames = max(DEFAULT_FRAMES, need)
+    check_range("frames", frames, 1, 4096, integer=True)
+    if frames < need:
+        raise ValueError(f"frames={frames} is too short for views={views} at interval="
+                         f"{max(intervals.values())}; allowed: frames >= (views - 1) * interval + 1 = {need}")
+    options = split_options(fams, family_options)
+    alloc = allocate(shares, scenes)
+    return {
+        "generator_version": GENERATOR_VERSION, "name": family if mix is None else "mix",
+        "mix": shares, "scenes": scenes, "allocation": alloc, "views": views, "size": size,
+        "seed": seed, "frames": frames, "interval": intervals, "samples_per_scene": samples_per_scene,
+        "patch_size": patch_size, "options": {f: dataclasses.asdict(o) for f, o in options.items()},
+    }
+
+
+def scene_jobs(params: dict) -> list[dict]:
+    """One job per scene: family, index, id and the names of its samples (dataset order)."""
+    jobs = []
+    for fam, n in params["allocation"].items():
+        for i in range(n):
+            sid = f"{fam}-{i:05d}"
+            jobs.append({"family": fam, "index": i, "scene_id": sid,
+                         "samples": [f"{sid}-{k:02d}" for k in range(params["samples_per_scene"])]})
+    return jobs
+
+
+def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
+    """Generate one scene and render its samples → [(name, arrays, meta)]."""
+    fam = FAMILIES[job["family"]]
+    ss = np.random.SeedSequence(params["seed"], spawn_key=(fam.key, job["index"]))
+    scene_ss, view_ss = ss.spawn(2)
+    opts = fam.options(**params["options"][job["family"]])
+    frames, views, size = params["frames"], params["views"], params["size"]
+    view_rng = np.random.default_rng(view_ss)
+    picks = [select_views(view_rng, frames, views, params["interval"][job["family"]])
+             for _ in job["samples"]]
+    scene = fam.make_scene(np.random.default_rng(scene_ss), frames, opts)
+    try:
+        K = intrinsics(scene.fovy, size)
+        rendered = {}
+        with ViewRenderer(scene.model, scene.data, scene.geom_class, size, scene.fovy, scene.camera) as vr:
+            for t in sorted({int(t) for p in picks for t in p}):
+                rendered[t] = vr.render(scene.cam2world[t])
+    finally:
+        scene.close()
+    out = []
+    for name, ids in zip(job["samples"], picks):
+        rgb, depth, sem = (np.stack([rendered[int(t)][k] for t in ids]) for k in range(3))
+        arrays = {"rgb": np.ascontiguousarray(rgb.transpose(0, 3, 1, 2)),  # [V, 3, H, W] uint8
+                  "depth": depth.astype(np.float32),  # [V, H, W]
+                  "semantic": sem.astype(np.uint8),  # [V, H, W]
+                  "K": np.repeat(K[None], views, axis=0),  # [V, 3, 3]
+                  "cam2world": scene.cam2world[ids],  # [V, 4, 4]
+                  "view_ids": ids.astype(np.int64)}
+        out.append((name, arrays, {"family": job["family"], "scene_id": job["scene_id"],
+                                   "view_ids": ids.tolist(), "scene": scene.meta}))
+    return out
+
+
+def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, size: int = 64,
+                  seed: int = 0, out=None, mix=None, *, frames: int | None = None,
+                  interval: int | None = None, samples_per_scene: int = 1, patch_size: int = 8,
+                  progress: bool = True, **family_options) -> Path:
+    """Build the dataset (or reuse / resume / repair it) and return its folder.
+
+    Parameters are validated before any work. ``out=None`` → ``data/<family|mix>_<hash>``.
+    A folder holding a complete build with the same parameters is returned as is (after a
+    checksum pass); one holding other parameters is refused.
+    """
+    params = resolve_params(family, scenes, views, size, seed, mix, frames, interval,
+                            samples_per_scene, patch_size, **family_options)
+    check_gl()
+    h = store.params_hash(params)
+    path = Path(out) if out is not None else data_root() / f"{params['name']}_{h}"
+    man = store.read_manifest(path)
+    if man is not None and man.get("params_hash") != h:
+        raise ValueError(f"out={str(path)!r} holds a dataset built with other parameters "
+                         f"(hash {man.get('params_hash')} != {h}); allowed: an empty folder, "
+                         f"the same parameters, or another out")
+    jobs = scene_jobs(params)
+    samples_dir = path / "samples"
+    status = {}
+    if samples_dir.exists():
+        status = {n: store.sample_status(samples_dir, n) for j in jobs for n in j["samples"]}
+    todo = [j for j in jobs if any(status.get(n) != "ok" for n in j["samples"])]
+    if man is not None and man.get("complete") and not todo:
+        return path
+    manifest = {"format_version": store.FORMAT_VERSION, "params": params, "params_hash": h,
+                "allocation": params["allocation"], "complete": False,
+                "samples": [{"name": n, "family": j["family"], "scene_id": j["scene_id"]}
+                            for j in jobs for n in j["samples"]]}
+    store.write_manifest(path, manifest)
+    from tqdm.auto import tqdm
+
+    t0, n_views = time.perf_counter(), 0
+    bar = tqdm(todo, desc=f"build {path.name}", unit="scene", disable=not progress)
+    for job in bar:
+        for name, arrays, meta in render_scene(params, job):
+            store.write_sample(samples_dir, name, arrays, meta)
+            n_views += params["views"]
+        bar.set_postfix(views_per_s=f"{n_views / max(1e-9, time.perf_counter() - t0):.1f}")
+    bar.close()
+    from spa_lite.utils.env import environment_info
+
+    manifest.update(complete=True, environment=environment_info())
+    store.write_manifest(path, manifest)
+    return path
+
+
+def load_dataset(path, split: str | None = None) -> store.SampleDataset:
+    """The torch Dataset of a built folder; ``split`` in {None, "train", "val"}.
+
+    ``val`` holds, per family, the last max(1, round(10 %)) scenes (none for a family
+    with a single scene); ``train`` the others. A missing, partial or altered sample
+    raises :class:`spa_lite.data.store.CorruptSampleError` (a ``ValueError``).
+    """
+    return store.SampleDataset(path, split)
