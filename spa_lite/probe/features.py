@@ -1,0 +1,129 @@
+"""Frozen per-view features for the probe, extracted once and cached.
+
+Pooling: ``"cls"`` — the [CLS] token (the paper's choice, Appendix F) — or ``"mean"`` —
+the mean of the patch tokens. The encoder runs in eval mode under ``torch.no_grad``; its
+mode is restored afterwards and its weights are never touched.
+
+Cache key: a SHA-256 over the encoder's *weights* (every state-dict tensor's bytes and
+the config), so two specs naming the same weights share a cache and a retrained run
+folder never reuses stale features; plus the data's fingerprint (the resolved folder and
+the names, sizes and mtimes of its files), the split, the pooling and the image size.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset
+from tqdm.auto import tqdm
+
+from spa_lite.utils.io import atomic_torch_save
+from spa_lite.utils.validate import check_choice
+
+Pooling = Literal["cls", "mean"]
+POOLINGS = ("cls", "mean")
+DEFAULT_CACHE = Path("data") / "cache" / "probe_features"
+
+
+def encoder_fingerprint(encoder: nn.Module) -> str:
+    """SHA-256 (hex) of the encoder's class, config and state-dict bytes: its identity."""
+    h = hashlib.sha256(type(encoder).__name__.encode())
+    cfg = getattr(encoder, "config", None)
+    if is_dataclass(cfg):
+        h.update(json.dumps(asdict(cfg), sort_keys=True).encode())
+    for name, t in sorted(encoder.state_dict().items()):
+        h.update(name.encode())
+        h.update(str(tuple(t.shape)).encode() + str(t.dtype).encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def data_fingerprint(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a dataset folder's resolved path and its files' names, sizes and mtimes."""
+    root = Path(path).resolve()
+    h = hashlib.sha256(str(root).encode())
+    for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        st = f.stat()
+        h.update(f"{f.relative_to(root)}|{st.st_size}|{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def pool_tokens(out: dict[str, torch.Tensor], pooling: Pooling) -> torch.Tensor:
+    """[CLS] [B, D] or the mean patch token [B, D] from ``forward_features`` output."""
+    return out["cls"] if pooling == "cls" else out["patch_tokens"].mean(dim=1)
+
+
+@torch.no_grad()
+def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "cls", batch_size: int = 8,
+                     image_size: int | None = None, progress: bool = True) -> dict:
+    """Per-view features of every sample of a dataset (contract sample dicts).
+
+    Returns ``features`` [S, V, D] float32, ``cam2world`` [S, V, 4, 4], ``scene_id`` (list[str]),
+    ``view_ids`` [S, V] and ``family`` (list[str]). ``image_size`` resizes views (bilinear)
+    before encoding; None keeps the native size (must be a multiple of the patch size).
+    """
+    check_choice("pooling", pooling, POOLINGS)
+    if len(dataset) == 0:
+        raise ValueError("dataset is empty: nothing to extract features from")
+    first = dataset[0]
+    v = first["rgb"].shape[0]
+    if v < 2:
+        raise ValueError(f"views={v} in family={first.get('family')!r}: the pose probe needs samples with "
+                         f"at least 2 views; build the dataset with views >= 2 or choose a multi-view family")
+    was_training = encoder.training
+    encoder.eval()
+    device = next(encoder.parameters()).device
+    feats, poses, scenes, view_ids, families = [], [], [], [], []
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
+    try:
+        for batch in tqdm(loader, desc="features", disable=not progress, leave=False):
+            rgb = batch["rgb"].to(device)  # [B, V, 3, H, W]
+            b, vv = rgb.shape[:2]
+            img = rgb.flatten(0, 1)  # [B·V, 3, H, W]
+            if image_size is not None and img.shape[-1] != image_size:
+                img = F.interpolate(img, size=(image_size, image_size), mode="bilinear", align_corners=False)
+            f = pool_tokens(encoder.forward_features(img), pooling)  # [B·V, D]
+            feats.append(f.float().reshape(b, vv, -1).cpu())
+            poses.append(batch["cam2world"].float())
+            scenes += list(batch.get("scene_id", [str(len(scenes) + i) for i in range(b)]))
+            families += list(batch.get("family", ["?"] * b))
+            vid = batch.get("view_ids")
+            view_ids.append(vid if vid is not None else torch.arange(vv).expand(b, -1))
+    finally:
+        encoder.train(was_training)
+    return {"features": torch.cat(feats), "cam2world": torch.cat(poses), "scene_id": scenes,
+            "view_ids": torch.cat(view_ids).long(), "family": families}
+
+
+def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling: Pooling = "cls",
+                    cache_dir: str | os.PathLike | None = DEFAULT_CACHE, image_size: int | None = None,
+                    batch_size: int = 8, progress: bool = True) -> dict:
+    """:func:`extract_features` through a file cache keyed by encoder weights + ``data_key`` + options.
+
+    ``cache_dir=None`` disables the cache. Returns the same dict plus ``cache_key``.
+    """
+    check_choice("pooling", pooling, POOLINGS)
+    key = hashlib.sha256(json.dumps({"encoder": encoder_fingerprint(encoder), "data": data_key,
+                                     "pooling": pooling, "image_size": image_size}, sort_keys=True).encode())
+    key = key.hexdigest()[:24]
+    path = None if cache_dir is None else Path(cache_dir) / f"{key}.pt"
+    if path is not None and path.is_file():
+        out = torch.load(path, weights_only=False)
+    else:
+        out = extract_features(encoder, dataset, pooling=pooling, batch_size=batch_size,
+                               image_size=image_size, progress=progress)
+        if path is not None:
+            atomic_torch_save(out, path)
+    out["cache_key"] = key
+    return out
+
+
+__all__ = ["POOLINGS", "DEFAULT_CACHE", "encoder_fingerprint", "data_fingerprint", "pool_tokens",
+           "extract_features", "cached_features"]

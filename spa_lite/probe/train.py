@@ -1,0 +1,143 @@
+"""Pairs, training and evaluation of the pose probe (paper Appendix F).
+
+Pairs are all *ordered* pairs (a, b), a ≠ b, of views within each sample: V·(V−1) per
+sample. Both orders are kept because they are two different regression problems (the
+target of (b, a) is the inverse pose), as a pair of images is given to the probe in one
+order. Training: MSE on the 7-D target, AdamW + OneCycle (lr 1e-3, pct_start 0.1), 100
+epochs by default. The probe only ever sees cached features: the encoder is not involved.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from spa_lite.probe.geometry import (canonical_quaternion, geodesic_error, pose_target, rotation_angle,
+                                     translation_error)
+from spa_lite.probe.model import PAPER_HIDDEN, PoseProbe
+from spa_lite.utils.validate import check_range
+
+
+@dataclass
+class ProbeConfig:
+    """Optimisation of the probe head (Appendix F defaults)."""
+
+    epochs: int = 100  # passes over the training pairs (paper: 100)
+    batch_size: int = 64  # pairs per step (paper: not stated)
+    lr: float = 1e-3  # OneCycle maximum learning rate (paper: 1e-3)
+    pct_start: float = 0.1  # OneCycle warm-up share (paper: 0.1)
+    weight_decay: float = 0.01  # AdamW weight decay (paper: not stated; PyTorch's default)
+    hidden: tuple[int, ...] = PAPER_HIDDEN  # MLP hidden sizes (paper: 512, 256, 128)
+
+    def __post_init__(self) -> None:
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("batch_size", self.batch_size, 2, integer=True)
+        check_range("lr", self.lr, 0.0, lo_inclusive=False)
+        check_range("pct_start", self.pct_start, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+        check_range("weight_decay", self.weight_decay, 0.0)
+        self.hidden = tuple(self.hidden)
+        if not self.hidden:
+            raise ValueError("hidden=() must name at least one hidden layer size")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+def pair_indices(views: int, device=None) -> torch.Tensor:
+    """All ordered pairs of distinct views: [V·(V−1), 2] (row-major: a, then b)."""
+    if views < 2:
+        raise ValueError(f"views={views}: the pose probe needs samples with at least 2 views "
+                         f"(a family with single views cannot be probed)")
+    a, b = torch.meshgrid(torch.arange(views, device=device), torch.arange(views, device=device), indexing="ij")
+    keep = a != b
+    return torch.stack([a[keep], b[keep]], dim=-1)
+
+
+def make_pairs(features: torch.Tensor, cam2world: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Ordered view pairs of every sample.
+
+    features [S, V, D], cam2world [S, V, 4, 4] → ``x`` [P, 2D] (feature of a ‖ feature of b),
+    ``pose_a``/``pose_b`` [P, 4, 4], ``sample`` [P], ``view_a``/``view_b`` [P] (indices into V).
+    """
+    if features.ndim != 3 or cam2world.shape[:2] != features.shape[:2] or cam2world.shape[-2:] != (4, 4):
+        raise ValueError(f"features must be [S, V, D] and cam2world [S, V, 4, 4]; got "
+                         f"{tuple(features.shape)} and {tuple(cam2world.shape)}")
+    s, v, _ = features.shape
+    idx = pair_indices(v, device=features.device)  # [Q, 2]
+    q = idx.shape[0]
+    sample = torch.arange(s, device=features.device).repeat_interleave(q)  # [P]
+    va, vb = idx[:, 0].repeat(s), idx[:, 1].repeat(s)  # [P]
+    x = torch.cat([features[sample, va], features[sample, vb]], dim=-1)  # [P, 2D]
+    return {"x": x, "pose_a": cam2world[sample, va], "pose_b": cam2world[sample, vb],
+            "sample": sample, "view_a": va, "view_b": vb}
+
+
+def targets(pairs: dict[str, torch.Tensor], scale: float) -> torch.Tensor:
+    """The 7-D targets [P, 7] of pairs from :func:`make_pairs` (translation divided by ``scale``)."""
+    return pose_target(pairs["pose_a"].double(), pairs["pose_b"].double(), scale).float()
+
+
+def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
+                progress: bool = True, desc: str = "probe") -> PoseProbe:
+    """Fit a :class:`PoseProbe` on features x [P, F] → targets y [P, 7] (MSE). Same seed → same probe."""
+    if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
+        raise ValueError(f"x must be [P, F] and y [P, 7] with the same P; got {tuple(x.shape)}, {tuple(y.shape)}")
+    if x.shape[0] < 2:
+        raise ValueError(f"need at least 2 training pairs, got {x.shape[0]}")
+    gen = torch.Generator(device="cpu").manual_seed(seed)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        probe = PoseProbe(x.shape[1], cfg.hidden, y.shape[1]).to(x.device)
+    n = x.shape[0]
+    bs = min(cfg.batch_size, n)
+    steps_per_epoch = n // bs  # the last incomplete batch is dropped (BatchNorm needs > 1 row)
+    opt = torch.optim.AdamW(probe.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
+                                                pct_start=cfg.pct_start)
+    probe.train()
+    bar = tqdm(range(cfg.epochs), desc=desc, disable=not progress, leave=False)
+    for _ in bar:
+        perm = torch.randperm(n, generator=gen).to(x.device)
+        total = 0.0
+        for i in range(steps_per_epoch):
+            j = perm[i * bs:(i + 1) * bs]
+            loss = F.mse_loss(probe(x[j]), y[j])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach())
+        bar.set_postfix(mse=f"{total / steps_per_epoch:.4f}")
+    probe.eval()
+    return probe
+
+
+@torch.no_grad()
+def predict(probe: PoseProbe, x: torch.Tensor, batch_size: int = 4096) -> torch.Tensor:
+    """Predictions [P, 7] with the quaternion normalised and sign-fixed (w > 0)."""
+    probe.eval()
+    out = torch.cat([probe(x[i:i + batch_size]) for i in range(0, x.shape[0], batch_size)])
+    return torch.cat([out[:, :3], canonical_quaternion(out[:, 3:])], dim=-1)
+
+
+def mean_predictor(y_train: torch.Tensor, n: int) -> torch.Tensor:
+    """The MSE-optimal constant: the training targets' mean (quaternion then normalised), repeated n times."""
+    m = y_train.mean(0, keepdim=True)
+    m = torch.cat([m[:, :3], canonical_quaternion(m[:, 3:])], dim=-1)
+    return m.expand(n, -1).clone()
+
+
+def pair_errors(pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-pair errors [P]: translation (normalised units), rotation (rad), true/predicted rotation angle."""
+    return {"translation_error": translation_error(pred[:, :3], target[:, :3]),
+            "rotation_error_rad": geodesic_error(pred[:, 3:], target[:, 3:]),
+            "true_angle_rad": rotation_angle(target[:, 3:]),
+            "pred_angle_rad": rotation_angle(pred[:, 3:])}
+
+
+__all__ = ["ProbeConfig", "pair_indices", "make_pairs", "targets", "train_probe", "predict",
+           "mean_predictor", "pair_errors"]
