@@ -1,0 +1,308 @@
+"""Pre-train an encoder: ``python -m spa_lite.pretrain --preset tiny --method spa --data DIR --steps N --out RUN``.
+
+Methods (Finding 5's comparison, on the same data, encoder, steps and augmentation):
+
+- ``spa``: :class:`spa_lite.model.spa.SPAModel` — volume rendering of colour, depth, semantics;
+- ``mae``: :class:`spa_lite.model.mae.MAEModel` — pixel reconstruction of masked patches;
+- ``random``: no training; the run folder holds the seeded, untrained encoder, so downstream
+  code treats it like the others.
+
+Every field of the encoder, method and train configs is a flag, generated from the
+dataclasses: ``--mask-ratio 0.75``, ``--depth-loss/--no-depth-loss``, ``--augment none``,
+``--layer-decay none``. A field that several configs share (``mask_ratio`` in the encoder and
+the MAE config) is set in all of them. Unknown keys, a field of another method, and invalid
+values raise at once. The run folder (``--out``) gets ``checkpoint.pt`` (atomic),
+``metrics.csv``, ``config.json`` (the resolved configs) and ``environment.json``; running
+the same command again resumes from the checkpoint. Under ``torchrun --nproc_per_node N``
+the same command trains with DistributedDataParallel.
+
+Python API (for notebooks)::
+
+    run_dir = spa_lite.pretrain.run(method="mae", preset="tiny", data=DIR, out="runs/mae", steps=500,
+                                    mask_ratio=0.75)
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import inspect
+import json
+import re
+import sys
+import typing
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+import torch
+
+from spa_lite.model.encoder import ENCODER_PRESETS, EncoderConfig, ViTEncoder, encoder_config, freeze
+from spa_lite.model.mae import MAEConfig, MAEModel, mae_config
+from spa_lite.train.config import TrainConfig, train_config
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_json
+from spa_lite.utils.validate import check_choice, check_range
+
+METHODS = ("spa", "mae", "random")
+PRESETS = tuple(ENCODER_PRESETS)
+_FIXED = ("method", "preset", "data", "out", "stop_after")
+
+
+# ----------------------------------------------------------------------------- configs
+def _spa_module():
+    """The SPA model module, or None while it is not installed (MAE and random still work)."""
+    try:
+        from spa_lite.model import spa
+    except ImportError:
+        return None
+    return spa
+
+
+def config_classes(method: str) -> dict[str, type]:
+    """The config dataclasses ``method`` uses, by section name."""
+    check_choice("method", method, METHODS)
+    out: dict[str, type] = {"encoder": EncoderConfig}
+    if method == "mae":
+        out["model"] = MAEConfig
+    elif method == "spa":
+        spa = _spa_module()
+        if spa is None:
+            raise ValueError("method='spa' needs spa_lite.model.spa (SPAModel, SPAConfig), which is not installed")
+        out["model"] = spa.SPAConfig
+    out["train"] = TrainConfig
+    return out
+
+
+def _all_fields() -> dict[str, set[str]]:
+    """Field name → the methods whose configs have it."""
+    owners: dict[str, set[str]] = {}
+    for m in METHODS:
+        try:
+            classes = config_classes(m)
+        except ValueError:
+            continue
+        for cls in classes.values():
+            for f in dataclasses.fields(cls):
+                owners.setdefault(f.name, set()).add(m)
+    return owners
+
+
+def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
+    """Preset configs for ``method`` merged with ``overrides`` (routed by field name).
+
+    Returns ``{"encoder": EncoderConfig, "model": MAEConfig | SPAConfig | None, "train": TrainConfig}``.
+    A key no config of ``method`` has raises (naming the methods it belongs to, if any).
+    """
+    check_choice("method", method, METHODS)
+    check_choice("preset", preset, PRESETS)
+    classes = config_classes(method)
+    routed: dict[str, dict[str, Any]] = {k: {} for k in classes}
+    owners = _all_fields()
+    for key, value in overrides.items():
+        hit = False
+        for section, cls in classes.items():
+            if key in {f.name for f in dataclasses.fields(cls)}:
+                routed[section][key] = value
+                hit = True
+        if not hit:
+            if key in owners:
+                raise ValueError(f"{key}={value!r} applies to method {sorted(owners[key])}, not {method!r}")
+            raise ValueError(f"unknown config key {key!r}; allowed for method {method!r}: "
+                             f"{sorted(f.name for c in classes.values() for f in dataclasses.fields(c))}")
+    enc = encoder_config(preset, **routed["encoder"])
+    if method == "mae":
+        model_cfg = mae_config(preset, **routed["model"])
+    elif method == "spa":
+        model_cfg = _spa_module().spa_config(preset, **routed["model"])
+    else:
+        model_cfg = None
+    return {"encoder": enc, "model": model_cfg, "train": train_config(preset, **routed["train"])}
+
+
+def build_model(method: str, cfgs: dict[str, Any]) -> torch.nn.Module:
+    """The method's model with a freshly initialised encoder, seeded by ``train.seed``."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfgs["train"].seed)
+        encoder = ViTEncoder(cfgs["encoder"])
+        if method == "mae":
+            return MAEModel(encoder, cfgs["model"])
+        if method == "spa":
+            return _spa_module().SPAModel(encoder, cfgs["model"])
+        return encoder
+
+
+def _asdict(cfg) -> dict | None:
+    return None if cfg is None else json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+# ----------------------------------------------------------------------------- data
+def open_dataset(data: Any, split: str):
+    """A torch Dataset from a dataset folder (``spa_lite.data.load_dataset``) or a Dataset object."""
+    if data is None:
+        raise ValueError("data=None: pass a dataset folder (spa_lite.data.build_dataset returns one)")
+    if isinstance(data, torch.utils.data.Dataset):
+        return data, f"<{type(data).__name__} len={len(data)}>"
+    path = Path(data)
+    if not path.is_dir():
+        raise ValueError(f"data={str(data)!r} is not a dataset folder (no such directory); "
+                         f"build one with spa_lite.data.build_dataset")
+    try:
+        from spa_lite.data import load_dataset
+    except ImportError as e:
+        raise ValueError(f"data={str(data)!r}: the data package (spa_lite.data.load_dataset) is missing: {e}") from e
+    try:
+        ds = load_dataset(path, split=None if split == "all" else split)
+    except (ValueError, FileNotFoundError, KeyError, OSError) as e:
+        raise ValueError(f"data={str(data)!r} is not a dataset folder readable by spa_lite.data.load_dataset: {e}") from e
+    if len(ds) == 0:
+        raise ValueError(f"data={str(data)!r} split={split!r} has no samples")
+    return ds, str(path.resolve())
+
+
+# ----------------------------------------------------------------------------- run
+def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | Path | None = None,
+        steps: int | None = None, stop_after: int | None = None, progress: bool = True, **overrides: Any) -> Path:
+    """Pre-train (or resume) and return the run folder. ``overrides`` are config fields by name."""
+    from spa_lite.train.loop import train  # late: keeps `--help` fast
+
+    if steps is not None:
+        overrides["steps"] = steps
+    if stop_after is not None:
+        check_range("stop_after", stop_after, 1, integer=True)
+    cfgs = resolve_configs(method, preset, **overrides)
+    tcfg: TrainConfig = cfgs["train"]
+    out = Path(out) if out is not None else Path("runs") / f"{method}_{preset}_seed{tcfg.seed}"
+    if method == "random":
+        return _write_random(cfgs, preset, out)
+    dataset, data_desc = open_dataset(data, tcfg.split)
+    run_config = {"method": method, "preset": preset, "data": data_desc, "encoder": _asdict(cfgs["encoder"]),
+                  "model": _asdict(cfgs["model"]), "train": _asdict(tcfg)}
+    model = build_model(method, cfgs)
+    from spa_lite.train.ddp import process_rank
+
+    if process_rank() == 0:  # only rank 0 writes
+        atomic_write_json(out / "config.json", run_config)
+        atomic_write_json(out / "environment.json", environment_info())
+    train(model, dataset, tcfg, out, run_config=run_config, method=method, stop_after=stop_after, progress=progress)
+    return out
+
+
+def _write_random(cfgs: dict[str, Any], preset: str, out: Path) -> Path:
+    """A run folder whose checkpoint holds the seeded, untrained encoder (the 'random' baseline)."""
+    from spa_lite.train.checkpoint import save_checkpoint
+    from spa_lite.train.loop import write_metrics
+
+    enc = freeze(build_model("random", cfgs))
+    run_config = {"method": "random", "preset": preset, "data": None, "encoder": _asdict(cfgs["encoder"]),
+                  "model": None, "train": _asdict(cfgs["train"])}
+    atomic_write_json(out / "config.json", run_config)
+    atomic_write_json(out / "environment.json", environment_info())
+    holder = torch.nn.Module()
+    holder.encoder = enc
+    save_checkpoint(out / "checkpoint.pt", model=holder, ema=None, optimizer=None, scheduler=None, step=0,
+                    config=run_config, method="random", rng=[], metrics=[])
+    write_metrics(out, [])
+    return out
+
+
+# ----------------------------------------------------------------------------- CLI
+def _field_comments(cls: type) -> dict[str, str]:
+    """The one-line ``# comment`` after each field in the dataclass source (for --help)."""
+    try:
+        src = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    return {m.group(1): m.group(2).strip() for m in re.finditer(r"^\s+(\w+)\s*:[^#\n]*#\s*(.*)$", src, re.M)}
+
+
+def _parse_optional(inner):
+    def parse(s: str):
+        return None if s.lower() in ("none", "null") else inner(s)
+    parse.__name__ = getattr(inner, "__name__", "value")
+    return parse
+
+
+def _add_field(parser: argparse._ArgumentGroup, name: str, tp: Any, help_: str, seen: set[str]) -> None:
+    flag = "--" + name.replace("_", "-")
+    if name in seen:
+        return
+    seen.add(name)
+    optional = False
+    origin = get_origin(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        optional = len(args) < len(get_args(tp))
+        tp = args[0] if len(args) == 1 else str
+        origin = get_origin(tp)
+    kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS, "help": help_}
+    if tp is bool:
+        parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        return
+    if origin is Literal:
+        choices = list(get_args(tp))
+        kw["type"] = type(choices[0])
+        kw["choices"] = choices + ([None] if optional else [])
+        if optional:
+            kw["type"] = _parse_optional(type(choices[0]))
+    elif origin in (tuple, list):
+        elem = [a for a in get_args(tp) if a is not Ellipsis]
+        kw["type"] = elem[0] if elem else str
+        kw["nargs"] = "+"
+    elif tp in (int, float, str):
+        kw["type"] = _parse_optional(tp) if optional else tp
+    else:
+        kw["type"] = json.loads
+    if optional:
+        kw["help"] = f"{help_} ('none' for None)"
+    parser.add_argument(flag, **kw)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.pretrain", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--method", default="spa", choices=METHODS, help="pre-training objective (default spa)")
+    ap.add_argument("--preset", default="tiny", choices=PRESETS, help="encoder/model/train preset (default tiny)")
+    ap.add_argument("--data", default=None, help="dataset folder (spa_lite.data.build_dataset); not for random")
+    ap.add_argument("--out", default=None, help="run folder (default runs/<method>_<preset>_seed<seed>)")
+    ap.add_argument("--stop-after", type=int, default=None,
+                    help="stop this invocation after N steps (checkpointed); rerun to resume")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    seen: set[str] = set(_FIXED)
+    sections = [("encoder", EncoderConfig), ("mae", MAEConfig)]
+    spa = _spa_module()
+    if spa is not None:
+        sections.append(("spa", spa.SPAConfig))
+    sections.append(("train", TrainConfig))
+    for title, cls in sections:
+        group = ap.add_argument_group(f"{title} config ({cls.__name__})")
+        hints = typing.get_type_hints(cls)
+        comments = _field_comments(cls)
+        for f in dataclasses.fields(cls):
+            _add_field(group, f.name, hints[f.name], comments.get(f.name, ""), seen)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from spa_lite.train.loop import NonFiniteLossError
+
+    args = vars(build_parser().parse_args(argv))
+    fixed = {k: args.pop(k) for k in _FIXED}
+    quiet = args.pop("quiet")
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items()}
+    try:
+        out = run(method=fixed["method"], preset=fixed["preset"], data=fixed["data"], out=fixed["out"],
+                  stop_after=fixed["stop_after"], progress=not quiet, **overrides)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except NonFiniteLossError as e:
+        print(f"stopped: {e}", file=sys.stderr)
+        return 1
+    print(out)
+    return 0
+
+
+__all__ = ["run", "resolve_configs", "build_model", "config_classes", "open_dataset", "build_parser", "main",
+           "METHODS", "PRESETS"]
+
+if __name__ == "__main__":
+    sys.exit(main())

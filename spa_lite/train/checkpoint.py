@@ -1,0 +1,81 @@
+"""Atomic checkpoints holding everything a bit-identical resume needs.
+
+``RUN/checkpoint.pt`` is one dict (the contract in :mod:`spa_lite.model.encoder`):
+``encoder_config`` (asdict), ``encoder_ema`` and ``encoder`` (encoder state dicts; EMA is
+what :func:`spa_lite.load_encoder` returns), ``model`` and ``model_ema`` (full state dicts),
+``optimizer``, ``scheduler``, ``step`` (optimizer steps done), ``config`` (the resolved run
+config), ``method``, ``rng`` (one entry per process: torch / numpy / python / CUDA global
+states and the explicit generators for masking + rays and augmentation), and ``metrics``
+(the logged rows so far, so ``metrics.csv`` can be rebuilt to match the checkpoint exactly).
+The data order needs no state: it is a pure function of (seed, step), see
+:mod:`spa_lite.train.sampler`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from spa_lite.model.encoder import CHECKPOINT_NAME
+from spa_lite.utils.io import atomic_torch_save
+
+
+def rng_state(generators: dict[str, torch.Generator]) -> dict[str, Any]:
+    """Every random state of this process."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+             "generators": {k: g.get_state() for k, g in generators.items()}}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any], generators: dict[str, torch.Generator]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    for k, g in generators.items():
+        g.set_state(state["generators"][k])
+
+
+def save_checkpoint(path: str | Path, *, model: torch.nn.Module, ema, optimizer, scheduler, step: int,
+                    config: dict, method: str, rng: list[dict], metrics: list[dict]) -> None:
+    """Write the checkpoint atomically (a crash leaves the previous one intact)."""
+    ckpt = {
+        "encoder_config": dataclasses.asdict(model.encoder.config),
+        "encoder_ema": ema.module.encoder.state_dict() if ema is not None else model.encoder.state_dict(),
+        "encoder": model.encoder.state_dict(),
+        "model": model.state_dict(),
+        "model_ema": ema.state_dict() if ema is not None else None,
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "scheduler": scheduler.state_dict() if scheduler is not None else None,
+        "step": int(step),
+        "config": config,
+        "method": method,
+        "rng": rng,
+        "metrics": metrics,
+    }
+    atomic_torch_save(ckpt, path)
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:
+        raise ValueError(f"checkpoint={str(path)!r} cannot be read: {e}") from e
+    for key in ("model", "optimizer", "scheduler", "step", "config", "rng"):
+        if key not in ckpt:
+            raise ValueError(f"checkpoint={str(path)!r} lacks {key!r}; it is not a resumable spa-lite run")
+    return ckpt
+
+
+def checkpoint_path(run_dir: str | Path) -> Path:
+    return Path(run_dir) / CHECKPOINT_NAME
+
+
+__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "checkpoint_path"]
