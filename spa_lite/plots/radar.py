@@ -11,7 +11,8 @@ from spa_lite.utils.validate import check_choice
 
 
 def radar_chart(values: pd.DataFrame, methods=None, normalize: Literal["none", "max"] = "none",
-                title: str | None = None, ax=None, unit: str = "success rate (%)"):
+                title: str | None = None, ax=None, unit: str = "success rate (%)",
+                rmax: float | None = None):
     """One closed polygon per method over the benchmarks (rows of ``values``).
 
     values: DataFrame, index = benchmark labels (the spokes), columns = methods, entries in
@@ -19,6 +20,7 @@ def radar_chart(values: pd.DataFrame, methods=None, normalize: Literal["none", "
     normalize: "none" plots the values on a common radial axis; "max" divides each spoke by
     its largest value among the plotted methods (1 = the best on that benchmark), which makes
     benchmarks of very different difficulty comparable, as in the paper's figure.
+    rmax: outer radius (default: 100 for "%" units, else 1.05 × the largest value).
     Returns the figure.
     """
     check_choice("normalize", normalize, ("none", "max"))
@@ -48,9 +50,11 @@ def radar_chart(values: pd.DataFrame, methods=None, normalize: Literal["none", "
               if values.loc[b, methods].isna().any() else str(b) for b in v.index]
     ax.set_xticks(angles)
     ax.set_xticklabels(labels, fontsize=8)
-    ax.set_ylim(0, 1.05 if normalize == "max" else max(100.0, float(np.nanmax(v.to_numpy())) * 1.05))
-    ax.set_ylabel(f"{unit}" if normalize == "none" else f"{unit} / best on benchmark", labelpad=28)
-    ax.legend(loc="upper right", bbox_to_anchor=(1.35, 1.1), fontsize=8)
-    if title:
-        ax.set_title(title, pad=20)
+    if rmax is None:
+        top = float(np.nanmax(v.to_numpy())) * 1.05
+        rmax = 1.05 if normalize == "max" else (max(100.0, top) if "%" in unit else top)
+    ax.set_ylim(0, rmax)
+    radial = unit if normalize == "none" else f"{unit} / best on that benchmark"
+    ax.legend(loc="lower left", bbox_to_anchor=(0.92, -0.1), fontsize=8)
+    ax.set_title(f"{title}\nradius: {radial}" if title else f"radius: {radial}", pad=22, fontsize=10)
     return fig
