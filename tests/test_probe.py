@@ -167,3 +167,36 @@ def test_cli_reports_bad_input_and_exits_2(tmp_path, capsys):
                    "--epochs", "0", "--quiet"])
     assert rc == 2
     assert "epochs=0" in capsys.readouterr().err
+
+
+def test_smoke_sized_runs_with_very_few_steps_train(pose_data):
+    y_tr, _ = pose_data
+    for n, epochs in [(5, 1), (40, 3), (132, 5)]:  # 1, 3 and 10 optimiser steps
+        x = torch.randn(n, 4, generator=torch.Generator().manual_seed(n))
+        p = train_probe(x, y_tr[:n], ProbeConfig(epochs=epochs), seed=0, progress=False)
+        assert torch.isfinite(predict(p, x)).all()
+
+
+def test_feature_cache_is_keyed_by_weights_data_and_pooling(tmp_path, views):
+    from spa_lite.probe.features import cached_features
+
+    train, _ = views
+    e0, e0b, e1 = build_encoder("tiny", seed=0), build_encoder("tiny", seed=0), build_encoder("tiny", seed=1)
+    a = cached_features(e0, train, "d1", cache_dir=tmp_path, progress=False)
+    assert a["features"].shape == (6, 3, 192) and len(list(tmp_path.glob("*.pt"))) == 1
+    b = cached_features(e0b, train, "d1", cache_dir=tmp_path, progress=False)  # same weights, other object
+    assert b["cache_key"] == a["cache_key"] and torch.equal(a["features"], b["features"])
+    keys = {cached_features(e, train, d, pooling=p, cache_dir=tmp_path, progress=False)["cache_key"]
+            for e, d, p in [(e1, "d1", "cls"), (e0, "d2", "cls"), (e0, "d1", "mean")]}
+    assert len(keys | {a["cache_key"]}) == 4
+    # the cached file really is what is returned: tamper with it and the tampered values come back
+    f = tmp_path / f"{a['cache_key']}.pt"
+    blob = torch.load(f, weights_only=False)
+    blob["features"] = blob["features"] + 1.0
+    torch.save(blob, f)
+    c = cached_features(e0, train, "d1", cache_dir=tmp_path, progress=False)
+    assert torch.allclose(c["features"], a["features"] + 1.0)
+    # mean pooling is the mean of the patch tokens
+    m = cached_features(e0, train, "d1", pooling="mean", cache_dir=None, progress=False)
+    expect = e0.eval().forward_features(train[0]["rgb"])["patch_tokens"].mean(1)
+    torch.testing.assert_close(m["features"][0], expect)

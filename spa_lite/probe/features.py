@@ -29,7 +29,7 @@ from spa_lite.utils.validate import check_choice
 
 Pooling = Literal["cls", "mean"]
 POOLINGS = ("cls", "mean")
-DEFAULT_CACHE = Path("data") / "cache" / "probe_features"
+DEFAULT_CACHE = "auto"  # → spa_lite.data.data_root() / "cache" / "probe_features" (independent of the cwd)
 
 
 def encoder_fingerprint(encoder: nn.Module) -> str:
@@ -107,8 +107,13 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
                     batch_size: int = 8, progress: bool = True) -> dict:
     """:func:`extract_features` through a file cache keyed by encoder weights + ``data_key`` + options.
 
-    ``cache_dir=None`` disables the cache. Returns the same dict plus ``cache_key``.
+    ``cache_dir=None`` disables the cache; ``"auto"`` is ``<data root>/cache/probe_features``.
+    Returns the same dict plus ``cache_key``.
     """
+    if cache_dir == "auto":
+        from spa_lite.data import data_root
+
+        cache_dir = data_root() / "cache" / "probe_features"
     check_choice("pooling", pooling, POOLINGS)
     key = hashlib.sha256(json.dumps({"encoder": encoder_fingerprint(encoder), "data": data_key,
                                      "pooling": pooling, "image_size": image_size}, sort_keys=True).encode())

@@ -96,8 +96,7 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
     bs = min(cfg.batch_size, n)
     steps_per_epoch = n // bs  # the last incomplete batch is dropped (BatchNorm needs > 1 row)
     opt = torch.optim.AdamW(probe.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
-                                                pct_start=cfg.pct_start)
+    sched = one_cycle(opt, cfg.lr, cfg.epochs * steps_per_epoch, cfg.pct_start)
     probe.train()
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not progress, leave=False)
     for _ in bar:
@@ -114,6 +113,15 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
         bar.set_postfix(mse=f"{total / steps_per_epoch:.4f}")
     probe.eval()
     return probe
+
+
+def one_cycle(opt: torch.optim.Optimizer, lr: float, total_steps: int, pct_start: float):
+    """PyTorch's OneCycleLR (cosine, its default div factors). Smoke-sized runs with so few steps
+    that the warm-up would be < 2 steps get a 2-step warm-up; under 4 steps the rate is constant."""
+    if total_steps < 4:
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
+    pct = min(max(pct_start, 2.0 / total_steps), 0.5)
+    return torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total_steps, pct_start=pct)
 
 
 @torch.no_grad()
@@ -139,5 +147,5 @@ def pair_errors(pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Ten
             "pred_angle_rad": rotation_angle(pred[:, 3:])}
 
 
-__all__ = ["ProbeConfig", "pair_indices", "make_pairs", "targets", "train_probe", "predict",
+__all__ = ["ProbeConfig", "one_cycle", "pair_indices", "make_pairs", "targets", "train_probe", "predict",
            "mean_predictor", "pair_errors"]
