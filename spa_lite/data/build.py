@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.data import store
+from spa_lite.data import render, store
 from spa_lite.data.cameras import intrinsics, select_views
 from spa_lite.data.families import FAMILIES, split_options
 from spa_lite.data.mix import allocate, parse_mix
-from spa_lite.data.render import ViewRenderer, check_gl
 from spa_lite.utils.validate import check_choice, check_range
 
 GENERATOR_VERSION = 1  # bump when scene generation changes: new hash, new folder
@@ -104,7 +103,7 @@ def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
     try:
         K = intrinsics(scene.fovy, size)
         rendered = {}
-        with ViewRenderer(scene.model, scene.data, scene.geom_class, size, scene.fovy, scene.camera) as vr:
+        with render.ViewRenderer(scene.model, scene.data, scene.geom_class, size, scene.fovy, scene.camera) as vr:
             for t in sorted({int(t) for p in picks for t in p}):
                 rendered[t] = vr.render(scene.cam2world[t])
     finally:
@@ -135,7 +134,7 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
     """
     params = resolve_params(family, scenes, views, size, seed, mix, frames, interval,
                             samples_per_scene, patch_size, **family_options)
-    check_gl()
+    render.check_gl()
     h = store.params_hash(params)
     path = Path(out) if out is not None else data_root() / f"{params['name']}_{h}"
     man = store.read_manifest(path)

@@ -5,7 +5,7 @@ random sizes, colours and textures, standing on a turntable (a flat cylinder, to
 0.05 m) in the middle of a textured floor inside a large backdrop room (so most pixels
 have depth). The camera orbits once around the object: the azimuth covers a full turn
 (random start and direction, slightly uneven steps), the elevation varies between about
-5° and 65° and the distance between about 0.45 and 1.2 m, so any two views of a scene
+5° and 65° and the distance between about 0.5 and 1.4 m, so any two views of a scene
 differ in relative rotation *and* translation — what the camera-pose probe needs.
 """
 from __future__ import annotations
@@ -53,7 +53,7 @@ def make_scene(rng: np.random.Generator, frames: int, opts: ObjectsOptions) -> S
     az = rng.uniform(0, 2 * math.pi) + (1 if rng.random() < 0.5 else -1) * 2 * math.pi * (
         np.cumsum(steps) - steps[0]) / steps.sum()
     el = np.radians(35 + 25 * smooth_noise(rng, frames, harmonics=2) + rng.uniform(-5, 5))
-    dist = (0.8 + 0.3 * smooth_noise(rng, frames, harmonics=2)) * (size / 0.12) ** 0.5
+    dist = (0.95 + 0.3 * smooth_noise(rng, frames, harmonics=2)) * (size / 0.12) ** 0.5
     jitter = 0.02 * np.stack([smooth_noise(rng, frames) for _ in range(3)], axis=-1)
     cams = np.stack([look_at(spherical_eye(center, d, a, e), center + j)
                      for d, a, e, j in zip(dist, az, el, jitter)])  # [T, 4, 4]

@@ -4,7 +4,8 @@ A box room of random size (3.5–9 m x 3–7 m x 2.4–3.2 m, floor at z = 0) wi
 floor, walls and an optional ceiling, furnished with 4–10 furniture-like compounds of
 primitives (tables, chairs, shelves, cabinets, beds, sofas, lamps, boxes) placed in
 the band along the walls. The camera walks a smooth closed loop in the free centre of
-the room at eye height (1.1–1.8 m), turning its head smoothly (yaw sweeps 120–300°
+the room (1.7 m from the walls) at eye height (1.1–1.8 m), turning its head smoothly
+(yaw sweeps 120–300°
 over the trajectory, pitch -30°..+5°), like a hand-held RGB-D scan.
 """
 from __future__ import annotations
@@ -96,7 +97,7 @@ def _furniture(b: SceneBuilder, rng, kind: str, x: float, y: float, yaw: float) 
 def make_scene(rng: np.random.Generator, frames: int, opts: RoomsOptions) -> Scene:
     W, D, Hh = rng.uniform(3.5, 9.0), rng.uniform(3.0, 7.0), rng.uniform(2.4, 3.2)
     b = SceneBuilder(fovy=opts.fovy, extent=max(W, D), znear=0.02 / max(W, D), zfar=4.0,
-                     headlight=rng.uniform(0.2, 0.45))
+                     headlight=rng.uniform(0.45, 0.7))
     b.geom("floor", "plane", [W / 2, D / 2, 0.05], [0, 0, 0], b.material(rng, repeat=rng.uniform(0.5, 3)))
     wall = b.material(rng, repeat=rng.uniform(0.3, 2), mark_prob=0.3)
     for sx in (-1, 1):  # walls: boxes with their inner face on the room boundary
@@ -109,32 +110,28 @@ def make_scene(rng: np.random.Generator, frames: int, opts: RoomsOptions) -> Sce
                b.material(rng, builtin="flat", mark_prob=0.0))
     for _ in range(int(rng.integers(1, 4))):
         b.light([rng.uniform(-W / 3, W / 3), rng.uniform(-D / 3, D / 3), Hh - 0.1],
-                diffuse=rng.uniform(0.3, 0.6))
+                diffuse=rng.uniform(0.35, 0.6))
 
-    # camera loop in the free centre; furniture stays out of its (inflated) box
-    rx, ry = 0.22 * W, 0.22 * D
-    free = (rx + 0.45, ry + 0.45)
-    placed: list[tuple[float, float, float, float]] = []
+    # Furniture stands in the band along the walls (centre 0.45–0.9 m from the wall, at most
+    # ~0.8 m deep); the camera loop keeps 1.7 m from the walls (less in small rooms, where it
+    # shrinks to the middle), so the camera never enters furniture.
+    rx, ry = max(0.1, min(0.22 * W, W / 2 - 1.7)), max(0.1, min(0.22 * D, D / 2 - 1.7))
+    placed: list[tuple[float, float]] = []
     n_target = int(rng.integers(4, 11))
-    for _ in range(60):
+    for _ in range(80):
         if len(placed) >= n_target:
             break
         kind = FURNITURE[int(rng.integers(len(FURNITURE)))]
         side = int(rng.integers(4))
         yaw = [0.5 * math.pi, -0.5 * math.pi, math.pi, 0.0][side] + rng.normal(0, 0.1)
-        along = rng.uniform(-0.45, 0.45)
-        margin = rng.uniform(0.35, 0.7)
+        along = rng.uniform(-0.42, 0.42)
+        margin = rng.uniform(0.45, 0.9)
         x, y = [(-W / 2 + margin, along * D), (W / 2 - margin, along * D),
                 (along * W, -D / 2 + margin), (along * W, D / 2 - margin)][side]
-        hx = hy = 1.0  # conservative footprint for the overlap test
-        if abs(x) < free[0] + 0.5 and abs(y) < free[1] + 0.5:
-            continue
-        if any(abs(x - px) < 1.1 and abs(y - py) < 1.1 for px, py, _, _ in placed):
-            continue
-        if abs(x) > W / 2 - 0.3 or abs(y) > D / 2 - 0.3:
+        if any(abs(x - px) < 1.1 and abs(y - py) < 1.1 for px, py in placed):
             continue
         _furniture(b, rng, kind, x, y, yaw)
-        placed.append((x, y, hx, hy))
+        placed.append((x, y))
 
     t = np.linspace(0.0, 2 * math.pi, frames, endpoint=False) + rng.uniform(0, 2 * math.pi)
     direction = 1 if rng.random() < 0.5 else -1
