@@ -1,0 +1,294 @@
+"""SPAModel: masked ViT → upsampled feature maps → feature volume → heads → NeuS render → losses.
+
+The whole of the paper's Sec. 2 in one module, each step a small swappable part::
+
+    latent, mask = encoder.readout_map(images, mask_ratio)      # [B·V, 2D, H/P, W/P]
+    maps = upsampler(latent)                                    # [B·V, C, H, W]
+    volume = FeatureVolume(maps, K, cam2world, bounds)          # [B, dim, X, Y, Z]
+    sdf, sh, semantic = VolumeHeads(volume)
+    rays → render_rays (NeuS) → spa_losses
+
+Frames: the volume is built in metres in the dataset's world frame; rendering and the
+depth/SDF losses run in a working frame that divides every length by the sample's mean valid
+depth when ``rescale_rays`` is on (the reference code's choice, so that thresholds like
+t = 0.05 and near ≥ 0.1 are relative to the scene's scale), and in metres otherwise. The
+reported ``metric/depth_rmse`` is always in metres (z-depth); ``metric/depth_abs_rel`` is
+scale-free. Contract: ``forward(batch, generator) -> {"loss", "loss/<name>", "metric/<name>"}``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+import torch.nn as nn
+
+from spa_lite.losses import FreeSpaceReading, LossConfig, SdfBand, SemanticLossKind, spa_losses
+from spa_lite.model.encoder import ViTEncoder
+from spa_lite.model.heads import VolumeHeads
+from spa_lite.model.teacher import ClassEmbeddingTeacher, TeacherKind, build_teacher, teacher_features_at_rays
+from spa_lite.model.upsample import FeatureUpsampler
+from spa_lite.model.volume import FeatureVolume, scene_bounds
+from spa_lite.render.neus import RenderConfig, Sharpness, render_in_chunks, render_rays
+from spa_lite.render.rays import all_pixel_index, gather_pixels, rays_from_pixels, sample_pixels
+from spa_lite.render.sh import ColorMode
+from spa_lite.utils.validate import check_choice, check_range
+
+
+@dataclass
+class SPAConfig:
+    """SPA pre-training model (defaults = the ``tiny`` CPU preset; see ``SPA_PRESETS``)."""
+
+    mask_ratio: float = 0.5  # MAE-style share of masked patches in training (paper 0.5)
+    feature_dim: int = 32  # channels of the upsampled per-view feature maps
+    upsample_hidden: int = 64  # channels after the first upsampling layer
+    grid_x: int = 32  # X voxels (paper 128)
+    grid_y: int = 32  # Y voxels (paper 128)
+    grid_z: int = 16  # Z voxels (paper 32)
+    volume_dim: int = 32  # channels of the feature volume (reference 64)
+    attn_heads: int = 4  # deformable-attention heads (paper 8)
+    attn_points: int = 4  # sampling points per head and view (paper 5)
+    key_from_values: bool = True  # add q·k(sampled value) to the attention logits (see deform_attn.py)
+    bounds_percentile: float = 2.0  # scene box from the p-th..(100-p)-th depth-point percentiles
+    bounds_margin: float = 0.1  # box widened by this share of its extent on each side
+    head_hidden: int = 32  # width of the shallow 3D CNN of the heads
+    sdf_init_bias: float = 0.0  # initial SDF output bias
+    l_max: int = 2  # SH degree (paper 2 → 27 colour channels)
+    color_mode: ColorMode = "sh"  # "sh" (paper: basis evaluated) or "view_independent" (reference code)
+    semantic_dim: int = 16  # C of the semantic volume = teacher channels (RADIO: 1280)
+    teacher: TeacherKind = "class_embedding"  # "class_embedding" (labels; offline default) or "random_conv"
+    teacher_seed: int = 0  # seed of the frozen teacher
+    num_classes: int = 0  # classes of the class-embedding teacher; 0 = len(spa_lite.data.CLASS_NAMES)
+    rays_per_view: int = 256  # rays sampled per view and step (paper 512)
+    n_samples: int = 48  # uniform samples per ray (paper 72)
+    n_importance: int = 16  # NeuS importance samples per ray (paper 24)
+    importance_steps: int = 2  # NeuS up-sampling rounds
+    base_inv_s: float = 64.0  # sharpness of the first up-sampling round
+    init_inv_s: float = 20.0  # initial learnable NeuS sharpness s (NeuS: exp(10·0.3))
+    near_min: float = 0.1  # smallest ray near distance, working-frame units
+    rescale_rays: bool = True  # work in lengths / mean valid depth (reference) instead of metres
+    sdf_gradient: Literal["analytic", "autograd"] = "analytic"  # ∇s for the eikonal term (render/grid.py)
+    render_chunk: int = 4096  # rays per chunk in render_images
+    color_loss: bool = True  # RGB rendering loss on
+    depth_loss: bool = True  # depth rendering loss on
+    semantic_loss: bool = True  # semantic rendering loss on
+    lambda_color: float = 10.0  # paper 10
+    lambda_depth: float = 1.0  # paper 1
+    lambda_semantic: float = 1.0  # paper 1
+    lambda_eikonal: float = 0.01  # paper 0.01
+    lambda_sdf: float = 10.0  # paper 10
+    lambda_free: float = 1.0  # paper 1
+    sdf_band: SdfBand = "paper"  # "paper" (t, α) or "reference" (0.25 truncation, hinge)
+    free_space_reading: FreeSpaceReading = "band"  # "band" (iSDF/GO-Surf), "literal" or "rest" (losses.py)
+    sdf_threshold: float = 0.05  # near-surface threshold t (paper 0.05)
+    sdf_truncation: float = 0.25  # truncation of sdf_band="reference"
+    free_alpha: float = 5.0  # α of the free-space loss (paper 5)
+    semantic_loss_kind: SemanticLossKind = "l1"  # "l1", "l2" or "cosine" (reference)
+
+    def __post_init__(self) -> None:
+        check_range("mask_ratio", self.mask_ratio, 0.0, 1.0, hi_inclusive=False)
+        for name in ("feature_dim", "upsample_hidden", "grid_x", "grid_y", "grid_z", "volume_dim", "attn_heads",
+                     "attn_points", "head_hidden", "semantic_dim", "rays_per_view", "n_samples", "render_chunk"):
+            check_range(name, getattr(self, name), 2 if name == "n_samples" else 1, integer=True)
+        check_range("num_classes", self.num_classes, 0, integer=True)
+        check_range("near_min", self.near_min, 0.0)
+        check_range("teacher_seed", self.teacher_seed, 0, integer=True)
+        if self.volume_dim % self.attn_heads:
+            raise ValueError(f"volume_dim={self.volume_dim} must be divisible by attn_heads={self.attn_heads}")
+        check_choice("teacher", self.teacher, ["class_embedding", "random_conv"])
+        check_range("init_inv_s", self.init_inv_s, 0.0, lo_inclusive=False)
+        self.render_config()  # validates the rendering fields
+        self.loss_config()  # validates the loss fields (incl. "all rendering losses off")
+        check_range("bounds_percentile", self.bounds_percentile, 0.0, 50.0, hi_inclusive=False)
+        check_range("bounds_margin", self.bounds_margin, 0.0)
+
+    @property
+    def grid(self) -> tuple[int, int, int]:
+        return self.grid_x, self.grid_y, self.grid_z
+
+    def loss_config(self) -> LossConfig:
+        names = {f.name for f in dataclasses.fields(LossConfig)}
+        return LossConfig(**{k: getattr(self, k) for k in names})
+
+    def render_config(self) -> RenderConfig:
+        names = {f.name for f in dataclasses.fields(RenderConfig)}
+        return RenderConfig(**{k: getattr(self, k) for k in names})
+
+
+# `tiny`: the CPU default (~0.6 s per step for B=2×3 views at 64 px); `paper`: Sec. 2 / App. E.2 sizes.
+SPA_PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": {},
+    "paper": dict(grid_x=128, grid_y=128, grid_z=32, volume_dim=64, feature_dim=64, upsample_hidden=128,
+                  attn_heads=8, attn_points=5, head_hidden=64, semantic_dim=1280, rays_per_view=512,
+                  n_samples=72, n_importance=24),
+}
+
+
+def spa_config(preset: str = "tiny", **overrides: Any) -> SPAConfig:
+    """A preset merged with the caller's overrides (the caller wins); unknown keys raise."""
+    check_choice("preset", preset, sorted(SPA_PRESETS))
+    fields = {f.name for f in dataclasses.fields(SPAConfig)}
+    unknown = set(overrides) - fields
+    if unknown:
+        raise ValueError(f"unknown SPA config keys {sorted(unknown)}; allowed: {sorted(fields)}")
+    return SPAConfig(**{**SPA_PRESETS[preset], **overrides})
+
+
+BATCH_KEYS = ("rgb", "depth", "K", "cam2world")
+
+
+class SPAModel(nn.Module):
+    def __init__(self, encoder: ViTEncoder, cfg: SPAConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg = cfg or SPAConfig()
+        self.encoder = encoder
+        d, p = encoder.embed_dim, encoder.patch_size
+        self.upsampler = FeatureUpsampler(2 * d, cfg.feature_dim, p, cfg.upsample_hidden)
+        self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, cfg.feature_dim, cfg.attn_heads, cfg.attn_points,
+                                    cfg.key_from_values)
+        sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
+        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias)
+        self.sharpness = Sharpness(cfg.init_inv_s)
+        self.teacher = None
+        if cfg.semantic_loss:
+            n_cls = cfg.num_classes
+            if n_cls == 0:
+                from spa_lite.data.classes import NUM_CLASSES
+
+                n_cls = NUM_CLASSES
+            self.teacher = build_teacher(cfg.teacher, cfg.semantic_dim, n_cls, cfg.teacher_seed)
+        self.loss_cfg, self.render_cfg = cfg.loss_config(), cfg.render_config()
+
+    def train(self, mode: bool = True) -> "SPAModel":
+        super().train(mode)
+        if self.teacher is not None:
+            self.teacher.eval()  # frozen, always
+        return self
+
+    # -- steps -----------------------------------------------------------------------------
+    def check_batch(self, batch: dict[str, Any]) -> None:
+        missing = [k for k in BATCH_KEYS if k not in batch]
+        if missing:
+            raise ValueError(f"batch lacks keys {missing}; a batch needs {list(BATCH_KEYS)} (+ 'semantic')")
+        rgb = batch["rgb"]
+        if rgb.ndim != 5 or rgb.shape[2] != 3:
+            raise ValueError(f"batch['rgb'] must be [B, V, 3, H, W], got {tuple(rgb.shape)}")
+        b, v, _, h, w = rgb.shape
+        if tuple(batch["depth"].shape) != (b, v, h, w):
+            raise ValueError(f"batch['depth'] must be [B, V, H, W] = {(b, v, h, w)}, got {tuple(batch['depth'].shape)}")
+        if self.teacher is not None and self.teacher.uses_labels and "semantic" not in batch:
+            raise ValueError("teacher='class_embedding' needs batch['semantic']")
+
+    def feature_maps(self, rgb: torch.Tensor, mask_ratio: float, generator: torch.Generator | None
+                     ) -> torch.Tensor:
+        """[B, V, 3, H, W] → upsampled feature maps [B, V, C, H, W]."""
+        b, v, _, h, w = rgb.shape
+        latent, _ = self.encoder.readout_map(rgb.flatten(0, 1), mask_ratio=mask_ratio, generator=generator)
+        return self.upsampler(latent).reshape(b, v, -1, h, w)
+
+    def build_volume(self, batch: dict[str, Any], mask_ratio: float, generator: torch.Generator | None = None
+                     ) -> dict[str, Any]:
+        """Volumes and frames of a batch: ``sdf``/``sh``/``semantic`` volumes, ``bounds`` (metres),
+        ``scale`` [B] (working frame = metres / scale) and ``seen`` [B, X·Y·Z]."""
+        rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
+        bounds = scene_bounds(depth, K, c2w, self.cfg.bounds_percentile, self.cfg.bounds_margin)
+        maps = self.feature_maps(rgb, mask_ratio, generator)
+        volume, info = self.volume(maps, K, c2w, bounds)
+        out = dict(self.heads(volume), bounds=bounds, seen=info["seen"])
+        if self.cfg.rescale_rays:
+            valid = depth > 0
+            n = valid.flatten(1).sum(1)
+            mean = (depth * valid).flatten(1).sum(1) / n.clamp(min=1)
+            out["scale"] = torch.where(n > 0, mean, torch.ones_like(mean))
+        else:
+            out["scale"] = torch.ones(depth.shape[0], device=depth.device, dtype=depth.dtype)
+        return out
+
+    def forward(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        self.check_batch(batch)
+        cfg = self.cfg
+        rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
+        b, v, _, h, w = rgb.shape
+        vol = self.build_volume(batch, cfg.mask_ratio if self.training else 0.0, generator)
+        scale = vol["scale"]
+        pix = sample_pixels(depth, cfg.rays_per_view, generator)  # [B, V, R]
+        rays = rays_from_pixels(pix, w, K, c2w, depth, vol["bounds"], scale, cfg.near_min)
+        box = vol["bounds"] / scale[:, None, None]
+        inv_s = self.sharpness()
+        render = render_rays(vol["sdf"], vol["sh"], vol["semantic"], box, rays, inv_s, self.render_cfg,
+                             jitter=self.training, generator=generator, need_grad=True)
+        target = {"rgb": gather_pixels(rgb, rays), "depth": rays.depth, "valid": rays.valid, "hit": rays.hit,
+                  "semantic": None}
+        if self.teacher is not None:
+            target["semantic"] = teacher_features_at_rays(self.teacher, rgb, batch.get("semantic"), rays)
+        out = spa_losses(render, target, self.loss_cfg)
+        out.update(self._metrics(render, target, rays, scale, inv_s, vol["seen"]))
+        return out
+
+    @torch.no_grad()
+    def _metrics(self, render, target, rays, scale, inv_s, seen) -> dict[str, torch.Tensor]:
+        hit, valid = target["hit"], target["valid"]
+        mse = ((render["rgb"] - target["rgb"]) ** 2).mean(-1)[hit].mean()
+        d_hat, d = render["depth"][valid], target["depth"][valid]
+        z_err = (d_hat - d) / rays.z_to_ray[valid] * scale[:, None].expand_as(valid)[valid]  # metres, z-depth
+        nan = torch.tensor(float("nan"), device=mse.device)
+        return {
+            "metric/psnr": -10.0 * torch.log10(mse.clamp(min=1e-10)) if hit.any() else nan,
+            "metric/depth_abs_rel": ((d_hat - d).abs() / d).mean() if valid.any() else nan,
+            "metric/depth_rmse": z_err.pow(2).mean().sqrt() if valid.any() else nan,
+            "metric/inv_s": inv_s.detach(),
+            "metric/acc": render["acc"][valid].mean() if valid.any() else nan,
+            "metric/seen_voxels": seen.float().mean(),
+        }
+
+    @torch.no_grad()
+    def render_images(self, batch: dict[str, Any], chunk: int | None = None) -> dict[str, torch.Tensor]:
+        """Full-image renders without masking: ``rgb`` [B, V, 3, H, W], ``depth`` [B, V, H, W]
+        (z-depth, metres), ``acc`` [B, V, H, W], ``semantic`` [B, V, C, H, W] and, for the
+        class-embedding teacher, ``semantic_class`` [B, V, H, W] (nearest class embedding)."""
+        self.check_batch(batch)
+        was_training = self.training
+        self.eval()
+        try:
+            rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
+            b, v, _, h, w = rgb.shape
+            vol = self.build_volume(batch, 0.0)
+            scale = vol["scale"]
+            rays = rays_from_pixels(all_pixel_index(b, v, h, w, rgb.device), w, K, c2w, depth, vol["bounds"],
+                                    scale, self.cfg.near_min)
+            box = vol["bounds"] / scale[:, None, None]
+            inv_s = self.sharpness()
+
+            def fn(r):
+                return render_rays(vol["sdf"], vol["sh"], vol["semantic"], box, r, inv_s, self.render_cfg,
+                                   need_grad=False)
+
+            out = render_in_chunks(fn, rays, chunk or self.cfg.render_chunk)
+            res = {"rgb": out["rgb"].reshape(b, v, h, w, 3).permute(0, 1, 4, 2, 3),
+                   "depth": (out["depth"] / rays.z_to_ray * scale[:, None]).reshape(b, v, h, w),
+                   "acc": out["acc"].reshape(b, v, h, w)}
+            if "semantic" in out:
+                sem = out["semantic"]
+                res["semantic"] = sem.reshape(b, v, h, w, -1).permute(0, 1, 4, 2, 3)
+                if isinstance(self.teacher, ClassEmbeddingTeacher):
+                    res["semantic_class"] = (sem @ self.teacher.embedding.t()).argmax(-1).reshape(b, v, h, w)
+            return res
+        finally:
+            self.train(was_training)
+
+    def parameter_groups(self, weight_decay: float, sharpness_lr_scale: float = 1.0) -> list[dict[str, Any]]:
+        """AdamW groups: decay on ≥2-D weights; none on biases, norms, voxel queries, the empty
+        feature and the NeuS sharpness (whose group carries ``lr_scale``, for optimisers that use it)."""
+        decay, no_decay = [], []
+        for name, p in self.named_parameters():
+            if not p.requires_grad or name.startswith("sharpness."):
+                continue
+            plain = p.ndim < 2 or name.endswith(".query") or name.endswith(".empty")
+            (no_decay if plain else decay).append(p)
+        return [{"params": decay, "weight_decay": weight_decay},
+                {"params": no_decay, "weight_decay": 0.0},
+                {"params": list(self.sharpness.parameters()), "weight_decay": 0.0, "lr_scale": sharpness_lr_scale}]
+
+
+__all__ = ["SPAConfig", "SPA_PRESETS", "spa_config", "SPAModel"]

@@ -1,0 +1,119 @@
+"""Dynamic feature volume (paper Sec. 2.2): V = Conv3D(DeformAttn(Ṽ, M, T)).
+
+Scene bounds are estimated per sample from its depth maps (the paper's "available depth data"):
+every valid depth pixel is back-projected to the world, and per axis the box spans the
+``bounds_percentile``-th to (100 − ``bounds_percentile``)-th percentile of those points (robust to
+a few stray depth readings), widened by ``bounds_margin`` × extent on each side, with a minimum
+extent of 1 cm. A sample without any valid depth gets a 2 m cube around its cameras. The box is
+axis-aligned in the dataset's world frame, so voxels are anisotropic (extent / grid per axis)
+like the reference code's.
+
+Voxel (i, j, k) of an X×Y×Z grid has its centre at min + (i + 0.5)·size (see render/grid.py).
+Voxel queries are learnable positional embeddings [dim, X, Y, Z]; each voxel centre is projected
+into every view with K and world2cam = cam2world⁻¹; it is visible in a view when it lies in
+front of the camera (z > 1e-4) and inside the image (0 ≤ u < W, 0 ≤ v < H).
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from spa_lite.model.deform_attn import MultiViewDeformableAttention
+from spa_lite.utils.validate import check_range
+
+
+@torch.no_grad()
+def backproject_depth(depth: torch.Tensor, K: torch.Tensor, cam2world: torch.Tensor) -> torch.Tensor:
+    """World points of every pixel: ``depth`` [B, V, H, W] (z-depth) → [B, V, H*W, 3]."""
+    b, v, h, w = depth.shape
+    ys, xs = torch.meshgrid(torch.arange(h, device=depth.device, dtype=K.dtype) + 0.5,
+                            torch.arange(w, device=depth.device, dtype=K.dtype) + 0.5, indexing="ij")
+    uv1 = torch.stack([xs, ys, torch.ones_like(xs)], -1).reshape(1, 1, h * w, 3)
+    cam = uv1 @ torch.linalg.inv(K).transpose(-1, -2) * depth.reshape(b, v, h * w, 1)  # [B, V, HW, 3]
+    return cam @ cam2world[..., :3, :3].transpose(-1, -2) + cam2world[..., None, :3, 3]
+
+
+@torch.no_grad()
+def scene_bounds(depth: torch.Tensor, K: torch.Tensor, cam2world: torch.Tensor, percentile: float = 2.0,
+                 margin: float = 0.1, max_points: int = 65536) -> torch.Tensor:
+    """Axis-aligned scene box per sample from valid depth → ``bounds`` [B, 2, 3] = (min, max), metres.
+
+    ``max_points`` caps the points entering the percentile per sample (a fixed stride, so the
+    result is deterministic).
+    """
+    check_range("bounds_percentile", percentile, 0.0, 50.0, hi_inclusive=False)
+    check_range("bounds_margin", margin, 0.0)
+    pts = backproject_depth(depth, K, cam2world)  # [B, V, HW, 3]
+    b = depth.shape[0]
+    valid = (depth > 0).reshape(b, -1)
+    pts = pts.reshape(b, -1, 3)
+    out = []
+    q = torch.tensor([percentile / 100.0, 1.0 - percentile / 100.0], device=depth.device, dtype=pts.dtype)
+    for i in range(b):
+        p = pts[i][valid[i]]
+        if p.shape[0] == 0:
+            c = cam2world[i, :, :3, 3].mean(0)
+            out.append(torch.stack([c - 1.0, c + 1.0]))
+            continue
+        if p.shape[0] > max_points:
+            p = p[:: (p.shape[0] + max_points - 1) // max_points]
+        lo_hi = torch.quantile(p, q, dim=0)  # [2, 3]
+        centre = lo_hi.mean(0)
+        half = ((lo_hi[1] - lo_hi[0]) * (0.5 + margin)).clamp(min=0.005)
+        out.append(torch.stack([centre - half, centre + half]))
+    return torch.stack(out)
+
+
+def voxel_centers(bounds: torch.Tensor, grid: tuple[int, int, int]) -> torch.Tensor:
+    """Centres of an X×Y×Z grid in each box ``bounds`` [B, 2, 3] → [B, X*Y*Z, 3] (x slowest, z fastest)."""
+    axes = [(torch.arange(n, device=bounds.device, dtype=bounds.dtype) + 0.5) / n for n in grid]
+    f = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(1, -1, 3)  # [1, M, 3] in (0, 1)
+    return bounds[:, None, 0] + f * (bounds[:, None, 1] - bounds[:, None, 0])
+
+
+def project_points(points: torch.Tensor, K: torch.Tensor, cam2world: torch.Tensor, height: int, width: int
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Project world ``points`` [B, M, 3] into views (``K`` [B, V, 3, 3], ``cam2world`` [B, V, 4, 4]).
+
+    Returns pixel ``uv`` [B, V, M, 2] (pixel centres at integer + 0.5), camera z [B, V, M] and
+    ``visible`` [B, V, M] (z > 1e-4 and inside the image).
+    """
+    rot, trans = cam2world[..., :3, :3], cam2world[..., :3, 3]
+    cam = (points[:, None] - trans[:, :, None]) @ rot  # world2cam = [Rᵀ | −Rᵀt]; row-vector form
+    z = cam[..., 2]
+    pix = cam @ K.transpose(-1, -2)
+    uv = pix[..., :2] / z.clamp(min=1e-6)[..., None]
+    visible = (z > 1e-4) & (uv[..., 0] >= 0) & (uv[..., 0] < width) & (uv[..., 1] >= 0) & (uv[..., 1] < height)
+    return uv, z, visible
+
+
+class FeatureVolume(nn.Module):
+    """Learnable voxel queries → multi-view deformable attention → Conv3D refine → [B, dim, X, Y, Z]."""
+
+    def __init__(self, grid: tuple[int, int, int], dim: int, feature_dim: int, num_heads: int = 4,
+                 num_points: int = 4, key_from_values: bool = True) -> None:
+        super().__init__()
+        for name, n in zip(("grid_x", "grid_y", "grid_z"), grid):
+            check_range(name, n, 1, integer=True)
+        self.grid = tuple(grid)
+        self.dim = dim
+        self.query = nn.Parameter(torch.randn(dim, *self.grid) * 0.02)  # learnable positional embedding
+        self.attn = MultiViewDeformableAttention(dim, feature_dim, num_heads, num_points, key_from_values)
+        self.norm = nn.LayerNorm(dim)
+        self.refine = nn.Sequential(nn.Conv3d(dim, dim, 3, padding=1), nn.GELU())
+
+    def forward(self, feature_maps: torch.Tensor, K: torch.Tensor, cam2world: torch.Tensor,
+                bounds: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``feature_maps`` [B, V, C, H, W], ``bounds`` [B, 2, 3] (metres) → volume [B, dim, X, Y, Z]
+        and ``info`` with ``seen`` [B, X*Y*Z] (some view sees the voxel)."""
+        b, v, _, h, w = feature_maps.shape
+        centres = voxel_centers(bounds, self.grid)  # [B, M, 3]
+        uv, _, visible = project_points(centres, K, cam2world, h, w)
+        q = self.query.flatten(1).t()[None].expand(b, -1, -1)  # [B, M, dim]
+        att, seen = self.attn(q, uv, visible, feature_maps)
+        x = self.norm(q + att)  # [B, M, dim]
+        x = x.transpose(1, 2).reshape(b, self.dim, *self.grid)
+        return self.refine(x), {"seen": seen}
+
+
+__all__ = ["FeatureVolume", "scene_bounds", "voxel_centers", "project_points", "backproject_depth"]

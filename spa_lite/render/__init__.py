@@ -1,0 +1,1 @@
+"""Differentiable rendering: rays from pixels → samplers → trilinear volume lookups → NeuS compositing."""
