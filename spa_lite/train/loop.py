@@ -33,6 +33,7 @@ from spa_lite.train.ema import ModelEMA
 from spa_lite.train.optim import build_optimizer
 from spa_lite.train.sampler import ResumableBatchSampler
 from spa_lite.utils.io import atomic_write_csv
+from spa_lite.utils.seed import seed_everything
 
 METRICS_NAME = "metrics.csv"
 
@@ -88,6 +89,7 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
     ema = ModelEMA(model, cfg.ema_decay, cfg.ema_warmup)
     optimizer, scheduler = build_optimizer(model, cfg)
     gens = _generators(cfg, info.rank, device)
+    seed_everything(cfg.seed * 1_000_003 + info.rank)  # global streams (dropout, drop-path); a resume overwrites
     rows: list[dict] = []
     start = 0
     ck = checkpoint_path(out)
@@ -116,8 +118,11 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
             model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True)
     sampler = ResumableBatchSampler(len(dataset), cfg.batch_size, seed=cfg.seed, rank=info.rank,
                                     world_size=info.world_size, start_batch=start * cfg.grad_accum)
+    # The loader's own generator: creating its iterator must not draw from the global RNG
+    # (that would shift a resumed run's dropout / drop-path stream by one draw).
     loader = DataLoader(dataset, batch_sampler=sampler, num_workers=cfg.num_workers,
-                        pin_memory=device.type == "cuda", persistent_workers=False)
+                        pin_memory=device.type == "cuda", persistent_workers=False,
+                        generator=torch.Generator().manual_seed(cfg.seed))
     batches = iter(loader)
     params = [p for p in model.parameters() if p.requires_grad]
     elapsed = float(rows[-1]["elapsed_s"]) if rows else 0.0

@@ -1,0 +1,138 @@
+"""The loop: resume equals an uninterrupted run (exactly, on CPU), NaN guard, learning, run folder."""
+import pandas as pd
+import pytest
+import torch
+
+import spa_lite
+from spa_lite.model.encoder import build_encoder
+from spa_lite.model.mae import MAEModel, mae_config
+from spa_lite.pretrain import run
+from spa_lite.train.checkpoint import load_checkpoint
+from spa_lite.train.config import TrainConfig
+from spa_lite.train.loop import NonFiniteLossError, train
+from spa_lite.train.synthetic import SyntheticRooms
+
+DATA = SyntheticRooms(scenes=3, views=2, size=32, seed=0)
+# drop_path uses the global torch RNG, color jitter its own generator, masking the model generator:
+# a bit-identical resume must restore all three.
+KW = dict(img_size=32, drop_path=0.1, mask_ratio=0.75, batch_size=2, ckpt_every=2, lr=2e-3, steps=6,
+          augment="color_jitter", jitter_prob=0.5, progress=False)
+
+
+def _numbers(out):
+    df = pd.read_csv(out / "metrics.csv")
+    return df.drop(columns=["time_s", "elapsed_s"])
+
+
+class Faulty(MAEModel):
+    """MAE whose ``fail_at``-th forward raises (a crash) or returns a NaN loss."""
+
+    def __init__(self, *a, fail_at=None, mode="nan", **k):
+        super().__init__(*a, **k)
+        self.calls, self.fail_at, self.mode = 0, fail_at, mode
+
+    def forward(self, batch, generator=None):
+        self.calls += 1
+        out = super().forward(batch, generator)
+        if self.calls == self.fail_at:
+            if self.mode == "crash":
+                raise KeyboardInterrupt("simulated kill")
+            out["loss"] = out["loss"] * float("nan")
+        return out
+
+
+def _loop(out, fail_at=None, mode="nan", stop_after=None):
+    cfg = TrainConfig(steps=6, batch_size=2, ckpt_every=2, lr=2e-3, augment="color_jitter")
+    torch.manual_seed(0)
+    m = Faulty(build_encoder("tiny", seed=0, img_size=32, drop_path=0.1, mask_ratio=0.75), mae_config("tiny"),
+               fail_at=fail_at, mode=mode)
+    return train(m, DATA, cfg, out, run_config={"test": 1}, method="mae", stop_after=stop_after, progress=False)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full") / "run"
+    run("mae", "tiny", data=DATA, out=out, **KW)
+    return out
+
+
+def test_stop_and_resume_equals_uninterrupted(uninterrupted, tmp_path):
+    out = tmp_path / "run"
+    run("mae", "tiny", data=DATA, out=out, stop_after=3, **KW)
+    assert load_checkpoint(out / "checkpoint.pt")["step"] == 3
+    assert len(pd.read_csv(out / "metrics.csv")) == 3
+    run("mae", "tiny", data=DATA, out=out, **KW)  # the same call resumes
+    pd.testing.assert_frame_equal(_numbers(out), _numbers(uninterrupted), check_exact=True)
+    a, b = load_checkpoint(out / "checkpoint.pt"), load_checkpoint(uninterrupted / "checkpoint.pt")
+    assert a["step"] == b["step"] == 6
+    for key in ("model", "encoder_ema"):
+        for name, t in a[key].items():
+            assert torch.equal(t, b[key][name]), (key, name)
+    assert run("mae", "tiny", data=DATA, out=out, **KW) == out  # finished: a rerun is a no-op
+    assert load_checkpoint(out / "checkpoint.pt")["step"] == 6
+
+
+def test_killed_run_resumes_from_last_checkpoint(tmp_path):
+    ref = tmp_path / "ref"
+    _loop(ref)
+    out = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        _loop(out, fail_at=5, mode="crash")  # dies inside step 5; checkpoint of step 4 is on disk
+    assert load_checkpoint(out / "checkpoint.pt")["step"] == 4
+    _loop(out)
+    pd.testing.assert_frame_equal(_numbers(out), _numbers(ref), check_exact=True)
+
+
+def test_nan_guard_stops_and_keeps_last_good_checkpoint(tmp_path):
+    out = tmp_path / "nan"
+    with pytest.raises(NonFiniteLossError, match=r"step 5 .*loss=nan.*step 4"):
+        _loop(out, fail_at=5)
+    ck = load_checkpoint(out / "checkpoint.pt")
+    assert ck["step"] == 4
+    assert all(torch.isfinite(t).all() for t in ck["model"].values() if t.is_floating_point())
+    assert pd.read_csv(out / "metrics.csv")["step"].max() == 4
+
+
+def test_resume_with_other_config_raises(uninterrupted):
+    with pytest.raises(ValueError, match="different config.*lr"):
+        run("mae", "tiny", data=DATA, out=uninterrupted, **{**KW, "lr": 1e-3})
+
+
+def test_run_folder_and_load_encoder_returns_frozen_ema(uninterrupted):
+    for name in ("checkpoint.pt", "metrics.csv", "config.json", "environment.json"):
+        assert (uninterrupted / name).is_file()
+    cfg = spa_lite.utils.io.read_json(uninterrupted / "config.json")
+    assert cfg["method"] == "mae" and cfg["encoder"]["mask_ratio"] == 0.75 and cfg["train"]["steps"] == 6
+    assert "packages" in spa_lite.utils.io.read_json(uninterrupted / "environment.json")
+    df = pd.read_csv(uninterrupted / "metrics.csv")
+    assert list(df["step"]) == [1, 2, 3, 4, 5, 6]
+    for col in ("loss", "loss/mae", "metric/psnr", "lr", "grad_norm", "time_s"):
+        assert col in df.columns
+    ck = torch.load(uninterrupted / "checkpoint.pt", weights_only=False)
+    for key in ("encoder_config", "encoder_ema", "encoder", "model", "optimizer", "scheduler", "step", "config", "rng"):
+        assert key in ck
+    enc = spa_lite.load_encoder(uninterrupted)
+    assert not enc.training and not any(p.requires_grad for p in enc.parameters())
+    sd = enc.state_dict()
+    assert all(torch.equal(sd[k], ck["encoder_ema"][k]) for k in ck["encoder_ema"])
+    assert any(not torch.equal(ck["encoder_ema"][k], ck["encoder"][k]) for k in ck["encoder"])  # EMA ≠ raw
+
+
+def test_short_run_on_fixed_batch_lowers_the_loss(tmp_path):
+    one = SyntheticRooms(scenes=1, views=2, size=32, seed=1)
+    out = run("mae", "tiny", data=one, out=tmp_path / "fit", steps=40, batch_size=1, lr=2e-3, img_size=32,
+              mask_ratio=0.5, augment="none", progress=False, ckpt_every=40)
+    df = pd.read_csv(out / "metrics.csv")
+    for col in [c for c in df.columns if c.startswith("loss")]:
+        assert df[col].iloc[-5:].mean() < 0.7 * df[col].iloc[:5].mean(), col
+    assert df["metric/psnr"].iloc[-5:].mean() > df["metric/psnr"].iloc[:5].mean() + 1.0
+
+
+def test_random_method_writes_an_untrained_encoder(tmp_path):
+    out = run("random", "tiny", out=tmp_path / "rand", seed=3)
+    enc = spa_lite.load_encoder(out)
+    ref = build_encoder("tiny", seed=3)
+    assert all(torch.equal(v, ref.state_dict()[k]) for k, v in enc.state_dict().items())
+    assert spa_lite.utils.io.read_json(out / "config.json")["method"] == "random"
+    other = spa_lite.load_encoder(run("random", "tiny", out=tmp_path / "rand4", seed=4))
+    assert not torch.equal(other.cls_token, enc.cls_token)
