@@ -200,3 +200,14 @@ def test_feature_cache_is_keyed_by_weights_data_and_pooling(tmp_path, views):
     m = cached_features(e0, train, "d1", pooling="mean", cache_dir=None, progress=False)
     expect = e0.eval().forward_features(train[0]["rgb"])["patch_tokens"].mean(1)
     torch.testing.assert_close(m["features"][0], expect)
+
+
+def test_read_results_and_pairs_find_every_encoder(tmp_path, views):
+    from spa_lite.probe.run import read_pairs, read_results
+
+    run_probes(["random:tiny", "random:tiny:2"], views, tmp_path / "o", seeds=1,
+               cfg=ProbeConfig(epochs=1, batch_size=16), progress=False)
+    assert [r["encoder"] for r in read_results(tmp_path / "o")] == ["random:tiny", "random:tiny:2"]
+    assert set(read_pairs(tmp_path / "o")) == {"random:tiny", "random:tiny:2"}
+    with pytest.raises(ValueError, match="no probe result"):
+        read_results(tmp_path)

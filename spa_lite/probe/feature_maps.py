@@ -205,11 +205,16 @@ def plot_feature_maps(images: torch.Tensor, maps: dict[str, torch.Tensor], score
     return fig
 
 
+ORACLE = "3D position (oracle)"
+
+
 def feature_map_study(encoders: Sequence, sample: dict, points_per_pair: int = 512, depth_tol: float = 0.05,
-                      seed: int = 0, image_size: int | None = None) -> dict:
+                      seed: int = 0, image_size: int | None = None, oracle: bool = False) -> dict:
     """PCA pictures and consistency scores of several encoders on one multi-view sample (contract dict).
 
-    encoders: specs for :func:`spa_lite.load_encoder` or (name, module) pairs. Returns
+    encoders: specs for :func:`spa_lite.load_encoder` or (name, module) pairs. ``oracle=True`` adds
+    a last row :data:`ORACLE`: each pixel's world point, average-pooled to the last encoder's
+    patch grid — what a perfectly 3D-consistent encoder at that resolution would score. Returns
     ``{"maps": name → RGB [V, h, w, 3], "scores": name → score dict, "explained": name → [3]}``.
     """
     from spa_lite.probe.run import resolve_encoder
@@ -227,8 +232,16 @@ def feature_map_study(encoders: Sequence, sample: dict, points_per_pair: int = 5
         explained[name] = [round(float(x), 4) for x in info["explained"]]
         scores[name] = consistency_score(fmap, sample["depth"], sample["K"], sample["cam2world"],
                                          points_per_pair=points_per_pair, depth_tol=depth_tol, seed=seed)
+    if oracle:
+        world = world_point_maps(sample["depth"], sample["K"], sample["cam2world"])  # [V, 3, H, W]
+        grid = fmap.shape[-2:] if encoders else world.shape[-2:]
+        world = F.adaptive_avg_pool2d(world, grid)
+        maps[ORACLE], info = pca_rgb(world)
+        explained[ORACLE] = [round(float(x), 4) for x in info["explained"]]
+        scores[ORACLE] = consistency_score(world, sample["depth"], sample["K"], sample["cam2world"],
+                                           points_per_pair=points_per_pair, depth_tol=depth_tol, seed=seed)
     return {"maps": maps, "scores": scores, "explained": explained}
 
 
 __all__ = ["patch_feature_maps", "pca_rgb", "backproject", "project", "correspondences", "sample_features",
-           "consistency_score", "world_point_maps", "plot_feature_maps", "feature_map_study"]
+           "consistency_score", "world_point_maps", "plot_feature_maps", "feature_map_study", "ORACLE"]

@@ -167,6 +167,26 @@ def run_probes(encoders: Sequence, data, out: str | os.PathLike, **kwargs) -> li
     return results
 
 
+def _result_dirs(out: str | os.PathLike) -> list[Path]:
+    out = Path(out)
+    if (out / "result.json").is_file():
+        return [out]
+    dirs = sorted(p.parent for p in out.glob("*/result.json"))
+    if not dirs:
+        raise ValueError(f"out={str(out)!r} holds no probe result (result.json or <encoder>/result.json)")
+    return dirs
+
+
+def read_results(out: str | os.PathLike) -> list[dict]:
+    """The ``result.json`` dicts under a probe output folder (one encoder or several)."""
+    return [read_json(d / "result.json") for d in _result_dirs(out)]
+
+
+def read_pairs(out: str | os.PathLike) -> dict[str, pd.DataFrame]:
+    """Encoder name → its per-pair frame (``pairs.csv``) under a probe output folder."""
+    return {read_json(d / "result.json")["encoder"]: pd.read_csv(d / "pairs.csv") for d in _result_dirs(out)}
+
+
 def summary_frame(results: Sequence[dict]) -> pd.DataFrame:
     """Long frame: encoder, metric, mean, std, n_seeds (plus the mean-predictor baseline)."""
     rows = []
@@ -193,5 +213,5 @@ def format_table(results: Sequence[dict], digits: int = 2) -> pd.DataFrame:
     return df[cols]
 
 
-__all__ = ["run_probe", "run_probes", "summary_frame", "format_table", "resolve_encoder", "slug",
+__all__ = ["run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table", "resolve_encoder", "slug",
            "load_splits", "METRICS"]
