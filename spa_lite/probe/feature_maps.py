@@ -243,5 +243,37 @@ def feature_map_study(encoders: Sequence, sample: dict, points_per_pair: int = 5
     return {"maps": maps, "scores": scores, "explained": explained}
 
 
-__all__ = ["patch_feature_maps", "pca_rgb", "backproject", "project", "correspondences", "sample_features",
+def consistency_table(encoders: Sequence, dataset, samples: int = 4, points_per_pair: int = 512,
+                      depth_tol: float = 0.05, seed: int = 0, oracle: bool = True):
+    """Consistency scores averaged over the first ``samples`` samples of a dataset, one row per encoder.
+
+    Columns: encoder, matched, random, difference, ratio (of the means), n_matched, samples.
+    """
+    import pandas as pd
+
+    from spa_lite.probe.run import resolve_encoder
+
+    check_range("samples", samples, 1, integer=True)
+    n = min(samples, len(dataset))
+    modules = []
+    for e in encoders:
+        name, module = (e if isinstance(e, tuple) else (None, e))
+        module, spec = resolve_encoder(module)
+        modules.append((name or spec, module))
+    acc: dict[str, list[dict]] = {}
+    for i in range(n):
+        out = feature_map_study(modules, dataset[i], points_per_pair=points_per_pair, depth_tol=depth_tol,
+                                seed=seed + i, oracle=oracle)
+        for name, sc in out["scores"].items():
+            acc.setdefault(name, []).append(sc)
+    rows = []
+    for name, scs in acc.items():
+        m = sum(s["matched"] for s in scs) / len(scs)
+        r = sum(s["random"] for s in scs) / len(scs)
+        rows.append({"encoder": name, "matched": m, "random": r, "difference": m - r,
+                     "ratio": m / r if r > 0 else None, "n_matched": sum(s["n_matched"] for s in scs), "samples": n})
+    return pd.DataFrame(rows)
+
+
+__all__ = ["consistency_table", "patch_feature_maps", "pca_rgb", "backproject", "project", "correspondences", "sample_features",
            "consistency_score", "world_point_maps", "plot_feature_maps", "feature_map_study", "ORACLE"]
