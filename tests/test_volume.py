@@ -1,0 +1,111 @@
+"""Feature volume: scene bounds, voxel projection, deformable attention over views, unseen voxels, upsampler."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from spa_lite.data.cameras import intrinsics, look_at, project
+from spa_lite.model.deform_attn import MultiViewDeformableAttention
+from spa_lite.model.upsample import FeatureUpsampler, upsample_factors
+from spa_lite.model.volume import FeatureVolume, backproject_depth, project_points, scene_bounds, voxel_centers
+
+
+def views(size=32):
+    eyes = [(2.0, 0.0, 1.0), (0.0, 2.5, 0.5), (-1.5, -1.5, 1.5)]
+    K = np.stack([intrinsics(60.0, size)] * 3)
+    c2w = np.stack([look_at(e, (0.0, 0.0, 0.2)) for e in eyes])
+    return torch.tensor(K, dtype=torch.float32)[None], torch.tensor(c2w, dtype=torch.float32)[None]
+
+
+def test_a_voxel_at_a_known_point_lands_at_the_expected_pixel_in_each_view():
+    K, c2w = views()
+    p = np.array([0.1, -0.2, 0.3])
+    size = np.array([0.05, 0.1, 0.2])
+    idx = np.array([3, 1, 2])  # grid 4×4×4; voxel (3, 1, 2) centred at p
+    lo = p - (idx + 0.5) * size
+    bounds = torch.tensor(np.stack([lo, lo + 4 * size]), dtype=torch.float32)[None]
+    centres = voxel_centers(bounds, (4, 4, 4))
+    flat = (3 * 4 + 1) * 4 + 2
+    assert torch.allclose(centres[0, flat], torch.tensor(p, dtype=torch.float32), atol=1e-6)
+    uv, z, vis = project_points(centres, K, c2w, 32, 32)
+    for v in range(3):
+        exp_uv, exp_z = project(p[None], K[0, v].double().numpy(), c2w[0, v].double().numpy())
+        assert np.allclose(uv[0, v, flat].numpy(), exp_uv[0], atol=1e-3) and abs(z[0, v, flat].item() - exp_z[0]) < 1e-4
+        assert vis[0, v, flat]
+
+
+def test_visibility_excludes_points_behind_or_outside_the_image():
+    K, c2w = views()
+    eye = c2w[0, 0, :3, 3]
+    fwd = c2w[0, 0, :3, 2]
+    right = c2w[0, 0, :3, 0]
+    pts = torch.stack([eye + fwd, eye - fwd, eye + fwd + 5 * right])[None]  # centre, behind, far right
+    uv, z, vis = project_points(pts, K[:, :1], c2w[:, :1], 32, 32)
+    assert vis[0, 0].tolist() == [True, False, False]
+    assert torch.allclose(uv[0, 0, 0], torch.tensor([16.0, 16.0]), atol=1e-4)  # optical axis hits W/2
+
+
+def test_scene_bounds_cover_the_depth_points_and_ignore_outliers():
+    K, c2w = views(size=32)
+    g = torch.Generator().manual_seed(0)
+    depth = 2.0 + 0.1 * torch.rand(1, 3, 32, 32, generator=g)
+    depth[0, 0, 0, :3] = 100.0  # a few stray readings
+    depth[0, 1, :4] = 0.0  # invalid pixels
+    all_pts = backproject_depth(depth, K, c2w).reshape(-1, 3)  # [V*H*W, 3]
+    flat = depth.reshape(-1)
+    pts, inlier = all_pts[flat > 0], all_pts[(flat > 0) & (flat < 50)]
+    bounds = scene_bounds(depth, K, c2w, percentile=1.0, margin=0.1)[0]
+    inside = ((inlier >= bounds[0]) & (inlier <= bounds[1])).all(-1).float().mean()
+    assert inside > 0.95
+    assert (bounds[1] - bounds[0]).max() < 2 * (inlier.max(0).values - inlier.min(0).values).max()
+    assert pts.abs().max() > 50  # the outliers were there ...
+    assert bounds.abs().max() < 10  # ... and did not blow the box up
+    empty = scene_bounds(torch.zeros(1, 3, 32, 32), K, c2w)  # no valid depth: 2 m cube around the cameras
+    assert torch.allclose(empty[0, 1] - empty[0, 0], torch.full((3,), 2.0))
+
+
+def test_deformable_attention_unseen_voxels_and_invisible_views():
+    torch.manual_seed(0)
+    attn = MultiViewDeformableAttention(dim=16, value_dim=8, num_heads=4, num_points=3)
+    with torch.no_grad():  # non-trivial logits so that the softmax matters
+        attn.attention_logits.weight.normal_(0, 0.5)
+    q = torch.randn(1, 5, 16)
+    uv = torch.rand(1, 2, 5, 2) * 8
+    vis = torch.tensor([[[True, True, False, False, True], [True, False, True, False, False]]])
+    maps = torch.randn(1, 2, 8, 8, 8)
+    out, seen = attn(q, uv, vis, maps)
+    assert seen[0].tolist() == [True, True, True, False, True] and torch.isfinite(out).all()
+    empty = attn.output_proj(attn.empty)
+    assert torch.allclose(out[0, 3], empty, atol=1e-6)  # the learned empty feature, explicitly
+    maps2 = maps.clone()
+    maps2[:, 1] = torch.randn(8, 8, 8)  # change view 1 only
+    out2, _ = attn(q, uv, vis, maps2)
+    assert torch.allclose(out2[0, [1, 4]], out[0, [1, 4]], atol=1e-6)  # voxels view 1 does not see
+    assert not torch.allclose(out2[0, [0, 2]], out[0, [0, 2]], atol=1e-4)  # voxels it sees
+    # ring initialisation: head h points along 2πh/heads, point p at radius p + 1 (max-norm)
+    ring = attn.sampling_offsets.bias.reshape(4, 3, 2)
+    assert torch.allclose(ring[0], torch.tensor([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
+    assert torch.allclose(ring[1, 2], torch.tensor([0.0, 3.0]), atol=1e-6)
+
+
+def test_feature_volume_shapes_and_gradients():
+    K, c2w = views(size=16)
+    vol = FeatureVolume((6, 5, 4), dim=8, feature_dim=6, num_heads=2, num_points=2)
+    maps = torch.randn(1, 3, 6, 16, 16, requires_grad=True)
+    bounds = torch.tensor([[[-0.5, -0.5, 0.0], [0.5, 0.5, 0.6]]])
+    out, info = vol(maps, K, c2w, bounds)
+    assert out.shape == (1, 8, 6, 5, 4) and info["seen"].shape == (1, 120) and info["seen"].all()
+    out.square().mean().backward()
+    assert maps.grad.abs().sum() > 0 and vol.query.grad.abs().sum() > 0
+
+
+def test_upsampler_factors_and_shapes():
+    assert upsample_factors(16) == (4, 4) and upsample_factors(8) == (4, 2) and upsample_factors(9) == (3, 3)
+    assert upsample_factors(7) == (7, 1) and upsample_factors(1) == (1, 1)
+    up = FeatureUpsampler(in_dim=12, out_dim=5, patch_size=8)
+    y = up(torch.randn(2, 12, 3, 4))
+    assert y.shape == (2, 5, 24, 32) and y.is_contiguous()
+    with pytest.raises(ValueError, match="multiply"):
+        FeatureUpsampler(12, 5, 8, factors=(3, 3))
+    assert math.prod(FeatureUpsampler(12, 5, 16).factors) == 16
