@@ -145,7 +145,7 @@ def _bench_checks(table: str, printed: pd.DataFrame, long: pd.DataFrame, methods
         out.append(Check(table, "mean", r["method"], cell, r["value"], d, {"per-task": mean},
                          "per-task", r["note"] or ""))
         if pd.notna(r["std"]):
-            ds = len(str(r["value_raw"]).split("±")[1].strip().split(".")[1]) if "." in str(r["value_raw"]).split("±")[1] else 0
+            ds = decimals_of(str(r["value_raw"]).split("±")[1])
             cand = {k: idx[k].loc[key, "std"] for k in STD_CANDIDATES}
             out.append(Check(table, "std", r["method"], cell, r["std"], ds, cand, "runs,ddof=1"))
     return out
