@@ -118,6 +118,15 @@ def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict
     return {"encoder": enc, "model": model_cfg, "train": train_config(preset, **routed["train"])}
 
 
+def applicable(method: str, **fields: Any) -> dict[str, Any]:
+    """The subset of ``fields`` that ``method``'s configs have (for notebooks that expose, e.g., SPA's
+    loss switches for every method). Keys that no method knows are kept, so they still raise."""
+    classes = config_classes(method)
+    mine = {f.name for c in classes.values() for f in dataclasses.fields(c)}
+    known = set(_all_fields())
+    return {k: v for k, v in fields.items() if k in mine or k not in known}
+
+
 def build_model(method: str, cfgs: dict[str, Any]) -> torch.nn.Module:
     """The method's model with a freshly initialised encoder, seeded by ``train.seed``."""
     with torch.random.fork_rng(devices=[]):
@@ -301,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["run", "resolve_configs", "build_model", "config_classes", "open_dataset", "build_parser", "main",
+__all__ = ["run", "resolve_configs", "applicable", "build_model", "config_classes", "open_dataset", "build_parser", "main",
            "METHODS", "PRESETS"]
 
 if __name__ == "__main__":

@@ -15,12 +15,13 @@ import torch.nn as nn
 
 from spa_lite.train.config import TrainConfig
 
-# Parameters that AdamW should not decay: 1-D tensors (norm weights, biases) and tokens.
-_NO_DECAY_NAMES = ("cls_token", "mask_token", "pos_embed", "query_embed", "pos_embedding")
+# Parameters that AdamW should not decay: 1-D tensors (norm weights, biases) and tokens /
+# learned embeddings (ViT tokens; SPA's voxel queries and empty-view feature).
+_NO_DECAY_LEAVES = ("cls_token", "mask_token", "pos_embed", "query", "empty")
 
 
 def no_weight_decay(name: str, param: torch.Tensor) -> bool:
-    return param.ndim <= 1 or any(name.endswith(t) or f".{t}" in name for t in _NO_DECAY_NAMES)
+    return param.ndim <= 1 or name.rsplit(".", 1)[-1] in _NO_DECAY_LEAVES
 
 
 def layer_id(name: str, depth: int, prefix: str = "encoder.") -> int:
