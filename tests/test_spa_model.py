@@ -1,0 +1,157 @@
+"""SPAModel end to end: contract outputs, gradients to the encoder, switches, the paper preset's shapes."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from spa_lite.data.cameras import intrinsics, look_at
+from spa_lite.model.encoder import build_encoder
+from spa_lite.model.spa import SPA_PRESETS, SPAConfig, SPAModel, spa_config
+from spa_lite.render.neus import render_rays
+from spa_lite.render.rays import Rays
+
+SMALL = dict(grid_x=16, grid_y=16, grid_z=8, rays_per_view=64, n_samples=16, n_importance=8, num_classes=4)
+
+
+def sphere_batch(b=2, v=2, size=32, radius=0.4, seed=0):
+    """Analytic scene: a sphere at the origin on black; exact z-depth, colour from the normal."""
+    rng = np.random.default_rng(seed)
+    rgb, depth, sem, Ks, poses = [], [], [], [], []
+    K = intrinsics(50.0, size)
+    j, i = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+    d_cam = np.stack([j, i, np.ones_like(j)], -1) @ np.linalg.inv(K).T  # z = 1
+    for _ in range(b):
+        r_rgb, r_d, r_s, r_p = [], [], [], []
+        for _ in range(v):
+            az, el = rng.uniform(0, 2 * math.pi), rng.uniform(0.2, 0.8)
+            eye = 1.6 * np.array([math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)])
+            c2w = look_at(eye, (0.0, 0.0, 0.0))
+            dw = d_cam @ c2w[:3, :3].T  # world direction with unit z-depth
+            a = (dw * dw).sum(-1)
+            bq = 2 * (dw * eye).sum(-1)
+            disc = bq * bq - 4 * a * ((eye * eye).sum() - radius ** 2)
+            z = np.where(disc > 0, (-bq - np.sqrt(np.clip(disc, 0, None))) / (2 * a), 0.0)
+            normal = (eye + z[..., None] * dw) / radius
+            r_rgb.append(np.where(z[..., None] > 0, 0.5 + 0.5 * normal, 0.0).transpose(2, 0, 1))
+            r_d.append(z)
+            r_s.append((z > 0).astype(np.int64) * (1 + (normal[..., 2] > 0)))
+            r_p.append(c2w)
+        rgb.append(r_rgb), depth.append(r_d), sem.append(r_s), poses.append(r_p), Ks.append([K] * v)
+    f = lambda x, dt=torch.float32: torch.tensor(np.array(x), dtype=dt)  # noqa: E731
+    return {"rgb": f(rgb), "depth": f(depth), "semantic": f(sem, torch.int64), "K": f(Ks), "cam2world": f(poses)}
+
+
+def small_model(seed=0, **over):
+    torch.manual_seed(seed)
+    return SPAModel(build_encoder("tiny", seed=seed, img_size=32), spa_config("tiny", **{**SMALL, **over}))
+
+
+def test_forward_returns_the_contract_and_is_deterministic():
+    batch = sphere_batch()
+    model = small_model()
+    out = model(batch, generator=torch.Generator().manual_seed(0))
+    for k in ("loss", "loss/color", "loss/depth", "loss/semantic", "loss/eikonal", "loss/sdf", "loss/free",
+              "metric/psnr", "metric/depth_abs_rel", "metric/depth_rmse"):
+        assert k in out and torch.isfinite(out[k]), k
+    assert out["loss"].ndim == 0 and out["loss"].requires_grad
+    again = model(batch, generator=torch.Generator().manual_seed(0))
+    assert all(torch.equal(out[k], again[k]) for k in out)
+    other = model(batch, generator=torch.Generator().manual_seed(1))  # other masks and rays
+    assert not torch.equal(out["loss"], other["loss"])
+
+
+def test_gradients_reach_the_encoder_through_the_renderer():
+    batch = sphere_batch()
+    for term in ("loss/color", "loss/depth", "loss/semantic", "loss/sdf"):
+        model = small_model()
+        out = model(batch, generator=torch.Generator().manual_seed(0))
+        out[term].backward()
+        g = model.encoder.blocks[0].attn.qkv.weight.grad
+        assert g is not None and g.abs().sum() > 0, term
+        assert model.encoder.patch_embed.weight.grad.abs().sum() > 0, term
+
+
+def test_a_few_steps_on_a_fixed_batch_lower_the_loss():
+    batch = sphere_batch(b=1, v=2)
+    model = small_model(mask_ratio=0.25)
+    opt = torch.optim.AdamW(model.parameter_groups(0.0), lr=2e-3)
+    losses = []
+    for step in range(12):
+        out = model(batch, generator=torch.Generator().manual_seed(step))
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(out["loss"].item())
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
+
+
+def test_switches_and_bad_input_fail_clearly():
+    batch = sphere_batch(b=1)
+    out = small_model(depth_loss=False, semantic_loss=False)(batch)
+    assert "loss/depth" not in out and "loss/semantic" not in out and "loss/color" in out
+    with pytest.raises(ValueError, match="at least one rendering loss"):
+        spa_config(color_loss=False, depth_loss=False, semantic_loss=False)
+    with pytest.raises(ValueError, match="preset"):
+        spa_config("huge")
+    with pytest.raises(ValueError, match="unknown SPA config keys"):
+        spa_config(grid=32)
+    with pytest.raises(ValueError, match="mask_ratio"):
+        SPAConfig(mask_ratio=1.0)
+    with pytest.raises(ValueError, match="lambda_free"):
+        SPAConfig(lambda_free=-0.5)
+    with pytest.raises(ValueError, match="color_mode"):
+        SPAConfig(color_mode="rgb")
+    with pytest.raises(ValueError, match="batch lacks"):
+        small_model()({"rgb": batch["rgb"]})
+
+
+def test_render_images_full_views():
+    batch = sphere_batch(b=1, v=2)
+    model = small_model()
+    out = model.render_images(batch, chunk=300)
+    assert out["rgb"].shape == (1, 2, 3, 32, 32) and out["depth"].shape == (1, 2, 32, 32)
+    assert out["semantic"].shape == (1, 2, 16, 32, 32) and out["semantic_class"].shape == (1, 2, 32, 32)
+    assert ((out["rgb"] >= 0) & (out["rgb"] <= 1)).all() and torch.isfinite(out["depth"]).all()
+    assert model.training  # mode restored
+
+
+def test_real_dataset_batch(tmp_path):
+    from torch.utils.data import DataLoader
+
+    from spa_lite.data import NUM_CLASSES, build_dataset, load_dataset
+
+    ds = load_dataset(build_dataset(family="objects", scenes=2, views=2, size=64, seed=0, out=tmp_path / "d"))
+    batch = next(iter(DataLoader(ds, batch_size=2)))
+    model = small_model(num_classes=NUM_CLASSES)
+    out = model(batch, generator=torch.Generator().manual_seed(0))
+    out["loss"].backward()
+    assert torch.isfinite(out["loss"]) and out["metric/depth_abs_rel"] < 10
+    assert model.encoder.patch_embed.weight.grad.abs().sum() > 0
+
+
+def test_paper_preset_with_vit_b_has_the_paper_shapes():
+    """Encoder + upsampler run for real at 224 px (one view); volume, heads and rendering run on the
+    meta device (shapes only: a real 128×128×32 forward takes minutes and GBs on a 2-core CPU)."""
+    cfg = spa_config("paper")
+    assert (cfg.grid_x, cfg.grid_y, cfg.grid_z, cfg.attn_heads, cfg.attn_points) == (128, 128, 32, 8, 5)
+    assert (cfg.rays_per_view, cfg.n_samples, cfg.n_importance, cfg.volume_dim, cfg.l_max) == (512, 72, 24, 64, 2)
+    enc = build_encoder("vit-b", seed=0)
+    model = SPAModel(enc, cfg)
+    with torch.no_grad():
+        maps = model.feature_maps(torch.rand(1, 1, 3, 224, 224), 0.5, torch.Generator().manual_seed(0))
+    assert maps.shape == (1, 1, 64, 224, 224) and model.upsampler.factors == (4, 4)
+    meta = SPAModel(enc, cfg).to("meta")
+    with torch.device("meta"):
+        K, c2w, bounds = torch.randn(1, 1, 3, 3), torch.randn(1, 1, 4, 4), torch.randn(1, 2, 3)
+        vol, info = meta.volume(maps.to("meta"), K, c2w, bounds)
+        heads = meta.heads(vol)
+        r = cfg.rays_per_view
+        rays = Rays(*(torch.randn(1, r, 3),) * 2, torch.rand(1, r), torch.rand(1, r), torch.ones(1, r, dtype=torch.bool),
+                    torch.rand(1, r), torch.ones(1, r, dtype=torch.bool), torch.ones(1, r),
+                    torch.zeros(1, r, dtype=torch.long), torch.zeros(1, r, 2, dtype=torch.long))
+        out = render_rays(heads["sdf"], heads["sh"], heads["semantic"], bounds, rays, meta.sharpness(), meta.render_cfg)
+    assert vol.shape == (1, 64, 128, 128, 32) and info["seen"].shape == (1, 128 * 128 * 32)
+    assert heads["sdf"].shape[1] == 1 and heads["sh"].shape[1] == 27 and heads["semantic"].shape[1] == 1280
+    assert out["t"].shape == (1, 512, 96) and out["rgb"].shape == (1, 512, 3) and out["semantic"].shape == (1, 512, 1280)
+    assert set(SPA_PRESETS) == {"tiny", "paper"}
