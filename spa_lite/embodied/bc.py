@@ -1,0 +1,156 @@
+"""Behaviour cloning on frozen-encoder features (VC-1 protocol, SPA paper Appendix B).
+
+Encoder features of the demonstrations are computed once (no augmentation, as VC-1) and
+cached beside the demos, keyed by the encoder's weight fingerprint. The policy is trained
+with MSE on actions, Adam (lr 1e-3), batch 256, 100 epochs by default.
+
+Observation modes: ``"pixels"`` (the paper's setting: [CLS] of the rendered frame, fused
+history, + proprio ``obs[:4]``) and ``"state"`` (the 39-D privileged state, no encoder —
+a sanity check of the BC pipeline itself, not a representation result).
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from spa_lite.embodied.envs import frames_to_tensor
+from spa_lite.embodied.policy import BCPolicy, PolicyConfig, fuse_history
+from spa_lite.utils.io import atomic_torch_save
+from spa_lite.utils.validate import check_choice, check_range
+
+ObsMode = Literal["pixels", "state"]
+
+
+@dataclass
+class FeatureConfig:
+    """How observations become policy inputs."""
+
+    obs_mode: ObsMode = "pixels"  # "pixels" (frozen encoder [CLS]) or "state" (39-D privileged state)
+    history: int = 3  # frames fused flare-style (VC-1: 3); 1 = current frame only
+    proprio: bool = True  # append obs[:4] (hand xyz + gripper) after the image features (VC-1: on)
+
+    def __post_init__(self) -> None:
+        check_choice("obs_mode", self.obs_mode, ("pixels", "state"))
+        check_range("history", self.history, 1, integer=True)
+
+
+@dataclass
+class BCConfig:
+    """Behaviour-cloning optimisation (VC-1 defaults)."""
+
+    epochs: int = 100  # passes over the demonstration steps
+    batch_size: int = 256  # steps per batch
+    lr: float = 1e-3  # Adam learning rate
+    hidden: int = 256  # policy hidden width
+    layers: int = 3  # policy hidden layers
+
+    def __post_init__(self) -> None:
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("batch_size", self.batch_size, 1, integer=True)
+        check_range("lr", self.lr, 0, lo_inclusive=False)
+        check_range("hidden", self.hidden, 1, integer=True)
+        check_range("layers", self.layers, 1, integer=True)
+
+
+def encoder_fingerprint(encoder: torch.nn.Module) -> str:
+    """SHA-1 (12 hex) over the encoder's config and weights: the feature-cache key."""
+    h = hashlib.sha1(repr(getattr(encoder, "config", "")).encode())
+    for k, v in sorted(encoder.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:12]
+
+
+def check_image_size(encoder, size: int) -> None:
+    p = encoder.config.patch_size
+    if size % p:
+        raise ValueError(f"size={size} must be a multiple of the encoder's patch_size={p}")
+
+
+@torch.no_grad()
+def embed_frames(encoder, frames: np.ndarray, batch: int = 256) -> torch.Tensor:
+    """uint8 frames [T, H, W, 3] → [CLS] features [T, D] (float32, on CPU)."""
+    check_image_size(encoder, frames.shape[1])
+    dev = next(encoder.parameters()).device
+    out = [encoder.forward_features(frames_to_tensor(frames[i:i + batch]).to(dev))["cls"].cpu()
+           for i in range(0, len(frames), batch)]
+    return torch.cat(out)
+
+
+def demo_embeddings(encoder, demos: list[dict], cache: str | Path | None = None, progress: bool = True) -> list[torch.Tensor]:
+    """Per-demo [CLS] features [T, D], cached at ``cache`` (a .pt file) when given."""
+    seeds = [int(d["episode_seed"]) for d in demos]
+    if cache is not None and Path(cache).exists():
+        c = torch.load(cache, weights_only=False)
+        if all(s in c for s in seeds):
+            return [c[s] for s in seeds]
+    c = torch.load(cache, weights_only=False) if cache is not None and Path(cache).exists() else {}
+    for d in tqdm(demos, desc="embed demos", disable=not progress, leave=False):
+        s = int(d["episode_seed"])
+        if s not in c:
+            c[s] = embed_frames(encoder, d["frames"])
+    if cache is not None:
+        atomic_torch_save(c, cache)
+    return [c[s] for s in seeds]
+
+
+def episode_inputs(fc: FeatureConfig, obs: np.ndarray, emb: torch.Tensor | None) -> torch.Tensor:
+    """Policy inputs of one episode [T, F] from its obs [T, 39] and embeddings [T, D]."""
+    obs_t = torch.as_tensor(obs, dtype=torch.float32)
+    if fc.obs_mode == "state":
+        return obs_t
+    x = fuse_history(emb, fc.history)
+    return torch.cat([x, obs_t[:, :4]], dim=1) if fc.proprio else x
+
+
+def bc_dataset(fc: FeatureConfig, demos: list[dict], embeddings: list[torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """All demonstration steps: inputs X [N, F] and actions Y [N, 4]."""
+    if not demos:
+        raise ValueError("demos is empty: behaviour cloning needs at least one demonstration")
+    xs = [episode_inputs(fc, d["obs"], None if embeddings is None else embeddings[i]) for i, d in enumerate(demos)]
+    ys = [torch.as_tensor(d["actions"], dtype=torch.float32) for d in demos]
+    return torch.cat(xs), torch.cat(ys)
+
+
+def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
+             callback: Callable[[int, BCPolicy], None] | None = None, progress: bool = True) -> tuple[BCPolicy, list[float]]:
+    """MSE behaviour cloning. ``seed`` fixes the init and the batch order; ``callback(epoch,
+    policy)`` runs after each epoch (periodic evaluation). Returns the policy (eval mode) and
+    the mean loss per epoch."""
+    gen = torch.Generator().manual_seed(seed)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        policy = BCPolicy(PolicyConfig(in_dim=x.shape[1], act_dim=y.shape[1], hidden=cfg.hidden, layers=cfg.layers))
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    losses: list[float] = []
+    n = x.shape[0]
+    for epoch in tqdm(range(1, cfg.epochs + 1), desc="bc epochs", disable=not progress, leave=False):
+        policy.train()
+        perm = torch.randperm(n, generator=gen)
+        tot = 0.0
+        for i in range(0, n, cfg.batch_size):
+            idx = perm[i:i + cfg.batch_size]
+            if len(idx) < 2 and n >= 2:  # BatchNorm needs 2 samples; fold a last singleton away
+                continue
+            loss = F.mse_loss(policy(x[idx]), y[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            tot += loss.item() * len(idx)
+        losses.append(tot / n)
+        if callback is not None:
+            policy.eval()
+            callback(epoch, policy)
+    policy.eval()
+    return policy, losses
+
+
+__all__ = ["FeatureConfig", "BCConfig", "encoder_fingerprint", "check_image_size", "embed_frames", "demo_embeddings",
+           "episode_inputs", "bc_dataset", "train_bc"]

@@ -1,0 +1,228 @@
+"""One encoder, several tasks and training seeds: demos → features → BC → rollouts → results.
+
+Layout of ``out_dir``: ``pairs/<task>__seed<seed>.json`` (one per finished (task, seed),
+written atomically — a rerun with the same parameters skips them; different parameters
+raise rather than mix), ``results.csv`` (long format, :mod:`spa_lite.embodied.results`)
+and ``result.json`` (parameters, environment, per-task means, timings).
+
+Scoring (``score``): VC-1 evaluates every 5 epochs and logs the running maximum; whether
+papers report that maximum or the last epoch is not stated (vc1_protocol.md). Default here
+``score="last"`` with ``eval_every=0`` (one evaluation after the last epoch — 20× cheaper);
+``eval_every=5, score="max"`` is VC-1's logged number. Every results row says which in ``note``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import pandas as pd
+from tqdm.auto import tqdm
+
+from spa_lite.embodied.bc import BCConfig, FeatureConfig, bc_dataset, demo_embeddings, encoder_fingerprint, train_bc
+from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
+from spa_lite.embodied.envs import CAMERAS, check_gl
+from spa_lite.embodied.results import result_row, task_means, to_frame
+from spa_lite.embodied.rollout import close_cached, make_pool, policy_spec, run_episodes
+from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS, parse_tasks
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
+from spa_lite.utils.validate import check_choice, check_range
+
+PAPER_SEEDS = (100, 200, 300)
+
+
+def parse_seeds(seeds) -> list[int]:
+    """``"100,200,300"`` or a list of ints → list of distinct non-negative ints."""
+    if isinstance(seeds, str):
+        try:
+            items = [int(s) for s in seeds.split(",") if s.strip()]
+        except ValueError:
+            raise ValueError(f"seeds={seeds!r} must be comma-separated integers, e.g. '100,200,300'") from None
+    elif isinstance(seeds, int) and not isinstance(seeds, bool):
+        items = [seeds]
+    elif isinstance(seeds, (list, tuple)) and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        items = list(seeds)
+    else:
+        raise ValueError(f"seeds={seeds!r} must be comma-separated integers or a list of ints, e.g. [100, 200, 300]")
+    if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
+        raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct non-negative integers")
+    return items
+
+
+def method_name(encoder: str) -> str:
+    """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``."""
+    s = str(encoder)
+    if s.startswith("random:"):
+        return "random-" + "-".join(p for p in s.split(":")[1:] if p) if s != "random:" else "random-tiny"
+    p = Path(s)
+    return p.parent.name if p.suffix == ".pt" else p.name
+
+
+@dataclass
+class EmbodiedConfig:
+    """An embodied evaluation of one encoder (VC-1 Meta-World protocol at lite scale)."""
+
+    encoder: str = "random:tiny"  # run folder, checkpoint file or "random:<preset>[:<seed>]"
+    method: str | None = None  # name in the results (default: from the encoder spec)
+    tasks: list[str] = field(default_factory=lambda: list(VC1_METAWORLD_TASKS))  # task names ("vc1" = the five)
+    demos: int = 25  # successful expert demonstrations per task (VC-1 Meta-World: 25)
+    episodes: int = 25  # evaluation episodes per (task, seed) (VC-1: 25; SPA appendix: 50)
+    seeds: list[int] = field(default_factory=lambda: list(PAPER_SEEDS))  # training seeds (paper: 100, 200, 300)
+    epochs: int = 100  # BC epochs (VC-1: 100)
+    horizon: int = 500  # steps per demo and per evaluation episode (env max 500)
+    size: int | None = None  # rendered side in px (None: the encoder's img_size)
+    camera: str = "top_cap2"  # camera (top_cap2 = VC-1's, placed as a free camera)
+    obs_mode: Literal["pixels", "state"] = "pixels"  # "state": privileged 39-D state (sanity check)
+    history: int = 3  # frame history fused flare-style (VC-1: 3)
+    proprio: bool = True  # append obs[:4] to the image features (VC-1: on)
+    success: Literal["final", "any"] = "final"  # success at the final step (VC-1) or at any step
+    eval_every: int = 0  # evaluate every N epochs too (VC-1: 5); 0 = after the last epoch only
+    score: Literal["last", "max"] = "last"  # reported value: last evaluation or running max
+    batch_size: int = 256  # BC batch (VC-1: 256)
+    lr: float = 1e-3  # BC Adam learning rate (VC-1: 1e-3)
+    demo_seed: int = 0  # demonstration seed family
+    workers: int = 2  # rollout processes (spawn)
+    fast_render: bool = True  # no shadows/reflections/multisampling
+
+    def __post_init__(self) -> None:
+        self.tasks = parse_tasks(self.tasks)
+        self.seeds = parse_seeds(self.seeds)
+        check_range("demos", self.demos, 1, integer=True)
+        check_range("episodes", self.episodes, 1, integer=True)
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("horizon", self.horizon, 1, MAX_PATH_LENGTH, integer=True)
+        if self.size is not None:
+            check_range("size", self.size, 8, 1024, integer=True)
+        check_choice("camera", self.camera, CAMERAS)
+        check_choice("obs_mode", self.obs_mode, ("pixels", "state"))
+        check_range("history", self.history, 1, integer=True)
+        check_choice("success", self.success, ("final", "any"))
+        check_range("eval_every", self.eval_every, 0, integer=True)
+        check_choice("score", self.score, ("last", "max"))
+        if self.score == "max" and self.eval_every == 0:
+            raise ValueError("score='max' needs eval_every > 0 (a running max over periodic evaluations)")
+        check_range("workers", self.workers, 1, 64, integer=True)
+        if self.method is None:
+            self.method = "state-oracle" if self.obs_mode == "state" else method_name(self.encoder)
+        if max(self.seeds) + self.episodes > 1_000_000:
+            raise ValueError(f"seeds + episodes must stay below the demo seeds (1e6); got seeds={self.seeds}")
+
+    def pair_params(self) -> dict:
+        """Parameters that define every (task, seed) result (all but tasks/seeds/workers)."""
+        d = dataclasses.asdict(self)
+        for k in ("tasks", "seeds", "workers"):
+            d.pop(k)
+        return d
+
+    def note(self) -> str:
+        when = "final step" if self.success == "final" else "any step"
+        rule = "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs"
+        return f"success at {when}; {rule}; {self.episodes} episodes; {self.demos} demos"
+
+
+def _pair_path(out: Path, task: str, seed: int) -> Path:
+    return out / "pairs" / f"{task}__seed{seed}.json"
+
+
+def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,
+                 progress: bool = True) -> pd.DataFrame:
+    """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results frame."""
+    from spa_lite import load_encoder
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    encoder = fp_before = None
+    size = cfg.size or 64
+    if cfg.obs_mode == "pixels":
+        check_gl()
+        encoder = load_encoder(cfg.encoder)
+        size = cfg.size or encoder.config.img_size
+        fp_before = encoder_fingerprint(encoder)
+    params = {**cfg.pair_params(), "size": size}
+    phash = hashlib.sha1(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    fc = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
+    bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
+    pool = None
+    rows, timings = [], {}
+    try:
+        for task in tqdm(cfg.tasks, desc=f"tasks [{cfg.method}]", disable=not progress):
+            todo = []
+            for seed in cfg.seeds:
+                p = _pair_path(out, task, seed)
+                if p.exists():
+                    done = read_json(p)
+                    if done["params_hash"] != phash:
+                        raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
+                                         f"({done['params']}); use a new out_dir")
+                    rows.append(done["row"])
+                else:
+                    todo.append(seed)
+            if not todo:
+                continue
+            t0 = time.time()
+            dcfg = DemoConfig(task=task, n_demos=cfg.demos, size=size, camera=cfg.camera, horizon=cfg.horizon,
+                              seed=cfg.demo_seed, success=cfg.success, pixels=cfg.obs_mode == "pixels",
+                              fast_render=cfg.fast_render)
+            demos = load_demos(dcfg, root=demo_root, progress=progress)
+            emb = None
+            if encoder is not None:
+                cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
+                emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
+            x, y = bc_dataset(fc, demos, emb)
+            timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
+            if pool is None and cfg.workers > 1:
+                pool = make_pool(cfg.workers)
+            for seed in todo:
+                t1 = time.time()
+                ep_seeds = [seed + e for e in range(cfg.episodes)]
+                kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
+                          camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render)
+                key = "success_final" if cfg.success == "final" else "success_any"
+                curve: list[dict] = []
+
+                def evaluate(epoch, policy, _seed=seed):
+                    res = run_episodes(policy_spec(policy, **kw), ep_seeds, pool=pool, progress=progress,
+                                       desc=f"{task} s{_seed} ep{epoch}")
+                    curve.append({"epoch": epoch, "successes": sum(r[key] for r in res), "episodes": res})
+
+                cb = (lambda ep, pol: evaluate(ep, pol) if ep % cfg.eval_every == 0 and ep != cfg.epochs else None) \
+                    if cfg.eval_every else None
+                policy, losses = train_bc(x, y, bcc, seed=seed, callback=cb, progress=progress)
+                evaluate(cfg.epochs, policy)
+                best = max(curve, key=lambda c: c["successes"]) if cfg.score == "max" else curve[-1]
+                row = result_row(task, cfg.method, seed, best["successes"], cfg.episodes, note=cfg.note())
+                atomic_write_json(_pair_path(out, task, seed), {
+                    "row": row, "params": params, "params_hash": phash, "bc_loss": losses,
+                    "curve": [{"epoch": c["epoch"], "success_rate": 100.0 * c["successes"] / cfg.episodes}
+                              for c in curve],
+                    "episodes": curve[-1]["episodes"], "wall_s": round(time.time() - t1, 2),
+                    "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()})
+                rows.append(row)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        close_cached()
+    unchanged = None
+    if encoder is not None:
+        unchanged = encoder_fingerprint(encoder) == fp_before
+        if not unchanged:
+            raise RuntimeError("the encoder's weights changed during the embodied evaluation (it must stay frozen)")
+    df = to_frame(rows)
+    atomic_write_csv(out / "results.csv", df)
+    means = task_means(df)
+    atomic_write_json(out / "result.json", {
+        "method": cfg.method, "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers},
+        "per_task_mean": {r.task: {"mean": r.mean, "std": r.std, "seeds": int(r.seeds)}
+                          for r in means.itertuples() if r.method == cfg.method},
+        "encoder_fingerprint": fp_before, "encoder_unchanged": unchanged, "timings": timings,
+        "environment": environment_info()})
+    return df
+
+
+__all__ = ["EmbodiedConfig", "run_embodied", "parse_seeds", "method_name", "PAPER_SEEDS"]
