@@ -45,6 +45,8 @@ from spa_lite.utils.validate import check_choice, check_range
 METHODS = ("spa", "mae", "random")
 PRESETS = tuple(ENCODER_PRESETS)
 _FIXED = ("method", "preset", "data", "out", "stop_after")
+# SPA's own presets are "tiny" (CPU volume, rays, samples) and "paper" (Sec. 2 / App. E.2 sizes).
+SPA_PRESET_FOR = {"tiny": "tiny", "small": "tiny", "vit-b": "paper", "vit-l": "paper"}
 
 
 # ----------------------------------------------------------------------------- configs
@@ -112,7 +114,9 @@ def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict
     if method == "mae":
         model_cfg = mae_config(preset, **routed["model"])
     elif method == "spa":
-        model_cfg = _spa_module().spa_config(preset, **routed["model"])
+        spa = _spa_module()
+        spa_preset = preset if preset in spa.SPA_PRESETS else SPA_PRESET_FOR[preset]
+        model_cfg = spa.spa_config(spa_preset, **routed["model"])
     else:
         model_cfg = None
     return {"encoder": enc, "model": model_cfg, "train": train_config(preset, **routed["train"])}

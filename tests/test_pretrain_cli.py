@@ -89,6 +89,9 @@ spa = pytest.importorskip("spa_lite.model.spa")
 def test_spa_flags_and_bad_spa_input(capsys, tmp_path):
     a = _parse("--method", "spa", "--no-depth-loss", "--lambda-color", "5", "--rays-per-view", "64")
     assert a["depth_loss"] is False and a["lambda_color"] == 5.0 and a["rays_per_view"] == 64
+    big = resolve_configs("spa", "vit-b")
+    assert big["encoder"].embed_dim == 768 and (big["model"].grid_x, big["model"].grid_z) == (128, 32)
+    assert big["model"].rays_per_view == 512 and big["model"].n_samples == 72  # paper sizes
     c = resolve_configs("spa", "tiny", mask_ratio=0.25, depth_loss=False)
     assert c["model"].mask_ratio == 0.25 and c["encoder"].mask_ratio == 0.25 and c["model"].depth_loss is False
     for argv, match in [(["--lambda-depth", "-1"], "lambda_depth"),
@@ -102,8 +105,9 @@ def test_spa_short_run_on_fixed_batch_lowers_every_enabled_loss(tmp_path):
     import pandas as pd
 
     one = SyntheticRooms(scenes=1, views=2, size=32, seed=0)
-    out = run("spa", "tiny", data=one, out=tmp_path / "spa", steps=30, batch_size=1, lr=2e-3, img_size=32,
-              augment="none", rays_per_view=128, progress=False, ckpt_every=30, semantic_loss=False)
+    out = run("spa", "tiny", data=one, out=tmp_path / "spa", steps=20, batch_size=1, lr=2e-3, img_size=32,
+              augment="none", rays_per_view=128, n_samples=32, n_importance=8, progress=False, ckpt_every=20,
+              semantic_loss=False)
     df = pd.read_csv(out / "metrics.csv")
     for col in ("loss", "loss/color", "loss/depth"):
         assert df[col].iloc[-5:].mean() < df[col].iloc[:5].mean(), col

@@ -35,6 +35,17 @@ def test_onecycle_values_at_known_steps():
     assert all(a >= b for a, b in zip(lrs[4:], lrs[5:]))  # monotone decay after the peak
 
 
+def test_onecycle_with_one_warmup_step_does_not_divide_by_zero():
+    opt, sched = build_optimizer(_mae(), TrainConfig(steps=20, pct_start=0.05, lr=1e-3))  # 0.05 * 20 = 1
+    lrs = []
+    for _ in range(20):
+        lrs.append(max(sched.get_last_lr()))
+        opt.step()
+        sched.step()
+    assert lrs[0] == pytest.approx(1e-5) and lrs[1] == pytest.approx(1e-3, rel=1e-3)  # one warm-up step
+    assert lrs[-1] == pytest.approx(1e-8, rel=1e-4)
+
+
 def test_param_groups_no_decay_on_norms_biases_tokens():
     m = _mae()
     groups = param_groups(m, weight_decay=0.04)
@@ -45,6 +56,10 @@ def test_param_groups_no_decay_on_norms_biases_tokens():
     assert wd["encoder.blocks.0.norm1.weight"] == 0 and wd["encoder.blocks.0.attn.qkv.bias"] == 0
     assert wd["encoder.blocks.0.attn.qkv.weight"] == 0.04 and wd["decoder_pred.weight"] == 0.04
     assert all(g["lr_scale"] == 1.0 for g in groups)
+    from spa_lite.train.optim import no_weight_decay
+
+    assert no_weight_decay("volume.query", torch.zeros(4, 2, 2, 2))  # learned voxel queries: no decay
+    assert not no_weight_decay("volume.query_proj.weight", torch.zeros(4, 4))
 
 
 def test_layer_decay_groups():

@@ -64,9 +64,14 @@ def build_optimizer(model: nn.Module, cfg: TrainConfig) -> tuple[torch.optim.Opt
     for g in groups:
         g["lr"] = cfg.lr * g["lr_scale"]
     opt = torch.optim.AdamW(groups, lr=cfg.lr, betas=(0.9, cfg.beta2), weight_decay=cfg.weight_decay)
+    pct = cfg.pct_start
+    if abs(pct * cfg.steps - 1.0) < 1e-9:
+        # torch's warm-up phase then ends at step 0 and OneCycleLR divides by zero; a hair more
+        # warm-up gives the same schedule values up to ~1e-9.
+        pct = pct * (1 + 1e-6)
     sched = torch.optim.lr_scheduler.OneCycleLR(
         opt, max_lr=[cfg.lr * g["lr_scale"] for g in groups], total_steps=cfg.steps,
-        pct_start=cfg.pct_start, div_factor=cfg.div_factor, final_div_factor=cfg.final_div_factor,
+        pct_start=pct, div_factor=cfg.div_factor, final_div_factor=cfg.final_div_factor,
         anneal_strategy="cos", cycle_momentum=cfg.cycle_momentum, base_momentum=0.85, max_momentum=0.95)
     return opt, sched
 
