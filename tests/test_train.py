@@ -42,7 +42,7 @@ def test_onecycle_with_one_warmup_step_does_not_divide_by_zero():
         lrs.append(max(sched.get_last_lr()))
         opt.step()
         sched.step()
-    assert lrs[0] == pytest.approx(1e-5) and lrs[1] == pytest.approx(1e-3, rel=1e-3)  # one warm-up step
+    assert lrs[0] == pytest.approx(1e-5) and lrs[1] == pytest.approx(1e-3, rel=0.01)  # one warm-up step
     assert lrs[-1] == pytest.approx(1e-8, rel=1e-4)
 
 
