@@ -105,9 +105,15 @@ def _agreement(sample, a, b):
     K, T = sample["K"].numpy().astype(np.float64), sample["cam2world"].numpy().astype(np.float64)
     pts = backproject(d_a, K[a], T[a])[d_a > 0]
     uv, z = project(pts, K[b], T[b])
-    d_b = _bilinear(sample["depth"][b].numpy().astype(np.float64), uv[:, 0], uv[:, 1])
+    depth_b = sample["depth"][b].numpy().astype(np.float64)
+    inv_b = np.where(depth_b > 0, 1.0 / np.maximum(depth_b, 1e-9), 0.0)  # linear in the image for planes
+    d_b = 1.0 / _bilinear(inv_b, uv[:, 0], uv[:, 1])
     seen = np.isfinite(d_b) & (z > 0)
     seen &= z < d_b * 1.05  # farther than b's surface by > 5 %: occluded in b, not co-visible
+    # same class where it lands in b (else an occluder of another class is in the way)
+    ib = np.clip(np.floor(uv[:, 1]).astype(int), 0, d_a.shape[0] - 1)
+    jb = np.clip(np.floor(uv[:, 0]).astype(int), 0, d_a.shape[1] - 1)
+    seen &= sample["semantic"][b].numpy()[ib, jb] == sample["semantic"][a].numpy()[d_a > 0]
     rel = np.abs(z[seen] - d_b[seen]) / d_b[seen]
     return (float((rel < 0.01).mean()) if rel.size else 0.0), int(seen.sum())
 

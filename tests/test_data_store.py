@@ -1,6 +1,7 @@
 """Determinism, reuse, resume after interruption, corrupt-file handling, splits, mixes, CLI."""
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -153,3 +154,21 @@ def test_cli_build_info_and_bad_parameter(tmp_path):
     r = run("build", "--family", "kitchens", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "family='kitchens'" in r.stderr and "rooms" in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_metaworld_scene_does_not_depend_on_env_reuse(tmp_path, monkeypatch):
+    """Cached Meta-World envs: scene 1 is the same whether its env was used before or is fresh."""
+    from spa_lite.data import metaworld_scenes
+
+    kw = dict(family="metaworld", scenes=2, views=2, size=64, seed=4, progress=False, tasks=("hammer-v3",))
+    reused = _arrays(build_dataset(**kw, out=tmp_path / "reused"))
+    real = metaworld_scenes.make_scene
+
+    def fresh_env_each_time(*a):
+        metaworld_scenes.release()
+        return real(*a)
+
+    fam = build_mod.FAMILIES["metaworld"]
+    monkeypatch.setitem(build_mod.FAMILIES, "metaworld", dataclasses.replace(fam, make_scene=fresh_env_each_time))
+    fresh = _arrays(build_dataset(**kw, out=tmp_path / "fresh"))
+    assert reused == fresh and reused[0]["rgb"] != reused[1]["rgb"]

@@ -159,12 +159,17 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
 
     t0, n_views = time.perf_counter(), 0
     bar = tqdm(todo, desc=f"build {path.name}", unit="scene", disable=not progress)
-    for job in bar:
-        for name, arrays, meta in render_scene(params, job):
-            store.write_sample(samples_dir, name, arrays, meta)
-            n_views += params["views"]
-        bar.set_postfix(views_per_s=f"{n_views / max(1e-9, time.perf_counter() - t0):.1f}")
-    bar.close()
+    try:
+        for job in bar:
+            for name, arrays, meta in render_scene(params, job):
+                store.write_sample(samples_dir, name, arrays, meta)
+                n_views += params["views"]
+            bar.set_postfix(views_per_s=f"{n_views / max(1e-9, time.perf_counter() - t0):.1f}")
+    finally:
+        bar.close()
+        for fam in params["allocation"]:
+            if FAMILIES[fam].release is not None:
+                FAMILIES[fam].release()
     from spa_lite.utils.env import environment_info
 
     manifest.update(complete=True, environment=environment_info())

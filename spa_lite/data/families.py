@@ -15,6 +15,7 @@ class Family:
     make_scene: Callable  # (rng, frames, options) -> Scene
     interval: int  # default frame interval between a sample's views (App. E.1)
     key: int  # stable id in the seed tree, so adding a family never reseeds another
+    release: Callable[[], None] | None = None  # frees cached simulator resources after a build
 
 
 FAMILIES: dict[str, Family] = {
@@ -22,7 +23,7 @@ FAMILIES: dict[str, Family] = {
     "tabletop": Family("tabletop", tabletop.TabletopOptions, tabletop.make_scene, interval=2, key=2),
     "objects": Family("objects", objects.ObjectsOptions, objects.make_scene, interval=4, key=3),
     "metaworld": Family("metaworld", metaworld_scenes.MetaworldOptions, metaworld_scenes.make_scene,
-                        interval=2, key=4),
+                        interval=2, key=4, release=metaworld_scenes.release),
 }
 
 

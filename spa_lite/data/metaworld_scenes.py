@@ -1,8 +1,9 @@
 """``metaworld``: the real Meta-World Sawyer scenes (MuJoCo assets), seen from free viewpoints.
 
-Each scene is one MT1 task environment (a random task from ``tasks``) reset with a
-scene-specific seed (which places the task objects), after which the arm is moved by
-0–40 random actions so that its pose varies too. The frame is Meta-World's world frame:
+Each scene is one MT1 task environment (a random task from ``tasks``) set to one of its
+50 MT1 variants (which place the task objects and goal), reset, after which the arm is
+moved by 0–40 random actions so that its pose varies too. Environments are cached per
+task within a build and closed by :func:`release` at its end. The frame is Meta-World's world frame:
 table top at z = 0, centre (0, 0.6, 0), the robot base near the origin, floor at
 z ≈ -0.91. Cameras sweep an arc around a look-at point on the table (distance 0.8–1.6 m,
 elevation 20–65°, 60–140° of azimuth; directly behind the robot is avoided).
@@ -75,21 +76,44 @@ def geom_classes(model) -> np.ndarray:
     return table
 
 
-def make_scene(rng: np.random.Generator, frames: int, opts: MetaworldOptions) -> Scene:
+_ENVS: dict[str, object] = {}  # task -> env, re-used across scenes (gym.make costs ~2 s)
+
+
+def release() -> None:
+    """Close the cached environments (called at the end of every build)."""
+    while _ENVS:
+        _ENVS.popitem()[1].close()
+
+
+def _env(task: str):
     import gymnasium as gym
     import metaworld  # noqa: F401  (registers the Meta-World/* environments)
+
+    if task not in _ENVS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _ENVS[task] = gym.make("Meta-World/MT1", env_name=task, seed=0)
+    return _ENVS[task]
+
+
+def make_scene(rng: np.random.Generator, frames: int, opts: MetaworldOptions) -> Scene:
     import mujoco
 
     task = opts.tasks[int(rng.integers(len(opts.tasks)))]
-    env_seed = int(rng.integers(0, 2**31 - 1))
+    env = _env(task)
+    # Pick the MT1 variant (object / goal placement) ourselves and reset the raw env, so a
+    # scene does not depend on what the cached env did before (the task-sampling wrapper's
+    # RNG would carry history; SawyerXYZEnv.reset ignores its seed argument).
+    tasks = env.get_wrapper_attr("tasks")
+    variant = int(rng.integers(len(tasks)))
+    u = env.unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = gym.make("Meta-World/MT1", env_name=task, seed=env_seed)
-        env.reset(seed=env_seed)
+        u.set_task(tasks[variant])
+        u.reset()
         n_steps = int(rng.integers(0, 41))
         for _ in range(n_steps):
-            env.step(rng.uniform(-1, 1, 4).astype(np.float32))
-    u = env.unwrapped
+            u.step(rng.uniform(-1, 1, 4).astype(np.float32))
     model, data = u.model, u.data
     mujoco.mj_forward(model, data)
 
@@ -104,5 +128,4 @@ def make_scene(rng: np.random.Generator, frames: int, opts: MetaworldOptions) ->
     cams = np.stack([look_at(spherical_eye(look, d, a, e), look + j)
                      for d, a, e, j in zip(dist, az, el, jitter)])  # [T, 4, 4]
     return Scene(model, data, geom_classes(model), cams, opts.fovy, camera="topview",
-                 meta={"task": task, "env_seed": env_seed, "random_steps": n_steps},
-                 closer=env.close)
+                 meta={"task": task, "variant": variant, "random_steps": n_steps})
