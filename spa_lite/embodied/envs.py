@@ -101,7 +101,8 @@ class PixelRenderer:
 
     ``size`` is the square side in px (give the encoder's input size). ``fast`` turns
     off shadows, reflections and multisampling. ``render(data, kind="segmentation")``
-    returns geom ids [H, W] (-1 = none) with the same flips, for geometric checks.
+    returns geom ids [H, W] (-1 = none) and ``kind="depth"`` metres [H, W], with the same
+    flips, for geometric checks.
     """
 
     def __init__(self, env, size: int = 64, camera: Camera = "top_cap2", fast: bool = True) -> None:
@@ -128,15 +129,19 @@ class PixelRenderer:
         else:
             self._cam = camera
 
-    def render(self, data, kind: Literal["rgb", "segmentation"] = "rgb") -> np.ndarray:
-        check_choice("kind", kind, ("rgb", "segmentation"))
+    def render(self, data, kind: Literal["rgb", "segmentation", "depth"] = "rgb") -> np.ndarray:
+        check_choice("kind", kind, ("rgb", "segmentation", "depth"))
         if kind == "segmentation":
             self._r.enable_segmentation_rendering()
+        elif kind == "depth":
+            self._r.enable_depth_rendering()
         self._r.update_scene(data, camera=self._cam)
         img = self._r.render()
         if kind == "segmentation":
             self._r.disable_segmentation_rendering()
             img = img[..., 0]  # [H, W] geom id
+        elif kind == "depth":
+            self._r.disable_depth_rendering()  # [H, W] metres along the optical axis
         if self.flip:
             img = img[::-1, ::-1]
         return np.ascontiguousarray(img)
