@@ -310,7 +310,10 @@ def main(argv: list[str] | None = None) -> int:
     except NonFiniteLossError as e:
         print(f"stopped: {e}", file=sys.stderr)
         return 1
-    print(out)
+    from spa_lite.train.ddp import process_rank
+
+    if process_rank() == 0:
+        print(out)
     return 0
 
 

@@ -136,3 +136,47 @@ def test_random_method_writes_an_untrained_encoder(tmp_path):
     assert spa_lite.utils.io.read_json(out / "config.json")["method"] == "random"
     other = spa_lite.load_encoder(run("random", "tiny", out=tmp_path / "rand4", seed=4))
     assert not torch.equal(other.cls_token, enc.cls_token)
+
+
+def test_grad_accum_matches_the_larger_batch(tmp_path):
+    kw = dict(img_size=32, mask_ratio=0.5, lr=1e-3, steps=3, augment="none", progress=False, ckpt_every=3)
+    a = run("mae", "tiny", data=DATA, out=tmp_path / "a", batch_size=2, grad_accum=1, **kw)
+    b = run("mae", "tiny", data=DATA, out=tmp_path / "b", batch_size=1, grad_accum=2, **kw)
+    da, db = pd.read_csv(a / "metrics.csv"), pd.read_csv(b / "metrics.csv")
+    for col in ("loss", "grad_norm"):
+        assert da[col].tolist() == pytest.approx(db[col].tolist(), rel=1e-4), col
+
+
+def test_bf16_autocast_runs(tmp_path):
+    out = run("mae", "tiny", data=DATA, out=tmp_path / "bf16", steps=2, batch_size=1, img_size=32, bf16=True,
+              progress=False)
+    df = pd.read_csv(out / "metrics.csv")
+    assert len(df) == 2 and df["loss"].notna().all()
+
+
+def test_heldout_scores_and_baseline():
+    from spa_lite.train.report import evaluate_heldout
+
+    class Oracle(torch.nn.Module):
+        """Renders either the ground truth or each view's mean (the baseline itself)."""
+
+        def __init__(self, mean):
+            super().__init__()
+            self.mean = mean
+
+        def render_images(self, batch, chunk=None):
+            rgb, depth = batch["rgb"], batch["depth"]
+            if not self.mean:
+                return {"rgb": rgb, "depth": depth}
+            valid = depth > 0
+            n = valid.flatten(2).sum(-1)
+            m_rgb = (rgb * valid[:, :, None]).flatten(3).sum(-1) / n[..., None]
+            m_d = (depth * valid).flatten(2).sum(-1) / n
+            return {"rgb": m_rgb[..., None, None].expand_as(rgb), "depth": m_d[..., None, None].expand_as(depth)}
+
+    perfect = evaluate_heldout(Oracle(False), DATA)
+    assert perfect["depth_abs_rel"] == 0 and perfect["psnr"] == pytest.approx(100.0)
+    assert perfect["views"] == 6 and 5 < perfect["baseline_psnr"] < 40 and perfect["baseline_depth_abs_rel"] > 0.05
+    same = evaluate_heldout(Oracle(True), DATA)
+    assert same["psnr"] == pytest.approx(same["baseline_psnr"], rel=1e-5)
+    assert same["depth_abs_rel"] == pytest.approx(same["baseline_depth_abs_rel"], rel=1e-5)

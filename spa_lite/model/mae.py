@@ -90,6 +90,8 @@ def unpatchify(patches: torch.Tensor, p: int, gh: int, gw: int, c: int = 3) -> t
 class MAEModel(nn.Module):
     """Encoder + light decoder; ``forward(batch)`` returns the masked-patch MSE and PSNR."""
 
+    ddp_find_unused_parameters = False  # every parameter takes part in every step
+
     def __init__(self, encoder: ViTEncoder, cfg: MAEConfig | None = None) -> None:
         super().__init__()
         self.encoder = encoder

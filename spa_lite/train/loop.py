@@ -115,7 +115,9 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
     net = model
     if info.distributed:
         net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True)
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            # a model whose every parameter is used in every step may say so (saves a graph traversal)
+            find_unused_parameters=getattr(model, "ddp_find_unused_parameters", True))
     sampler = ResumableBatchSampler(len(dataset), cfg.batch_size, seed=cfg.seed, rank=info.rank,
                                     world_size=info.world_size, start_batch=start * cfg.grad_accum)
     # The loader's own generator: creating its iterator must not draw from the global RNG
