@@ -75,7 +75,7 @@ def test_gradients_reach_the_encoder_through_the_renderer():
 def test_a_few_steps_on_a_fixed_batch_lower_the_loss():
     batch = sphere_batch(b=1, v=2)
     model = small_model(mask_ratio=0.25)
-    opt = torch.optim.AdamW(model.parameter_groups(0.0), lr=2e-3)
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=0.0)
     losses = []
     for step in range(12):
         out = model(batch, generator=torch.Generator().manual_seed(step))

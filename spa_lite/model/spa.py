@@ -54,6 +54,7 @@ class SPAConfig:
     bounds_margin: float = 0.1  # box widened by this share of its extent on each side
     head_hidden: int = 32  # width of the shallow 3D CNN of the heads
     sdf_init_bias: float = 0.0  # initial SDF output bias
+    sh_scale: float = 1.0  # SH coefficients = sh_scale × head output (1/C0 ≈ 3.54: unit DC gain)
     l_max: int = 2  # SH degree (paper 2 → 27 colour channels)
     color_mode: ColorMode = "sh"  # "sh" (paper: basis evaluated) or "view_independent" (reference code)
     semantic_dim: int = 16  # C of the semantic volume = teacher channels (RADIO: 1280)
@@ -98,6 +99,7 @@ class SPAConfig:
             raise ValueError(f"volume_dim={self.volume_dim} must be divisible by attn_heads={self.attn_heads}")
         check_choice("teacher", self.teacher, ["class_embedding", "random_conv"])
         check_range("init_inv_s", self.init_inv_s, 0.0, lo_inclusive=False)
+        check_range("sh_scale", self.sh_scale, 0.0, lo_inclusive=False)
         self.render_config()  # validates the rendering fields
         self.loss_config()  # validates the loss fields (incl. "all rendering losses off")
         check_range("bounds_percentile", self.bounds_percentile, 0.0, 50.0, hi_inclusive=False)
@@ -148,7 +150,7 @@ class SPAModel(nn.Module):
         self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, cfg.feature_dim, cfg.attn_heads, cfg.attn_points,
                                     cfg.key_from_values)
         sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
-        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias)
+        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale)
         self.sharpness = Sharpness(cfg.init_inv_s)
         self.teacher = None
         if cfg.semantic_loss:
@@ -276,19 +278,6 @@ class SPAModel(nn.Module):
             return res
         finally:
             self.train(was_training)
-
-    def parameter_groups(self, weight_decay: float, sharpness_lr_scale: float = 1.0) -> list[dict[str, Any]]:
-        """AdamW groups: decay on ≥2-D weights; none on biases, norms, voxel queries, the empty
-        feature and the NeuS sharpness (whose group carries ``lr_scale``, for optimisers that use it)."""
-        decay, no_decay = [], []
-        for name, p in self.named_parameters():
-            if not p.requires_grad or name.startswith("sharpness."):
-                continue
-            plain = p.ndim < 2 or name.endswith(".query") or name.endswith(".empty")
-            (no_decay if plain else decay).append(p)
-        return [{"params": decay, "weight_decay": weight_decay},
-                {"params": no_decay, "weight_decay": 0.0},
-                {"params": list(self.sharpness.parameters()), "weight_decay": 0.0, "lr_scale": sharpness_lr_scale}]
 
 
 __all__ = ["SPAConfig", "SPA_PRESETS", "spa_config", "SPAModel"]
