@@ -155,3 +155,30 @@ def test_paper_preset_with_vit_b_has_the_paper_shapes():
     assert heads["sdf"].shape[1] == 1 and heads["sh"].shape[1] == 27 and heads["semantic"].shape[1] == 1280
     assert out["t"].shape == (1, 512, 96) and out["rgb"].shape == (1, 512, 3) and out["semantic"].shape == (1, 512, 1280)
     assert set(SPA_PRESETS) == {"tiny", "paper"}
+
+
+def test_teachers_are_frozen_seeded_and_sampled_at_the_ray_pixels():
+    from spa_lite.model.teacher import ClassEmbeddingTeacher, RandomConvTeacher, teacher_features_at_rays
+    from spa_lite.render.rays import rays_from_pixels, sample_pixels
+
+    t = ClassEmbeddingTeacher(num_classes=5, dim=8, seed=3)
+    gram = t.embedding @ t.embedding.t() / 8
+    assert torch.allclose(gram, torch.eye(5), atol=1e-5)  # orthonormal directions, unit mean square
+    assert torch.equal(t.embedding, ClassEmbeddingTeacher(5, 8, seed=3).embedding)
+    assert not torch.equal(t.embedding, ClassEmbeddingTeacher(5, 8, seed=4).embedding)
+    with pytest.raises(ValueError, match="num_classes"):
+        t.lookup(torch.tensor([5]))
+    batch = sphere_batch(b=1, v=2)
+    pix = sample_pixels(batch["depth"], 20, torch.Generator().manual_seed(0))
+    rays = rays_from_pixels(pix, 32, batch["K"], batch["cam2world"], batch["depth"],
+                            torch.tensor([[[-1.0] * 3, [1.0] * 3]]))
+    conv = RandomConvTeacher(dim=6, seed=0)
+    assert not any(p.requires_grad for p in conv.parameters())
+    fmap = conv(batch["rgb"][0])  # [V, 6, H, W]
+    got = teacher_features_at_rays(conv, batch["rgb"], None, rays)  # bilinear at pixel centres = the pixel
+    v, (row, col) = rays.view_index[0, 7].item(), rays.pixels[0, 7].tolist()
+    assert torch.allclose(got[0, 7], fmap[v, :, row, col], atol=1e-5)
+    sem = teacher_features_at_rays(t, batch["rgb"], batch["semantic"], rays)
+    assert torch.equal(sem[0, 7], t.embedding[batch["semantic"][0, v, row, col]])
+    out = small_model(teacher="random_conv", rescale_rays=False)(batch, generator=torch.Generator().manual_seed(0))
+    assert torch.isfinite(out["loss"]) and torch.isfinite(out["metric/depth_rmse"])
