@@ -144,3 +144,25 @@ def test_bad_input_names_the_parameter():
     with pytest.raises(ValueError, match="encoder path"):
         run_embodied(EmbodiedConfig(encoder="/nonexistent/run", tasks="reach", demos=1), "/tmp/never", progress=False)
     assert method_name("random:tiny") == "random-tiny" and method_name("runs/spa_tiny") == "spa_tiny"
+
+
+def test_pose_vs_success_correlates_matching_methods(tmp_path):
+    import json
+
+    import pandas as pd
+
+    from spa_lite.embodied.plots import find_probe_results, pose_vs_success
+    from spa_lite.embodied.results import result_row
+
+    specs = {"random:tiny": (0.30, 2), "runs/mae_tiny": (0.20, 5), "runs/spa_tiny": (0.10, 8)}
+    for spec, (err, _) in specs.items():
+        d = tmp_path / "probe" / method_name(spec)
+        d.mkdir(parents=True)
+        (d / "result.json").write_text(json.dumps({"encoder": spec, "translation_error": {"mean": err}}))
+    rows = [result_row("reach", method_name(s), seed, k, 10) for s, (_, k) in specs.items() for seed in (100, 200)]
+    df = pd.DataFrame(rows)
+    assert set(find_probe_results([tmp_path / "probe"])) == {"random-tiny", "mae_tiny", "spa_tiny"}
+    _, stats = pose_vs_success(df, [tmp_path / "probe"])
+    assert stats["n"] == 3 and stats["pearson_r"] == pytest.approx(-1.0) and stats["spearman_r"] == pytest.approx(-1.0)
+    with pytest.raises(ValueError, match="at least 3"):
+        pose_vs_success(df[df["method"] != "spa_tiny"], [tmp_path / "probe"])

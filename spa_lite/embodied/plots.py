@@ -33,24 +33,45 @@ def success_bar_chart(df: pd.DataFrame, ax=None, title: str | None = None):
     return ax.figure
 
 
-def pose_vs_success(df: pd.DataFrame, probe_results: dict[str, str], ax=None):
+def find_probe_results(probe_results) -> dict[str, Path]:
+    """Method name → probe ``result.json`` from a dict {method: path} or a list of paths
+    (``result.json`` files or folders searched recursively, e.g. notebook 02's ``out_dir``);
+    names come from each result's ``encoder`` spec via :func:`runner.method_name`."""
+    from spa_lite.embodied.runner import method_name
+
+    if isinstance(probe_results, dict):
+        return {str(k): Path(v) for k, v in probe_results.items()}
+    if not isinstance(probe_results, (list, tuple)):
+        raise ValueError(f"probe_results={probe_results!r} must be a dict {{method: result.json}} or a list of paths")
+    found: dict[str, Path] = {}
+    for item in probe_results:
+        p = Path(item)
+        if not p.exists():
+            raise ValueError(f"probe_results entry {str(p)!r} does not exist")
+        for f in [p] if p.is_file() else sorted(p.rglob("result.json")):
+            enc = read_json(f).get("encoder")
+            if enc is not None:
+                found[method_name(enc)] = f
+    return found
+
+
+def pose_vs_success(df: pd.DataFrame, probe_results, ax=None):
     """Our Fig. 6: mean success (%) against pose-probe translation error, one point per method.
 
-    ``probe_results`` maps a method name (as in ``df``) to the ``result.json`` of
-    ``python -m spa_lite.probe``. Returns ``(fig, stats)`` from ``spa_lite.plots.correlation_plot``.
+    ``probe_results``: see :func:`find_probe_results`. Returns ``(fig, stats)`` from
+    ``spa_lite.plots.correlation_plot`` (Pearson and Spearman with p-values).
     """
     from spa_lite.plots import correlation_plot
 
+    found = find_probe_results(probe_results)
     means = df.groupby(["method", "seed"])["value"].mean().groupby("method").mean()
-    names = [n for n in probe_results if n in means.index]
-    missing = sorted(set(probe_results) - set(names))
-    if missing:
-        raise ValueError(f"probe_results names {missing} have no embodied results; known: {sorted(means.index)}")
+    names = [n for n in found if n in means.index]
     if len(names) < 3:
-        raise ValueError(f"probe_results has {len(names)} methods; a correlation needs at least 3")
-    err = [read_json(Path(probe_results[n]))["translation_error"]["mean"] for n in names]
+        raise ValueError(f"probe results match {names} of the embodied methods {sorted(means.index)}; "
+                         f"a correlation needs at least 3")
+    err = [read_json(found[n])["translation_error"]["mean"] for n in names]
     return correlation_plot(err, [means[n] for n in names], names, xlabel="pose-probe translation error (m)",
                             ylabel="Meta-World mean success rate (%)", title="Success vs camera-pose error", ax=ax)
 
 
-__all__ = ["success_bar_chart", "pose_vs_success"]
+__all__ = ["success_bar_chart", "find_probe_results", "pose_vs_success"]

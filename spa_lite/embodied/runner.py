@@ -60,7 +60,10 @@ def method_name(encoder: str) -> str:
     if s.startswith("random:"):
         return "random-" + "-".join(p for p in s.split(":")[1:] if p) if s != "random:" else "random-tiny"
     p = Path(s)
-    return p.parent.name if p.suffix == ".pt" else p.name
+    if p.suffix == ".pt":
+        p = p.parent
+    # a generic run folder name ("run", as 01_pretrain writes) takes its parent's name
+    return f"{p.parent.name}" if p.name in ("run", "runs", "") and p.parent.name else p.name
 
 
 @dataclass
