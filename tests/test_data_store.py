@@ -151,6 +151,13 @@ def test_cli_build_info_and_bad_parameter(tmp_path):
     assert r.returncode == 0, r.stderr
     r = run("info", str(out))
     assert r.returncode == 0 and "ok=1 missing=0 corrupt=0" in r.stdout
+    # another process, same parameters: the same arrays
+    same = build_dataset(family="objects", scenes=1, views=2, size=64, seed=0, out=tmp_path / "same", progress=False)
+    assert _arrays(out) == _arrays(same)
+    f = next((out / "samples").glob("*.npz"))
+    f.write_bytes(f.read_bytes()[:100])
+    r = run("info", str(out))
+    assert r.returncode == 1 and "corrupt=1" in r.stdout
     r = run("build", "--family", "kitchens", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "family='kitchens'" in r.stderr and "rooms" in r.stderr
     assert not (tmp_path / "x").exists()
