@@ -166,3 +166,14 @@ def test_pose_vs_success_correlates_matching_methods(tmp_path):
     assert stats["n"] == 3 and stats["pearson_r"] == pytest.approx(-1.0) and stats["spearman_r"] == pytest.approx(-1.0)
     with pytest.raises(ValueError, match="at least 3"):
         pose_vs_success(df[df["method"] != "spa_tiny"], [tmp_path / "probe"])
+
+
+def test_cli_rejects_bad_input_with_a_message(tmp_path, capsys):
+    from spa_lite.embodied.__main__ import main
+
+    assert main(["--seeds", "100,x", "--out", str(tmp_path)]) == 2
+    assert "seeds='100,x'" in capsys.readouterr().err
+    assert main(["--tasks", "nope", "--out", str(tmp_path)]) == 2
+    assert "task='nope'" in capsys.readouterr().err
+    assert main(["--demos", "0", "--out", str(tmp_path)]) == 2
+    assert "demos=0" in capsys.readouterr().err

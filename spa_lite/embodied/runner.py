@@ -128,6 +128,11 @@ class EmbodiedConfig:
         return f"success at {when}; {rule}; {self.episodes} episodes; {self.demos} demos"
 
 
+def _any_rate(episodes: list[dict]) -> float:
+    """Success at any step (%) of one evaluation — reported beside the final-step score."""
+    return 100.0 * sum(e["success_any"] for e in episodes) / len(episodes)
+
+
 def _pair_path(out: Path, task: str, seed: int) -> Path:
     return out / "pairs" / f"{task}__seed{seed}.json"
 
@@ -151,7 +156,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     fc = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
     bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
     pool = None
-    rows, timings = [], {}
+    rows, timings, any_rates = [], {}, {}
     try:
         for task in tqdm(cfg.tasks, desc=f"tasks [{cfg.method}]", disable=not progress):
             todo = []
@@ -163,6 +168,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                         raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
                                          f"({done['params']}); use a new out_dir")
                     rows.append(done["row"])
+                    any_rates[(task, seed)] = _any_rate(done["episodes"])
                 else:
                     todo.append(seed)
             if not todo:
@@ -206,6 +212,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                     "episodes": curve[-1]["episodes"], "wall_s": round(time.time() - t1, 2),
                     "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()})
                 rows.append(row)
+                any_rates[(task, seed)] = _any_rate(curve[-1]["episodes"])
     finally:
         if pool is not None:
             pool.close()
@@ -223,6 +230,8 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
         "method": cfg.method, "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers},
         "per_task_mean": {r.task: {"mean": r.mean, "std": r.std, "seeds": int(r.seeds)}
                           for r in means.itertuples() if r.method == cfg.method},
+        "success_any_step_last_epoch": {t: sum(v for (tt, _), v in any_rates.items() if tt == t) /
+                                        max(1, sum(tt == t for tt, _ in any_rates)) for t in cfg.tasks},
         "encoder_fingerprint": fp_before, "encoder_unchanged": unchanged, "timings": timings,
         "environment": environment_info()})
     return df
