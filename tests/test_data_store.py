@@ -27,6 +27,8 @@ def test_same_seed_same_bytes_all_families(tmp_path):
     b = build_dataset(scenes=4, views=2, size=64, seed=5, mix=mix, out=tmp_path / "b", progress=False)
     c = build_dataset(scenes=4, views=2, size=64, seed=6, mix=mix, out=tmp_path / "c", progress=False)
     xa, xb, xc = _arrays(a), _arrays(b), _arrays(c)
+    sha = lambda p: [read_json(f)["sha256"] for f in sorted((p / "samples").glob("*.json"))]
+    assert sha(a) == sha(b) != sha(c)  # even the files are byte-identical
     assert [x["id"] for x in xa] == ["rooms-00000", "tabletop-00000", "objects-00000", "metaworld-00000"]
     assert xa == xb
     for sa, sc in zip(xa, xc):  # another seed gives other scenes in every family

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -42,9 +43,16 @@ def params_hash(params: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:10]
 
 
-def encode_sample(views: dict) -> bytes:
+def encode_sample(arrays: dict) -> bytes:
+    """A compressed .npz (readable by ``np.load``) with fixed zip timestamps, so the same
+    arrays give the same bytes — and the same sha256 — in every build."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **views)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w") as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
     return buf.getvalue()
 
 
@@ -144,7 +152,7 @@ class SampleDataset(Dataset):
         if hashlib.sha256(blob).hexdigest() != side["sha256"]:
             raise CorruptSampleError(f"sample {f} fails its sha256 check; rerun the build with the same "
                                      f"parameters to repair it")
-        z = np.load(io.BytesIO(blob))
+        z = np.load(io.BytesIO(blob), allow_pickle=False)
         return {
             "rgb": torch.from_numpy(z["rgb"].astype(np.float32) / 255.0),  # [V, 3, H, W] in [0, 1]
             "depth": torch.from_numpy(z["depth"].astype(np.float32)),  # [V, H, W] metres, 0 = invalid
