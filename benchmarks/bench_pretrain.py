@@ -3,7 +3,9 @@
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_pretrain.py            # all cases
     .venv/bin/python benchmarks/bench_pretrain.py --cases tiny:spa:2:4:6 vit-b:mae:1:2:2
 
-A case is ``preset:method:batch:views:steps``. Each case runs in its own process (so its
+A case is ``preset:method:batch:views:steps[:key=value,key=value]`` (optional config overrides,
+e.g. ``vit-b:spa:1:2:2:grid_x=64,grid_y=64,grid_z=16,semantic_dim=64`` for the ViT-B encoder
+with a smaller volume than the paper's 128×128×32 × 1280-channel semantics). Each case runs in its own process (so its
 peak RSS is its own) through the real loop (:func:`spa_lite.pretrain.run`: augmentation,
 forward, backward, clipping, AdamW, OneCycle, EMA, checkpoint at the end) on in-memory
 synthetic rooms at the preset's image size (64 px tiny, 224 px vit-b). The step time is
@@ -25,7 +27,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CASES = ["tiny:spa:2:4:8", "tiny:mae:2:4:8", "vit-b:mae:1:2:3", "vit-b:spa:1:2:2"]
+DEFAULT_CASES = ["tiny:spa:2:4:8", "tiny:mae:2:4:8", "vit-b:mae:1:2:3",
+                 "vit-b:spa:1:2:2:grid_x=64,grid_y=64,grid_z=16,semantic_dim=64", "vit-b:spa:1:2:2"]
 
 
 def run_case(spec: str, device: str) -> dict:
@@ -37,8 +40,12 @@ def run_case(spec: str, device: str) -> dict:
     from spa_lite.train.synthetic import SyntheticRooms
     import pandas as pd
 
-    preset, method, batch, views, steps = spec.split(":")
+    preset, method, batch, views, steps, *rest = spec.split(":")
     batch, views, steps = int(batch), int(views), int(steps)
+    overrides = {}
+    for kv in (rest[0].split(",") if rest and rest[0] else []):
+        k, _, v = kv.partition("=")
+        overrides[k] = json.loads(v)
     size = ENCODER_PRESETS[preset]["img_size"]
     rooms = SyntheticRooms(scenes=max(2, batch), views=views, size=size, seed=0)
 
@@ -56,10 +63,10 @@ def run_case(spec: str, device: str) -> dict:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="spa_bench_") as tmp:
         out = run(method=method, preset=preset, data=data, out=Path(tmp) / "run", steps=steps, batch_size=batch,
-                  grad_accum=1, ckpt_every=steps, device=device, progress=False)
+                  grad_accum=1, ckpt_every=steps, device=device, progress=False, **overrides)
         df = pd.read_csv(out / "metrics.csv")
     times = df["time_s"].tolist()[1:] or df["time_s"].tolist()
-    res = {"case": spec, "preset": preset, "method": method, "batch": batch, "views": views, "size": size,
+    res = {"case": spec, "overrides": overrides, "preset": preset, "method": method, "batch": batch, "views": views, "size": size,
            "steps": steps, "step_s_median": statistics.median(times), "step_s_min": min(times),
            "images_per_s": batch * views / statistics.median(times),
            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,

@@ -94,7 +94,7 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
     start = 0
     ck = checkpoint_path(out)
     if ck.is_file():
-        state = load_checkpoint(ck, map_location=device)
+        state = load_checkpoint(ck, map_location="cpu")  # RNG states must stay CPU tensors
         old, new = _comparable(state["config"]), _comparable(run_config)
         if old != new:
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
