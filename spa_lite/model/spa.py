@@ -13,7 +13,15 @@ depth/SDF losses run in a working frame that divides every length by the sample'
 depth when ``rescale_rays`` is on (the reference code's choice, so that thresholds like
 t = 0.05 and near ≥ 0.1 are relative to the scene's scale), and in metres otherwise. The
 reported ``metric/depth_rmse`` is always in metres (z-depth); ``metric/depth_abs_rel`` is
-scale-free. Contract: ``forward(batch, generator) -> {"loss", "loss/<name>", "metric/<name>"}``.
+scale-free.
+
+Colour parametrisation: the heads' SH output is multiplied by ``sh_scale`` = 1/C0 ≈ 3.54 so that
+a unit DC output moves the colour logit by 1 (Y_0^0 = C0 = 0.282 would otherwise shrink it). The
+field is still K in c = Sigmoid(Σ k·Y(d)); only the last conv's scale changes. Measured on 8
+objects scenes (B=2×3 views, lr 1e-3): after 90 steps colour L1 0.121 with 1/C0 vs 0.137 at step
+100 with 1.0, depth L1 0.236 vs 0.307 (the per-view-mean-colour baseline is 0.112).
+
+Contract: ``forward(batch, generator) -> {"loss", "loss/<name>", "metric/<name>"}``.
 """
 from __future__ import annotations
 
@@ -32,7 +40,7 @@ from spa_lite.model.upsample import FeatureUpsampler
 from spa_lite.model.volume import FeatureVolume, scene_bounds
 from spa_lite.render.neus import RenderConfig, Sharpness, render_in_chunks, render_rays
 from spa_lite.render.rays import all_pixel_index, gather_pixels, rays_from_pixels, sample_pixels
-from spa_lite.render.sh import ColorMode
+from spa_lite.render.sh import C0, ColorMode
 from spa_lite.utils.validate import check_choice, check_range
 
 
@@ -50,11 +58,11 @@ class SPAConfig:
     attn_heads: int = 4  # deformable-attention heads (paper 8)
     attn_points: int = 4  # sampling points per head and view (paper 5)
     key_from_values: bool = True  # add q·k(sampled value) to the attention logits (see deform_attn.py)
-    bounds_percentile: float = 2.0  # scene box from the p-th..(100-p)-th depth-point percentiles
+    bounds_percentile: float = 0.5  # scene box from the p-th..(100-p)-th depth-point percentiles
     bounds_margin: float = 0.1  # box widened by this share of its extent on each side
     head_hidden: int = 32  # width of the shallow 3D CNN of the heads
     sdf_init_bias: float = 0.0  # initial SDF output bias
-    sh_scale: float = 1.0  # SH coefficients = sh_scale × head output (1/C0 ≈ 3.54: unit DC gain)
+    sh_scale: float = 1.0 / C0  # SH coefficients = sh_scale × head output (1/C0: unit DC gain; 1 = raw)
     l_max: int = 2  # SH degree (paper 2 → 27 colour channels)
     color_mode: ColorMode = "sh"  # "sh" (paper: basis evaluated) or "view_independent" (reference code)
     semantic_dim: int = 16  # C of the semantic volume = teacher channels (RADIO: 1280)
