@@ -4,7 +4,9 @@
 
 Each cell is a full ``build_dataset`` into a temporary folder (scene generation, MuJoCo
 model compile, RGB + depth + segmentation passes, npz compression, atomic writes), one
-process. Prints a table and writes ``results/bench/data.json`` with the environment.
+process. Meta-World is timed twice: with its 8 default tasks (each new task's
+``gym.make`` costs ~2 s, paid once per build) and with one task (the steady state).
+Prints a table and writes ``results/bench/data.json`` with the environment.
 """
 from __future__ import annotations
 
@@ -31,18 +33,22 @@ def main() -> None:
     rows = []
     build_dataset(family="objects", scenes=1, views=1, size=64, seed=99,
                   out=tempfile.mkdtemp(prefix="spa_warm_"), progress=False)  # GL check, imports
-    for fam in args.families:
+    cells = [(f, {}) for f in args.families]
+    if "metaworld" in args.families:  # steady state: one task, its env made once and re-used
+        cells.append(("metaworld", {"tasks": ("drawer-open-v3",)}))
+    for fam, opts in cells:
         for size in args.sizes:
             with tempfile.TemporaryDirectory(prefix="spa_bench_") as tmp:
                 t0 = time.perf_counter()
                 build_dataset(family=fam, scenes=args.scenes, views=args.views, size=size, seed=0,
-                              out=Path(tmp) / "d", progress=False)
+                              out=Path(tmp) / "d", progress=False, **opts)
                 dt = time.perf_counter() - t0
             n = args.scenes * args.views
-            rows.append({"family": fam, "size": size, "scenes": args.scenes, "views": n,
+            label = fam + ("[1 task]" if opts else "")
+            rows.append({"family": label, "size": size, "scenes": args.scenes, "views": n,
                          "seconds": round(dt, 3), "views_per_s": round(n / dt, 2),
                          "s_per_scene": round(dt / args.scenes, 3)})
-            print(f"{fam:10s} {size:4d}px  {n:3d} views  {dt:7.2f} s  {n / dt:7.1f} views/s  "
+            print(f"{label:18s} {size:4d}px  {n:3d} views  {dt:7.2f} s  {n / dt:7.1f} views/s  "
                   f"{dt / args.scenes:6.2f} s/scene", flush=True)
     atomic_write_json(args.out, {"params": vars(args), "rows": rows, "environment": environment_info()})
     print(f"wrote {args.out}")

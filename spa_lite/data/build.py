@@ -103,9 +103,14 @@ def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
     try:
         K = intrinsics(scene.fovy, size)
         rendered = {}
-        with render.ViewRenderer(scene.model, scene.data, scene.geom_class, size, scene.fovy, scene.camera) as vr:
+        args = (scene.model, scene.data, scene.geom_class, size, scene.fovy, scene.camera)
+        vr = render.cached_renderer(*args) if scene.persistent else render.ViewRenderer(*args)
+        try:
             for t in sorted({int(t) for p in picks for t in p}):
                 rendered[t] = vr.render(scene.cam2world[t])
+        finally:
+            if not scene.persistent:
+                vr.close()
     finally:
         scene.close()
     out = []
@@ -167,6 +172,7 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
             bar.set_postfix(views_per_s=f"{n_views / max(1e-9, time.perf_counter() - t0):.1f}")
     finally:
         bar.close()
+        render.release_cached()  # before the envs whose models they draw
         for fam in params["allocation"]:
             if FAMILIES[fam].release is not None:
                 FAMILIES[fam].release()

@@ -128,4 +128,4 @@ def make_scene(rng: np.random.Generator, frames: int, opts: MetaworldOptions) ->
     cams = np.stack([look_at(spherical_eye(look, d, a, e), look + j)
                      for d, a, e, j in zip(dist, az, el, jitter)])  # [T, 4, 4]
     return Scene(model, data, geom_classes(model), cams, opts.fovy, camera="topview",
-                 meta={"task": task, "variant": variant, "random_steps": n_steps})
+                 meta={"task": task, "variant": variant, "random_steps": n_steps}, persistent=True)

@@ -197,3 +197,25 @@ class ViewRenderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+_CACHED: dict[tuple[int, int, int], ViewRenderer] = {}
+
+
+def cached_renderer(model, data, geom_class, size: int, fovy: float, camera: str | int = "view") -> ViewRenderer:
+    """A :class:`ViewRenderer` kept for a model that outlives its scene (a cached simulator
+    env): making its render context uploads every mesh and texture (~0.3 s for Meta-World).
+    Freed by :func:`release_cached` (the build does it at its end)."""
+    key = (id(model), id(data), size)
+    r = _CACHED.get(key)
+    if r is None or r.model is not model or r.data is not data:
+        r = _CACHED[key] = ViewRenderer(model, data, geom_class, size, fovy, camera)
+    else:
+        r.lut = np.asarray(geom_class, dtype=np.int64)
+        model.cam_fovy[r.cam_id] = fovy
+    return r
+
+
+def release_cached() -> None:
+    while _CACHED:
+        _CACHED.popitem()[1].close()

@@ -19,6 +19,7 @@ class Scene:
     camera: str = "view"  # fixed camera of the model whose pose is overwritten per frame
     meta: dict = field(default_factory=dict)  # JSON-able description (sizes, task, counts)
     closer: Callable[[], None] | None = None  # releases simulator resources
+    persistent: bool = False  # model/data outlive the scene (cached env): keep its renderer
 
     def close(self) -> None:
         if self.closer is not None:
