@@ -19,7 +19,8 @@ def objects_data(tmp_path_factory):
                          out=tmp_path_factory.mktemp("data") / "objects")
 
 
-def test_cli_on_a_checkpoint_and_a_random_encoder(objects_data, tmp_path, capsys):
+def test_cli_on_a_checkpoint_and_a_random_encoder(objects_data, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data_root"))  # the feature cache goes here
     enc = build_encoder("tiny", seed=0)
     ckpt = tmp_path / "run" / "checkpoint.pt"
     ckpt.parent.mkdir()
@@ -34,6 +35,7 @@ def test_cli_on_a_checkpoint_and_a_random_encoder(objects_data, tmp_path, capsys
     assert res["params"]["val_pairs"] == 6 and res["params"]["train_pairs"] == 3 * 6
     # the checkpoint holds the weights of random:tiny (seed 0): same identity, so the same feature cache
     assert res["params"]["encoder_sha256"] == encoder_fingerprint(build_encoder("tiny", seed=0))
+    assert len(list((tmp_path / "data_root" / "cache" / "probe_features").glob("*.pt"))) == 2 * 2  # 2 enc × 2 splits
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary["n_seeds"]) == {2} and summary["encoder"].nunique() == 2
     # one encoder: the contract layout OUT/result.json + OUT/pairs.csv
