@@ -1,0 +1,346 @@
+"""The paper's ablations at lite scale (tab:mr_loss, tab:dataset-ablation) on equal budgets.
+
+Three ablations, each a list of :class:`Point` s (rows of the paper's tables) plus the MAE and
+random-init baselines on the same budget:
+
+- ``mask_ratio``: SPA with colour + depth + semantic losses at mask ratio 0, .25, .5, .75, .95
+  (tab:mr_loss, rows 1–5), pre-trained on ``rooms`` (the paper tunes on ScanNet).
+- ``loss``: mask ratio 0.5 with all three losses, then each one switched off (tab:mr_loss rows 3, 6–8);
+  "semantic" is the offline class-embedding teacher, not RADIO.
+- ``dataset``: single families and pairs (tab:dataset-ablation; semantic rendering off, as in the
+  paper). ``rooms+tabletop-low`` pairs rooms with a *single-lab* tabletop set (``diversity="low"``,
+  routed to the tabletop family inside the mix) — our analogue of Hypersim + RH20T.
+
+Equal budgets: every point of an ablation has the same encoder preset, steps, batch, lr, seed,
+views, size and total number of scenes; only the varied setting differs (:func:`plan` resolves
+the configs; the tests compare them). A point = pre-train (resumable run folder) → zero-shot
+camera-pose probe on one fixed ``objects`` dataset (``probe_seeds`` seeds) → optionally held-out
+rendering scores on the point's own val scenes and a short Meta-World BC evaluation.
+
+Run folders live in ``runs_dir`` named by a hash of their resolved configuration, so the same
+configuration (``mr0.50-CDS`` of ``mask_ratio`` and ``loss``; the baselines) is trained once and
+shared. Each finished point is ``<out_dir>/points/<point>.json`` (atomic; a rerun with the same
+parameters skips it); ``<out_dir>/ablation_<name>.csv`` holds one row per point.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from spa_lite import pretrain
+from spa_lite.probe.run import slug
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
+from spa_lite.utils.validate import check_choice, check_range
+
+BASE_MIX = "rooms:1.0"  # tab:mr_loss pre-trains on ScanNet; rooms is our room-scale analogue
+LOSS_TERMS = ("color", "depth", "semantic", "eikonal", "sdf", "free", "mae")
+PAPER_TABLE = {"mask_ratio": "mr_loss", "loss": "mr_loss", "dataset": "dataset_ablation"}
+
+
+@dataclass(frozen=True)
+class Point:
+    """One row of an ablation: what is pre-trained, on which data."""
+
+    name: str  # row label (the paper's method name where the row mirrors one)
+    method: str = "spa"  # "spa" | "mae" | "random"
+    mix: str = BASE_MIX  # pre-training dataset mix ("family:share,...")
+    model: tuple = ()  # model config overrides as (field, value) pairs
+    data_options: tuple = ()  # family options inside the mix, e.g. (("diversity", "low"),)
+    paper_row: str | None = None  # the paper table's method for this row (None: no counterpart)
+
+    def settings(self) -> dict[str, Any]:
+        """The varied settings as CSV columns (SPA defaults filled in for the loss switches)."""
+        m = dict(self.model)
+        spa = self.method == "spa"
+        return {"method": self.method, "mix": self.mix if self.method != "random" else "", "data_options": json.dumps(dict(self.data_options)),
+                "mask_ratio": m.get("mask_ratio", 0.5) if self.method != "random" else np.nan,
+                **{f"{k}_loss": bool(m.get(f"{k}_loss", True)) if spa else False
+                   for k in ("color", "depth", "semantic")}}
+
+
+def _spa(name: str, mask_ratio: float = 0.5, color=True, depth=True, semantic=True, **kw) -> Point:
+    model = (("mask_ratio", mask_ratio), ("color_loss", color), ("depth_loss", depth), ("semantic_loss", semantic))
+    return Point(name=name, model=model, **kw)
+
+
+_NO_SEM = dict(semantic=False)  # tab:dataset-ablation: "For simplicity, semantic rendering is disabled"
+ABLATIONS: dict[str, tuple[Point, ...]] = {
+    "mask_ratio": tuple(_spa(f"mr{r:.2f}-CDS", r, paper_row=f"mr{r:.2f}-CDS") for r in (0.0, 0.25, 0.5, 0.75, 0.95)),
+    "loss": (_spa("mr0.50-CDS", paper_row="mr0.50-CDS"), _spa("mr0.50-CS", depth=False, paper_row="mr0.50-CS"),
+             _spa("mr0.50-DS", color=False, paper_row="mr0.50-DS"),
+             _spa("mr0.50-CD", semantic=False, paper_row="mr0.50-CD")),
+    "dataset": (_spa("rooms", **_NO_SEM, paper_row="Hypersim"),  # synthetic indoor rooms
+                _spa("tabletop", **_NO_SEM, mix="tabletop:1.0", paper_row="Droid"),  # many robot labs
+                _spa("objects", **_NO_SEM, mix="objects:1.0"),
+                _spa("rooms+objects", **_NO_SEM, mix="rooms:0.5,objects:0.5", paper_row="Hypersim + ADT"),
+                _spa("rooms+tabletop", **_NO_SEM, mix="rooms:0.5,tabletop:0.5"),
+                _spa("rooms+tabletop-low", **_NO_SEM, mix="rooms:0.5,tabletop:0.5",
+                     data_options=(("diversity", "low"),), paper_row="Hypersim + RH20T")),
+}
+BASELINES = (Point("MAE", method="mae"), Point("random", method="random"))
+
+
+def points_of(name: str, points: list[str] | None = None, baselines: bool = True) -> list[Point]:
+    """The points of ablation ``name`` (restricted to ``points`` if given) plus the baselines."""
+    check_choice("name", name, sorted(ABLATIONS))
+    allowed = [p.name for p in ABLATIONS[name]] + ([b.name for b in BASELINES] if baselines else [])
+    pts = list(ABLATIONS[name]) + (list(BASELINES) if baselines else [])
+    if points:
+        unknown = [p for p in points if p not in allowed]
+        if unknown:
+            raise ValueError(f"points={list(points)} names {unknown}, not points of ablation {name!r}; "
+                             f"allowed: {allowed}")
+        pts = [p for p in pts if p.name in points]
+    return pts
+
+
+def _hash(obj: Any) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 0, batch_size: int = 1,
+         lr: float = 1e-3, preset: str = "tiny", points: list[str] | None = None, baselines: bool = True) -> list[dict]:
+    """Validate everything and resolve every point: data parameters, configs, run-folder key (no work done)."""
+    from spa_lite.data import resolve_params
+
+    check_range("steps", steps, 1, integer=True)
+    check_range("scenes", scenes, 1, integer=True)
+    check_range("batch_size", batch_size, 1, integer=True)
+    out = []
+    for p in points_of(name, points, baselines):
+        data = None if p.method == "random" else dict(mix=p.mix, scenes=scenes, views=views, size=size, seed=seed,
+                                                     **dict(p.data_options))
+        if data is not None:
+            resolve_params(**data)  # raises ValueError for sizes/views/scenes the data API refuses
+        over = dict(p.model) if p.method == "spa" else {}
+        if p.method != "random":
+            over.update(batch_size=batch_size, lr=lr)
+        cfgs = pretrain.resolve_configs(p.method, preset, steps=steps, seed=seed, **over)
+        key = {"method": p.method, "preset": preset, "data": data,
+               "configs": {k: pretrain._asdict(v) for k, v in cfgs.items()}}
+        out.append({"point": p, "data": data, "overrides": over, "configs": cfgs, "key": _hash(key)})
+    return out
+
+
+def _final(metrics: pd.DataFrame, col: str) -> float:
+    """Mean of the last 10 % (at least one) logged rows — less noisy than the last step alone."""
+    if col not in metrics or metrics.empty:
+        return float("nan")
+    tail = metrics[col].tail(max(1, len(metrics) // 10))
+    return float(tail.mean())
+
+
+def _heldout(run_dir: Path, data_path: Path, samples: int, seed: int) -> dict:
+    """Held-out rendering scores on the point's own val scenes (cached in the run folder)."""
+    from spa_lite.data import load_dataset
+    from spa_lite.train.report import evaluate_heldout, load_run_model
+
+    cache = run_dir / f"heldout_{samples}.json"
+    step = int(pd.read_csv(run_dir / "metrics.csv")["step"].max())
+    if cache.is_file() and read_json(cache).get("step") == step:
+        return read_json(cache)["result"]
+    try:
+        val = load_dataset(data_path, split="val")
+    except ValueError:  # no family has a second scene to hold out
+        val = None
+    res = {} if val is None else evaluate_heldout(load_run_model(run_dir)[0], val, max_samples=samples, seed=seed)
+    atomic_write_json(cache, {"step": step, "samples": samples, "result": res})
+    return res
+
+
+def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4, views: int = 3, size: int = 64,
+                 probe_epochs: int = 5, probe_seeds: int = 3, seed: int = 0, embodied: bool = False, *,
+                 points: list[str] | None = None, baselines: bool = True, batch_size: int = 1, lr: float = 1e-3,
+                 preset: str = "tiny", probe_scenes: int = 12, probe_views: int | None = None,
+                 heldout_samples: int = 0, runs_dir: str | Path | None = None,
+                 embodied_options: dict | None = None, progress: bool = True) -> pd.DataFrame:
+    """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame."""
+    from spa_lite.data import build_dataset, load_dataset
+    from spa_lite.probe import ProbeConfig, run_probe
+
+    check_range("views", views, 2, integer=True)
+    check_range("probe_epochs", probe_epochs, 1, integer=True)
+    check_range("probe_seeds", probe_seeds, 1, integer=True)
+    check_range("probe_scenes", probe_scenes, 2, integer=True)
+    check_range("heldout_samples", heldout_samples, 0, integer=True)
+    check_range("seed", seed, 0, integer=True)
+    probe_views = views if probe_views is None else probe_views
+    check_range("probe_views", probe_views, 2, integer=True)
+    if not isinstance(embodied, bool):
+        raise ValueError(f"embodied={embodied!r} must be a bool (True or False)")
+    plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines)
+    emb_cfg = None
+    if embodied:
+        from spa_lite.embodied import EmbodiedConfig
+
+        opts = {"tasks": ["button-press-topdown"], "demos": 5, "episodes": 5, "seeds": [100], "epochs": 20,
+                **(embodied_options or {})}
+        EmbodiedConfig(**opts)  # validates the options before any training
+        emb_cfg = opts
+    out = Path(out_dir)
+    runs = Path(runs_dir) if runs_dir is not None else out / "runs"
+    params = dict(name=name, steps=steps, scenes=scenes, views=views, size=size, probe_epochs=probe_epochs,
+                  probe_seeds=probe_seeds, seed=seed, embodied=embodied, embodied_options=emb_cfg,
+                  batch_size=batch_size, lr=lr, preset=preset, probe_scenes=probe_scenes, probe_views=probe_views,
+                  heldout_samples=heldout_samples)
+    atomic_write_json(out / "params.json", {**params, "points": [p["point"].name for p in plans],
+                                            "runs_dir": str(runs)})
+    atomic_write_json(out / "environment.json", environment_info())
+    probe_data = build_dataset(family="objects", scenes=probe_scenes, views=probe_views, size=size, seed=seed,
+                               progress=False)
+    rows = []
+    bar = tqdm(plans, desc=f"ablation {name}", unit="point", disable=not progress)
+    for pl in bar:
+        p: Point = pl["point"]
+        bar.set_postfix(point=p.name)
+        ppath = out / "points" / f"{slug(p.name)}.json"
+        point_params = {**params, "point": p.name, "key": pl["key"]}
+        if ppath.is_file() and read_json(ppath).get("params") == point_params:
+            rows.append(read_json(ppath)["row"])
+            continue
+        t0 = time.time()
+        run_dir = runs / f"{p.method}_{pl['key']}"
+        data_path, train_scenes = None, 0
+        if pl["data"] is not None:
+            data_path = build_dataset(**pl["data"], progress=False)
+            train_scenes = len({s["scene_id"] for s in load_dataset(data_path, split="train").samples})
+        pretrain.run(method=p.method, preset=preset, data=data_path, out=run_dir, steps=steps, seed=seed,
+                     progress=progress, **pl["overrides"])
+        metrics = pd.read_csv(run_dir / "metrics.csv")
+        probe = run_probe(str(run_dir), probe_data, run_dir / f"probe_{_hash([str(probe_data), probe_epochs, seed])}",
+                          seeds=probe_seeds, seed=seed, cfg=ProbeConfig(epochs=probe_epochs), progress=progress,
+                          name=p.name)
+        held = {}
+        if heldout_samples and p.method != "random":
+            held = _heldout(run_dir, data_path, heldout_samples, seed)
+        success = float("nan")
+        if emb_cfg is not None:
+            from spa_lite.embodied import EmbodiedConfig, run_embodied
+
+            cfg = EmbodiedConfig(encoder=str(run_dir), method=p.name, **emb_cfg)
+            edf = run_embodied(cfg, run_dir / f"embodied_{_hash(emb_cfg)}", progress=progress)
+            success = float(edf["value"].mean())
+        te, rd, rr = probe["translation_error"], probe["rotation_error_deg"], probe["rotation_error_rad"]
+        row = {"ablation": name, "point": p.name, **p.settings(), "preset": preset, "steps": steps,
+               "batch_size": batch_size if p.method != "random" else 0, "scenes": scenes if data_path else 0,
+               "train_scenes": train_scenes, "seed": seed, "paper_row": p.paper_row,
+               "trans_err_mean": te["mean"], "trans_err_std": te["std"],
+               "rot_err_deg_mean": rd["mean"], "rot_err_deg_std": rd["std"],
+               "rot_err_rad_mean": rr["mean"], "rot_err_rad_std": rr["std"],
+               "probe_seeds": len(te["per_seed"]),
+               "mean_predictor_trans": probe["mean_predictor"]["translation_error"],
+               "mean_predictor_rot_deg": probe["mean_predictor"]["rotation_error_deg"],
+               "pretrain_loss": _final(metrics, "loss"),
+               **{f"pretrain_loss_{t}": _final(metrics, f"loss/{t}") for t in LOSS_TERMS},
+               "pretrain_psnr": _final(metrics, "metric/psnr"),
+               "heldout_psnr": held.get("psnr", float("nan")),
+               "heldout_baseline_psnr": held.get("baseline_psnr", float("nan")),
+               "heldout_depth_abs_rel": held.get("depth_abs_rel", float("nan")),
+               "embodied_success": success, "run_dir": str(run_dir), "wall_s": round(time.time() - t0, 1)}
+        atomic_write_json(ppath, {"params": point_params, "row": row, "environment": environment_info()})
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    df = attach_paper(df, name)
+    atomic_write_csv(out / f"ablation_{name}.csv", df)
+    return df
+
+
+def attach_paper(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """Add ``paper_mean_sr``: the paper's VC-1 Mean S.R. (%) of each row's counterpart (NaN if none)."""
+    from spa_lite.paper.tables import load_table
+
+    t = load_table(PAPER_TABLE[name])
+    sr = t[t["suite"] == "Mean S.R."].set_index("method")["value"]
+    return df.assign(paper_mean_sr=[float(sr[r]) if isinstance(r, str) and r in sr.index else float("nan")
+                                    for r in df["paper_row"]])
+
+
+_OURS = {"trans": ("trans_err", 1e2, "ours: pose trans. err (×1e-2, norm.)"),
+         "rot": ("rot_err_deg", 1.0, "ours: pose rot. err (deg)")}
+PAPER_COL = "paper: VC-1 Mean S.R. (%)"
+
+
+def paper_table(df: pd.DataFrame, name: str, digits: int = 2) -> pd.DataFrame:
+    """The ablation in the shape of the paper's table: its settings, the paper's VC-1 Mean S.R. for the row
+    (what the paper measured, success %), then our pose-probe errors (what we measured) — never one column."""
+    check_choice("name", name, sorted(ABLATIONS))
+    mark = {True: "✓", False: "✗"}
+    out = pd.DataFrame(index=pd.Index(df["point"], name="point"))
+    if name == "dataset":
+        out["Datasets"] = [f"{m} {o}" if o not in ("{}", "") else m for m, o in zip(df["mix"], df["data_options"])]
+    else:
+        out["Mask Ratio"] = [f"{r:.2f}" if r == r else "—" for r in df["mask_ratio"]]
+        for c in ("color", "depth", "semantic"):
+            out[f"{c[0].upper()}."] = [mark[bool(v)] if m == "spa" else "—" for v, m in zip(df[f"{c}_loss"], df["method"])]
+    out[PAPER_COL] = [f"{v:.2f}" if v == v else "—" for v in df["paper_mean_sr"]]
+    for col, k, label in _OURS.values():
+        out[label] = [f"{m * k:.{digits}f}±{s * k:.{digits}f}" for m, s in zip(df[f"{col}_mean"], df[f"{col}_std"])]
+    if df["heldout_psnr"].notna().any():
+        out["ours: held-out PSNR (dB)"] = [f"{v:.2f}" if v == v else "—" for v in df["heldout_psnr"]]
+    if df["embodied_success"].notna().any():
+        out["ours: Meta-World BC S.R. (%)"] = [f"{v:.1f}" if v == v else "—" for v in df["embodied_success"]]
+    return out
+
+
+def plot_ablation(df: pd.DataFrame, name: str):
+    """Pose errors per point (mean ± std over probe seeds; baselines grey) beside the paper's Mean S.R."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    check_choice("name", name, sorted(ABLATIONS))
+    base = df[df["method"] != "spa"]
+    spa = df[df["method"] == "spa"]
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.8))
+    for ax, (col, k, label) in zip(axes[:2], _OURS.values()):
+        unit = label.split("(")[-1].rstrip(")")
+        if name == "mask_ratio":
+            ax.errorbar(spa["mask_ratio"], spa[f"{col}_mean"] * k, yerr=spa[f"{col}_std"] * k, marker="o",
+                        capsize=3, label="SPA (ours)")
+            for (_, b), ls in zip(base.iterrows(), ("--", ":")):
+                ax.axhline(b[f"{col}_mean"] * k, color="grey", ls=ls, label=f"{b['point']} (same budget)")
+            ax.set_xlabel("mask ratio [-]")
+        else:
+            x = np.arange(len(df))
+            colors = ["C0" if m == "spa" else "0.6" for m in df["method"]]
+            ax.bar(x, df[f"{col}_mean"] * k, yerr=df[f"{col}_std"] * k, color=colors, capsize=3)
+            ax.set_xticks(x, df["point"], rotation=35, ha="right", fontsize=8)
+            ax.set_xlabel("ablation point")
+        ax.axhline(df[f"mean_predictor_{'trans' if col == 'trans_err' else 'rot_deg'}"].iloc[0] * k, color="k",
+                   lw=0.8, ls="-.", label="mean predictor")
+        ax.set_ylabel(f"pose-probe error [{unit}] (lower is better)")
+        ax.set_title("ours: " + label.split(": ")[1].split(" (")[0])
+        handles, _ = ax.get_legend_handles_labels()
+        if name != "mask_ratio":
+            handles += [Patch(color="C0", label="SPA (ours)"), Patch(color="0.6", label="baselines (same budget)")]
+        ax.legend(handles=handles, fontsize=7)
+    ax = axes[2]
+    has = df[df["paper_mean_sr"].notna()]
+    if name == "mask_ratio":
+        ax.plot(has["mask_ratio"], has["paper_mean_sr"], "s-", color="C3", label="paper (ViT-B, ScanNet)")
+        ax.set_xlabel("mask ratio [-]")
+    else:
+        ax.bar(np.arange(len(has)), has["paper_mean_sr"], color="C3", label="paper row (our analogue)")
+        ax.set_xticks(np.arange(len(has)), [p if p == r else f"{p}\n≈ {r}" for p, r in zip(has["point"], has["paper_row"])],
+                      rotation=35, ha="right", fontsize=7)
+        ax.set_xlabel("ablation point (≈ paper row)")
+        if len(has):
+            ax.set_ylim(has["paper_mean_sr"].min() - 3, has["paper_mean_sr"].max() + 2)
+    ax.set_ylabel("VC-1 Mean S.R. [%] (paper)")
+    ax.set_title(f"paper: tab:{PAPER_TABLE[name].replace('_ablation', '-ablation')}")
+    ax.legend(fontsize=7)
+    fig.suptitle(f"Ablation '{name}': our pose probe (equal budgets) vs the paper's VC-1 success", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+__all__ = ["Point", "ABLATIONS", "BASELINES", "points_of", "plan", "run_ablation", "attach_paper", "paper_table",
+           "plot_ablation", "PAPER_COL"]
