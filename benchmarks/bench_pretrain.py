@@ -9,7 +9,8 @@ with a smaller volume than the paper's 128×128×32 × 1280-channel semantics). 
 peak RSS is its own) through the real loop (:func:`spa_lite.pretrain.run`: augmentation,
 forward, backward, clipping, AdamW, OneCycle, EMA, checkpoint at the end) on in-memory
 synthetic rooms at the preset's image size (64 px tiny, 224 px vit-b). The step time is
-the median of the logged ``time_s`` without the first (warm-up) step. On a GPU the CUDA
+the median of the logged ``time_s`` without the first (warm-up) step; ``cpu_s`` (process
+CPU time, all threads) is reported beside it because it hardly depends on the machine's load. On a GPU the CUDA
 peak allocation is reported too. Writes ``results/bench/pretrain.json`` with the
 environment. On a shared machine the numbers are an upper bound: say how loaded it was.
 """
@@ -66,8 +67,10 @@ def run_case(spec: str, device: str) -> dict:
                   grad_accum=1, ckpt_every=steps, device=device, progress=False, **overrides)
         df = pd.read_csv(out / "metrics.csv")
     times = df["time_s"].tolist()[1:] or df["time_s"].tolist()
+    cpu = df["cpu_s"].tolist()[1:] or df["cpu_s"].tolist()
     res = {"case": spec, "overrides": overrides, "preset": preset, "method": method, "batch": batch, "views": views, "size": size,
            "steps": steps, "step_s_median": statistics.median(times), "step_s_min": min(times),
+           "cpu_s_per_step_median": statistics.median(cpu),
            "images_per_s": batch * views / statistics.median(times),
            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
            "wall_s": time.perf_counter() - t0, "torch_threads": torch.get_num_threads(),
@@ -106,7 +109,8 @@ def main() -> None:
             print(f"{spec:22s} ERROR {row['error'][-300:]}")
         else:
             extra = f"  cuda {row['cuda_max_memory_gb']:.2f} GB" if "cuda_max_memory_gb" in row else ""
-            print(f"{spec:22s} {row['step_s_median']:8.3f} s/step  {row['images_per_s']:7.2f} img/s  "
+            print(f"{spec:22s} {row['step_s_median']:8.3f} s/step (CPU {row['cpu_s_per_step_median']:.3f} s)  "
+                  f"{row['images_per_s']:7.2f} img/s  "
                   f"peak RSS {row['peak_rss_gb']:.2f} GB{extra}", flush=True)
     atomic_write_json(args.out, {"cases": rows, "loadavg_before": load, "loadavg_after": os.getloadavg(),
                                  "environment": environment_info()})

@@ -21,7 +21,7 @@ KW = dict(img_size=32, drop_path=0.1, mask_ratio=0.75, batch_size=2, ckpt_every=
 
 def _numbers(out):
     df = pd.read_csv(out / "metrics.csv")
-    return df.drop(columns=["time_s", "elapsed_s"])
+    return df.drop(columns=["time_s", "elapsed_s", "cpu_s"])
 
 
 class Faulty(MAEModel):
