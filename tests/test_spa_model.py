@@ -182,3 +182,32 @@ def test_teachers_are_frozen_seeded_and_sampled_at_the_ray_pixels():
     assert torch.equal(sem[0, 7], t.embedding[batch["semantic"][0, v, row, col]])
     out = small_model(teacher="random_conv", rescale_rays=False)(batch, generator=torch.Generator().manual_seed(0))
     assert torch.isfinite(out["loss"]) and torch.isfinite(out["metric/depth_rmse"])
+
+
+@pytest.mark.parametrize("rescale", [True, False])
+def test_an_exact_sphere_sdf_renders_the_ground_truth_depth_in_metres(rescale):
+    """End to end through the frames: scene box, working-frame rescaling, z-depth conversion."""
+    from spa_lite.model.volume import voxel_centers
+
+    batch = sphere_batch(b=1, v=2)
+    model = small_model(grid_x=32, grid_y=32, grid_z=32, init_inv_s=300.0, rescale_rays=rescale, n_samples=48,
+                        n_importance=16, rays_per_view=200)
+    build = model.build_volume
+
+    def exact(batch, mask_ratio, generator=None):
+        vol = build(batch, mask_ratio, generator)
+        centres = voxel_centers(vol["bounds"], (32, 32, 32))  # metres
+        sdf = (centres.norm(dim=-1) - 0.4) / vol["scale"][:, None]  # working frame
+        vol["sdf"] = sdf.reshape(1, 1, 32, 32, 32)
+        return vol
+
+    model.build_volume = exact
+    out = model.render_images(batch, chunk=1024)
+    miss = (batch["depth"] == 0).float()
+    hit = torch.nn.functional.max_pool2d(miss, 5, stride=1, padding=2) == 0  # away from the silhouette
+    assert hit.sum() > 150
+    voxel = (0.8 * 1.2) / 32  # box ≈ sphere diameter + margins
+    err = (out["depth"][hit] - batch["depth"][hit]).abs()
+    assert err.median() < 0.25 * voxel and err.quantile(0.95) < voxel
+    m = model(batch, generator=torch.Generator().manual_seed(0))
+    assert m["metric/depth_abs_rel"] < 0.02 and m["metric/depth_rmse"] < 0.1 and m["loss/sdf"] < 0.01  # silhouettes
