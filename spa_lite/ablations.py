@@ -121,9 +121,7 @@ def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 
                                                      **dict(p.data_options))
         if data is not None:
             resolve_params(**data)  # raises ValueError for sizes/views/scenes the data API refuses
-        over = dict(p.model) if p.method == "spa" else {}
-        if p.method != "random":
-            over.update(batch_size=batch_size, lr=lr)
+        over = {**(dict(p.model) if p.method == "spa" else {}), "batch_size": batch_size, "lr": lr}
         cfgs = pretrain.resolve_configs(p.method, preset, steps=steps, seed=seed, **over)
         key = {"method": p.method, "preset": preset, "data": data,
                "configs": {k: pretrain._asdict(v) for k, v in cfgs.items()}}
@@ -231,7 +229,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
             success = float(edf["value"].mean())
         te, rd, rr = probe["translation_error"], probe["rotation_error_deg"], probe["rotation_error_rad"]
         row = {"ablation": name, "point": p.name, **p.settings(), "preset": preset, "steps": steps,
-               "batch_size": batch_size if p.method != "random" else 0, "scenes": scenes if data_path else 0,
+               "batch_size": batch_size, "scenes": scenes if data_path else 0,
                "train_scenes": train_scenes, "seed": seed, "paper_row": p.paper_row,
                "trans_err_mean": te["mean"], "trans_err_std": te["std"],
                "rot_err_deg_mean": rd["mean"], "rot_err_deg_std": rd["std"],

@@ -1,0 +1,135 @@
+"""The ablations read like the paper's tables, run on equal budgets, and resume without re-running."""
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from spa_lite import ablations as A
+from spa_lite.paper.tables import load_table
+
+SMALL = dict(steps=2, scenes=4, views=3, size=64)
+
+
+def _sr_rows(name):
+    t = load_table(name)
+    return t[t["suite"] == "Mean S.R."]
+
+
+def test_mask_ratio_points_are_the_paper_rows():
+    t = _sr_rows("mr_loss")
+    cds = t[t["color_loss"].astype(bool) & t["depth_loss"].astype(bool) & t["semantic_loss"].astype(bool)]
+    pts = A.ABLATIONS["mask_ratio"]
+    assert [p.settings()["mask_ratio"] for p in pts] == sorted(cds["mask_ratio"].astype(float).unique().tolist())
+    assert [p.paper_row for p in pts] == cds.sort_values("mask_ratio")["method"].tolist()
+    for p in pts:
+        s = p.settings()
+        assert s["color_loss"] and s["depth_loss"] and s["semantic_loss"] and s["mix"] == A.BASE_MIX
+
+
+def test_loss_points_are_the_paper_rows():
+    t = _sr_rows("mr_loss")
+    half = t[t["mask_ratio"].astype(float) == 0.5]
+    want = {r.method: (bool(r.color_loss), bool(r.depth_loss), bool(r.semantic_loss)) for r in half.itertuples()}
+    got = {p.paper_row: tuple(p.settings()[f"{c}_loss"] for c in ("color", "depth", "semantic"))
+           for p in A.ABLATIONS["loss"]}
+    assert got == want
+    assert all(p.settings()["mask_ratio"] == 0.5 for p in A.ABLATIONS["loss"])
+
+
+def test_dataset_points_semantic_off_and_paper_rows_exist():
+    from spa_lite.data import resolve_params
+
+    methods = set(_sr_rows("dataset_ablation")["method"])
+    pts = {p.name: p for p in A.ABLATIONS["dataset"]}
+    for p in pts.values():
+        assert p.settings()["semantic_loss"] is False  # "semantic rendering is disabled"
+        assert p.paper_row is None or p.paper_row in methods
+    low = resolve_params(mix=pts["rooms+tabletop-low"].mix, scenes=6, **dict(pts["rooms+tabletop-low"].data_options))
+    high = resolve_params(mix=pts["rooms+tabletop"].mix, scenes=6)
+    assert low["options"]["tabletop"]["diversity"] == "low" and high["options"]["tabletop"]["diversity"] == "high"
+    assert low["allocation"] == high["allocation"] == {"rooms": 3, "tabletop": 3}
+    assert pts["rooms+tabletop-low"].paper_row == "Hypersim + RH20T"
+
+
+@pytest.mark.parametrize("name", sorted(A.ABLATIONS))
+def test_equal_budgets_across_points(name):
+    plans = A.plan(name, steps=7, scenes=6, views=3, size=64, seed=3, batch_size=1)
+    assert [p["point"].name for p in plans][-2:] == ["MAE", "random"]
+    trains = [dataclasses.asdict(p["configs"]["train"]) for p in plans]
+    assert all(t == trains[0] for t in trains) and trains[0]["steps"] == 7 and trains[0]["seed"] == 3
+    encs = [{k: v for k, v in dataclasses.asdict(p["configs"]["encoder"]).items() if k != "mask_ratio"} for p in plans]
+    assert all(e == encs[0] for e in encs)
+    data = [p["data"] for p in plans if p["data"] is not None]
+    for d in data:
+        assert (d["scenes"], d["views"], d["size"], d["seed"]) == (6, 3, 64, 3)
+    spa = [dataclasses.asdict(p["configs"]["model"]) for p in plans if p["point"].method == "spa"]
+    varied = {"mask_ratio", "color_loss", "depth_loss", "semantic_loss"}
+    for m in spa:  # SPA points differ only in the ablated fields
+        assert {k: v for k, v in m.items() if k not in varied} == {k: v for k, v in spa[0].items() if k not in varied}
+    if name == "mask_ratio":
+        assert [m["mask_ratio"] for m in spa] == [0.0, 0.25, 0.5, 0.75, 0.95]
+        assert [p["configs"]["encoder"].mask_ratio for p in plans[:5]] == [0.0, 0.25, 0.5, 0.75, 0.95]
+    if name == "dataset":
+        assert len({json.dumps(p["data"], sort_keys=True) for p in plans if p["data"]}) == 6  # MAE reuses the rooms data
+    assert len({p["key"] for p in plans}) == len(plans)
+
+
+def test_identical_configurations_share_a_run():
+    key = {a: {p["point"].name: p["key"] for p in A.plan(a, **SMALL)} for a in A.ABLATIONS}
+    assert key["mask_ratio"]["mr0.50-CDS"] == key["loss"]["mr0.50-CDS"]
+    assert key["loss"]["mr0.50-CD"] == key["dataset"]["rooms"]  # rooms only, semantic off, mask 0.5
+    assert key["mask_ratio"]["MAE"] == key["loss"]["MAE"] == key["dataset"]["MAE"]
+    assert key["mask_ratio"]["mr0.50-CDS"] != A.plan("mask_ratio", **{**SMALL, "steps": 3})[2]["key"]
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(name="masks"), r"name='masks'.*mask_ratio"),
+    (dict(name="loss", points=["mr0.00-CDS"]), r"mr0.00-CDS.*allowed.*mr0.50-CS"),
+    (dict(name="loss", steps=0), r"steps"),
+    (dict(name="loss", views=1), r"views"),
+    (dict(name="loss", probe_seeds=0), r"probe_seeds"),
+    (dict(name="loss", embodied="yes"), r"embodied='yes'"),
+    (dict(name="dataset", scenes=1), r"scenes=1"),
+])
+def test_bad_input_fails_clearly(tmp_path, kw, match):
+    args = {**dict(steps=2, scenes=4, views=3, probe_epochs=1, probe_seeds=1), **kw}
+    with pytest.raises(ValueError, match=match):
+        A.run_ablation(out_dir=tmp_path, progress=False, **args)
+    assert not (tmp_path / "points").exists()  # refused before any work
+
+
+def test_tiny_run_writes_the_csv_and_resumes_without_rerunning(tmp_path, monkeypatch):
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data"))
+    kw = dict(steps=2, scenes=4, views=3, size=64, probe_epochs=1, probe_seeds=2, probe_scenes=4,
+              points=["mr0.50-CDS", "mr0.50-CS", "random"], progress=False)
+    df = A.run_ablation("loss", tmp_path / "out", **kw)
+    csv = pd.read_csv(tmp_path / "out" / "ablation_loss.csv")
+    assert list(csv["point"]) == ["mr0.50-CDS", "mr0.50-CS", "random"] and list(csv.columns) == list(df.columns)
+    for col in ("mask_ratio", "color_loss", "depth_loss", "semantic_loss", "trans_err_mean", "trans_err_std",
+                "rot_err_deg_mean", "rot_err_deg_std", "pretrain_loss", "heldout_psnr", "embodied_success",
+                "paper_mean_sr", "paper_row", "steps", "scenes"):
+        assert col in csv.columns
+    assert list(csv["depth_loss"]) == [True, False, False]
+    assert csv["paper_mean_sr"].iloc[:2].tolist() == [71.18, 71.01] and np.isnan(csv["paper_mean_sr"].iloc[2])
+    assert (csv["steps"] == 2).all() and (csv["probe_seeds"] == 2).all()
+    assert np.isfinite(csv["trans_err_mean"]).all() and (csv["trans_err_std"] > 0).all()
+    assert np.isfinite(csv["pretrain_loss"].iloc[:2]).all() and np.isnan(csv["pretrain_loss"].iloc[2])
+    assert csv["run_dir"].nunique() == 3
+    assert (tmp_path / "out" / "params.json").is_file() and (tmp_path / "out" / "environment.json").is_file()
+    table = A.paper_table(df, "loss")
+    assert table.loc["mr0.50-CS", "D."] == "✗" and table.loc["mr0.50-CS", A.PAPER_COL] == "71.01"
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "points").glob("*.json")}
+    assert len(stamps) == 3
+
+    def boom(*a, **k):
+        raise AssertionError("a finished point was re-run")
+
+    monkeypatch.setattr(A.pretrain, "run", boom)
+    monkeypatch.setattr("spa_lite.probe.run_probe", boom)
+    again = A.run_ablation("loss", tmp_path / "out", **kw)
+    pd.testing.assert_frame_equal(again, df)
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "points").glob("*.json")} == stamps
+    with pytest.raises(AssertionError, match="re-run"):  # other parameters are a new point, not a stale read
+        A.run_ablation("loss", tmp_path / "out", **{**kw, "probe_epochs": 2})
