@@ -211,3 +211,11 @@ def test_read_results_and_pairs_find_every_encoder(tmp_path, views):
     assert set(read_pairs(tmp_path / "o")) == {"random:tiny", "random:tiny:2"}
     with pytest.raises(ValueError, match="no probe result"):
         read_results(tmp_path)
+
+
+def test_display_names_are_short():
+    from spa_lite.probe.run import display_name
+
+    assert display_name("random:tiny:1") == "random:tiny:1"
+    assert display_name("/work/x/runs/spa_tiny") == "spa_tiny"
+    assert display_name("/work/x/runs/spa_tiny/checkpoint.pt") == "spa_tiny"

@@ -192,7 +192,9 @@ def plot_feature_maps(images: torch.Tensor, maps: dict[str, torch.Tensor], score
     for i, (name, rgb) in enumerate(maps.items(), start=1):
         for j in range(v):
             axes[i, j].imshow(rgb[j].cpu().numpy(), interpolation="nearest")
-        label = name
+        from spa_lite.probe.run import display_name
+
+        label = display_name(name)
         if scores and name in scores:
             label += f"\nconsist. {scores[name]['difference']:+.2f}"
         axes[i, 0].set_ylabel(label, fontsize=8)

@@ -6,6 +6,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from spa_lite.probe.run import display_name
+
 
 def plot_rotation_angles(pairs: dict[str, pd.DataFrame], seed: int | None = None, ax=None):
     """Scatter of predicted against true relative rotation angle (deg) on the held-out pairs.
@@ -21,7 +23,7 @@ def plot_rotation_angles(pairs: dict[str, pd.DataFrame], seed: int | None = None
         d = df if seed is None else df[df["seed"] == seed]
         r = np.corrcoef(d["true_angle_deg"], d["pred_angle_deg"])[0, 1] if len(d) > 2 else float("nan")
         ax.scatter(d["true_angle_deg"], d["pred_angle_deg"], s=6, alpha=0.5,
-                   label=f"{name} (r = {r:.2f}, err {d['rotation_error_deg'].mean():.1f}°)")
+                   label=f"{display_name(name)} (r = {r:.2f}, err {d['rotation_error_deg'].mean():.1f}°)")
         top = max(top, float(d["true_angle_deg"].max()), float(d["pred_angle_deg"].max()))
     ax.plot([0, top], [0, top], "k--", lw=1, label="perfect (y = x)")
     ax.set_xlabel("true relative rotation angle (deg)")
@@ -36,7 +38,7 @@ def plot_probe_errors(results: Sequence[dict]):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4))
-    names = [r["encoder"] for r in results]
+    names = [display_name(r["encoder"]) for r in results]
     x = np.arange(len(names))
     for ax, (metric, label) in zip(axes, [("translation_error", "translation error (normalised units)"),
                                           ("rotation_error_deg", "rotation error (deg)")]):

@@ -45,6 +45,15 @@ def resolve_encoder(encoder: str | os.PathLike | nn.Module) -> tuple[nn.Module, 
     return load_encoder(encoder), str(encoder)
 
 
+def display_name(name: str) -> str:
+    """A short label for tables and figures: ``random:...`` as is, a path by its run folder's name."""
+    name = str(name)
+    if name.startswith("random:") or "/" not in name:
+        return name
+    p = Path(name)
+    return p.parent.name if p.name == "checkpoint.pt" else p.name
+
+
 def slug(name: str) -> str:
     """A folder-safe name for an encoder spec: ``random:tiny:1`` → ``random_tiny_1``."""
     s = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name).rstrip("/")).strip("_.")
@@ -206,12 +215,12 @@ def format_table(results: Sequence[dict], digits: int = 2) -> pd.DataFrame:
             "Rot. (deg)": ("rotation_error_deg", 1.0)}
     table = {}
     for r in results:
-        table[r["encoder"]] = [f"{r[m]['mean'] * k:.{digits}f}±{r[m]['std'] * k:.{digits}f}" for m, k in rows.values()]
+        table[display_name(r["encoder"])] = [f"{r[m]['mean'] * k:.{digits}f}±{r[m]['std'] * k:.{digits}f}" for m, k in rows.values()]
         table.setdefault("mean predictor", [f"{r['mean_predictor'][m] * k:.{digits}f}" for m, k in rows.values()])
     df = pd.DataFrame(table, index=list(rows))
     cols = [c for c in df.columns if c != "mean predictor"] + ["mean predictor"]
     return df[cols]
 
 
-__all__ = ["run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table", "resolve_encoder", "slug",
+__all__ = ["display_name", "run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table", "resolve_encoder", "slug",
            "load_splits", "METRICS"]
