@@ -311,11 +311,14 @@ def plot_ablation(df: pd.DataFrame, name: str):
             colors = ["C0" if m == "spa" else "0.6" for m in df["method"]]
             ax.bar(x, df[f"{col}_mean"] * k, yerr=df[f"{col}_std"] * k, color=colors, capsize=3)
             ax.set_xticks(x, df["point"], rotation=35, ha="right", fontsize=8)
+            top = float(np.nanmax((df[f"{col}_mean"] + df[f"{col}_std"]) * k))
+            low = float(np.nanmin((df[f"{col}_mean"] - df[f"{col}_std"]) * k))
+            ax.set_ylim(max(0.0, low - 0.5 * (top - low) - 0.02 * top), top + 0.3 * (top - low) + 0.01 * top)
             ax.set_xlabel("ablation point")
         ax.axhline(df[f"mean_predictor_{'trans' if col == 'trans_err' else 'rot_deg'}"].iloc[0] * k, color="k",
                    lw=0.8, ls="-.", label="mean predictor")
-        ax.set_ylabel(f"pose-probe error [{unit}] (lower is better)")
-        ax.set_title("ours: " + label.split(": ")[1].split(" (")[0])
+        ax.set_ylabel(f"pose-probe error [{unit}]" + (" (axis cut)" if name != "mask_ratio" else ""))
+        ax.set_title("ours: " + label.split(": ")[1].split(" (")[0] + " (lower is better)")
         handles, _ = ax.get_legend_handles_labels()
         if name != "mask_ratio":
             handles += [Patch(color="C0", label="SPA (ours)"), Patch(color="0.6", label="baselines (same budget)")]
