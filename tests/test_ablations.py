@@ -133,3 +133,25 @@ def test_tiny_run_writes_the_csv_and_resumes_without_rerunning(tmp_path, monkeyp
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "points").glob("*.json")} == stamps
     with pytest.raises(AssertionError, match="re-run"):  # other parameters are a new point, not a stale read
         A.run_ablation("loss", tmp_path / "out", **{**kw, "probe_epochs": 2})
+
+
+def test_embodied_option_scores_each_point_with_its_own_encoder(tmp_path, monkeypatch):
+    import spa_lite.embodied as E
+
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data"))
+    seen = []
+
+    def fake_run_embodied(cfg, out_dir, progress=True):
+        seen.append((cfg.encoder, cfg.method, cfg.tasks, cfg.demos, str(out_dir)))
+        return pd.DataFrame({"value": [40.0, 60.0]})
+
+    monkeypatch.setattr(E, "run_embodied", fake_run_embodied)
+    with pytest.raises(ValueError, match="demos"):
+        A.run_ablation("loss", tmp_path / "bad", embodied=True, embodied_options={"demos": 0}, progress=False)
+    df = A.run_ablation("loss", tmp_path / "out", steps=1, scenes=4, views=3, probe_epochs=1, probe_seeds=1,
+                        probe_scenes=4, points=["random"], embodied=True, embodied_options={"demos": 3},
+                        progress=False)
+    assert df["embodied_success"].tolist() == [50.0]
+    (enc, method, tasks, demos, out), = seen
+    assert enc == df["run_dir"].iloc[0] and method == "random" and demos == 3 and out.startswith(enc)
+    assert "ours: Meta-World BC S.R. (%)" in A.paper_table(df, "loss").columns
