@@ -65,9 +65,10 @@ def test_scene_bounds_cover_the_depth_points_and_ignore_outliers():
     assert torch.allclose(empty[0, 1] - empty[0, 0], torch.full((3,), 2.0))
 
 
-def test_deformable_attention_unseen_voxels_and_invisible_views():
+@pytest.mark.parametrize("key_from_values", [False, True])
+def test_deformable_attention_unseen_voxels_and_invisible_views(key_from_values):
     torch.manual_seed(0)
-    attn = MultiViewDeformableAttention(dim=16, value_dim=8, num_heads=4, num_points=3)
+    attn = MultiViewDeformableAttention(dim=16, value_dim=8, num_heads=4, num_points=3, key_from_values=key_from_values)
     with torch.no_grad():  # non-trivial logits so that the softmax matters
         attn.attention_logits.weight.normal_(0, 0.5)
     q = torch.randn(1, 5, 16)

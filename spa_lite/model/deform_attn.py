@@ -7,10 +7,12 @@ and mixes them with attention weights that are softmaxed jointly over (views × 
 views that see the voxel; views that do not see it get zero weight. A voxel that no view sees
 gets a learned ``empty`` feature instead — explicitly, not a 0/0.
 
-Logits are the sum of a query-only term (Deformable DETR) and, with ``key_from_values=True``,
-the dot product of the projected query with the sampled value (the multi-view features act as
-keys and values); the query-only term alone is identical across views, so without the key term
-the visible views would be averaged with equal weight (BEVFormer's spatial cross-attention).
+Logits come from the query alone, as in Deformable DETR and the reference code's MSDeformAttn
+(default). The query-only term is the same for every view, so the visible views then share each
+point's weight equally (BEVFormer's spatial cross-attention averages the views that hit a query
+likewise). ``key_from_values=True`` adds the dot product of the projected query with the sampled
+value, making the multi-view features keys as well as values and the view weighting
+content-dependent; it costs ~17 % of a tiny SPA step on CPU.
 
 Offsets are initialised as a ring (Deformable DETR): head h points along angle 2πh/heads,
 point p at radius p + 1 pixels. The reference code uses a CUDA kernel; this runs anywhere.
@@ -28,7 +30,7 @@ from spa_lite.utils.validate import check_range
 
 class MultiViewDeformableAttention(nn.Module):
     def __init__(self, dim: int, value_dim: int, num_heads: int = 4, num_points: int = 4,
-                 key_from_values: bool = True) -> None:
+                 key_from_values: bool = False) -> None:
         super().__init__()
         check_range("num_heads", num_heads, 1, integer=True)
         check_range("num_points", num_points, 1, integer=True)

@@ -57,7 +57,7 @@ class SPAConfig:
     volume_dim: int = 32  # channels of the feature volume (reference 64)
     attn_heads: int = 4  # deformable-attention heads (paper 8)
     attn_points: int = 4  # sampling points per head and view (paper 5)
-    key_from_values: bool = True  # add q·k(sampled value) to the attention logits (see deform_attn.py)
+    key_from_values: bool = False  # also q·k(sampled value) in the attention logits (off = Deformable DETR)
     bounds_percentile: float = 0.5  # scene box from the p-th..(100-p)-th depth-point percentiles
     bounds_margin: float = 0.1  # box widened by this share of its extent on each side
     head_hidden: int = 32  # width of the shallow 3D CNN of the heads

@@ -94,7 +94,7 @@ class FeatureVolume(nn.Module):
     """Learnable voxel queries → multi-view deformable attention → Conv3D refine → [B, dim, X, Y, Z]."""
 
     def __init__(self, grid: tuple[int, int, int], dim: int, feature_dim: int, num_heads: int = 4,
-                 num_points: int = 4, key_from_values: bool = True) -> None:
+                 num_points: int = 4, key_from_values: bool = False) -> None:
         super().__init__()
         for name, n in zip(("grid_x", "grid_y", "grid_z"), grid):
             check_range(name, n, 1, integer=True)
