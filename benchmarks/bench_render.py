@@ -11,7 +11,8 @@
    (1 SDF + 27 SH + C semantic), forward + backward, at the tiny grid and the paper's 128×128×32.
 
 Prints a table and writes ``results/bench/render.json`` with the parameters and environment.
-Times are medians over ``--repeats`` after one warm-up.
+Times are medians over ``--repeats`` after one warm-up: wall time and the process's CPU time
+(the steadier number on a shared machine; divide by the thread count for an idle-machine estimate).
 """
 from __future__ import annotations
 
@@ -35,13 +36,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def timed(fn, repeats: int) -> float:
+    """Median wall seconds; the process CPU seconds of the same calls go to ``CPU_SECONDS`` (on a
+    shared machine CPU time / threads is the steadier number)."""
     fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    CPU_SECONDS.append(statistics.median(cs))
     return statistics.median(ts)
+
+
+CPU_SECONDS: list[float] = []
 
 
 def bench_renderer(repeats: int, n_rays: int, grid=(32, 32, 16), sem=16) -> list[dict]:
@@ -69,12 +77,12 @@ def bench_renderer(repeats: int, n_rays: int, grid=(32, 32, 16), sem=16) -> list
 
         dt = timed(train_step, repeats)
         rows.append(dict(part="renderer", what=f"train fwd+bwd, sdf_gradient={mode}", rays=rays.num_rays,
-                         samples=64, seconds=dt, rays_per_s=rays.num_rays / dt))
+                         samples=64, seconds=dt, cpu_seconds=CPU_SECONDS[-1], rays_per_s=rays.num_rays / dt))
     with torch.no_grad():
         cfg = RenderConfig(n_samples=48, n_importance=16)
         dt = timed(lambda: render_rays(sdf, sh, semv, bounds, rays, torch.tensor(50.0), cfg, need_grad=False), repeats)
     rows.append(dict(part="renderer", what="render no-grad", rays=rays.num_rays, samples=64, seconds=dt,
-                     rays_per_s=rays.num_rays / dt))
+                     cpu_seconds=CPU_SECONDS[-1], rays_per_s=rays.num_rays / dt))
     return rows
 
 
@@ -100,7 +108,7 @@ def bench_decoders(repeats: int, grid, dim: int, hidden: int, sem: int, n_points
     for name, fn in (("cnn (paper)", cnn), ("pointwise mlp (Ponder)", pointwise)):
         dt = timed(fn, repeats)
         rows.append(dict(part="decoder", what=name, grid="x".join(map(str, grid)), dim=dim, hidden=hidden,
-                         out_channels=out_ch, points=n_points, seconds=dt))
+                         out_channels=out_ch, points=n_points, seconds=dt, cpu_seconds=CPU_SECONDS[-1]))
     return rows
 
 
@@ -119,7 +127,7 @@ def main() -> None:
         rows += bench_decoders(args.repeats, grid, dim, hidden, sem, n)
     for r in rows:
         extra = f"{r['rays_per_s']:9.0f} rays/s" if "rays_per_s" in r else f"grid {r['grid']:>10} points {r['points']:7d}"
-        print(f"{r['part']:9s} {r['what']:40s} {r['seconds'] * 1000:9.1f} ms  {extra}")
+        print(f"{r['part']:9s} {r['what']:40s} {r['seconds'] * 1000:9.1f} ms (cpu {r['cpu_seconds'] * 1000:8.1f} ms)  {extra}")
     atomic_write_json(args.out, {"params": vars(args), "torch_threads": torch.get_num_threads(), "rows": rows,
                                  "environment": environment_info()})
     print(f"wrote {args.out}")

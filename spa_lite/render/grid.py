@@ -15,8 +15,11 @@ SDF gradient for the eikonal term: :func:`sample_sdf_with_grad` computes the tri
 ops. The gradient is then linear in the volume, so the eikonal loss back-propagates into the
 volume with first-order autograd only (no double backward). The alternative ``mode="autograd"``
 differentiates stock ``F.grid_sample`` with ``create_graph=True``; torch 2.13 supports its double
-backward in 3D (the reference code's custom CUDA sampler predates that), but it is several times
-slower (see ``benchmarks/bench_render.py``), so ``"analytic"`` is the default.
+backward in 3D (the reference code's custom CUDA sampler predates that). Both agree to 1e-8
+(tests/test_render.py). Measured here (1 thread, CPU time, 98k points, value + gradient +
+eikonal backward): analytic 28 ms, autograd 103 ms (3.7×); inside a whole training render
+(48 + 16 samples, colour and semantics included) the difference shrinks to ~15 %
+(``benchmarks/bench_render.py``). ``"analytic"`` is the default.
 """
 from __future__ import annotations
 
