@@ -24,6 +24,7 @@ parameters skips it); ``<out_dir>/ablation_<name>.csv`` holds one row per point.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -180,6 +181,11 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     if embodied:
         from spa_lite.embodied import EmbodiedConfig
 
+        allowed = sorted(f.name for f in dataclasses.fields(EmbodiedConfig) if f.name not in ("encoder", "method"))
+        bad = sorted(set(embodied_options or {}) - set(allowed))
+        if bad:
+            raise ValueError(f"embodied_options={embodied_options!r} has keys {bad}; allowed: {allowed} "
+                             f"(encoder and method are set per point)")
         opts = {"tasks": ["button-press-topdown"], "demos": 5, "episodes": 5, "seeds": [100], "epochs": 20,
                 **(embodied_options or {})}
         EmbodiedConfig(**opts)  # validates the options before any training

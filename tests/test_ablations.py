@@ -91,6 +91,7 @@ def test_identical_configurations_share_a_run():
     (dict(name="loss", views=1), r"views"),
     (dict(name="loss", probe_seeds=0), r"probe_seeds"),
     (dict(name="loss", embodied="yes"), r"embodied='yes'"),
+    (dict(name="loss", embodied=True, embodied_options={"encoder": "x"}), r"encoder.*allowed"),
     (dict(name="dataset", scenes=1), r"scenes=1"),
 ])
 def test_bad_input_fails_clearly(tmp_path, kw, match):
