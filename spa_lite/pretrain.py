@@ -172,11 +172,21 @@ def open_dataset(data: Any, split: str):
 
 
 # ----------------------------------------------------------------------------- run
+IF_CHANGED = ("raise", "restart")
+
+
 def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | Path | None = None,
-        steps: int | None = None, stop_after: int | None = None, progress: bool = True, **overrides: Any) -> Path:
-    """Pre-train (or resume) and return the run folder. ``overrides`` are config fields by name."""
+        steps: int | None = None, stop_after: int | None = None, progress: bool = True,
+        if_changed: str = "raise", **overrides: Any) -> Path:
+    """Pre-train (or resume) and return the run folder. ``overrides`` are config fields by name.
+
+    ``if_changed``: what to do when ``out`` holds a checkpoint of another config (e.g. after a code
+    change added a field): ``"raise"`` (default), or ``"restart"`` — move the old folder aside to
+    ``<out>.stale-<n>`` and start afresh (single process only).
+    """
     from spa_lite.train.loop import train  # late: keeps `--help` fast
 
+    check_choice("if_changed", if_changed, IF_CHANGED)
     if steps is not None:
         overrides["steps"] = steps
     if stop_after is not None:
@@ -192,11 +202,38 @@ def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | 
     model = build_model(method, cfgs)
     from spa_lite.train.ddp import process_rank
 
+    if if_changed == "restart":
+        _move_stale(out, run_config)
     if process_rank() == 0:  # only rank 0 writes
         atomic_write_json(out / "config.json", run_config)
         atomic_write_json(out / "environment.json", environment_info())
     train(model, dataset, tcfg, out, run_config=run_config, method=method, stop_after=stop_after, progress=progress)
     return out
+
+
+def _move_stale(out: Path, run_config: dict) -> None:
+    """Rename ``out`` to ``<out>.stale-<n>`` when its checkpoint was made with another config."""
+    from spa_lite.train.checkpoint import checkpoint_path, load_checkpoint
+    from spa_lite.train.ddp import process_rank
+    from spa_lite.train.loop import config_differences
+
+    ck = checkpoint_path(out)
+    if not ck.is_file():
+        return
+    try:
+        diff = config_differences(load_checkpoint(ck)["config"], run_config)
+    except ValueError:
+        diff = ["<unreadable checkpoint>"]
+    if not diff:
+        return
+    if int(__import__("os").environ.get("WORLD_SIZE", "1")) > 1 or process_rank() != 0:
+        raise ValueError(f"if_changed='restart' is for single-process runs; out={str(out)!r} differs in {diff}")
+    n = 0
+    while out.with_name(f"{out.name}.stale-{n}").exists():
+        n += 1
+    stale = out.with_name(f"{out.name}.stale-{n}")
+    out.rename(stale)
+    print(f"out={str(out)!r} held a run with another config (keys {diff}); moved it to {stale}", file=sys.stderr)
 
 
 def _write_random(cfgs: dict[str, Any], preset: str, out: Path) -> Path:
@@ -279,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stop-after", type=int, default=None,
                     help="stop this invocation after N steps (checkpointed); rerun to resume")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--if-changed", default="raise", choices=IF_CHANGED,
+                    help="when --out holds a run of another config: raise (default) or restart (old folder "
+                         "moved to <out>.stale-<n>)")
     seen: set[str] = set(_FIXED)
     sections = [("encoder", EncoderConfig), ("mae", MAEConfig)]
     spa = _spa_module()
@@ -300,10 +340,11 @@ def main(argv: list[str] | None = None) -> int:
     args = vars(build_parser().parse_args(argv))
     fixed = {k: args.pop(k) for k in _FIXED}
     quiet = args.pop("quiet")
+    if_changed = args.pop("if_changed")
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items()}
     try:
         out = run(method=fixed["method"], preset=fixed["preset"], data=fixed["data"], out=fixed["out"],
-                  stop_after=fixed["stop_after"], progress=not quiet, **overrides)
+                  stop_after=fixed["stop_after"], progress=not quiet, if_changed=if_changed, **overrides)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -98,6 +98,19 @@ def test_resume_with_other_config_raises(uninterrupted):
         run("mae", "tiny", data=DATA, out=uninterrupted, **{**KW, "lr": 1e-3})
 
 
+def test_restart_if_changed_moves_the_old_run_aside(tmp_path):
+    out = tmp_path / "run"
+    kw = dict(img_size=32, steps=2, batch_size=1, progress=False)
+    run("mae", "tiny", data=DATA, out=out, **kw)
+    run("mae", "tiny", data=DATA, out=out, if_changed="restart", **kw)  # same config: resumes, nothing moved
+    assert not (tmp_path / "run.stale-0").exists()
+    run("mae", "tiny", data=DATA, out=out, if_changed="restart", lr=5e-4, **kw)
+    assert (tmp_path / "run.stale-0" / "checkpoint.pt").is_file()
+    assert load_checkpoint(out / "checkpoint.pt")["config"]["train"]["lr"] == 5e-4
+    with pytest.raises(ValueError, match="if_changed"):
+        run("mae", "tiny", data=DATA, out=out, if_changed="ignore", **kw)
+
+
 def test_run_folder_and_load_encoder_returns_frozen_ema(uninterrupted):
     for name in ("checkpoint.pt", "metrics.csv", "config.json", "environment.json"):
         assert (uninterrupted / name).is_file()

@@ -95,9 +95,8 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
     ck = checkpoint_path(out)
     if ck.is_file():
         state = load_checkpoint(ck, map_location="cpu")  # RNG states must stay CPU tensors
-        old, new = _comparable(state["config"]), _comparable(run_config)
-        if old != new:
-            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        diff = config_differences(state["config"], run_config)
+        if diff:
             raise ValueError(f"out={str(out)!r} holds a run with a different config (keys {diff}); "
                              f"use a new out folder to start another run")
         if len(state["rng"]) != info.world_size:
@@ -200,6 +199,12 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
 _OPERATIONAL = ("num_workers", "ckpt_every")
 
 
+def config_differences(old: dict, new: dict) -> list[str]:
+    """Keys (``section.field``) whose values differ between two run configs, ignoring operational ones."""
+    a, b = _comparable(old), _comparable(new)
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
 def _comparable(run_config: dict) -> dict:
     flat = {}
     for k, v in run_config.items():
@@ -217,4 +222,4 @@ def _ckpt_step(path: Path) -> int | str:
         return "unknown"
 
 
-__all__ = ["train", "NonFiniteLossError", "write_metrics", "METRICS_NAME"]
+__all__ = ["train", "config_differences", "NonFiniteLossError", "write_metrics", "METRICS_NAME"]
