@@ -92,7 +92,7 @@ BASELINES = (Point("MAE", method="mae"), Point("random", method="random"))
 
 def points_of(name: str, points: list[str] | None = None, baselines: bool = True) -> list[Point]:
     """The points of ablation ``name`` (restricted to ``points`` if given) plus the baselines."""
-    check_choice("name", name, sorted(ABLATIONS))
+    check_choice("ablation", name, sorted(ABLATIONS))
     allowed = [p.name for p in ABLATIONS[name]] + ([b.name for b in BASELINES] if baselines else [])
     pts = list(ABLATIONS[name]) + (list(BASELINES) if baselines else [])
     if points:
@@ -276,7 +276,7 @@ PAPER_COL = "paper: VC-1 Mean S.R. (%)"
 def paper_table(df: pd.DataFrame, name: str, digits: int = 2) -> pd.DataFrame:
     """The ablation in the shape of the paper's table: its settings, the paper's VC-1 Mean S.R. for the row
     (what the paper measured, success %), then our pose-probe errors (what we measured) — never one column."""
-    check_choice("name", name, sorted(ABLATIONS))
+    check_choice("ablation", name, sorted(ABLATIONS))
     mark = {True: "✓", False: "✗"}
     out = pd.DataFrame(index=pd.Index(df["point"], name="point"))
     if name == "dataset":
@@ -300,7 +300,7 @@ def plot_ablation(df: pd.DataFrame, name: str):
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    check_choice("name", name, sorted(ABLATIONS))
+    check_choice("ablation", name, sorted(ABLATIONS))
     base = df[df["method"] != "spa"]
     spa = df[df["method"] == "spa"]
     fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.8))

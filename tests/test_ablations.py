@@ -85,7 +85,7 @@ def test_identical_configurations_share_a_run():
 
 
 @pytest.mark.parametrize("kw, match", [
-    (dict(name="masks"), r"name='masks'.*mask_ratio"),
+    (dict(name="masks"), r"ablation='masks'.*dataset.*loss.*mask_ratio"),
     (dict(name="loss", points=["mr0.00-CDS"]), r"mr0.00-CDS.*allowed.*mr0.50-CS"),
     (dict(name="loss", steps=0), r"steps"),
     (dict(name="loss", views=1), r"views"),
