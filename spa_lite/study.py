@@ -36,24 +36,27 @@ class Stage:
     budgets: dict[str, dict[str, Any]] = field(default_factory=dict)  # budget → parameters
 
 
-# The default budget fits a 2-core CPU in roughly an hour and a half (measured figures
-# are in the README); smoke leaves every notebook at its committed parameters.
+# The default budget fits a 2-core CPU in roughly an hour (measured figures are in the
+# README); smoke leaves every notebook at its committed parameters. Figures of a study run
+# go to <out>/figures, so the committed smoke figures under figures/ stay as they are.
 _DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
+_FIGS = dict(fig_dir="{out}/figures")
+_ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
 STAGES: list[Stage] = [
-    Stage("00_data_tour", "00_data_tour.ipynb", {"default": dict(scenes=4, views=4, size=128)}),
-    Stage("01_pretrain_spa", "01_pretrain.ipynb", {"default": dict(method="spa", steps=3000, **_DATA)}),
-    Stage("01_pretrain_mae", "01_pretrain.ipynb", {"default": dict(method="mae", steps=3000, **_DATA)}),
+    Stage("00_data_tour", "00_data_tour.ipynb", {"default": dict(scenes=4, views=4, size=128, **_FIGS)}),
+    Stage("01_pretrain_spa", "01_pretrain.ipynb", {"default": dict(
+        method="spa", steps=1000, batch_size=2, **_DATA, **_FIGS)}),
+    Stage("01_pretrain_mae", "01_pretrain.ipynb", {"default": dict(
+        method="mae", steps=1000, batch_size=2, **_DATA, **_FIGS)}),
     Stage("02_camera_pose_probe", "02_camera_pose_probe.ipynb", {"default": dict(
-        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"],
-        scenes=64, views=6, size=64, epochs=100, seeds=3)}),
+        encoders=_ENCODERS, scenes=64, views=6, size=64, epochs=100, seeds=3, **_FIGS)}),
     Stage("03_feature_maps", "03_feature_maps.ipynb", {"default": dict(
-        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"])}),
+        encoders=_ENCODERS, scenes=8, score_samples=8, **_FIGS)}),
     Stage("04_embodied_eval", "04_embodied_eval.ipynb", {"default": dict(
-        encoders=["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"],
-        tasks=["button-press-topdown", "drawer-open", "bin-picking", "hammer", "assembly"],
-        demos=25, episodes=10, seeds=[100, 200, 300], epochs=100,
-        probe_results=["{out}/02_camera_pose_probe"])}),
-    Stage("05_paper_figures", "05_paper_figures.ipynb", {"default": {}}),
+        encoders=_ENCODERS, tasks=["button-press-topdown", "drawer-open", "bin-picking", "hammer", "assembly"],
+        demos=25, episodes=10, seeds=[100, 200, 300], epochs=100, horizon=500, workers=2,
+        probe_results=["{out}/02_camera_pose_probe"], **_FIGS)}),
+    Stage("05_paper_figures", "05_paper_figures.ipynb", {"default": dict(**_FIGS)}),
 ]
 
 
