@@ -21,8 +21,9 @@ from typing import Any
 from spa_lite.sweep import KERNEL, check_parameters, execute_point
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json
+from spa_lite.utils.paths import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = REPO_ROOT
 NOTEBOOKS = ROOT / "notebooks"
 BUDGETS = ("smoke", "default")
 
@@ -49,7 +50,7 @@ STAGES: list[Stage] = [
     Stage("01_pretrain_mae", "01_pretrain.ipynb", {"default": dict(
         method="mae", steps=1000, batch_size=2, **_DATA, **_FIGS)}),
     Stage("02_camera_pose_probe", "02_camera_pose_probe.ipynb", {"default": dict(
-        encoders=_ENCODERS, scenes=64, views=6, size=64, epochs=100, seeds=3, **_FIGS)}),
+        encoders=_ENCODERS, scenes=200, views=6, size=64, epochs=100, seeds=3, **_FIGS)}),
     Stage("03_feature_maps", "03_feature_maps.ipynb", {"default": dict(
         encoders=_ENCODERS, scenes=8, score_samples=8, **_FIGS)}),
     Stage("04_embodied_eval", "04_embodied_eval.ipynb", {"default": dict(

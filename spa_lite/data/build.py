@@ -23,6 +23,7 @@ from spa_lite.data.cameras import intrinsics, select_views
 from spa_lite.data.families import FAMILIES, split_options
 from spa_lite.data.mix import allocate, parse_mix
 from spa_lite.utils.validate import check_choice, check_range
+from spa_lite.utils.paths import REPO_ROOT
 
 GENERATOR_VERSION = 1  # bump when scene generation changes: new hash, new folder
 SIZE_RANGE = (64, 224)
@@ -33,7 +34,7 @@ DEFAULT_FRAMES = 32
 def data_root() -> Path:
     """``$SPA_LITE_DATA`` or the repository's ``data/`` folder (independent of the cwd)."""
     env = os.environ.get("SPA_LITE_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "data"
+    return Path(env) if env else REPO_ROOT / "data"
 
 
 def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, frames=None,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from spa_lite.utils.paths import REPO_ROOT, repo_path  # noqa: F401  (re-exported)
 from spa_lite.paper import metrics as M
 from spa_lite.paper.tables import MAIN_BENCHMARKS, load_table
 from spa_lite.utils.env import environment_info
@@ -83,15 +84,6 @@ def save_report(report: pd.DataFrame, out_dir: str | Path, params: dict | None =
     atomic_write_json(out_dir / "params.json", dict(params or {}))
     atomic_write_json(out_dir / "environment.json", environment_info())
     return path
-
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def repo_path(path: str | Path) -> Path:
-    """A relative path taken from the repository root (notebooks run inside ``notebooks/``)."""
-    p = Path(path)
-    return p if p.is_absolute() else REPO_ROOT / p
 
 
 def benchmark_mean_ranks(long: pd.DataFrame, **rank_kw) -> pd.DataFrame:

@@ -19,8 +19,9 @@ import pandas as pd
 
 from spa_lite.paper.latex import Cell, clean, parse_cell, rows, table_body
 from spa_lite.utils.io import atomic_write_csv
+from spa_lite.utils.paths import REPO_ROOT
 
-DEFAULT_TEX = Path(__file__).resolve().parents[2] / "data" / "paper" / "source" / "tables.tex"
+DEFAULT_TEX = REPO_ROOT / "data" / "paper" / "source" / "tables.tex"
 
 # Printed method labels → one canonical name per model (NOTES.md, "Method names").
 CANONICAL = {

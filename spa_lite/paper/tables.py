@@ -10,8 +10,9 @@ from pathlib import Path
 import pandas as pd
 
 from spa_lite.utils.validate import check_choice
+from spa_lite.utils.paths import REPO_ROOT
 
-PAPER_DIR = Path(__file__).resolve().parents[2] / "data" / "paper"
+PAPER_DIR = REPO_ROOT / "data" / "paper"
 TABLE_NAMES = ("main_comparison", "vitb_compare", "vitb_compare_attributes", "dataset_ablation",
                "mr_loss", "camera_pose", "spa_mae_radio", "real_world", "abl_neural_rendering",
                "appx_rl", "grasp_accuracy", "dataset_summary", "appx_vc1", "appx_fk", "appx_mw",
