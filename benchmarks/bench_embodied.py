@@ -67,6 +67,14 @@ def main() -> None:
     torch.set_num_threads(1)
     enc = load_encoder("random:tiny")
     out = {"steps": a.steps, "encoder": "random:tiny", "per_step": {}, "projection": {}}
+    # BC: one epoch over 25 demos x 500 steps of [3·D + 4] inputs (VC-1 batch 256), scaled to 100 epochs
+    from spa_lite.embodied.bc import BCConfig, train_bc
+
+    x, y = torch.randn(25 * 500, 3 * enc.embed_dim + 4), torch.rand(25 * 500, 4) * 2 - 1
+    t0 = time.perf_counter()
+    train_bc(x, y, BCConfig(epochs=2), seed=0, progress=False)
+    bc_pair_s = (time.perf_counter() - t0) / 2 * 100
+    out["bc_100_epochs_25_demos_s"] = round(bc_pair_s, 1)
     for size in (64, 112):
         r = step_times(size, a.steps, enc)
         out["per_step"][f"{size}px"] = r
@@ -77,8 +85,9 @@ def main() -> None:
         out["projection"][f"{size}px"] = {
             "tasks": tasks, "demos": demos, "seeds": seeds, "episodes": a.episodes, "horizon": horizon,
             "workers": a.workers, "demo_collection_min": round(demo_s / 60, 1), "demo_features_min": round(feat_s / 60, 2),
-            "rollouts_min": round(roll_s / 60, 1), "total_min": round((demo_s + feat_s + roll_s) / 60, 1),
-            "note": "rollouts assume linear speed-up over workers; BC training (~10-30 s per pair) not included"}
+            "rollouts_min": round(roll_s / 60, 1), "bc_training_min": round(tasks * seeds * bc_pair_s / 60, 1),
+            "total_min": round((demo_s + feat_s + roll_s + tasks * seeds * bc_pair_s) / 60, 1),
+            "note": "rollouts assume linear speed-up over workers; BC runs in the main process (1 thread)"}
         print(size, "px", r, out["projection"][f"{size}px"])
     out["environment"] = environment_info()
     atomic_write_json("results/bench/embodied.json", out)
