@@ -54,8 +54,8 @@ STAGES: list[Stage] = [
     Stage("03_feature_maps", "03_feature_maps.ipynb", {"default": dict(
         encoders=_ENCODERS, scenes=8, score_samples=8, **_FIGS)}),
     Stage("04_embodied_eval", "04_embodied_eval.ipynb", {"default": dict(
-        encoders=_ENCODERS, tasks=["button-press-topdown", "drawer-open", "bin-picking", "hammer", "assembly"],
-        demos=25, episodes=10, seeds=[100, 200, 300], epochs=100, horizon=500, workers=2,
+        encoders=_ENCODERS, tasks=["vc1"], demos=10, episodes=5, seeds=[100, 200, 300], epochs=100,
+        horizon=500, size=64, workers=2,
         probe_results=["{out}/02_camera_pose_probe"], **_FIGS)}),
     Stage("05_paper_figures", "05_paper_figures.ipynb", {"default": dict(**_FIGS)}),
 ]
