@@ -12,7 +12,7 @@ export MPLBACKEND ?= Agg
 # Budget of `make study`: `default` (minutes to an hour on 2 cores) or `smoke` (seconds).
 BUDGET ?= default
 
-.PHONY: setup study test lab clean-results bench
+.PHONY: setup study test lab clean-results bench ablations
 
 $(STAMP): environment.txt pyproject.toml scripts/check_system.sh
 	bash scripts/check_system.sh
@@ -32,6 +32,15 @@ test: setup
 	$(PY) -m pytest -q -p no:cacheprovider tests
 	$(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
 	  --nbval-sanitize-with tests/nbval_sanitize.cfg --nbval-cell-timeout 600 notebooks
+
+# The paper's three ablations (mask ratio, loss components, dataset mix) on equal budgets;
+# several hours on 2 cores at this budget; resumable (finished points are skipped).
+ABL_STEPS ?= 1000
+ablations: setup
+	$(PY) -m spa_lite.sweep notebooks/06_ablations.ipynb --grid ablation=mask_ratio,loss,dataset \
+	  --set steps=$(ABL_STEPS) --set scenes=16 --set batch_size=2 --set probe_scenes=40 --set probe_epochs=50 \
+	  --set probe_seeds=3 --set heldout_samples=2 --set runs_dir=results/ablations/runs \
+	  --set fig_dir=results/ablations/figures --out results/ablations
 
 lab: setup
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
