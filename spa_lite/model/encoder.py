@@ -27,6 +27,7 @@ import torch.nn.functional as F
 
 from spa_lite.model.pos_embed import sincos_2d
 from spa_lite.utils.validate import check_range
+from spa_lite.utils.config import from_preset
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -77,13 +78,7 @@ ENCODER_PRESETS: dict[str, dict[str, Any]] = {
 
 def encoder_config(preset: str = "tiny", **overrides: Any) -> EncoderConfig:
     """A preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    if preset not in ENCODER_PRESETS:
-        raise ValueError(f"preset={preset!r} does not exist; choose one of {sorted(ENCODER_PRESETS)}")
-    fields = {f.name for f in dataclasses.fields(EncoderConfig)}
-    unknown = set(overrides) - fields
-    if unknown:
-        raise ValueError(f"unknown encoder config keys {sorted(unknown)}; allowed: {sorted(fields)}")
-    return EncoderConfig(**{**ENCODER_PRESETS[preset], **overrides})
+    return from_preset(EncoderConfig, ENCODER_PRESETS, preset, overrides, "encoder")
 
 
 class DropPath(nn.Module):

@@ -17,7 +17,6 @@ is again a learnable vector (decoder_dim ≤ encoder_dim), so the two are equiva
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +26,7 @@ import torch.nn as nn
 from spa_lite.model.encoder import Block, ViTEncoder
 from spa_lite.model.pos_embed import sincos_2d
 from spa_lite.utils.validate import check_range
+from spa_lite.utils.config import from_preset
 
 
 @dataclass
@@ -64,13 +64,7 @@ MAE_PRESETS: dict[str, dict[str, Any]] = {
 
 def mae_config(preset: str = "tiny", **overrides: Any) -> MAEConfig:
     """The preset's decoder merged with the caller's overrides (the caller wins); unknown keys raise."""
-    if preset not in MAE_PRESETS:
-        raise ValueError(f"preset={preset!r} does not exist; choose one of {sorted(MAE_PRESETS)}")
-    fields = {f.name for f in dataclasses.fields(MAEConfig)}
-    unknown = set(overrides) - fields
-    if unknown:
-        raise ValueError(f"unknown MAE config keys {sorted(unknown)}; allowed: {sorted(fields)}")
-    return MAEConfig(**{**MAE_PRESETS[preset], **overrides})
+    return from_preset(MAEConfig, MAE_PRESETS, preset, overrides, "MAE")
 
 
 def patchify(images: torch.Tensor, p: int) -> torch.Tensor:

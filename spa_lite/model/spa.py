@@ -42,6 +42,7 @@ from spa_lite.render.neus import RenderConfig, Sharpness, render_in_chunks, rend
 from spa_lite.render.rays import all_pixel_index, gather_pixels, rays_from_pixels, sample_pixels
 from spa_lite.render.sh import C0, ColorMode
 from spa_lite.utils.validate import check_choice, check_range
+from spa_lite.utils.config import from_preset
 
 
 @dataclass
@@ -137,12 +138,7 @@ SPA_PRESETS: dict[str, dict[str, Any]] = {
 
 def spa_config(preset: str = "tiny", **overrides: Any) -> SPAConfig:
     """A preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    check_choice("preset", preset, sorted(SPA_PRESETS))
-    fields = {f.name for f in dataclasses.fields(SPAConfig)}
-    unknown = set(overrides) - fields
-    if unknown:
-        raise ValueError(f"unknown SPA config keys {sorted(unknown)}; allowed: {sorted(fields)}")
-    return SPAConfig(**{**SPA_PRESETS[preset], **overrides})
+    return from_preset(SPAConfig, SPA_PRESETS, preset, overrides, "SPA")
 
 
 BATCH_KEYS = ("rgb", "depth", "K", "cam2world")

@@ -7,11 +7,11 @@ preset keeps every rule and shrinks only the batch, the step count and the lr.
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from spa_lite.utils.validate import check_choice, check_range
+from spa_lite.utils.config import from_preset
 
 AUGMENTS = ("none", "color_jitter")
 DEVICES = ("auto", "cpu", "cuda")
@@ -82,13 +82,7 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 
 def train_config(preset: str = "tiny", **overrides: Any) -> TrainConfig:
     """The preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    if preset not in TRAIN_PRESETS:
-        raise ValueError(f"preset={preset!r} does not exist; choose one of {sorted(TRAIN_PRESETS)}")
-    fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = set(overrides) - fields
-    if unknown:
-        raise ValueError(f"unknown train config keys {sorted(unknown)}; allowed: {sorted(fields)}")
-    return TrainConfig(**{**TRAIN_PRESETS[preset], **overrides})
+    return from_preset(TrainConfig, TRAIN_PRESETS, preset, overrides, "train")
 
 
 __all__ = ["TrainConfig", "TRAIN_PRESETS", "train_config", "AUGMENTS", "DEVICES", "SPLITS"]
