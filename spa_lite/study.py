@@ -39,25 +39,30 @@ class Stage:
 
 # The default budget fits a 2-core CPU in roughly an hour (measured figures are in the
 # README); smoke leaves every notebook at its committed parameters. Figures of a study run
-# go to <out>/figures, so the committed smoke figures under figures/ stay as they are.
+# go to <out>/figures, so the committed figures under figures/ stay as they are.
 _DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
 _FIGS = dict(fig_dir="{out}/figures")
 _ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
+_DEFAULT: dict[str, dict[str, Any]] = {
+    "00_data_tour": dict(scenes=4, views=4, size=128),
+    "01_pretrain_spa": dict(method="spa", steps=1000, batch_size=2, **_DATA),
+    "01_pretrain_mae": dict(method="mae", steps=1000, batch_size=2, **_DATA),
+    "02_camera_pose_probe": dict(encoders=_ENCODERS, scenes=200, views=6, size=64, epochs=100, seeds=3),
+    "03_feature_maps": dict(encoders=_ENCODERS, scenes=8, score_samples=8),
+    "04_embodied_eval": dict(encoders=_ENCODERS, tasks=["vc1"], demos=10, episodes=5, seeds=[100, 200, 300],
+                             epochs=100, horizon=500, size=64, workers=2,
+                             probe_results=["{out}/02_camera_pose_probe"]),
+    "05_paper_figures": dict(),
+}
+# smoke: the notebooks' own parameters, but the MAE stage pre-trains MAE
+_SMOKE: dict[str, dict[str, Any]] = {"01_pretrain_mae": dict(method="mae")}
+_NOTEBOOK = {"00_data_tour": "00_data_tour.ipynb", "01_pretrain_spa": "01_pretrain.ipynb",
+             "01_pretrain_mae": "01_pretrain.ipynb", "02_camera_pose_probe": "02_camera_pose_probe.ipynb",
+             "03_feature_maps": "03_feature_maps.ipynb", "04_embodied_eval": "04_embodied_eval.ipynb",
+             "05_paper_figures": "05_paper_figures.ipynb"}
 STAGES: list[Stage] = [
-    Stage("00_data_tour", "00_data_tour.ipynb", {"default": dict(scenes=4, views=4, size=128, **_FIGS)}),
-    Stage("01_pretrain_spa", "01_pretrain.ipynb", {"default": dict(
-        method="spa", steps=1000, batch_size=2, **_DATA, **_FIGS)}),
-    Stage("01_pretrain_mae", "01_pretrain.ipynb", {"default": dict(
-        method="mae", steps=1000, batch_size=2, **_DATA, **_FIGS)}),
-    Stage("02_camera_pose_probe", "02_camera_pose_probe.ipynb", {"default": dict(
-        encoders=_ENCODERS, scenes=200, views=6, size=64, epochs=100, seeds=3, **_FIGS)}),
-    Stage("03_feature_maps", "03_feature_maps.ipynb", {"default": dict(
-        encoders=_ENCODERS, scenes=8, score_samples=8, **_FIGS)}),
-    Stage("04_embodied_eval", "04_embodied_eval.ipynb", {"default": dict(
-        encoders=_ENCODERS, tasks=["vc1"], demos=10, episodes=5, seeds=[100, 200, 300], epochs=100,
-        horizon=500, size=64, workers=2,
-        probe_results=["{out}/02_camera_pose_probe"], **_FIGS)}),
-    Stage("05_paper_figures", "05_paper_figures.ipynb", {"default": dict(**_FIGS)}),
+    Stage(name, nb, {"default": {**_DEFAULT[name], **_FIGS}, "smoke": {**_SMOKE.get(name, {}), **_FIGS}})
+    for name, nb in _NOTEBOOK.items()
 ]
 
 
