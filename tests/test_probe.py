@@ -219,3 +219,6 @@ def test_display_names_are_short():
     assert display_name("random:tiny:1") == "random:tiny:1"
     assert display_name("/work/x/runs/spa_tiny") == "spa_tiny"
     assert display_name("/work/x/runs/spa_tiny/checkpoint.pt") == "spa_tiny"
+    # notebook 01 writes its run to <out_dir>/run: the label is the out_dir's name
+    assert display_name("/work/results/study/01_pretrain_spa/run") == "01_pretrain_spa"
+    assert display_name("/work/results/study/01_pretrain_spa/run/checkpoint.pt") == "01_pretrain_spa"

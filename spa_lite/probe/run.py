@@ -51,7 +51,10 @@ def display_name(name: str) -> str:
     if name.startswith("random:") or "/" not in name:
         return name
     p = Path(name)
-    return p.parent.name if p.name == "checkpoint.pt" else p.name
+    if p.suffix == ".pt":
+        p = p.parent
+    # a generic run folder name ("run", as notebook 01 writes) takes its parent's name
+    return p.parent.name if p.name in ("run", "runs") and p.parent.name else p.name
 
 
 def slug(name: str) -> str:
