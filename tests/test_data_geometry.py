@@ -9,6 +9,7 @@ from spa_lite.data.cameras import backproject, intrinsics, look_at, project
 from spa_lite.data.classes import CLASS_IDS
 from spa_lite.data.mjcf import SceneBuilder
 from spa_lite.data.render import ViewRenderer
+from spa_lite.data.checks import _bilinear as bilinear  # the library's edge-aware lookup
 
 SIZE = 96
 FOVY = 55.0
@@ -85,20 +86,6 @@ def test_backproject_inverts_project():
     assert T[:3, 2] @ (np.array([0, 0, 0.5]) - T[:3, 3]) > 0 and T[2, 1] < 0
 
 
-def _bilinear(img, u, v):
-    """Bilinear lookup at continuous pixel coords (centre convention); NaN near invalid pixels."""
-    H, W = img.shape
-    x, y = u - 0.5, v - 0.5
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    ok = (x0 >= 0) & (y0 >= 0) & (x0 < W - 1) & (y0 < H - 1)
-    x0, y0 = np.clip(x0, 0, W - 2), np.clip(y0, 0, H - 2)
-    fx, fy = x - x0, y - y0
-    q = np.stack([img[y0, x0], img[y0, x0 + 1], img[y0 + 1, x0], img[y0 + 1, x0 + 1]])  # [4, N]
-    ok &= (q > 0).all(0) & (q.max(0) / np.maximum(q.min(0), 1e-9) < 1.03)  # no depth edge
-    val = (q[0] * (1 - fx) * (1 - fy) + q[1] * fx * (1 - fy) + q[2] * (1 - fx) * fy + q[3] * fx * fy)
-    return np.where(ok, val, np.nan)
-
-
 def _agreement(sample, a, b):
     """Fraction of co-visible pixels of view a whose depth, seen from b, matches b's (1 %)."""
     d_a = sample["depth"][a].numpy().astype(np.float64)
@@ -107,7 +94,7 @@ def _agreement(sample, a, b):
     uv, z = project(pts, K[b], T[b])
     depth_b = sample["depth"][b].numpy().astype(np.float64)
     inv_b = np.where(depth_b > 0, 1.0 / np.maximum(depth_b, 1e-9), 0.0)  # linear in the image for planes
-    d_b = 1.0 / _bilinear(inv_b, uv[:, 0], uv[:, 1])
+    d_b = 1.0 / bilinear(inv_b, uv[:, 0], uv[:, 1])
     seen = np.isfinite(d_b) & (z > 0)
     seen &= z < d_b * 1.05  # farther than b's surface by > 5 %: occluded in b, not co-visible
     # same class where it lands in b (else an occluder of another class is in the way)
