@@ -1,0 +1,172 @@
+"""Uncertainty for everything the kit compares: bootstrap intervals, paired differences, power.
+
+Conventions (written once, here):
+
+- The unit of resampling is the thing that is *independent* in the experiment, never the row:
+  held-out scenes for the pose probe (a scene gives V·(V−1) correlated pairs), episodes within
+  (task, seed) for the embodied evaluation, samples for a pre-training report. ``groups`` names
+  each row's unit; rows of one unit are resampled together (a cluster bootstrap).
+- ``strata`` (optional) are resampled independently and the statistic is the *mean of the
+  strata means* (e.g. the five-task mean of success rates: each task keeps its own episodes).
+- Intervals are percentile intervals at ``level`` (95 % by default) from ``n_boot`` resamples
+  drawn from ``numpy.random.default_rng(seed)`` — deterministic for a seed.
+- "A is better than B" is claimed only from :func:`paired_difference`: both measured on the
+  *same* units (same held-out pairs, same episode seeds), the interval of the mean difference
+  excluding 0. :func:`verdict` turns that into words.
+- :func:`binomial_power` answers "how many episodes per task resolve a difference δ in a
+  T-task mean success rate" with the normal approximation of two independent binomials
+  (or, paired, of their difference), which is what the embodied budgets print.
+
+scipy is used for the normal quantiles; the resampling is a few lines of numpy, because
+``scipy.stats.bootstrap`` has no cluster or stratified resampling.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+
+from spa_lite.utils.validate import check_range
+
+
+@dataclass
+class Interval:
+    """A point estimate with its bootstrap interval."""
+
+    estimate: float  # the statistic on the data as observed
+    lo: float  # lower end of the percentile interval
+    hi: float  # upper end
+    level: float  # coverage the interval aims at (0.95)
+    n_units: int  # independent units resampled (scenes, episodes, ...)
+    n_boot: int  # bootstrap resamples
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def excludes(self, value: float = 0.0) -> bool:
+        return not (self.lo <= value <= self.hi)
+
+    def __str__(self) -> str:
+        return f"{self.estimate:.4g} [{self.lo:.4g}, {self.hi:.4g}]"
+
+
+def _codes(labels: Sequence | np.ndarray | None, n: int, name: str, default_each: bool = True) -> np.ndarray:
+    """Integer codes 0..k-1 of ``labels``; None → each row its own label (or all one label)."""
+    if labels is None:
+        return np.arange(n) if default_each else np.zeros(n, dtype=np.int64)
+    arr = np.asarray(labels)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} has shape {arr.shape}; it must give one label per value ({n},)")
+    return np.unique(arr, return_inverse=True)[1].reshape(n)
+
+
+def _check(values, n_boot: int, level: float) -> np.ndarray:
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 1 or v.size == 0:
+        raise ValueError(f"values must be a non-empty 1-D array, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("values hold NaN or inf; drop or impute them before bootstrapping")
+    check_range("n_boot", n_boot, 1, integer=True)
+    check_range("level", level, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+    return v
+
+
+def _resampled_means(v: np.ndarray, groups: np.ndarray, strata: np.ndarray, n_boot: int,
+                     rng: np.random.Generator) -> tuple[float, np.ndarray, int]:
+    """Observed statistic, its bootstrap replicates [n_boot] and the number of units."""
+    est, reps, units = 0.0, np.zeros(n_boot), 0
+    n_strata = int(strata.max()) + 1
+    for s in range(n_strata):
+        rows = strata == s
+        g = np.unique(groups[rows], return_inverse=True)[1]
+        k = int(g.max()) + 1
+        sums = np.bincount(g, weights=v[rows], minlength=k)
+        counts = np.bincount(g, minlength=k).astype(np.float64)
+        est += sums.sum() / counts.sum()
+        draw = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot).astype(np.float64)  # [n_boot, k]
+        reps += (draw @ sums) / (draw @ counts)
+        units += k
+    return est / n_strata, reps / n_strata, units
+
+
+def bootstrap_ci(values, groups=None, strata=None, n_boot: int = 2000, level: float = 0.95,
+                 seed: int = 0) -> Interval:
+    """Mean of ``values`` (or the mean of strata means) with a cluster-bootstrap interval.
+
+    ``groups``: the independent unit of each value (resampled together; default: each value);
+    ``strata``: resampled separately, the statistic averaging the strata means.
+    """
+    v = _check(values, n_boot, level)
+    g, s = _codes(groups, v.size, "groups"), _codes(strata, v.size, "strata", default_each=False)  # groups re-coded per stratum
+    rng = np.random.default_rng(seed)
+    est, reps, units = _resampled_means(v, g, s, n_boot, rng)
+    a = (1.0 - level) / 2.0
+    lo, hi = np.quantile(reps, [a, 1.0 - a])
+    return Interval(float(est), float(lo), float(hi), level, units, n_boot)
+
+
+def paired_difference(a, b, groups=None, strata=None, n_boot: int = 2000, level: float = 0.95,
+                      seed: int = 0) -> Interval:
+    """Mean of ``a − b`` over the same units with a paired (cluster) bootstrap interval.
+
+    ``a`` and ``b`` must be aligned: row i of both is the same held-out pair / episode.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"paired values must have the same shape (same units), got {a.shape} and {b.shape}")
+    return bootstrap_ci(a - b, groups, strata, n_boot, level, seed)
+
+
+def verdict(diff: Interval, name_a: str, name_b: str, lower_is_better: bool = True) -> str:
+    """Words for a paired difference ``a − b``: who is better, or "no difference resolved"."""
+    if not diff.excludes(0.0):
+        return f"{name_a} vs {name_b}: no difference resolved ({diff})"
+    a_better = (diff.hi < 0) == lower_is_better
+    winner, loser = (name_a, name_b) if a_better else (name_b, name_a)
+    return f"{winner} better than {loser} (difference {name_a} − {name_b} = {diff})"
+
+
+def z_quantile(p: float) -> float:
+    """Standard normal quantile (scipy)."""
+    from scipy.stats import norm
+
+    return float(norm.ppf(p))
+
+
+def binomial_power(rates: Sequence[float], episodes: int | None = None, delta: float | None = None,
+                   alpha: float = 0.05, power: float = 0.8, paired: bool = False) -> dict:
+    """Power of comparing the T-task mean success rate of two encoders (normal approximation).
+
+    ``rates`` [T]: the success rates (0–1) assumed per task. Per encoder, the variance of the
+    T-task mean with ``n`` episodes per task is Σ p(1−p) / (n T²); the difference of two
+    independent encoders has twice that. ``paired=True`` (same episode seeds) is bounded by the
+    same number here: without the per-episode correlation, which is unknown before the runs,
+    pairing is assumed to gain nothing (conservative). Give ``episodes`` to get the smallest
+    difference resolvable at (``alpha`` two-sided, ``power``), or ``delta`` to get the episodes
+    per task needed. Returns both keys filled in, plus the z values.
+    """
+    p = np.asarray(rates, dtype=np.float64)
+    if p.ndim != 1 or p.size == 0 or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"rates={list(rates)!r} must be a non-empty list of success rates in [0, 1]")
+    check_range("alpha", alpha, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+    check_range("power", power, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+    if (episodes is None) == (delta is None):
+        raise ValueError(f"give exactly one of episodes={episodes!r} and delta={delta!r}")
+    t = p.size
+    var_sum = float((p * (1 - p)).sum())
+    z = z_quantile(1 - alpha / 2) + z_quantile(power)
+    out = {"tasks": t, "rates": p.tolist(), "alpha": alpha, "power": power, "paired": paired, "z_total": z}
+    if episodes is not None:
+        check_range("episodes", episodes, 1, integer=True)
+        sd = math.sqrt(2.0 * var_sum / episodes) / t
+        out.update(episodes=episodes, sd_difference=sd, delta=z * sd)
+    else:
+        check_range("delta", delta, 0.0, 1.0, lo_inclusive=False)
+        n = 2.0 * var_sum * z * z / (t * t * delta * delta)
+        out.update(delta=delta, episodes=int(math.ceil(n)), sd_difference=math.sqrt(2.0 * var_sum / max(n, 1e-12)) / t)
+    return out
+
+
+__all__ = ["Interval", "bootstrap_ci", "paired_difference", "verdict", "binomial_power", "z_quantile"]
