@@ -197,6 +197,12 @@ def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | 
     if method == "random":
         return _write_random(cfgs, preset, out)
     dataset, data_desc = open_dataset(data, tcfg.split)
+    mcfg = cfgs["model"]
+    if method == "spa" and mcfg.bounds_mode == "cameras" and mcfg.depth_stats is None:
+        from spa_lite.model.volume import depth_statistics
+
+        # leak-free box: per-family near / far / mean depth of the split trained on, saved in config.json
+        cfgs["model"] = dataclasses.replace(mcfg, depth_stats=depth_statistics(dataset, mcfg.bounds_percentile))
     run_config = {"method": method, "preset": preset, "data": data_desc, "encoder": _asdict(cfgs["encoder"]),
                   "model": _asdict(cfgs["model"]), "train": _asdict(tcfg)}
     model = build_model(method, cfgs)

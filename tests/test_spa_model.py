@@ -211,3 +211,38 @@ def test_an_exact_sphere_sdf_renders_the_ground_truth_depth_in_metres(rescale):
     assert err.median() < 0.25 * voxel and err.quantile(0.95) < voxel
     m = model(batch, generator=torch.Generator().manual_seed(0))
     assert m["metric/depth_abs_rel"] < 0.02 and m["metric/depth_rmse"] < 0.1 and m["loss/sdf"] < 0.01  # silhouettes
+
+
+def test_sh_gain_scales_only_the_dc_term_and_higher_degrees_start_at_zero():
+    from spa_lite.model.heads import VolumeHeads, sh_gain
+    from spa_lite.render.sh import C0
+
+    g = sh_gain(2, 1.0 / C0, "dc").reshape(3, 9)
+    assert torch.allclose(g[:, 0], torch.full((3,), 1.0 / C0)) and (g[:, 1:] == 1.0).all()
+    assert (sh_gain(2, 1.0 / C0, "all") == 1.0 / C0).all()
+    torch.manual_seed(0)
+    heads = VolumeHeads(8, 8, l_max=2, semantic_dim=0, sh_scale=1.0 / C0, sh_scale_terms="dc")
+    sh = heads(torch.randn(1, 8, 4, 4, 4))["sh"].reshape(1, 3, 9, 4, 4, 4)
+    assert sh[:, :, 1:].abs().max() == 0.0 and sh[:, :, 0].abs().max() > 0  # view-independent at init
+    old = VolumeHeads(8, 8, l_max=2, semantic_dim=0, sh_scale=1.0 / C0, sh_scale_terms="all")
+    assert old(torch.randn(1, 8, 4, 4, 4))["sh"].reshape(1, 3, 9, 4, 4, 4)[:, :, 1:].abs().max() > 0
+
+
+def test_camera_box_mode_uses_no_depth_of_the_sample():
+    stats = {"*": [0.8, 2.6, 1.6]}
+    model = small_model(bounds_mode="cameras", depth_stats=stats).eval()
+    batch = sphere_batch(b=1, v=2)
+    a = model.build_volume(batch, 0.0)
+    other = dict(batch, depth=batch["depth"] * 0.5 + 0.3)  # another depth map, same images and poses
+    b = model.build_volume(other, 0.0)
+    assert torch.equal(a["bounds"], b["bounds"]) and torch.equal(a["sdf"], b["sdf"])
+    assert torch.allclose(a["scale"], torch.tensor([1.6]))  # the family's mean, not the sample's
+    depth_box = small_model().eval().build_volume(batch, 0.0)
+    assert not torch.equal(depth_box["bounds"], small_model().eval().build_volume(other, 0.0)["bounds"])
+    with pytest.raises(ValueError, match="depth_stats"):
+        small_model(bounds_mode="cameras").build_volume(batch, 0.0)
+    with pytest.raises(ValueError, match="family='rooms'"):
+        small_model(bounds_mode="cameras", depth_stats={"objects": [0.5, 2.0, 1.0]}).build_volume(
+            dict(batch, family=["rooms"]), 0.0)
+    with pytest.raises(ValueError, match="depth_stats"):
+        spa_config("tiny", bounds_mode="cameras", depth_stats={"a": [2.0, 1.0, 1.5]})

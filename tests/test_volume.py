@@ -8,7 +8,8 @@ import torch
 from spa_lite.data.cameras import intrinsics, look_at, project
 from spa_lite.model.deform_attn import MultiViewDeformableAttention
 from spa_lite.model.upsample import FeatureUpsampler, upsample_factors
-from spa_lite.model.volume import FeatureVolume, backproject_depth, project_points, scene_bounds, voxel_centers
+from spa_lite.model.volume import (FeatureVolume, backproject_depth, camera_bounds, depth_statistics, project_points,
+                                   scene_bounds, voxel_centers)
 
 
 def views(size=32):
@@ -110,3 +111,32 @@ def test_upsampler_factors_and_shapes():
     with pytest.raises(ValueError, match="multiply"):
         FeatureUpsampler(12, 5, 8, factors=(3, 3))
     assert math.prod(FeatureUpsampler(12, 5, 16).factors) == 16
+
+
+def test_camera_box_contains_every_frustum_between_its_depths_and_uses_no_depth_map():
+    K, c2w = views()
+    near, far = torch.tensor([0.5]), torch.tensor([3.0])
+    box = camera_bounds(K, c2w, 32, 32, near, far)[0]  # [2, 3]
+    # random pixels of every view at random depths in [near, far] lie inside the box
+    g = torch.Generator().manual_seed(0)
+    for v in range(3):
+        uv = torch.rand(200, 2, generator=g) * 32
+        z = near + (far - near) * torch.rand(200, 1, generator=g)
+        cam = torch.cat([uv, torch.ones(200, 1)], -1) @ torch.linalg.inv(K[0, v]).T * z
+        world = cam @ c2w[0, v, :3, :3].T + c2w[0, v, :3, 3]
+        assert ((world >= box[0] - 1e-5) & (world <= box[1] + 1e-5)).all()
+    # the box is tight: its faces are touched by frustum corners (no margin)
+    corners = torch.tensor([[0.0, 0, 1], [32, 0, 1], [0, 32, 1], [32, 32, 1]]) @ torch.linalg.inv(K[0]).transpose(-1, -2)
+    pts = torch.cat([corners * 0.5, corners * 3.0], 1) @ c2w[0, :, :3, :3].transpose(-1, -2) + c2w[0, :, None, :3, 3]
+    assert torch.allclose(pts.reshape(-1, 3).amin(0), box[0], atol=1e-5)
+    assert torch.allclose(pts.reshape(-1, 3).amax(0), box[1], atol=1e-5)
+
+
+def test_depth_statistics_per_family_from_valid_pixels_only():
+    samples = [{"depth": torch.tensor([[0.0, 1.0], [2.0, 3.0]]), "family": "a"},
+               {"depth": torch.tensor([[5.0, 5.0], [5.0, 0.0]]), "family": "b"}]
+    stats = depth_statistics(samples, percentile=0.0 + 1e-9)
+    assert stats["a"] == pytest.approx([1.0, 3.0, 2.0], abs=1e-4)  # zeros are invalid, not depths
+    assert stats["b"] == pytest.approx([5.0, 5.0, 5.0])
+    with pytest.raises(ValueError, match="no valid depth"):
+        depth_statistics([{"depth": torch.zeros(2, 2), "family": "a"}])

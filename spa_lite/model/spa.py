@@ -15,11 +15,16 @@ t = 0.05 and near ≥ 0.1 are relative to the scene's scale), and in metres othe
 reported ``metric/depth_rmse`` is always in metres (z-depth); ``metric/depth_abs_rel`` is
 scale-free.
 
-Colour parametrisation: the heads' SH output is multiplied by ``sh_scale`` = 1/C0 ≈ 3.54 so that
-a unit DC output moves the colour logit by 1 (Y_0^0 = C0 = 0.282 would otherwise shrink it). The
-field is still K in c = Sigmoid(Σ k·Y(d)); only the last conv's scale changes. Measured on 8
-objects scenes (B=2×3 views, lr 1e-3): after 90 steps colour L1 0.121 with 1/C0 vs 0.137 at step
-100 with 1.0, depth L1 0.236 vs 0.307 (the per-view-mean-colour baseline is 0.112).
+Colour parametrisation: the heads' DC SH output is multiplied by ``sh_scale`` = 1/C0 ≈ 3.54 so that
+a unit DC output moves the colour logit by 1; the l ≥ 1 outputs keep gain 1 and start at zero
+(``sh_scale_terms="dc"``; see model/heads.py for the measured shortcut of scaling all terms).
+
+Scene box and working frame (``bounds_mode``): ``"depth"`` is the paper's dynamic box from the
+sample's own depth maps, with rays rescaled by the sample's mean valid depth (reference code);
+``"cameras"`` is leak-free: the box spans the views' frusta between a per-family near / far depth
+and rays are rescaled by a per-family mean depth, all three from the *training split's* depth
+statistics (``depth_stats``, filled in by :func:`spa_lite.pretrain.run`), so a rendered-depth gain
+can only come from the images and poses.
 
 Contract: ``forward(batch, generator) -> {"loss", "loss/<name>", "metric/<name>"}``.
 """
@@ -34,10 +39,10 @@ import torch.nn as nn
 
 from spa_lite.losses import FreeSpaceReading, LossConfig, SdfBand, SemanticLossKind, spa_losses
 from spa_lite.model.encoder import ViTEncoder
-from spa_lite.model.heads import VolumeHeads
+from spa_lite.model.heads import ShScaleTerms, VolumeHeads
 from spa_lite.model.teacher import ClassEmbeddingTeacher, TeacherKind, build_teacher, teacher_features_at_rays
 from spa_lite.model.upsample import FeatureUpsampler
-from spa_lite.model.volume import FeatureVolume, scene_bounds
+from spa_lite.model.volume import FeatureVolume, camera_bounds, scene_bounds
 from spa_lite.render.neus import RenderConfig, Sharpness, render_in_chunks, render_rays
 from spa_lite.render.rays import all_pixel_index, gather_pixels, rays_from_pixels, sample_pixels
 from spa_lite.render.sh import C0, ColorMode
@@ -59,11 +64,14 @@ class SPAConfig:
     attn_heads: int = 4  # deformable-attention heads (paper 8)
     attn_points: int = 4  # sampling points per head and view (paper 5)
     key_from_values: bool = False  # also q·k(sampled value) in the attention logits (off = Deformable DETR)
+    bounds_mode: Literal["depth", "cameras"] = "depth"  # box + ray scale from the sample's depth (paper) or leak-free
     bounds_percentile: float = 0.5  # scene box from the p-th..(100-p)-th depth-point percentiles
     bounds_margin: float = 0.1  # box widened by this share of its extent on each side
+    depth_stats: dict[str, list[float]] | None = None  # "cameras": family → [near, far, mean] m (train split)
     head_hidden: int = 32  # width of the shallow 3D CNN of the heads
     sdf_init_bias: float = 0.0  # initial SDF output bias
-    sh_scale: float = 1.0 / C0  # SH coefficients = sh_scale × head output (1/C0: unit DC gain; 1 = raw)
+    sh_scale: float = 1.0 / C0  # DC SH coefficient = sh_scale × head output (1/C0: unit DC gain; 1 = raw)
+    sh_scale_terms: ShScaleTerms = "dc"  # "dc": gain on DC only, l>=1 start at 0; "all": every term (old)
     l_max: int = 2  # SH degree (paper 2 → 27 colour channels)
     color_mode: ColorMode = "sh"  # "sh" (paper: basis evaluated) or "view_independent" (reference code)
     semantic_dim: int = 16  # C of the semantic volume = teacher channels (RADIO: 1280)
@@ -113,6 +121,16 @@ class SPAConfig:
         self.loss_config()  # validates the loss fields (incl. "all rendering losses off")
         check_range("bounds_percentile", self.bounds_percentile, 0.0, 50.0, hi_inclusive=False)
         check_range("bounds_margin", self.bounds_margin, 0.0)
+        check_choice("bounds_mode", self.bounds_mode, ["depth", "cameras"])
+        check_choice("sh_scale_terms", self.sh_scale_terms, ["dc", "all"])
+        if self.depth_stats is not None:
+            if not isinstance(self.depth_stats, dict) or not self.depth_stats:
+                raise ValueError(f"depth_stats={self.depth_stats!r} must be a non-empty dict family → [near, far, mean]")
+            for fam, v in self.depth_stats.items():
+                ok = isinstance(v, (list, tuple)) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v)
+                if not ok or not (0 < v[0] < v[1] and v[0] <= v[2] <= v[1]):
+                    raise ValueError(f"depth_stats[{fam!r}]={v!r} must be [near, far, mean] metres with "
+                                     f"0 < near <= mean <= far and near < far")
 
     @property
     def grid(self) -> tuple[int, int, int]:
@@ -154,7 +172,8 @@ class SPAModel(nn.Module):
         self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, cfg.feature_dim, cfg.attn_heads, cfg.attn_points,
                                     cfg.key_from_values)
         sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
-        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale)
+        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale,
+                                 cfg.sh_scale_terms)
         self.sharpness = Sharpness(cfg.init_inv_s)
         self.teacher = None
         if cfg.semantic_loss:
@@ -193,22 +212,45 @@ class SPAModel(nn.Module):
         latent, _ = self.encoder.readout_map(rgb.flatten(0, 1), mask_ratio=mask_ratio, generator=generator)
         return self.upsampler(latent).reshape(b, v, -1, h, w)
 
-    def build_volume(self, batch: dict[str, Any], mask_ratio: float, generator: torch.Generator | None = None
-                     ) -> dict[str, Any]:
+    def family_depths(self, batch: dict[str, Any]) -> torch.Tensor:
+        """``bounds_mode="cameras"``: [B, 3] = (near, far, mean) metres of each sample's family."""
+        stats = self.cfg.depth_stats
+        if stats is None:
+            raise ValueError("bounds_mode='cameras' needs depth_stats (family → [near, far, mean]); "
+                             "spa_lite.pretrain.run fills it from the training split, or pass depth_stats=...")
+        b = batch["rgb"].shape[0]
+        fams = batch.get("family", ["*"] * b)
+        fams = [fams] * b if isinstance(fams, str) else list(fams)
+        rows = []
+        for f in fams:
+            key = f if f in stats else "*" if "*" in stats else None
+            if key is None:
+                raise ValueError(f"family={f!r} has no entry in depth_stats (known: {sorted(stats)}); "
+                                 f"the model was trained on other families")
+            rows.append(stats[key])
+        return torch.tensor(rows, device=batch["rgb"].device, dtype=batch["K"].dtype)
+
+    def build_volume(self, batch: dict[str, Any], mask_ratio: float, generator: torch.Generator | None = None,
+                     maps: torch.Tensor | None = None) -> dict[str, Any]:
         """Volumes and frames of a batch: ``sdf``/``sh``/``semantic`` volumes, ``bounds`` (metres),
-        ``scale`` [B] (working frame = metres / scale) and ``seen`` [B, X·Y·Z]."""
+        ``scale`` [B] (working frame = metres / scale) and ``seen`` [B, X·Y·Z]. ``maps`` replaces
+        the encoder's feature maps (for controls such as the mean-feature ablation)."""
         rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
-        bounds = scene_bounds(depth, K, c2w, self.cfg.bounds_percentile, self.cfg.bounds_margin)
-        maps = self.feature_maps(rgb, mask_ratio, generator)
-        volume, info = self.volume(maps, K, c2w, bounds)
-        out = dict(self.heads(volume), bounds=bounds, seen=info["seen"])
-        if self.cfg.rescale_rays:
+        if self.cfg.bounds_mode == "cameras":
+            fam = self.family_depths(batch)  # [B, 3]
+            bounds = camera_bounds(K, c2w, rgb.shape[-2], rgb.shape[-1], fam[:, 0], fam[:, 1], self.cfg.bounds_margin)
+            mean = fam[:, 2]
+        else:
+            bounds = scene_bounds(depth, K, c2w, self.cfg.bounds_percentile, self.cfg.bounds_margin)
             valid = depth > 0
             n = valid.flatten(1).sum(1)
             mean = (depth * valid).flatten(1).sum(1) / n.clamp(min=1)
-            out["scale"] = torch.where(n > 0, mean, torch.ones_like(mean))
-        else:
-            out["scale"] = torch.ones(depth.shape[0], device=depth.device, dtype=depth.dtype)
+            mean = torch.where(n > 0, mean, torch.ones_like(mean))
+        if maps is None:
+            maps = self.feature_maps(rgb, mask_ratio, generator)
+        volume, info = self.volume(maps, K, c2w, bounds)
+        out = dict(self.heads(volume), bounds=bounds, seen=info["seen"])
+        out["scale"] = mean if self.cfg.rescale_rays else torch.ones_like(mean)
         return out
 
     def forward(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:

@@ -11,6 +11,14 @@ valid-depth rays lies inside the box's [near, far] (objects, rooms, tabletop); w
 axis-aligned in the dataset's world frame, so voxels are anisotropic (extent / grid per axis)
 like the reference code's.
 
+The depth-derived box uses the very views whose depth the renderer is then asked to predict:
+a model that learned nothing from the images already gets near/far and the working-frame scale
+from the answer (issue 9 measured an untrained model beating the per-view-mean depth baseline).
+:func:`camera_bounds` is the leak-free alternative (``bounds_mode="cameras"``): the box spanned by
+every view's frustum between a *fixed* near and far depth — per family, from the training split's
+depth statistics (:func:`depth_statistics`), the same numbers for every sample — so nothing about
+one sample's geometry enters except through its images and poses.
+
 Voxel (i, j, k) of an X×Y×Z grid has its centre at min + (i + 0.5)·size (see render/grid.py).
 Voxel queries are learnable positional embeddings [dim, X, Y, Z]; each voxel centre is projected
 into every view with K and world2cam = cam2world⁻¹; it is visible in a view when it lies in
@@ -67,6 +75,59 @@ def scene_bounds(depth: torch.Tensor, K: torch.Tensor, cam2world: torch.Tensor, 
     return torch.stack(out)
 
 
+@torch.no_grad()
+def camera_bounds(K: torch.Tensor, cam2world: torch.Tensor, height: int, width: int, near: torch.Tensor,
+                  far: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
+    """Axis-aligned box [B, 2, 3] around every view's frustum between z-depths ``near`` and ``far`` [B].
+
+    The frustum of a view between two depths is the convex hull of its image corners back-projected
+    to both depths, so the box of those 8 points per view, over all views, contains it exactly.
+    Widened by ``margin`` × extent on each side like :func:`scene_bounds`.
+    """
+    check_range("bounds_margin", margin, 0.0)
+    dt = K.dtype
+    corners = torch.tensor([[0.0, 0.0], [width, 0.0], [0.0, height], [width, height]], device=K.device, dtype=dt)
+    uv1 = torch.cat([corners, torch.ones(4, 1, device=K.device, dtype=dt)], -1)  # [4, 3]
+    rays = uv1 @ torch.linalg.inv(K).transpose(-1, -2)  # [B, V, 4, 3] camera frame, z = 1
+    z = torch.stack([near, far], -1).to(dt)  # [B, 2]
+    cam = rays[:, :, None] * z[:, None, :, None, None]  # [B, V, 2, 4, 3]
+    b, v = K.shape[:2]
+    cam = cam.reshape(b, v, 8, 3)
+    pts = cam @ cam2world[..., :3, :3].transpose(-1, -2) + cam2world[..., None, :3, 3]  # [B, V, 8, 3]
+    pts = pts.reshape(b, -1, 3)
+    lo, hi = pts.amin(1), pts.amax(1)
+    centre, half = (lo + hi) / 2, ((hi - lo) * (0.5 + margin)).clamp(min=0.005)
+    return torch.stack([centre - half, centre + half], 1)
+
+
+@torch.no_grad()
+def depth_statistics(dataset, percentile: float = 0.5, max_samples: int | None = None
+                     ) -> dict[str, list[float]]:
+    """Per family of a dataset split: [near, far, mean] of its valid z-depths (metres).
+
+    near / far are the ``percentile``-th and (100 − ``percentile``)-th percentiles over every valid
+    pixel of (up to ``max_samples``) samples; what ``bounds_mode="cameras"`` uses for every sample
+    of that family. Computed on the training split only.
+    """
+    check_range("bounds_percentile", percentile, 0.0, 50.0, hi_inclusive=False)
+    per: dict[str, list[torch.Tensor]] = {}
+    n = len(dataset) if max_samples is None else min(len(dataset), max_samples)
+    for i in range(n):
+        s = dataset[i]
+        d = s["depth"][s["depth"] > 0]
+        if d.numel():
+            per.setdefault(str(s.get("family", "*")), []).append(d.flatten()[:: max(1, d.numel() // 4096)])
+    if not per:
+        raise ValueError("depth_statistics: the dataset has no valid depth pixel")
+    q = torch.tensor([percentile / 100.0, 1.0 - percentile / 100.0], dtype=torch.float64)
+    out = {}
+    for fam, parts in sorted(per.items()):
+        d = torch.cat(parts).double()
+        lo, hi = torch.quantile(d, q).tolist()
+        out[fam] = [round(lo, 4), round(hi, 4), round(float(d.mean()), 4)]
+    return out
+
+
 def voxel_centers(bounds: torch.Tensor, grid: tuple[int, int, int]) -> torch.Tensor:
     """Centres of an X×Y×Z grid in each box ``bounds`` [B, 2, 3] → [B, X*Y*Z, 3] (x slowest, z fastest)."""
     axes = [(torch.arange(n, device=bounds.device, dtype=bounds.dtype) + 0.5) / n for n in grid]
@@ -119,4 +180,4 @@ class FeatureVolume(nn.Module):
         return self.refine(x), {"seen": seen}
 
 
-__all__ = ["FeatureVolume", "scene_bounds", "voxel_centers", "project_points", "backproject_depth"]
+__all__ = ["FeatureVolume", "scene_bounds", "camera_bounds", "depth_statistics", "voxel_centers", "project_points", "backproject_depth"]
