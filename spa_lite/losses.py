@@ -20,6 +20,14 @@ with the paper's weights 10, 1, 1, 0.01, 10, 1 as defaults.
       the surface is pulled to s = b = D − z < 0 however deep — and free space b > t.
     * "rest": near-surface |b| ≤ t and free space "the remaining points" on both sides, so the
       e^{−α s} − 1 term also pushes the (correctly negative) SDF behind surfaces up to 0.
+  ``free_space_loss`` picks the free-space term: ``"bound"`` is the paper's (above); it is zero for
+  any 0 ≤ s ≤ b, so by itself it does not build a distance field in front of surfaces (measured:
+  s ≈ 0.03 where the true distance had median 0.53). ``"truncated"`` is GO-Surf's / TSDF
+  fusion's target instead: |s − min(b, τ)| with τ = ``free_truncation`` — the ray distance to the
+  surface capped at τ (an over-estimate of the true distance for grazing rays, bounded by τ).
+  ``sdf_threshold_voxels`` (optional) sets the band half-width t in voxels of the volume (the mean
+  voxel edge of each sample in the working frame) instead of the fixed ``sdf_threshold``: the
+  paper's t = 0.05 is narrower than one voxel of the tiny 32×32×16 grid (0.045–0.085).
   ``sdf_band="reference"`` (public code): truncation tr = 0.25, near-surface |s − b| for
   |b| ≤ tr, hinge free space relu(tr − s) for b > tr (``free_space_reading`` is ignored).
   Both are averaged over all N_r · N_p samples of rays with valid depth, as Appendix A writes
@@ -43,6 +51,7 @@ from spa_lite.utils.validate import check_choice, check_range
 SdfBand = Literal["paper", "reference"]
 FreeSpaceReading = Literal["band", "literal", "rest"]
 SemanticLossKind = Literal["l1", "l2", "cosine"]
+FreeSpaceLoss = Literal["bound", "truncated"]
 EXP_CAP = 10.0
 
 
@@ -64,6 +73,9 @@ class LossConfig:
     sdf_threshold: float = 0.05  # t: near-surface threshold (paper 0.05), working-frame units
     sdf_truncation: float = 0.25  # tr for sdf_band="reference" (reference code 0.25)
     free_alpha: float = 5.0  # α of the free-space term (paper 5)
+    free_space_loss: FreeSpaceLoss = "bound"  # "bound" (paper: max(0, e^-αs - 1, s - b)) or "truncated" (|s - min(b, τ)|)
+    free_truncation: float = 0.25  # τ of free_space_loss="truncated", working-frame units
+    sdf_threshold_voxels: float | None = None  # band half-width t in voxels (overrides sdf_threshold); None = off
     semantic_loss_kind: SemanticLossKind = "l1"  # "l1", "l2" (MSE) or "cosine" (reference)
 
     def __post_init__(self) -> None:
@@ -75,6 +87,10 @@ class LossConfig:
         check_choice("sdf_band", self.sdf_band, ["paper", "reference"])
         check_choice("free_space_reading", self.free_space_reading, ["band", "literal", "rest"])
         check_choice("semantic_loss_kind", self.semantic_loss_kind, ["l1", "l2", "cosine"])
+        check_choice("free_space_loss", self.free_space_loss, ["bound", "truncated"])
+        check_range("free_truncation", self.free_truncation, 0.0, lo_inclusive=False)
+        if self.sdf_threshold_voxels is not None:
+            check_range("sdf_threshold_voxels", self.sdf_threshold_voxels, 0.0, lo_inclusive=False)
         for name in ("color_loss", "depth_loss", "semantic_loss"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be a bool")
@@ -125,12 +141,16 @@ def _exp_neg(x: torch.Tensor, alpha: float) -> torch.Tensor:
     return torch.where(a <= cap, torch.exp(a.clamp(max=EXP_CAP)), torch.exp(cap) * (1.0 + a - cap))
 
 
-def sdf_masks(b: torch.Tensor, cfg: LossConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Near-surface and free-space masks of samples with b = D − z, per ``cfg`` (see module doc)."""
+def sdf_masks(b: torch.Tensor, cfg: LossConfig, threshold: torch.Tensor | float | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Near-surface and free-space masks of samples with b = D − z, per ``cfg`` (see module doc).
+
+    ``threshold`` (a number or a tensor broadcastable to ``b``) replaces ``cfg.sdf_threshold``.
+    """
     if cfg.sdf_band == "reference":
         tr = cfg.sdf_truncation
         return b.abs() <= tr, b > tr
-    t = cfg.sdf_threshold
+    t = cfg.sdf_threshold if threshold is None else threshold
     if cfg.free_space_reading == "band":
         return b.abs() <= t, b > t
     if cfg.free_space_reading == "literal":
@@ -139,15 +159,27 @@ def sdf_masks(b: torch.Tensor, cfg: LossConfig) -> tuple[torch.Tensor, torch.Ten
     return near, ~near
 
 
+def band_threshold(cfg: LossConfig, voxel: torch.Tensor | None) -> torch.Tensor | float:
+    """The band half-width t: ``sdf_threshold``, or ``sdf_threshold_voxels`` × ``voxel`` [B] → [B, 1, 1]."""
+    if cfg.sdf_threshold_voxels is None:
+        return cfg.sdf_threshold
+    if voxel is None:
+        raise ValueError("sdf_threshold_voxels is set but the target has no 'voxel' size (working frame) per sample")
+    return (cfg.sdf_threshold_voxels * voxel).reshape(-1, 1, 1)
+
+
 def sdf_losses(t: torch.Tensor, sdf: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor,
-               cfg: LossConfig) -> tuple[torch.Tensor, torch.Tensor]:
+               cfg: LossConfig, voxel: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(L_sdf, L_free) from sample distances ``t`` and SDF values ``sdf`` [B, R, S], ground-truth ray
-    depth ``depth`` [B, R] and ``valid`` [B, R]; averaged over all samples of valid rays."""
+    depth ``depth`` [B, R] and ``valid`` [B, R]; averaged over all samples of valid rays.
+    ``voxel`` [B]: the mean voxel edge (working frame), needed by ``sdf_threshold_voxels``."""
     b = depth[..., None] - t  # [B, R, S] approximate SDF
-    near, free = sdf_masks(b, cfg)
+    near, free = sdf_masks(b, cfg, band_threshold(cfg, voxel))
     l_near = (sdf - b).abs() * near
     if cfg.sdf_band == "reference":
         l_free = F.relu(cfg.sdf_truncation - sdf) * free
+    elif cfg.free_space_loss == "truncated":
+        l_free = (sdf - b.clamp(max=cfg.free_truncation)).abs() * free
     else:
         zero = torch.zeros_like(sdf)
         l_free = torch.maximum(torch.maximum(zero, _exp_neg(sdf, cfg.free_alpha) - 1.0), sdf - b) * free
@@ -158,7 +190,8 @@ def spa_losses(render: dict[str, torch.Tensor], target: dict[str, torch.Tensor],
                ) -> dict[str, torch.Tensor]:
     """All terms. ``render``: ``rgb`` [B,R,3], ``depth`` [B,R], ``semantic`` [B,R,C] or None, ``t``,
     ``sdf`` [B,R,S], ``sdf_grad`` [B,R,S,3]. ``target``: ``rgb``, ``depth``, ``semantic`` (or None),
-    ``valid`` (valid depth and hits the box) and ``hit`` masks [B, R].
+    ``valid`` (valid depth and hits the box) and ``hit`` masks [B, R], and optionally ``voxel`` [B]
+    (mean voxel edge, working frame; needed by ``sdf_threshold_voxels``).
 
     Returns ``loss`` (weighted total) and the unweighted terms ``loss/<name>``; switched-off
     rendering losses are absent.
@@ -178,11 +211,12 @@ def spa_losses(render: dict[str, torch.Tensor], target: dict[str, torch.Tensor],
     if render.get("sdf_grad") is not None:
         out["loss/eikonal"] = eikonal_loss(render["sdf_grad"], hit)
         total = total + cfg.lambda_eikonal * out["loss/eikonal"]
-    out["loss/sdf"], out["loss/free"] = sdf_losses(render["t"], render["sdf"], target["depth"], valid, cfg)
+    out["loss/sdf"], out["loss/free"] = sdf_losses(render["t"], render["sdf"], target["depth"], valid, cfg,
+                                                   target.get("voxel"))
     total = total + cfg.lambda_sdf * out["loss/sdf"] + cfg.lambda_free * out["loss/free"]
     out["loss"] = total
     return out
 
 
 __all__ = ["LossConfig", "color_loss", "depth_loss", "semantic_loss", "eikonal_loss", "sdf_losses", "sdf_masks",
-           "spa_losses", "SdfBand", "FreeSpaceReading", "SemanticLossKind"]
+           "spa_losses", "band_threshold", "SdfBand", "FreeSpaceReading", "SemanticLossKind", "FreeSpaceLoss"]

@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from spa_lite.losses import (LossConfig, color_loss, depth_loss, eikonal_loss, sdf_losses, sdf_masks,
+from spa_lite.losses import (LossConfig, band_threshold, color_loss, depth_loss, eikonal_loss, sdf_losses, sdf_masks,
                              semantic_loss, spa_losses)
 
 ALL = torch.ones(2, 5, dtype=torch.bool)
@@ -138,3 +138,34 @@ def test_bad_loss_config_fails_with_a_clear_message():
         LossConfig(semantic_loss_kind="huber")
     with pytest.raises(ValueError, match="sdf_band"):
         LossConfig(sdf_band="wide")
+
+
+def test_truncated_free_space_target_builds_a_distance_field_where_the_bound_does_not():
+    t, d, valid = samples()
+    b = d[..., None] - t  # [0.5, 0.02, -0.02, -0.5]
+    flat = b.clone()
+    flat[..., 0] = 0.03  # the measured failure: a small positive SDF far in front of the surface
+    bound = LossConfig(free_space_loss="bound")
+    trunc = LossConfig(free_space_loss="truncated", free_truncation=0.25)
+    assert sdf_losses(t, flat, d, valid, bound)[1] == 0  # the paper's bound accepts it ...
+    _, l_free = sdf_losses(t, flat, d, valid, trunc)  # ... the truncated target does not: |0.03 - 0.25| / 4
+    assert torch.isclose(l_free, torch.tensor(0.22 / 4))
+    capped = b.clone()
+    capped[..., 0] = 0.25  # min(b, τ) = min(0.5, 0.25): zero loss exactly at the truncated distance
+    assert sdf_losses(t, capped, d, valid, trunc)[1].abs() < 1e-7
+
+
+def test_band_width_in_voxels_moves_samples_between_band_and_free_space():
+    t, d, valid = samples()
+    b = (d[..., None] - t)
+    cfg = LossConfig(sdf_threshold_voxels=1.5)
+    near, free = sdf_masks(b, cfg, band_threshold(cfg, torch.tensor([0.4])))  # t = 0.6 > 0.5
+    assert near[0, 0].tolist() == [True, True, True, True] and not free.any()
+    near, _ = sdf_masks(b, cfg, band_threshold(cfg, torch.tensor([0.01])))  # t = 0.015 < 0.02
+    assert not near.any()
+    with pytest.raises(ValueError, match="voxel"):
+        sdf_losses(t, b, d, valid, cfg)
+    with pytest.raises(ValueError, match="sdf_threshold_voxels"):
+        LossConfig(sdf_threshold_voxels=0.0)
+    with pytest.raises(ValueError, match="free_space_loss"):
+        LossConfig(free_space_loss="exact")

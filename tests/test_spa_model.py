@@ -194,8 +194,8 @@ def test_an_exact_sphere_sdf_renders_the_ground_truth_depth_in_metres(rescale):
                         n_importance=16, rays_per_view=200)
     build = model.build_volume
 
-    def exact(batch, mask_ratio, generator=None):
-        vol = build(batch, mask_ratio, generator)
+    def exact(batch, mask_ratio, generator=None, **kw):
+        vol = build(batch, mask_ratio, generator, **kw)
         centres = voxel_centers(vol["bounds"], (32, 32, 32))  # metres
         sdf = (centres.norm(dim=-1) - 0.4) / vol["scale"][:, None]  # working frame
         vol["sdf"] = sdf.reshape(1, 1, 32, 32, 32)
@@ -211,6 +211,9 @@ def test_an_exact_sphere_sdf_renders_the_ground_truth_depth_in_metres(rescale):
     assert err.median() < 0.25 * voxel and err.quantile(0.95) < voxel
     m = model(batch, generator=torch.Generator().manual_seed(0))
     assert m["metric/depth_abs_rel"] < 0.02 and m["metric/depth_rmse"] < 0.1 and m["loss/sdf"] < 0.01  # silhouettes
+    # the diagnostics of a true distance field: unit gradient in the band, weight on the surface
+    assert 0.95 < m["diag/grad_norm_band"] < 1.05 and m["diag/eik_near"] < 0.05
+    assert m["diag/weight_surface"] > 0.8 and m["diag/weight_behind"] < 0.1
 
 
 def test_sh_gain_scales_only_the_dc_term_and_higher_degrees_start_at_zero():
@@ -246,3 +249,40 @@ def test_camera_box_mode_uses_no_depth_of_the_sample():
             dict(batch, family=["rooms"]), 0.0)
     with pytest.raises(ValueError, match="depth_stats"):
         spa_config("tiny", bounds_mode="cameras", depth_stats={"a": [2.0, 1.0, 1.5]})
+
+
+def test_mean_feature_ablation_sees_no_image_layout_and_rgb_control_sees_pixels():
+    model = small_model().eval()
+    batch = sphere_batch(b=1, v=2)
+    maps = model.feature_maps(batch["rgb"], 0.0, None)  # [1, 2, C, 32, 32]
+    perm = torch.randperm(32 * 32, generator=torch.Generator().manual_seed(0))
+    shuffled = maps.flatten(-2)[..., perm].reshape(maps.shape)  # same per-view means, another layout
+    for m, f in (("image", maps), ("shuffled", shuffled)):
+        model.feature_maps = lambda rgb, r, g, f=f: f
+        out = model.render_images(batch, chunk=2048, features="mean")
+        full = model.render_images(batch, chunk=2048)
+        if m == "image":
+            ref, ref_full = out, full
+    # equal up to float summation order (the mean of a permuted map), while the real model's
+    # renders move far more when only the layout changes
+    d_mean = max((out[k] - ref[k]).abs().max() for k in ("rgb", "depth"))
+    d_full = max((full[k] - ref_full[k]).abs().max() for k in ("rgb", "depth"))
+    assert d_mean < 1e-3 and d_full > 20 * d_mean, (d_mean, d_full)
+    rgb_ctl = small_model(feature_source="rgb").eval()
+    assert rgb_ctl.volume.attn.value_proj.in_channels == 3
+    assert torch.equal(rgb_ctl.feature_maps(batch["rgb"], 0.0, None), batch["rgb"])  # the images are the features
+    with pytest.raises(ValueError, match="features"):
+        model.render_images(batch, features="zero")
+
+
+def test_source_views_build_the_volume_from_a_subset_and_render_every_view():
+    model = small_model(bounds_mode="cameras", depth_stats={"*": [0.8, 2.6, 1.6]}).eval()
+    batch = sphere_batch(b=1, v=3)
+    sub = model.render_images(batch, chunk=4096, source_views=[0, 1])
+    assert sub["rgb"].shape == (1, 3, 3, 32, 32)
+    changed = dict(batch, rgb=batch["rgb"].clone())
+    changed["rgb"][:, 2] = 1.0 - changed["rgb"][:, 2]  # the novel view's image must not matter
+    again = model.render_images(changed, chunk=4096, source_views=[0, 1])
+    assert torch.equal(sub["rgb"], again["rgb"]) and torch.equal(sub["depth"], again["depth"])
+    with pytest.raises(ValueError, match="source_views"):
+        model.render_images(batch, source_views=[5])

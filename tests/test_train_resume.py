@@ -119,8 +119,10 @@ def test_run_folder_and_load_encoder_returns_frozen_ema(uninterrupted):
     assert "packages" in spa_lite.utils.io.read_json(uninterrupted / "environment.json")
     df = pd.read_csv(uninterrupted / "metrics.csv")
     assert list(df["step"]) == [1, 2, 3, 4, 5, 6]
-    for col in ("loss", "loss/mae", "metric/psnr", "lr", "grad_norm", "time_s"):
+    for col in ("loss", "loss/mae", "metric/psnr", "lr", "grad_norm", "clipped", "time_s"):
         assert col in df.columns
+    assert df["clipped"].isin([0.0, 1.0]).all()
+    assert ((df["grad_norm"] > cfg["train"]["grad_clip"]) == (df["clipped"] == 1.0)).all()
     ck = torch.load(uninterrupted / "checkpoint.pt", weights_only=False)
     for key in ("encoder_config", "encoder_ema", "encoder", "model", "optimizer", "scheduler", "step", "config", "rng"):
         assert key in ck

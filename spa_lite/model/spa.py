@@ -37,7 +37,9 @@ from typing import Any, Literal
 import torch
 import torch.nn as nn
 
-from spa_lite.losses import FreeSpaceReading, LossConfig, SdfBand, SemanticLossKind, spa_losses
+from spa_lite.losses import (FreeSpaceLoss, FreeSpaceReading, LossConfig, SdfBand, SemanticLossKind, band_threshold,
+                             spa_losses)
+from spa_lite.model.diagnostics import geometry_diagnostics, view_dependence, voxel_edge
 from spa_lite.model.encoder import ViTEncoder
 from spa_lite.model.heads import ShScaleTerms, VolumeHeads
 from spa_lite.model.teacher import ClassEmbeddingTeacher, TeacherKind, build_teacher, teacher_features_at_rays
@@ -55,6 +57,7 @@ class SPAConfig:
     """SPA pre-training model (defaults = the ``tiny`` CPU preset; see ``SPA_PRESETS``)."""
 
     mask_ratio: float = 0.5  # MAE-style share of masked patches in training (paper 0.5)
+    feature_source: Literal["encoder", "rgb"] = "encoder"  # "rgb": raw pixels as the feature maps (a control)
     feature_dim: int = 32  # channels of the upsampled per-view feature maps
     upsample_hidden: int = 64  # channels after the first upsampling layer
     grid_x: int = 32  # X voxels (paper 128)
@@ -102,6 +105,9 @@ class SPAConfig:
     sdf_threshold: float = 0.05  # near-surface threshold t (paper 0.05)
     sdf_truncation: float = 0.25  # truncation of sdf_band="reference"
     free_alpha: float = 5.0  # α of the free-space loss (paper 5)
+    free_space_loss: FreeSpaceLoss = "bound"  # "bound" (paper: 0 for any 0<=s<=b) or "truncated" (|s - min(b, τ)|)
+    free_truncation: float = 0.25  # τ of free_space_loss="truncated", working-frame units
+    sdf_threshold_voxels: float | None = None  # band half-width t in voxels (overrides sdf_threshold); None = off
     semantic_loss_kind: SemanticLossKind = "l1"  # "l1", "l2" or "cosine" (reference)
 
     def __post_init__(self) -> None:
@@ -122,6 +128,7 @@ class SPAConfig:
         check_range("bounds_percentile", self.bounds_percentile, 0.0, 50.0, hi_inclusive=False)
         check_range("bounds_margin", self.bounds_margin, 0.0)
         check_choice("bounds_mode", self.bounds_mode, ["depth", "cameras"])
+        check_choice("feature_source", self.feature_source, ["encoder", "rgb"])
         check_choice("sh_scale_terms", self.sh_scale_terms, ["dc", "all"])
         if self.depth_stats is not None:
             if not isinstance(self.depth_stats, dict) or not self.depth_stats:
@@ -169,7 +176,8 @@ class SPAModel(nn.Module):
         self.encoder = encoder
         d, p = encoder.embed_dim, encoder.patch_size
         self.upsampler = FeatureUpsampler(2 * d, cfg.feature_dim, p, cfg.upsample_hidden)
-        self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, cfg.feature_dim, cfg.attn_heads, cfg.attn_points,
+        value_dim = 3 if cfg.feature_source == "rgb" else cfg.feature_dim  # the rgb control skips the encoder
+        self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, value_dim, cfg.attn_heads, cfg.attn_points,
                                     cfg.key_from_values)
         sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
         self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale,
@@ -207,7 +215,10 @@ class SPAModel(nn.Module):
 
     def feature_maps(self, rgb: torch.Tensor, mask_ratio: float, generator: torch.Generator | None
                      ) -> torch.Tensor:
-        """[B, V, 3, H, W] → upsampled feature maps [B, V, C, H, W]."""
+        """[B, V, 3, H, W] → upsampled feature maps [B, V, C, H, W] (the images themselves for the
+        ``feature_source="rgb"`` control)."""
+        if self.cfg.feature_source == "rgb":
+            return rgb
         b, v, _, h, w = rgb.shape
         latent, _ = self.encoder.readout_map(rgb.flatten(0, 1), mask_ratio=mask_ratio, generator=generator)
         return self.upsampler(latent).reshape(b, v, -1, h, w)
@@ -266,12 +277,17 @@ class SPAModel(nn.Module):
         inv_s = self.sharpness()
         render = render_rays(vol["sdf"], vol["sh"], vol["semantic"], box, rays, inv_s, self.render_cfg,
                              jitter=self.training, generator=generator, need_grad=True)
+        voxel = voxel_edge(box, cfg.grid)  # [B], working frame
         target = {"rgb": gather_pixels(rgb, rays), "depth": rays.depth, "valid": rays.valid, "hit": rays.hit,
-                  "semantic": None}
+                  "semantic": None, "voxel": voxel}
         if self.teacher is not None:
             target["semantic"] = teacher_features_at_rays(self.teacher, rgb, batch.get("semantic"), rays)
         out = spa_losses(render, target, self.loss_cfg)
         out.update(self._metrics(render, target, rays, scale, inv_s, vol["seen"]))
+        out.update(geometry_diagnostics(render, rays.depth, rays.valid, band_threshold(self.loss_cfg, voxel), voxel))
+        if cfg.color_mode == "sh":
+            out.update(view_dependence(vol["sh"].detach(), box, rays.origins, rays.directions,
+                                       render["depth"].detach(), rays.hit, cfg.l_max))
         return out
 
     @torch.no_grad()
@@ -291,17 +307,36 @@ class SPAModel(nn.Module):
         }
 
     @torch.no_grad()
-    def render_images(self, batch: dict[str, Any], chunk: int | None = None) -> dict[str, torch.Tensor]:
+    def render_images(self, batch: dict[str, Any], chunk: int | None = None, features: str = "image",
+                      source_views: list[int] | None = None) -> dict[str, torch.Tensor]:
         """Full-image renders without masking: ``rgb`` [B, V, 3, H, W], ``depth`` [B, V, H, W]
         (z-depth, metres), ``acc`` [B, V, H, W], ``semantic`` [B, V, C, H, W] and, for the
-        class-embedding teacher, ``semantic_class`` [B, V, H, W] (nearest class embedding)."""
+        class-embedding teacher, ``semantic_class`` [B, V, H, W] (nearest class embedding).
+
+        ``features="mean"`` is the mean-feature ablation: every view's feature map replaced by its
+        own spatial mean, so the volume sees no image layout (only a per-view summary, the poses
+        and — in ``bounds_mode="depth"`` — the depth-derived box). ``source_views`` builds the
+        volume from those views only (their images, poses and, for the depth box, depth) and
+        still renders every view: the others are novel views.
+        """
         self.check_batch(batch)
+        if features not in ("image", "mean"):
+            raise ValueError(f"features={features!r} is not allowed; choose one of ['image', 'mean']")
         was_training = self.training
         self.eval()
         try:
             rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
             b, v, _, h, w = rgb.shape
-            vol = self.build_volume(batch, 0.0)
+            src = batch
+            if source_views is not None:
+                if not source_views or any(not 0 <= i < v for i in source_views):
+                    raise ValueError(f"source_views={source_views!r} must be a non-empty list of view indices in [0, {v})")
+                idx = torch.as_tensor(source_views, device=rgb.device)
+                src = {**batch, **{k: batch[k][:, idx] for k in BATCH_KEYS}}
+            maps = self.feature_maps(src["rgb"], 0.0, None)
+            if features == "mean":
+                maps = maps.mean(dim=(-2, -1), keepdim=True).expand_as(maps)
+            vol = self.build_volume(src, 0.0, maps=maps)
             scale = vol["scale"]
             rays = rays_from_pixels(all_pixel_index(b, v, h, w, rgb.device), w, K, c2w, depth, vol["bounds"],
                                     scale, self.cfg.near_min)
@@ -315,7 +350,7 @@ class SPAModel(nn.Module):
             out = render_in_chunks(fn, rays, chunk or self.cfg.render_chunk)
             res = {"rgb": out["rgb"].reshape(b, v, h, w, 3).permute(0, 1, 4, 2, 3),
                    "depth": (out["depth"] / rays.z_to_ray * scale[:, None]).reshape(b, v, h, w),
-                   "acc": out["acc"].reshape(b, v, h, w)}
+                   "acc": out["acc"].reshape(b, v, h, w), "sdf": vol["sdf"], "bounds": vol["bounds"]}
             if "semantic" in out:
                 sem = out["semantic"]
                 res["semantic"] = sem.reshape(b, v, h, w, -1).permute(0, 1, 4, 2, 3)

@@ -62,7 +62,7 @@ def _columns(rows: list[dict]) -> list[str]:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys and k not in first]
-    tail = ["lr", "grad_norm", "time_s", "elapsed_s", "cpu_s"]
+    tail = ["lr", "grad_norm", "clipped", "time_s", "elapsed_s", "cpu_s"]
     mid = sorted(k for k in keys if k not in tail)
     return first + mid + [k for k in tail if k in keys]
 
@@ -185,7 +185,9 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
             keys = sorted(sums)
             vals = ddp.all_reduce_mean(torch.tensor([sums[k] for k in keys], dtype=torch.float64, device=device), info)
             row = {"step": done, **{k: float(v) for k, v in zip(keys, vals.tolist())},
-                   "lr": lr, "grad_norm": float(gnorm), "time_s": dt, "elapsed_s": elapsed,
+                   "lr": lr, "grad_norm": float(gnorm),
+                   "clipped": float(cfg.grad_clip > 0 and float(gnorm) > cfg.grad_clip),  # share of clipped steps
+                   "time_s": dt, "elapsed_s": elapsed,
                    "cpu_s": time.process_time() - c0}  # CPU time of this process (all threads): load-independent
             rows.append(row)
             bar.set_postfix(loss=f"{row['loss']:.4f}")
