@@ -1,15 +1,20 @@
-"""Feature-map pictures and the multi-view consistency score."""
+"""Feature-map pictures, the multi-view consistency score, the patch-matching accuracy and their controls."""
 import matplotlib
 
 matplotlib.use("Agg")
+import numpy as np
 import pytest
 import torch
 
 from spa_lite.model.encoder import build_encoder
-from spa_lite.probe.feature_maps import (backproject, consistency_score, correspondences, feature_map_study,
-                                         patch_feature_maps, pca_rgb, plot_feature_maps, sample_features,
-                                         world_point_maps)
+from spa_lite.probe.correspondence import matching_rows, patch_pairs, project
+from spa_lite.probe.feature_maps import (CONTROLS, ORACLE, ORACLE_L2, RGB_CONTROLS, RGB_MEAN, RGB_PIXELS, ScoreRows,
+                                         backproject, check_parameters, collect_scores, consistency_score,
+                                         control_feature_maps, correspondences, feature_map_study, format_table,
+                                         patch_feature_maps, patch_matching_accuracy, pca_rgb, plot_feature_maps,
+                                         sample_features, summarise_scores, world_point_maps)
 from spa_lite.probe.synthetic import SyntheticViews
+from spa_lite.stats import paired_difference
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +67,6 @@ def test_features_of_3d_position_score_higher_than_random_features(sample):
 def test_backproject_inverts_the_pinhole_projection(sample):
     d, K, c2w = sample["depth"].double(), sample["K"].double(), sample["cam2world"].double()
     pts = backproject(d[:1], K[:1], c2w[:1])[0]  # [H, W, 3]
-    from spa_lite.probe.feature_maps import project
     valid = d[0] > 0
     uv, z = project(pts[valid], K[0], c2w[0])
     i, j = valid.nonzero().unbind(1)
@@ -93,18 +97,148 @@ def test_patch_feature_maps_and_study_with_a_real_encoder(sample, tmp_path):
     enc.train()
     fm = patch_feature_maps(enc, sample["rgb"])
     assert fm.shape == (3, 192, 6, 6) and enc.training
-    out = feature_map_study(["random:tiny", ("mine", enc)], sample, points_per_pair=64)
-    assert set(out["maps"]) == {"random:tiny", "mine"}
-    assert out["maps"]["mine"].shape == (3, 6, 6, 3)
+    out = feature_map_study(["random:tiny", ("mine", enc)], sample, points_per_pair=64, controls=["rgb_pixels", "oracle"])
+    assert list(out["maps"]) == ["random:tiny", "mine", RGB_PIXELS, ORACLE]
+    assert out["kinds"] == {"random:tiny": "encoder", "mine": "encoder", RGB_PIXELS: "control", ORACLE: "oracle"}
+    assert out["maps"]["mine"].shape == (3, 6, 6, 3) and out["maps"][ORACLE].shape == (3, 6, 6, 3)
     for s in out["scores"].values():
-        assert set(s) >= {"matched", "random", "difference", "ratio", "n_matched"}
+        assert set(s) >= {"matched", "random", "difference", "ratio", "n_matched", "accuracy", "chance", "n_queries"}
+        assert s["chance"] == pytest.approx(1 / 36)
+    # the same seeded encoder under two names scores identically
+    assert out["scores"]["random:tiny"] == out["scores"]["mine"]
     fig = plot_feature_maps(sample["rgb"], out["maps"], out["scores"])
-    assert len(fig.axes) == 3 * 3
+    assert len(fig.axes) == 5 * 3
     fig.savefig(tmp_path / "f.png")
 
 
+# --- patch correspondences and the patch-matching accuracy ---------------------------------------
+
+def _only(patches, a):
+    """The patch pairs whose query view is ``a``."""
+    keep = patches["view_a"] == a
+    return {k: (v[keep] if v.ndim else v) for k, v in patches.items()}
+
+
+def test_corresponding_patch_contains_the_reprojected_centre_pixel(sample):
+    d, K, c2w = sample["depth"].double(), sample["K"].double(), sample["cam2world"].double()
+    pp = patch_pairs(d, K, c2w, (6, 6))
+    assert int(pp["candidates"]) == 36 and len(pp["query"]) > 30
+    world = world_point_maps(d, K, c2w).double()  # [V, 3, 48, 48]
+    for a, b, q, t in zip(*(pp[k].tolist() for k in ("view_a", "view_b", "query", "target"))):
+        i, j = (q // 6) * 8 + 4, (q % 6) * 8 + 4  # centre pixel of an 8-px patch
+        uv, z = project(world[a, :, i, j][None], K[b], c2w[b])
+        u, v = float(uv[0, 0]), float(uv[0, 1])
+        assert t == int(v // 8) * 6 + int(u // 8)
+        # visible: b's surface at that pixel is the same 3D point, up to the pixel's footprint (which
+        # grows with range and at grazing angles on the floor: a tenth of the range)
+        assert (world[b, :, int(v), int(u)] - world[a, :, i, j]).norm() < 0.1 * float(z)
+    # a view paired with an identical copy of itself: every patch corresponds to itself
+    same = {k: torch.stack([sample[k][0], sample[k][0]]).double() for k in ("depth", "K", "cam2world")}
+    pp2 = patch_pairs(same["depth"], same["K"], same["cam2world"], (6, 6))
+    assert len(pp2["query"]) == 2 * 36 and torch.equal(pp2["query"], pp2["target"])
+
+
+def test_matching_accuracy_is_exact_on_hand_built_features(sample):
+    d, K, c2w = sample["depth"], sample["K"], sample["cam2world"]
+    pp = _only(patch_pairs(d, K, c2w, (6, 6)), 0)  # queries of view 0 only
+    feats = torch.zeros(3, 36, 6, 6, dtype=torch.float64)
+    eye = torch.eye(36, dtype=torch.float64)
+    for b in (1, 2):
+        feats[b] = eye.reshape(36, 6, 6)  # candidates: one-hot of their own patch id
+    q0 = pp["query"][pp["view_b"] == 1]
+    t0 = pp["target"][pp["view_b"] == 1]
+    sub = {k: (v[pp["view_b"] == 1] if v.ndim else v) for k, v in pp.items()}
+    feats[0].reshape(36, 36)[:, q0] = eye[:, t0]  # each query carries the one-hot id of its true correspondence
+    for center in (False, True):
+        hits = matching_rows(feats, sub, center=center)
+        assert torch.equal(hits, torch.ones_like(hits)), center
+    # relabel the candidates by every cyclic shift: on average over the 36 shifts, exactly chance
+    mean = sum(float(matching_rows(torch.cat([feats[:1], eye[:, (torch.arange(36) + k) % 36].reshape(1, 36, 6, 6)
+                                              .expand(2, 36, 6, 6)]), sub, center=False).mean()) for k in range(36)) / 36
+    assert mean == pytest.approx(1 / 36, abs=1e-12)
+    # a constant feature: every candidate ties, so each query scores exactly 1 / candidates
+    acc = patch_matching_accuracy(torch.ones(3, 4, 6, 6), d, K, c2w)
+    assert acc["accuracy"] == pytest.approx(1 / 36, abs=1e-12) and acc["chance"] == pytest.approx(1 / 36)
+
+
+def test_oracle_matches_patches_better_than_rgb_on_the_analytic_scene():
+    views = SyntheticViews(scenes=4, views=3, size=32, seed=1)
+    rows = collect_scores([], views, samples=4, controls=list(CONTROLS), patch_size=8, points_per_pair=64)
+    assert len(rows.query_scene) > 50 and float(rows.chance.mean()) == pytest.approx(1 / 16)
+    chance = 1 / 16
+    for rgb in RGB_CONTROLS:
+        diff = paired_difference(rows.hits[ORACLE_L2], rows.hits[rgb], rows.query_scene, n_boot=500)
+        assert diff.lo > 0, (rgb, diff)
+    assert float(rows.hits[ORACLE_L2].mean()) > 5 * chance
+    assert float(rows.hits[ORACLE].mean()) > 3 * chance  # cosine: far above chance, though no ceiling
+    table = summarise_scores(rows, n_boot=200)
+    orow = table.set_index("source").loc[ORACLE_L2]
+    assert bool(orow["claim_accuracy"]) and orow["accuracy_vs_rgb_lo"] > 0
+    assert orow["rgb_ref_accuracy"] in RGB_CONTROLS
+    assert table.set_index("source").loc[RGB_PIXELS, "claim_accuracy"] is None
+
+
+def test_controls_are_the_patches_pixels_colour_and_position(sample):
+    img = sample["rgb"]  # [3, 3, 48, 48]
+    px = control_feature_maps("rgb_pixels", sample, img, (6, 6))
+    assert px.shape == (3, 3 * 64, 6, 6)
+    torch.testing.assert_close(px[1, :, 2, 4].reshape(3, 8, 8), img[1, :, 16:24, 32:40])
+    mean = control_feature_maps("rgb_mean", sample, img, (6, 6))
+    torch.testing.assert_close(mean[2, :, 5, 0], img[2, :, 40:48, 0:8].mean(dim=(1, 2)))
+    pos = control_feature_maps("position", sample, img, (6, 6))
+    assert torch.equal(pos[0], pos[2]) and pos[0, :, 0, 5].tolist() == pytest.approx([5 / 6, -5 / 6])  # centre (5.5 / 6, 0.5 / 6) in [-1, 1]
+    ora = control_feature_maps("oracle", sample, img, (6, 6))
+    world = world_point_maps(sample["depth"], sample["K"], sample["cam2world"])
+    torch.testing.assert_close(ora[0, :, 3, 3], world[0, :, 24:32, 24:32].mean(dim=(1, 2)), atol=1e-5, rtol=0)
+
+
+def test_table_intervals_pairing_and_claim_rule():
+    n = 40
+    scenes = np.repeat(np.arange(8), 5).astype(str)
+    rng = np.random.default_rng(0)
+    base = rng.random(n)
+    rows = ScoreRows(kinds={"enc": "encoder", RGB_PIXELS: "control", RGB_MEAN: "control", "same": "encoder"},
+                     pair_scene=scenes, query_scene=scenes, chance=np.full(n, 0.25), samples=8)
+    for name, shift in (("enc", 0.1), (RGB_PIXELS, 0.0), (RGB_MEAN, -0.05), ("same", 0.0)):
+        rows.matched[name], rows.random[name] = base + shift, np.zeros(n)
+        rows.hits[name] = np.clip(base + shift, 0, 1)
+    t = summarise_scores(rows, n_boot=300).set_index("source")
+    assert t.loc["enc", "consistency_vs_rgb"] == pytest.approx(0.1)
+    assert t.loc["enc", "consistency_vs_rgb_lo"] == pytest.approx(0.1)  # a constant paired shift has no spread
+    assert t.loc["enc", "rgb_ref_consistency"] == RGB_PIXELS and bool(t.loc["enc", "claim_consistency"])
+    assert not t.loc["same", "claim_consistency"]  # equal to the RGB control: no claim
+    for k in ("consistency", "accuracy"):
+        assert (t[f"{k}_lo"] <= t[k]).all() and (t[k] <= t[f"{k}_hi"]).all()
+    assert t.loc["enc", "scenes"] == 8 and t.loc["enc", "chance"] == pytest.approx(0.25)
+    assert summarise_scores(rows, n_boot=300).equals(summarise_scores(rows, n_boot=300))  # same seed, same numbers
+    md = format_table(summarise_scores(rows, n_boot=300))
+    assert "claimed only above the raw-RGB control" in md and md.count("\n|") >= 5
+
+
 def test_bad_input(sample):
+    d, K, c2w = sample["depth"], sample["K"], sample["cam2world"]
     with pytest.raises(ValueError, match="at least 2 views"):
-        consistency_score(torch.zeros(1, 4, 6, 6), sample["depth"][:1], sample["K"][:1], sample["cam2world"][:1])
+        consistency_score(torch.zeros(1, 4, 6, 6), d[:1], K[:1], c2w[:1])
     with pytest.raises(ValueError, match="percentiles"):
         pca_rgb(torch.zeros(2, 4, 3, 3), percentiles=(99.0, 1.0))
+    with pytest.raises(ValueError, match="similarity='dot'"):
+        patch_matching_accuracy(torch.zeros(3, 4, 6, 6), d, K, c2w, similarity="dot")
+    with pytest.raises(ValueError, match="does not tile"):
+        patch_matching_accuracy(torch.zeros(3, 4, 5, 5), d, K, c2w)
+    with pytest.raises(ValueError, match="depth_tol=0"):
+        patch_matching_accuracy(torch.zeros(3, 4, 6, 6), d, K, c2w, depth_tol=0)
+    with pytest.raises(ValueError, match="controls='pixels'"):
+        collect_scores([], [sample], controls=["pixels"], patch_size=8)
+    with pytest.raises(ValueError, match="patch_size=None"):
+        collect_scores([], [sample], controls=["rgb_mean"])
+    with pytest.raises(ValueError, match="samples=0"):
+        collect_scores(["random:tiny"], [sample], samples=0)
+    ok = dict(encoders=["random:tiny"], controls=["oracle"], views=4, scenes=2, score_samples=2, points_per_pair=8,
+              depth_tol=0.05, similarity="cosine", n_boot=10, level=0.95)
+    check_parameters(**ok)
+    for key, bad in (("views", 1), ("level", 1.0), ("n_boot", 0), ("similarity", "dot"), ("controls", ["x"]),
+                     ("score_samples", 0)):
+        with pytest.raises(ValueError, match=key):
+            check_parameters(**{**ok, key: bad})
+    with pytest.raises(ValueError, match="at least one feature source"):
+        check_parameters(**{**ok, "encoders": [], "controls": []})
