@@ -132,15 +132,39 @@ def applicable(method: str, **fields: Any) -> dict[str, Any]:
 
 
 def build_model(method: str, cfgs: dict[str, Any]) -> torch.nn.Module:
-    """The method's model with a freshly initialised encoder, seeded by ``train.seed``."""
+    """The method's model at step 0, seeded by ``train.seed``: a freshly initialised encoder, or the
+    EMA encoder of ``train.init_from`` (paper App. E.2: SPA starts from MAE weights)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfgs["train"].seed)
         encoder = ViTEncoder(cfgs["encoder"])
         if method == "mae":
-            return MAEModel(encoder, cfgs["model"])
-        if method == "spa":
-            return _spa_module().SPAModel(encoder, cfgs["model"])
-        return encoder
+            model = MAEModel(encoder, cfgs["model"])
+        elif method == "spa":
+            model = _spa_module().SPAModel(encoder, cfgs["model"])
+        else:
+            model = encoder
+    if cfgs["train"].init_from is not None:
+        init_encoder(encoder, cfgs["train"].init_from)
+    return model
+
+
+def init_encoder(encoder: ViTEncoder, init_from: str) -> str:
+    """Load the EMA encoder weights of run folder / checkpoint ``init_from`` into ``encoder`` (in place,
+    still trainable); returns the source's weight fingerprint (sha256)."""
+    from spa_lite.model.encoder import load_encoder
+    from spa_lite.probe.features import encoder_fingerprint
+
+    src = load_encoder(init_from)
+    if dataclasses.asdict(src.config) != dataclasses.asdict(encoder.config):
+        diff = {k: (v, getattr(encoder.config, k)) for k, v in dataclasses.asdict(src.config).items()
+                if getattr(encoder.config, k) != v}
+        # masking and drop-path do not change the weights' shapes; anything else must match
+        shape_keys = {k for k in diff if k not in ("mask_ratio", "drop_path")}
+        if shape_keys:
+            raise ValueError(f"init_from={init_from!r} holds an encoder with another config "
+                             f"({ {k: diff[k] for k in shape_keys} } as (source, this run)); allowed: the same preset")
+    encoder.load_state_dict(src.state_dict())
+    return encoder_fingerprint(src)
 
 
 def _asdict(cfg) -> dict | None:
@@ -205,6 +229,11 @@ def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | 
         cfgs["model"] = dataclasses.replace(mcfg, depth_stats=depth_statistics(dataset, mcfg.bounds_percentile))
     run_config = {"method": method, "preset": preset, "data": data_desc, "encoder": _asdict(cfgs["encoder"]),
                   "model": _asdict(cfgs["model"]), "train": _asdict(tcfg)}
+    if tcfg.init_from is not None:
+        from spa_lite.model.encoder import load_encoder
+        from spa_lite.probe.features import encoder_fingerprint
+
+        run_config["init_from_sha256"] = encoder_fingerprint(load_encoder(tcfg.init_from))
     model = build_model(method, cfgs)
     from spa_lite.train.ddp import process_rank
 
@@ -364,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["run", "resolve_configs", "applicable", "build_model", "config_classes", "open_dataset", "build_parser", "main",
+__all__ = ["run", "resolve_configs", "applicable", "build_model", "init_encoder", "config_classes", "open_dataset", "build_parser", "main",
            "METHODS", "PRESETS"]
 
 if __name__ == "__main__":

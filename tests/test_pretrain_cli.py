@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from spa_lite.pretrain import build_parser, main, resolve_configs, run
 from spa_lite.train.synthetic import SyntheticRooms
@@ -112,3 +113,26 @@ def test_spa_short_run_on_fixed_batch_lowers_every_enabled_loss(tmp_path):
     for col in ("loss", "loss/color", "loss/depth"):
         assert df[col].iloc[-5:].mean() < df[col].iloc[:5].mean(), col
     assert "loss/semantic" not in df.columns or df["loss/semantic"].abs().max() == 0
+
+
+def test_init_from_starts_the_encoder_at_another_runs_ema_weights(tmp_path):
+    import spa_lite
+    from spa_lite.pretrain import build_model, resolve_configs
+    from spa_lite.utils.io import read_json
+
+    data = SyntheticRooms(scenes=2, views=2, size=32, seed=0)
+    mae = run("mae", "tiny", data=data, out=tmp_path / "mae", steps=3, batch_size=1, img_size=32, progress=False)
+    cfgs = resolve_configs("spa", "tiny", img_size=32, init_from=str(mae), grid_x=8, grid_y=8, grid_z=4)
+    model = build_model("spa", cfgs)
+    src = spa_lite.load_encoder(mae).state_dict()
+    assert all(torch.equal(model.encoder.state_dict()[k], v) for k, v in src.items())
+    assert all(p.requires_grad for p in model.encoder.parameters())  # trained further, not frozen
+    out = run("spa", "tiny", data=data, out=tmp_path / "spa", steps=1, batch_size=1, img_size=32, progress=False,
+              init_from=str(mae), layer_decay=0.8, grid_x=8, grid_y=8, grid_z=4, rays_per_view=32, n_samples=8,
+              n_importance=4, bounds_mode="cameras")
+    cfg = read_json(out / "config.json")
+    assert cfg["train"]["init_from"] == str(mae) and len(cfg["init_from_sha256"]) == 64
+    stats = cfg["model"]["depth_stats"]  # the leak-free box's per-family depths from the training split
+    assert set(stats) == {"synthetic_room"} and 0 < stats["synthetic_room"][0] < stats["synthetic_room"][1]
+    with pytest.raises(ValueError, match="init_from"):
+        build_model("spa", resolve_configs("spa", "tiny", img_size=32, init_from=str(mae), embed_dim=96))

@@ -36,6 +36,7 @@ class TrainConfig:
     ema_warmup: bool = True  # use min(decay, (1+t)/(10+t)) so short runs are not dominated by the init
     grad_clip: float = 1.0  # max global gradient norm; 0 = off
     layer_decay: float | None = None  # layer-wise lr decay for the encoder (paper with MAE init: 0.8); None = off
+    init_from: str | None = None  # start the encoder from this run folder / checkpoint's EMA encoder (e.g. an MAE run)
     bf16: bool = False  # bfloat16 autocast for the forward pass (weights and optimizer stay float32)
     seed: int = 0  # seeds init, data order, masking, rays and augmentation
     log_every: int = 1  # write a metrics.csv row every this many steps
@@ -61,6 +62,8 @@ class TrainConfig:
         if self.layer_decay is not None:
             check_range("layer_decay", self.layer_decay, 0, 1, lo_inclusive=False)
         check_range("seed", self.seed, 0, integer=True)
+        if self.init_from is not None and (not isinstance(self.init_from, str) or not self.init_from):
+            raise ValueError(f"init_from={self.init_from!r} must be a run folder or checkpoint path (or None)")
         check_range("log_every", self.log_every, 1, integer=True)
         check_range("ckpt_every", self.ckpt_every, 1, integer=True)
         check_range("num_workers", self.num_workers, 0, integer=True)
