@@ -355,7 +355,44 @@ def format_table(table) -> str:
     lines.append(f"\n{int(t0['scenes'])} scenes, {int(t0['n_pixel_pairs'])} pixel pairs, {int(t0['n_queries'])} "
                  f"query patches; intervals: bootstrap over scenes; '− RGB' against the stronger RGB control. "
                  f"Rule: {CLAIM_RULE}.")
+    if int(t0["scenes"]) < 10:
+        lines.append(f"Only {int(t0['scenes'])} scenes: a bootstrap over so few units understates the uncertainty.")
     return "\n".join(lines)
+
+
+def plot_scores(table, title: str | None = None):
+    """Both scores per source with their intervals (two panels), chance and the RGB controls marked."""
+    import matplotlib.pyplot as plt
+
+    from spa_lite.probe.run import display_name
+
+    colours = {"encoder": "tab:blue", "control": "tab:gray", "oracle": "tab:green"}
+    names = [display_name(n) for n in table["source"]]
+    y = np.arange(len(table))[::-1]
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 0.45 * len(table) + 1.6), sharey=True)
+    panels = (("consistency", "consistency: matched − random cosine"),
+              ("accuracy", "patch matching: top-1 accuracy (fraction of queries)"))
+    for ax, (k, label) in zip(axes, panels):
+        for kind, c in colours.items():
+            m = (table["kind"] == kind).to_numpy()
+            if m.any():
+                est = table.loc[m, k].to_numpy(dtype=float)
+                err = np.stack([est - table.loc[m, f"{k}_lo"].to_numpy(dtype=float),
+                                table.loc[m, f"{k}_hi"].to_numpy(dtype=float) - est])
+                ax.errorbar(est, y[m], xerr=err, fmt="o", color=c, capsize=3, label=kind)
+        for r in (n for n in RGB_CONTROLS if n in set(table["source"])):
+            ax.axvline(float(table.loc[table["source"] == r, k].iloc[0]), color="tab:gray", ls=":", lw=1)
+        if k == "accuracy":
+            ax.axvline(float(table["chance"].iloc[0]), color="tab:red", ls="--", lw=1, label="chance")
+        ax.set_xlabel(label, fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y, names, fontsize=8)
+    axes[1].legend(fontsize=8, loc="upper right")
+    lvl = int(round(100 * float(table["level"].iloc[0])))
+    fig.suptitle(title or f"Feature-map scores, {lvl} % intervals over {int(table['scenes'].iloc[0])} scenes "
+                 f"(dotted: RGB controls)", fontsize=10)
+    fig.tight_layout()
+    return fig
 
 
 def check_parameters(encoders: Sequence, controls: Sequence[str], views: int, scenes: int, score_samples: int,
@@ -414,7 +451,7 @@ def plot_feature_maps(images: torch.Tensor, maps: dict[str, torch.Tensor], score
 
 
 __all__ = ["Source", "consistency_table", "collect_scores", "summarise_scores", "format_table", "ScoreRows",
-           "check_parameters", "feature_sources", "control_feature_maps", "patch_feature_maps", "pca_rgb",
+           "check_parameters", "plot_scores", "feature_sources", "control_feature_maps", "patch_feature_maps", "pca_rgb",
            "backproject", "project", "correspondences", "sample_features", "consistency_score",
            "patch_matching_accuracy", "world_point_maps", "plot_feature_maps", "feature_map_study",
            "CONTROLS", "RGB_CONTROLS", "CLAIM_RULE", "ORACLE", "ORACLE_L2", "RGB_PIXELS", "RGB_MEAN", "POSITION"]
