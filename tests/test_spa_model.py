@@ -284,5 +284,10 @@ def test_source_views_build_the_volume_from_a_subset_and_render_every_view():
     changed["rgb"][:, 2] = 1.0 - changed["rgb"][:, 2]  # the novel view's image must not matter
     again = model.render_images(changed, chunk=4096, source_views=[0, 1])
     assert torch.equal(sub["rgb"], again["rgb"]) and torch.equal(sub["depth"], again["depth"])
+    only = model.render_images(batch, chunk=4096, source_views=[0, 1], target_views=[2])
+    assert only["rgb"].shape == (1, 1, 3, 32, 32)
+    assert torch.allclose(only["rgb"][:, 0], sub["rgb"][:, 2], atol=1e-6)  # the same novel view, rendered alone
     with pytest.raises(ValueError, match="source_views"):
         model.render_images(batch, source_views=[5])
+    with pytest.raises(ValueError, match="target_views"):
+        model.render_images(batch, target_views=[])

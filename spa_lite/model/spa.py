@@ -308,7 +308,8 @@ class SPAModel(nn.Module):
 
     @torch.no_grad()
     def render_images(self, batch: dict[str, Any], chunk: int | None = None, features: str = "image",
-                      source_views: list[int] | None = None) -> dict[str, torch.Tensor]:
+                      source_views: list[int] | None = None, target_views: list[int] | None = None
+                      ) -> dict[str, torch.Tensor]:
         """Full-image renders without masking: ``rgb`` [B, V, 3, H, W], ``depth`` [B, V, H, W]
         (z-depth, metres), ``acc`` [B, V, H, W], ``semantic`` [B, V, C, H, W] and, for the
         class-embedding teacher, ``semantic_class`` [B, V, H, W] (nearest class embedding).
@@ -317,7 +318,8 @@ class SPAModel(nn.Module):
         own spatial mean, so the volume sees no image layout (only a per-view summary, the poses
         and — in ``bounds_mode="depth"`` — the depth-derived box). ``source_views`` builds the
         volume from those views only (their images, poses and, for the depth box, depth) and
-        still renders every view: the others are novel views.
+        still renders every view: the others are novel views. ``target_views`` renders only those
+        views (outputs then have ``len(target_views)`` views, in that order).
         """
         self.check_batch(batch)
         if features not in ("image", "mean"):
@@ -325,14 +327,20 @@ class SPAModel(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            rgb, depth, K, c2w = (batch[k] for k in BATCH_KEYS)
-            b, v, _, h, w = rgb.shape
-            src = batch
-            if source_views is not None:
-                if not source_views or any(not 0 <= i < v for i in source_views):
-                    raise ValueError(f"source_views={source_views!r} must be a non-empty list of view indices in [0, {v})")
-                idx = torch.as_tensor(source_views, device=rgb.device)
-                src = {**batch, **{k: batch[k][:, idx] for k in BATCH_KEYS}}
+            rgb = batch["rgb"]
+            b, n_views, _, h, w = rgb.shape
+
+            def subset(name: str, views: list[int] | None) -> dict[str, Any]:
+                if views is None:
+                    return batch
+                if not views or any(not 0 <= i < n_views for i in views):
+                    raise ValueError(f"{name}={views!r} must be a non-empty list of view indices in [0, {n_views})")
+                idx = torch.as_tensor(views, device=rgb.device)
+                return {**batch, **{k: batch[k][:, idx] for k in BATCH_KEYS}}
+
+            src, tgt = subset("source_views", source_views), subset("target_views", target_views)
+            K, c2w, depth = tgt["K"], tgt["cam2world"], tgt["depth"]
+            v = K.shape[1]
             maps = self.feature_maps(src["rgb"], 0.0, None)
             if features == "mean":
                 maps = maps.mean(dim=(-2, -1), keepdim=True).expand_as(maps)
@@ -350,7 +358,8 @@ class SPAModel(nn.Module):
             out = render_in_chunks(fn, rays, chunk or self.cfg.render_chunk)
             res = {"rgb": out["rgb"].reshape(b, v, h, w, 3).permute(0, 1, 4, 2, 3),
                    "depth": (out["depth"] / rays.z_to_ray * scale[:, None]).reshape(b, v, h, w),
-                   "acc": out["acc"].reshape(b, v, h, w), "sdf": vol["sdf"], "bounds": vol["bounds"]}
+                   "acc": out["acc"].reshape(b, v, h, w), "sdf": vol["sdf"], "bounds": vol["bounds"],
+                   "scale": scale}
             if "semantic" in out:
                 sem = out["semantic"]
                 res["semantic"] = sem.reshape(b, v, h, w, -1).permute(0, 1, 4, 2, 3)
