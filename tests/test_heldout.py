@@ -95,3 +95,12 @@ def test_mae_report_and_untrained_control_is_the_step_0_model(tmp_path):
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
     with pytest.raises(ValueError, match="run_dirs"):
         heldout_report([], data)
+
+
+def test_sample_subset_is_spread_over_the_whole_dataset():
+    from spa_lite.train.heldout import sample_indices
+
+    assert sample_indices(5, None) == [0, 1, 2, 3, 4] and sample_indices(5, 9) == [0, 1, 2, 3, 4]
+    idx = sample_indices(32, 16)  # a 4-family mix stored family by family: 4 of each
+    assert len(idx) == 16 and idx[0] == 0 and idx[-1] == 31
+    assert [sum(8 * f <= i < 8 * (f + 1) for i in idx) for f in range(4)] == [4, 4, 4, 4]

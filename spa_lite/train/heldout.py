@@ -39,6 +39,14 @@ from spa_lite.utils.validate import check_range
 METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True}  # name → lower is better
 
 
+def sample_indices(n_total: int, max_samples: int | None) -> list[int]:
+    """All indices, or ``max_samples`` evenly spaced ones (a mix is stored family by family, so the
+    first n would be one family)."""
+    if max_samples is None or max_samples >= n_total:
+        return list(range(n_total))
+    return sorted({int(round(x)) for x in np.linspace(0, n_total - 1, max_samples)})
+
+
 def _psnr(sq: torch.Tensor, n: torch.Tensor) -> np.ndarray:
     return (-10.0 * torch.log10((sq / n.clamp(min=1)).clamp(min=1e-10))).double().numpy()
 
@@ -69,9 +77,9 @@ def spa_records(model, dataset, variant: str, features: str = "image", novel_vie
     from spa_lite.train.geometry import chamfer, depth_points, sdf_mesh
 
     rows = []
-    n = len(dataset) if max_samples is None else min(len(dataset), max_samples)
-    loader = DataLoader(torch.utils.data.Subset(dataset, range(n)), batch_size=1, shuffle=False)
-    for i, batch in enumerate(tqdm(loader, desc=f"held-out {variant}", disable=not progress, leave=False)):
+    idx_all = sample_indices(len(dataset), max_samples)
+    loader = DataLoader(torch.utils.data.Subset(dataset, idx_all), batch_size=1, shuffle=False)
+    for i, batch in zip(idx_all, tqdm(loader, desc=f"held-out {variant}", disable=not progress, leave=False)):
         rgb, depth = batch["rgb"][0], batch["depth"][0]
         v = rgb.shape[0]
         if novel_view:
@@ -105,9 +113,9 @@ def mae_records(model, dataset, variant: str, max_samples: int | None = None, se
     """Per-view PSNR on the masked patches of an MAE model (plus ``per_view_mean`` rows for ``trained``).
     The masks are drawn from ``seed`` and are the same for every variant."""
     rows = []
-    n = len(dataset) if max_samples is None else min(len(dataset), max_samples)
     g = torch.Generator().manual_seed(seed)
-    for i in tqdm(range(n), desc=f"held-out {variant}", disable=not progress, leave=False):
+    for i in tqdm(sample_indices(len(dataset), max_samples), desc=f"held-out {variant}", disable=not progress,
+                  leave=False):
         s = dataset[i]
         images = s["rgb"]
         rec = model.reconstruct(images, generator=g)
@@ -255,5 +263,5 @@ def _mtime(run_dir) -> int:
     return p.stat().st_mtime_ns if p.is_file() else 0
 
 
-__all__ = ["spa_records", "mae_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
+__all__ = ["sample_indices", "spa_records", "mae_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
            "heldout_report", "METRICS"]
