@@ -18,6 +18,7 @@ from typing import Literal
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from spa_lite.render.sh import num_sh_basis
 from spa_lite.utils.validate import check_choice, check_range
@@ -55,7 +56,12 @@ class VolumeHeads(nn.Module):
 
     def forward(self, volume: torch.Tensor) -> dict[str, torch.Tensor | None]:
         """[B, dim, X, Y, Z] → ``sdf`` [B, 1, ...], ``sh`` [B, sh_dim, ...], ``semantic`` [B, C, ...] or None."""
-        y = self.out(self.trunk(volume))
+        hidden = self.trunk(volume)
+        # the 1×1×1 output convolution as a matmul over channels-last features (stock conv3d takes a
+        # slow non-mkldnn path for it); the outputs are [B, C, X, Y, Z] views of channels-last memory,
+        # the layout the renderer samples from
+        w = self.out.weight.view(self.out.out_channels, -1)
+        y = F.linear(hidden.permute(0, 2, 3, 4, 1), w, self.out.bias).permute(0, 4, 1, 2, 3)
         sdf, sh, sem = torch.split(y, [1, self.sh_dim, self.semantic_dim], dim=1)
         sh = sh * self.sh_gain.to(sh.dtype).view(1, -1, 1, 1, 1)
         return {"sdf": sdf, "sh": sh, "semantic": sem if self.semantic_dim else None}

@@ -176,7 +176,9 @@ class FeatureVolume(nn.Module):
         q = self.query.flatten(1).t()[None].expand(b, -1, -1)  # [B, M, dim]
         att, seen = self.attn(q, uv, visible, feature_maps)
         x = self.norm(q + att)  # [B, M, dim]
-        x = x.transpose(1, 2).reshape(b, self.dim, *self.grid)
+        # [B, dim, X, Y, Z] as a view of the [B, M, dim] memory (channels_last_3d): no copy, and
+        # mkldnn's 3D convolutions run faster in that layout
+        x = x.view(b, *self.grid, self.dim).permute(0, 4, 1, 2, 3)
         return self.refine(x), {"seen": seen}
 
 

@@ -20,6 +20,12 @@ backward in 3D (the reference code's custom CUDA sampler predates that). Both ag
 eikonal backward): analytic 28 ms, autograd 103 ms (3.7×); inside a whole training render
 (48 + 16 samples, colour and semantics included) the difference shrinks to ~15 %
 (``benchmarks/bench_render.py``). ``"analytic"`` is the default.
+
+The renderer samples the SDF, SH and semantic volumes at the same points, so
+:func:`sample_channels_last` computes the 8 corners and weights once and reads every channel of a
+corner from one channels-last row (the fused C++ kernel of ``spa_lite.kernels`` on CPU; the
+PyTorch gather below elsewhere), with channel 0's analytic gradient — instead of one stock
+``grid_sample`` per volume whose backward dominated the render (issue 9).
 """
 from __future__ import annotations
 
@@ -28,7 +34,13 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
+from spa_lite import kernels
 from spa_lite.utils.validate import check_choice
+
+# corner k = (dx, dy, dz) with dx the bit 4, dy the bit 2, dz the bit 1 (the C++ kernel's order)
+_BITS = torch.tensor([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)])
+# bound on the [points, 8, C] corner rows the PyTorch gather holds at once (elements)
+GATHER_CHUNK = 1 << 22
 
 
 def normalize_points(points: torch.Tensor, bounds: torch.Tensor) -> torch.Tensor:
@@ -109,4 +121,57 @@ def sample_sdf_with_grad(sdf: torch.Tensor, points: torch.Tensor, bounds: torch.
     return value, grad
 
 
-__all__ = ["normalize_points", "sample_volume", "sample_sdf_with_grad"]
+def _corner_gather(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, with_grad: bool
+                   ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """PyTorch :func:`sample_channels_last`: one gather of [B, M·8] corner rows, then the weights."""
+    b, nx, ny, nz, c = volume.shape
+    sizes = torch.tensor([nx, ny, nz], device=points.device, dtype=points.dtype)
+    extent = bounds[:, 1] - bounds[:, 0]  # [B, 3]
+    u = (points - bounds[:, None, 0]) / extent[:, None] * sizes - 0.5  # [B, M, 3]
+    hi = sizes - 1
+    inside = (u >= 0) & (u <= hi)
+    uc = torch.minimum(u.clamp(min=0), hi)
+    i0 = uc.floor().clamp(max=(hi - 1).clamp(min=0))
+    f = uc - i0
+    i0 = i0.long()
+    i1 = torch.minimum(i0 + 1, hi.long())
+    bits = _BITS.to(points.device)  # [8, 3]
+    idx3 = torch.where(bits.bool(), i1[:, :, None], i0[:, :, None])  # [B, M, 8, 3]
+    idx = (idx3[..., 0] * ny + idx3[..., 1]) * nz + idx3[..., 2]  # [B, M, 8]
+    fw = torch.where(bits.bool(), f[:, :, None], 1 - f[:, :, None])  # per-axis weights [B, M, 8, 3]
+    w = fw.prod(-1)  # [B, M, 8]
+    flat = volume.reshape(b, nx * ny * nz, c)
+    rows = torch.gather(flat, 1, idx.reshape(b, -1, 1).expand(-1, -1, c)).reshape(*idx.shape, c)  # [B, M, 8, C]
+    values = (w[..., None] * rows).sum(2)
+    if not with_grad:
+        return values, None
+    sign = bits.to(points.dtype) * 2 - 1  # d (per-axis weight) / d f
+    dw = torch.stack([sign[:, 0] * fw[..., 1] * fw[..., 2], fw[..., 0] * sign[:, 1] * fw[..., 2],
+                      fw[..., 0] * fw[..., 1] * sign[:, 2]], -1)  # [B, M, 8, 3]
+    grad = (dw * rows[..., :1]).sum(2) * inside * (sizes / extent[:, None])
+    return values, grad
+
+
+def sample_channels_last(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor,
+                         with_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Trilinear values of a channels-last ``volume`` [B, X, Y, Z, C] at world ``points`` [B, M, 3]
+    → [B, M, C], and with ``with_grad`` channel 0's analytic gradient ∇_p [B, M, 3] (world units).
+
+    Same conventions and values as :func:`sample_volume` and :func:`sample_sdf_with_grad`
+    (tests/test_kernels.py). Gradients flow into ``volume`` only: the points are treated as
+    constants (the renderer's samples are).
+    """
+    points, bounds = points.detach(), bounds.detach()
+    if kernels.use_kernels(volume, points, bounds):
+        from spa_lite.kernels.functions import trilinear
+
+        return trilinear(volume, points, bounds, with_grad)
+    per = max(1, GATHER_CHUNK // (8 * volume.shape[-1]))  # points per chunk: bounded corner rows
+    if points.shape[1] <= per:
+        return _corner_gather(volume, points, bounds, with_grad)
+    parts = [_corner_gather(volume, points[:, i:i + per], bounds, with_grad) for i in range(0, points.shape[1], per)]
+    values = torch.cat([p[0] for p in parts], 1)
+    return values, torch.cat([p[1] for p in parts], 1) if with_grad else None
+
+
+__all__ = ["normalize_points", "sample_volume", "sample_sdf_with_grad", "sample_channels_last"]

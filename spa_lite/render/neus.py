@@ -21,7 +21,7 @@ from typing import Callable, Literal
 import torch
 import torch.nn as nn
 
-from spa_lite.render.grid import sample_sdf_with_grad, sample_volume
+from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
 from spa_lite.render.rays import Rays
 from spa_lite.render.samplers import neus_importance, uniform_samples
 from spa_lite.render.sh import ColorMode, sh_color
@@ -91,17 +91,31 @@ def render_rays(sdf: torch.Tensor, sh: torch.Tensor, semantic: torch.Tensor | No
     def points(t):  # [B, R, S] → [B, R*S, 3]
         return (o[:, :, None] + t[..., None] * d[:, :, None]).reshape(b, -1, 3)
 
+    # the analytic ∇s comes with the shared-corner sampling of every volume in one channels-last
+    # pass (grid.py); the "autograd" gradient option keeps stock grid_sample throughout
+    shared = cfg.sdf_gradient == "analytic" or not need_grad
+    sdf_cl = sdf.detach().permute(0, 2, 3, 4, 1)  # [B, X, Y, Z, 1]
+
     def sdf_at(t):
+        if shared:
+            return sample_channels_last(sdf_cl, points(t), bounds)[0][..., 0].reshape(t.shape)
         return sample_volume(sdf.detach(), points(t), bounds)[..., 0].reshape(t.shape)
 
     t = uniform_samples(rays.nears, rays.fars, cfg.n_samples, jitter=jitter, generator=generator)
     t = neus_importance(t, sdf_at, cfg.n_importance, cfg.importance_steps, cfg.base_inv_s, jitter, generator)
     s_count = t.shape[-1]
     p = points(t)
-    s, grad = sample_sdf_with_grad(sdf, p, bounds, mode=cfg.sdf_gradient, with_grad=need_grad)
-    s = s.reshape(b, r, s_count)
-    feats = sh if semantic is None else torch.cat([sh, semantic], 1)
-    f = sample_volume(feats, p, bounds).reshape(b, r, s_count, -1)  # [B, R, S, C_sh + C]
+    if shared:
+        parts = [sdf, sh] + ([] if semantic is None else [semantic])
+        vol = torch.cat([x.permute(0, 2, 3, 4, 1) for x in parts], -1).contiguous()  # [B, X, Y, Z, 1 + C_sh + C]
+        values, grad = sample_channels_last(vol, p, bounds, with_grad=need_grad)
+        s = values[..., 0].reshape(b, r, s_count)
+        f = values[..., 1:].reshape(b, r, s_count, -1)  # [B, R, S, C_sh + C]
+    else:
+        s, grad = sample_sdf_with_grad(sdf, p, bounds, mode=cfg.sdf_gradient, with_grad=need_grad)
+        s = s.reshape(b, r, s_count)
+        feats = sh if semantic is None else torch.cat([sh, semantic], 1)
+        f = sample_volume(feats, p, bounds).reshape(b, r, s_count, -1)  # [B, R, S, C_sh + C]
     n_sh = sh.shape[1]
     color = sh_color(f[..., :n_sh], d[:, :, None].expand(-1, -1, s_count, -1), cfg.l_max, cfg.color_mode)
     w = neus_weights(neus_alpha(s, inv_s))  # [B, R, S-1]

@@ -1,0 +1,64 @@
+"""Autograd wrappers of the fused kernels (see ``spa_lite.kernels``); callers pick them through
+:func:`spa_lite.kernels.use_kernels` and keep a PyTorch path beside them."""
+from __future__ import annotations
+
+import torch
+from torch.autograd.function import once_differentiable
+
+_F32 = dict(device_type="cpu", cast_inputs=torch.float32)  # under CPU autocast the kernels run in float32
+
+
+class _Trilinear(torch.autograd.Function):
+    @staticmethod
+    @torch.amp.custom_fwd(**_F32)
+    def forward(ctx, volume, points, bounds, with_grad: bool):
+        values, grad = torch.ops.spa_lite.trilinear_forward(volume, points, bounds, with_grad)
+        ctx.save_for_backward(points, bounds)
+        ctx.grid, ctx.with_grad = tuple(volume.shape[1:4]), with_grad
+        return values, grad
+
+    @staticmethod
+    @once_differentiable
+    @torch.amp.custom_bwd(device_type="cpu")
+    def backward(ctx, g_values, g_grad):
+        points, bounds = ctx.saved_tensors
+        gs = g_grad if ctx.with_grad else g_values.new_empty(0)
+        gv = torch.ops.spa_lite.trilinear_backward(g_values, gs, points, bounds, *ctx.grid)
+        return gv, None, None, None
+
+
+def trilinear(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, with_grad: bool
+              ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Channels-last ``volume`` [B, X, Y, Z, C] at ``points`` [B, M, 3] in the box ``bounds`` [B, 2, 3]
+    → values [B, M, C] and channel 0's spatial gradient [B, M, 3] (None without ``with_grad``).
+    No gradient reaches ``points`` or ``bounds``."""
+    values, grad = _Trilinear.apply(volume, points.detach(), bounds.detach(), with_grad)
+    return values, grad if with_grad else None
+
+
+class _DeformAttn(torch.autograd.Function):
+    @staticmethod
+    @torch.amp.custom_fwd(**_F32)
+    def forward(ctx, value, ref, visible, offsets, logits, q):
+        q_arg = value.new_empty(0) if q is None else q
+        out = torch.ops.spa_lite.deform_attn_forward(value, ref, visible, offsets, logits, q_arg)
+        ctx.save_for_backward(value, ref, visible, offsets, logits, q_arg)
+        ctx.has_q = q is not None
+        return out
+
+    @staticmethod
+    @once_differentiable
+    @torch.amp.custom_bwd(device_type="cpu")
+    def backward(ctx, g):
+        value, ref, visible, offsets, logits, q = ctx.saved_tensors
+        gv, gr, go, gl, gq = torch.ops.spa_lite.deform_attn_backward(g, value, ref, visible, offsets, logits, q)
+        return gv, gr, None, go, gl, gq if ctx.has_q else None
+
+
+def deform_attn(value: torch.Tensor, ref: torch.Tensor, visible: torch.Tensor, offsets: torch.Tensor,
+                logits: torch.Tensor, q: torch.Tensor | None) -> torch.Tensor:
+    """Fused multi-view deformable attention (layouts in ``csrc/deform_attn.cpp``) → [B, M, D]."""
+    return _DeformAttn.apply(value, ref, visible, offsets, logits, q)
+
+
+__all__ = ["trilinear", "deform_attn"]
