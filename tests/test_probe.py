@@ -183,12 +183,15 @@ def test_feature_cache_is_keyed_by_weights_data_and_pooling(tmp_path, views):
     train, _ = views
     e0, e0b, e1 = build_encoder("tiny", seed=0), build_encoder("tiny", seed=0), build_encoder("tiny", seed=1)
     a = cached_features(e0, train, "d1", cache_dir=tmp_path, progress=False)
-    assert a["features"].shape == (6, 3, 192) and len(list(tmp_path.glob("*.pt"))) == 1
+    # one encoder pass fills the cache of every pooling (cls, mean, grid2x2)
+    assert a["features"].shape == (6, 3, 192) and len(list(tmp_path.glob("*.pt"))) == 3
     b = cached_features(e0b, train, "d1", cache_dir=tmp_path, progress=False)  # same weights, other object
     assert b["cache_key"] == a["cache_key"] and torch.equal(a["features"], b["features"])
     keys = {cached_features(e, train, d, pooling=p, cache_dir=tmp_path, progress=False)["cache_key"]
             for e, d, p in [(e1, "d1", "cls"), (e0, "d2", "cls"), (e0, "d1", "mean")]}
     assert len(keys | {a["cache_key"]}) == 4
+    g = cached_features(e0, train, "d1", pooling="grid2x2", cache_dir=tmp_path, progress=False)
+    assert g["features"].shape == (6, 3, 4 * 192) and torch.equal(g["cam2world"], a["cam2world"])
     # the cached file really is what is returned: tamper with it and the tampered values come back
     f = tmp_path / f"{a['cache_key']}.pt"
     blob = torch.load(f, weights_only=False)

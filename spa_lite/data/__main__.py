@@ -3,6 +3,7 @@
     python -m spa_lite.data build --family objects --scenes 16 --views 4 --size 64 --seed 0
     python -m spa_lite.data build --mix rooms:0.5,tabletop:0.5 --scenes 32 --views 4 --size 64
     python -m spa_lite.data build --family tabletop --option diversity=low --out data/lab
+    python -m spa_lite.data build --family objects --scenes 1000 --views 6 --view-sampling window --window 9
     python -m spa_lite.data info data/objects_<hash>
 
 Bad parameters exit with status 2 and a message naming the parameter, its value and what
@@ -39,6 +40,12 @@ def main(argv=None) -> int:
     b.add_argument("--out", default=None, help="folder (default data/<family|mix>_<hash>)")
     b.add_argument("--frames", type=int, default=None, help="trajectory length per scene (default 32)")
     b.add_argument("--interval", type=int, default=None, help="frame interval between views (default per family)")
+    b.add_argument("--view-sampling", default="interval",
+                   help="interval (App. E.1: random start, fixed frame interval) or window (distinct random "
+                        "frames inside --window consecutive frames)")
+    b.add_argument("--window", type=int, default=None,
+                   help="frames of the window for --view-sampling window (default frames // 4 + 1: a quarter "
+                        "of the trajectory, 90° of the objects orbit)")
     b.add_argument("--samples-per-scene", type=int, default=1)
     b.add_argument("--patch-size", type=int, default=8)
     b.add_argument("--option", type=_option, action="append", default=[],
@@ -57,7 +64,8 @@ def main(argv=None) -> int:
             path = build_dataset(family=args.family, scenes=args.scenes, views=args.views, size=args.size,
                                  seed=args.seed, out=args.out, mix=args.mix, frames=args.frames,
                                  interval=args.interval, samples_per_scene=args.samples_per_scene,
-                                 patch_size=args.patch_size, **dict(args.option))
+                                 patch_size=args.patch_size, view_sampling=args.view_sampling,
+                                 window=args.window, **dict(args.option))
             print(path)
             return 0
         man = read_manifest(args.path)
@@ -65,7 +73,9 @@ def main(argv=None) -> int:
         p = man["params"]
         print(f"{args.path}: {p['name']} mix={p['mix']} allocation={p['allocation']}")
         print(f"  samples={len(man['samples'])} views={p['views']} size={p['size']} seed={p['seed']} "
-              f"frames={p['frames']} interval={p['interval']} complete={man['complete']}")
+              f"frames={p['frames']} view_sampling={p.get('view_sampling', 'interval')} "
+              f"{'window=' + str(p['window']) if 'window' in p else 'interval=' + str(p['interval'])} "
+              f"complete={man['complete']}")
         print(f"  ok={len(status['ok'])} missing={len(status['missing'])} corrupt={len(status['corrupt'])}")
         return 0 if man["complete"] and not status["missing"] and not status["corrupt"] else 1
     except ValueError as e:  # bad parameters: argparse-style exit status

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from spa_lite.data import render, store
-from spa_lite.data.cameras import intrinsics, select_views
+from spa_lite.data.cameras import intrinsics, select_views, select_views_window
 from spa_lite.data.families import FAMILIES, split_options
 from spa_lite.data.mix import allocate, parse_mix
 from spa_lite.utils.validate import check_choice, check_range
@@ -29,6 +29,7 @@ GENERATOR_VERSION = 1  # bump when scene generation changes: new hash, new folde
 SIZE_RANGE = (64, 224)
 VIEWS_RANGE = (1, 8)
 DEFAULT_FRAMES = 32
+VIEW_SAMPLINGS = ("interval", "window")  # App. E.1's fixed interval; distinct random frames in a window
 
 
 def data_root() -> Path:
@@ -38,8 +39,15 @@ def data_root() -> Path:
 
 
 def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, frames=None,
-                   interval=None, samples_per_scene=1, patch_size=8, **family_options) -> dict:
-    """Validate every parameter (no work done) and return the full, JSON-able parameter set."""
+                   interval=None, samples_per_scene=1, patch_size=8, view_sampling="interval", window=None,
+                   **family_options) -> dict:
+    """Validate every parameter (no work done) and return the full, JSON-able parameter set.
+
+    ``view_sampling="interval"`` (default, App. E.1) leaves the parameter set exactly as it was
+    before the option existed, so existing datasets keep their hash and folder;
+    ``"window"`` adds ``view_sampling`` and ``window`` (frames; default ``frames // 4 + 1``,
+    a nominal quarter of the trajectory) and records ``interval`` as None.
+    """
     if mix is not None:
         if family not in (None, "mix"):
             raise ValueError(f"family={family!r} together with mix={mix!r}; allowed: one of them")
@@ -57,26 +65,48 @@ def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, fr
     check_range("seed", seed, 0, 2**63 - 1, integer=True)
     check_range("samples_per_scene", samples_per_scene, 1, 64, integer=True)
     fams = list(shares)
-    intervals = {}
-    for f in fams:
-        iv = FAMILIES[f].interval if interval is None else interval
-        check_range("interval", iv, 1, 64, integer=True)
-        intervals[f] = iv
-    need = (views - 1) * max(intervals.values()) + 1
+    check_choice("view_sampling", view_sampling, VIEW_SAMPLINGS)
+    intervals = None
+    if view_sampling == "interval":
+        if window is not None:
+            raise ValueError(f"window={window!r} is only used with view_sampling='window'; allowed: None "
+                             f"with view_sampling='interval'")
+        intervals = {}
+        for f in fams:
+            iv = FAMILIES[f].interval if interval is None else interval
+            check_range("interval", iv, 1, 64, integer=True)
+            intervals[f] = iv
+        need = (views - 1) * max(intervals.values()) + 1
+    else:
+        if interval is not None:
+            raise ValueError(f"interval={interval!r} is only used with view_sampling='interval'; allowed: None "
+                             f"with view_sampling='window' (the window's size is `window`)")
+        if window is not None:
+            check_range("window", window, 1, 4096, integer=True)
+        need = views if window is None else window
     if frames is None:
         frames = max(DEFAULT_FRAMES, need)
     check_range("frames", frames, 1, 4096, integer=True)
     if frames < need:
-        raise ValueError(f"frames={frames} is too short for views={views} at interval="
-                         f"{max(intervals.values())}; allowed: frames >= (views - 1) * interval + 1 = {need}")
+        rule = (f"at interval={max(intervals.values())}; allowed: frames >= (views - 1) * interval + 1 = {need}"
+                if intervals is not None else f"and window={window}; allowed: frames >= {need}")
+        raise ValueError(f"frames={frames} is too short for views={views} {rule}")
+    if view_sampling == "window":
+        window = max(views, frames // 4 + 1) if window is None else window
+        if not views <= window <= frames:
+            raise ValueError(f"window={window} is out of range for views={views}, frames={frames}; allowed: "
+                             f"[{views}, {frames}] (views distinct frames inside the window)")
     options = split_options(fams, family_options)
     alloc = allocate(shares, scenes)
-    return {
+    params = {
         "generator_version": GENERATOR_VERSION, "name": family if mix is None else "mix",
         "mix": shares, "scenes": scenes, "allocation": alloc, "views": views, "size": size,
         "seed": seed, "frames": frames, "interval": intervals, "samples_per_scene": samples_per_scene,
         "patch_size": patch_size, "options": {f: dataclasses.asdict(o) for f, o in options.items()},
     }
+    if view_sampling != "interval":  # only then: the default keeps every existing dataset's hash
+        params.update(view_sampling=view_sampling, window=window)
+    return params
 
 
 def scene_jobs(params: dict) -> list[dict]:
@@ -98,8 +128,11 @@ def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
     opts = fam.options(**params["options"][job["family"]])
     frames, views, size = params["frames"], params["views"], params["size"]
     view_rng = np.random.default_rng(view_ss)
-    picks = [select_views(view_rng, frames, views, params["interval"][job["family"]])
-             for _ in job["samples"]]
+    if params.get("view_sampling", "interval") == "window":
+        picks = [select_views_window(view_rng, frames, views, params["window"]) for _ in job["samples"]]
+    else:
+        picks = [select_views(view_rng, frames, views, params["interval"][job["family"]])
+                 for _ in job["samples"]]
     scene = fam.make_scene(np.random.default_rng(scene_ss), frames, opts)
     try:
         K = intrinsics(scene.fovy, size)
@@ -131,15 +164,19 @@ def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
 def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, size: int = 64,
                   seed: int = 0, out=None, mix=None, *, frames: int | None = None,
                   interval: int | None = None, samples_per_scene: int = 1, patch_size: int = 8,
+                  view_sampling: str = "interval", window: int | None = None,
                   progress: bool = True, **family_options) -> Path:
     """Build the dataset (or reuse / resume / repair it) and return its folder.
 
     Parameters are validated before any work. ``out=None`` → ``data/<family|mix>_<hash>``.
+    ``view_sampling``: ``"interval"`` (App. E.1: random start, then every ``interval``-th frame)
+    or ``"window"`` (``views`` distinct random frames inside ``window`` consecutive frames; see
+    :func:`spa_lite.data.cameras.select_views_window`).
     A folder holding a complete build with the same parameters is returned as is (after a
     checksum pass); one holding other parameters is refused.
     """
     params = resolve_params(family, scenes, views, size, seed, mix, frames, interval,
-                            samples_per_scene, patch_size, **family_options)
+                            samples_per_scene, patch_size, view_sampling, window, **family_options)
     render.check_gl()
     h = store.params_hash(params)
     path = Path(out) if out is not None else data_root() / f"{params['name']}_{h}"

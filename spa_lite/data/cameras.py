@@ -24,6 +24,14 @@ frames at a fixed ``interval`` (ScanNet: interval 8, ScanNet++/S3DIS: 5,
 Hypersim/ADT: 1, i.e. continuous frames). The paper draws the number of views (1–8)
 per iteration; here a dataset fixes ``views`` so samples stack into batches — a
 trainer may use a random subset of a sample's views.
+
+A second rule, ``view_sampling="window"`` (:func:`select_views_window`), takes ``views``
+*distinct* random frames inside a window of ``window`` consecutive frames with a random
+start. On the ``objects`` orbit (one full turn over ``frames`` frames) a window of
+``frames // 4 + 1`` frames spans a nominal quarter turn (90°), so view pairs are between
+one step and ~90° of azimuth apart, at uneven spacings: what the pose probe's default
+protocol uses, because a fixed interval on a random-direction orbit gives a handful of
+repeated relative angles, and near-180° pairs whose quaternion target flips sign.
 """
 from __future__ import annotations
 
@@ -73,6 +81,15 @@ def select_views(rng: np.random.Generator, frames: int, views: int, interval: in
     assert span < frames, (frames, views, interval)  # validated where parameters enter
     start = int(rng.integers(0, frames - span))
     return start + interval * np.arange(views, dtype=np.int64)
+
+
+def select_views_window(rng: np.random.Generator, frames: int, views: int, window: int) -> np.ndarray:
+    """Frame ids of one sample: ``views`` distinct random frames (ascending) inside a window of
+    ``window`` consecutive frames whose start is uniformly random."""
+    assert views <= window <= frames, (frames, views, window)  # validated where parameters enter
+    start = int(rng.integers(0, frames - window + 1))
+    picks = np.sort(rng.choice(window, size=views, replace=False))
+    return start + picks.astype(np.int64)
 
 
 def smooth_noise(rng: np.random.Generator, frames: int, harmonics: int = 3) -> np.ndarray:

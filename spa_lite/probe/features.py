@@ -1,7 +1,9 @@
 """Frozen per-view features for the probe, extracted once and cached.
 
-Pooling: ``"cls"`` — the [CLS] token (the paper's choice, Appendix F) — or ``"mean"`` —
-the mean of the patch tokens. The encoder runs in eval mode under ``torch.no_grad``; its
+Pooling: ``"cls"`` — the [CLS] token (the paper's choice, Appendix F) —, ``"mean"`` —
+the mean of the patch tokens — or ``"grid2x2"`` — the patch tokens average-pooled on a 2×2
+grid of the image (top-left, top-right, bottom-left, bottom-right) and concatenated, [4·D],
+which keeps the coarse layout a relative pose needs and [CLS] / mean pooling throw away. The encoder runs in eval mode under ``torch.no_grad``; its
 mode is restored afterwards and its weights are never touched.
 
 Cache key: a SHA-256 over the encoder's *weights* (every state-dict tensor's bytes and
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -27,8 +30,8 @@ from tqdm.auto import tqdm
 from spa_lite.utils.io import atomic_torch_save
 from spa_lite.utils.validate import check_choice
 
-Pooling = Literal["cls", "mean"]
-POOLINGS = ("cls", "mean")
+Pooling = Literal["cls", "mean", "grid2x2"]
+POOLINGS = ("cls", "mean", "grid2x2")
 DEFAULT_CACHE = "auto"  # → spa_lite.data.data_root() / "cache" / "probe_features" (independent of the cwd)
 
 
@@ -55,12 +58,28 @@ def data_fingerprint(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def grid_pool(patch_tokens: torch.Tensor, cells: int = 2) -> torch.Tensor:
+    """Patch tokens [B, N, D] of a square patch grid → [B, cells²·D]: the mean token of each of
+    cells × cells image regions (row-major), concatenated."""
+    b, n, d = patch_tokens.shape
+    side = math.isqrt(n)
+    if side * side != n or side < cells:
+        raise ValueError(f"patch tokens={n} do not form a square grid of at least {cells}x{cells}; "
+                         f"allowed: a square image whose side is >= {cells} patches")
+    grid = patch_tokens.transpose(1, 2).reshape(b, d, side, side)  # [B, D, h, w], tokens row-major
+    pooled = F.adaptive_avg_pool2d(grid, cells)  # [B, D, cells, cells]
+    return pooled.flatten(2).transpose(1, 2).reshape(b, cells * cells * d)  # [B, cells²·D]
+
+
 def pool_tokens(out: dict[str, torch.Tensor], pooling: Pooling) -> torch.Tensor:
-    """[CLS] [B, D] or the mean patch token [B, D] from ``forward_features`` output."""
-    return out["cls"] if pooling == "cls" else out["patch_tokens"].mean(dim=1)
+    """[CLS] [B, D], the mean patch token [B, D] or the 2×2-grid pooling [B, 4D] of ``forward_features`` output."""
+    if pooling == "cls":
+        return out["cls"]
+    if pooling == "mean":
+        return out["patch_tokens"].mean(dim=1)
+    return grid_pool(out["patch_tokens"], 2)
 
 
-@torch.no_grad()
 def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "cls", batch_size: int = 8,
                      image_size: int | None = None, progress: bool = True) -> dict:
     """Per-view features of every sample of a dataset (contract sample dicts).
@@ -70,6 +89,15 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
     before encoding; None keeps the native size (must be a multiple of the patch size).
     """
     check_choice("pooling", pooling, POOLINGS)
+    return extract_all_features(encoder, dataset, (pooling,), batch_size, image_size, progress)[pooling]
+
+
+@torch.no_grad()
+def extract_all_features(encoder: nn.Module, dataset: Dataset, poolings=POOLINGS, batch_size: int = 8,
+                         image_size: int | None = None, progress: bool = True) -> dict[str, dict]:
+    """:func:`extract_features` for several poolings from one pass of the encoder: pooling → dict."""
+    for p in poolings:
+        check_choice("pooling", p, POOLINGS)
     if len(dataset) == 0:
         raise ValueError("dataset is empty: nothing to extract features from")
     first = dataset[0]
@@ -80,7 +108,7 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
     was_training = encoder.training
     encoder.eval()
     device = next(encoder.parameters()).device
-    feats, poses, scenes, view_ids, families = [], [], [], [], []
+    feats, poses, scenes, view_ids, families = {p: [] for p in poolings}, [], [], [], []
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
     try:
         for batch in tqdm(loader, desc="features", disable=not progress, leave=False):
@@ -89,8 +117,10 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
             img = rgb.flatten(0, 1)  # [B·V, 3, H, W]
             if image_size is not None and img.shape[-1] != image_size:
                 img = F.interpolate(img, size=(image_size, image_size), mode="bilinear", align_corners=False)
-            f = pool_tokens(encoder.forward_features(img), pooling)  # [B·V, D]
-            feats.append(f.float().reshape(b, vv, -1).cpu())
+            tokens = encoder.forward_features(img)
+            for p in poolings:
+                f = pool_tokens(tokens, p)  # [B·V, D] (grid2x2: [B·V, 4D])
+                feats[p].append(f.float().reshape(b, vv, -1).cpu())
             poses.append(batch["cam2world"].float())
             scenes += list(batch.get("scene_id", [str(len(scenes) + i) for i in range(b)]))
             families += list(batch.get("family", ["?"] * b))
@@ -98,8 +128,9 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
             view_ids.append(vid if vid is not None else torch.arange(vv).expand(b, -1))
     finally:
         encoder.train(was_training)
-    return {"features": torch.cat(feats), "cam2world": torch.cat(poses), "scene_id": scenes,
-            "view_ids": torch.cat(view_ids).long(), "family": families}
+    common = {"cam2world": torch.cat(poses), "scene_id": scenes, "view_ids": torch.cat(view_ids).long(),
+              "family": families}
+    return {p: {"features": torch.cat(feats[p]), **common} for p in poolings}
 
 
 def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling: Pooling = "cls",
@@ -115,20 +146,30 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
 
         cache_dir = data_root() / "cache" / "probe_features"
     check_choice("pooling", pooling, POOLINGS)
-    key = hashlib.sha256(json.dumps({"encoder": encoder_fingerprint(encoder), "data": data_key,
-                                     "pooling": pooling, "image_size": image_size}, sort_keys=True).encode())
-    key = key.hexdigest()[:24]
+    fp = encoder_fingerprint(encoder)
+
+    def key_of(p: str) -> str:
+        k = hashlib.sha256(json.dumps({"encoder": fp, "data": data_key, "pooling": p, "image_size": image_size},
+                                      sort_keys=True).encode())
+        return k.hexdigest()[:24]
+
+    key = key_of(pooling)
     path = None if cache_dir is None else Path(cache_dir) / f"{key}.pt"
     if path is not None and path.is_file():
         out = torch.load(path, weights_only=False)
-    else:
+    elif path is None:
         out = extract_features(encoder, dataset, pooling=pooling, batch_size=batch_size,
                                image_size=image_size, progress=progress)
-        if path is not None:
-            atomic_torch_save(out, path)
+    else:  # one encoder pass fills the cache of every pooling not cached yet
+        todo = [p for p in POOLINGS if p == pooling or not (Path(cache_dir) / f"{key_of(p)}.pt").is_file()]
+        every = extract_all_features(encoder, dataset, todo, batch_size=batch_size, image_size=image_size,
+                                     progress=progress)
+        for p, feats in every.items():
+            atomic_torch_save(feats, Path(cache_dir) / f"{key_of(p)}.pt")
+        out = every[pooling]
     out["cache_key"] = key
     return out
 
 
-__all__ = ["POOLINGS", "DEFAULT_CACHE", "encoder_fingerprint", "data_fingerprint", "pool_tokens",
-           "extract_features", "cached_features"]
+__all__ = ["POOLINGS", "DEFAULT_CACHE", "encoder_fingerprint", "data_fingerprint", "grid_pool", "pool_tokens",
+           "extract_features", "extract_all_features", "cached_features"]

@@ -1,17 +1,31 @@
 """The zero-shot camera-pose probe end to end: features → pairs → probe per seed → results.
 
-Layout of ``out`` for one encoder (the contract of ``python -m spa_lite.probe``)::
+Layout of ``out`` for one encoder (or control) — the contract of ``python -m spa_lite.probe``::
 
-    out/result.json            encoder, translation_error / rotation_error_rad / rotation_error_deg
-                               {per_seed, mean, std}, mean_predictor, params, environment
+    out/result.json            encoder, translation_error / translation_error_m / rotation_error_rad /
+                               rotation_error_deg {per_seed, mean, std}, mean_predictor, params,
+                               environment; and interval {metric: Interval.as_dict()}, train_error
+                               {metric: value}, val_error, mean_predictor_interval, epochs
     out/pairs.csv              one row per (seed, held-out pair): errors and rotation angles
     out/seeds/seed_<s>.json    one finished seed (a rerun skips seeds whose params match)
     out/seeds/pairs_seed_<s>.csv
 
-Several encoders: one such folder per encoder under ``out/<slug>/`` plus ``out/summary.csv``.
-Errors are on the held-out (val) scenes; translation in normalised units (see
-:mod:`spa_lite.probe.geometry`; ``translation_error_m`` gives metres); std is the
-sample standard deviation over seeds (ddof = 1; 0 for a single seed).
+Splits (scenes never straddle them): the dataset's ``val`` split is **held out** (scored); its
+``train`` split is cut by the protocol (:mod:`spa_lite.probe.protocol`) into the probe's
+*train* scenes (fitted) and, under ``"controlled"``, the last 10 % as *val* scenes (early
+stopping). ``params["split"]`` gives the three sizes in scenes and pairs; the flat
+``train_samples`` / ``val_samples`` / ``train_pairs`` / ``val_pairs`` keep their earlier
+meaning (the dataset's train and val splits).
+
+Numbers: per seed, the mean error over held-out pairs; ``{per_seed, mean, std}`` across seeds
+(std with ddof = 1; 0 for one seed). ``interval``: the errors of each held-out pair averaged over
+the probe seeds, then a 95 % cluster-bootstrap interval over held-out **scenes**
+(:func:`spa_lite.stats.bootstrap_ci` with ``groups = scene_id``). ``train_error``: the same
+errors on the probe's train pairs, mean over seeds. Translation in normalised units (see
+:mod:`spa_lite.probe.geometry`), ``translation_error_m`` in metres.
+
+Several encoders: one such folder per (encoder, pooling) under ``out/<slug>`` (``cls``) or
+``out/<slug>__<pooling>``, one per control under ``out/control_<kind>``, plus ``out/summary.csv``.
 """
 from __future__ import annotations
 
@@ -25,15 +39,18 @@ import pandas as pd
 import torch
 import torch.nn as nn
 
+from spa_lite.probe.controls import is_control, pair_features, parse_control, view_features
 from spa_lite.probe.features import DEFAULT_CACHE, POOLINGS, cached_features, data_fingerprint, encoder_fingerprint
 from spa_lite.probe.geometry import translation_scale
-from spa_lite.probe.train import ProbeConfig, make_pairs, mean_predictor, pair_errors, predict, targets, train_probe
+from spa_lite.probe.protocol import DEFAULT_PROTOCOL, get_protocol, split_scenes
+from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
+                                   summary_frame)
+from spa_lite.probe.train import ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, targets
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.validate import check_choice, check_range
 
 TranslationNorm = Literal["mean", "none"]
-METRICS = ("translation_error", "translation_error_m", "rotation_error_rad", "rotation_error_deg")
 
 
 def resolve_encoder(encoder: str | os.PathLike | nn.Module) -> tuple[nn.Module, str]:
@@ -43,18 +60,6 @@ def resolve_encoder(encoder: str | os.PathLike | nn.Module) -> tuple[nn.Module, 
     from spa_lite import load_encoder
 
     return load_encoder(encoder), str(encoder)
-
-
-def display_name(name: str) -> str:
-    """A short label for tables and figures: ``random:...`` as is, a path by its run folder's name."""
-    name = str(name)
-    if name.startswith("random:") or "/" not in name:
-        return name
-    p = Path(name)
-    if p.suffix == ".pt":
-        p = p.parent
-    # a generic run folder name ("run", as notebook 01 writes) takes its parent's name
-    return p.parent.name if p.name in ("run", "runs") and p.parent.name else p.name
 
 
 def slug(name: str) -> str:
@@ -77,6 +82,22 @@ def load_splits(data) -> tuple[object, object, str | None]:
     raise ValueError(f"data={data!r} must be a dataset folder or a (train, val) pair of datasets")
 
 
+def _data_description(data, train_ds, feats: dict) -> tuple[str, dict | None]:
+    """(family, dataset parameters) for ``params``: from the manifest of a folder, else the samples."""
+    man = getattr(train_ds, "manifest", None)
+    if isinstance(data, (str, os.PathLike)) and man is not None:
+        return str(man["params"]["name"]), man["params"]
+    fams = sorted(set(feats["train"]["family"]) | set(feats["heldout"]["family"]))
+    return "+".join(fams), None
+
+
+def _subset(feats: dict, rows: list[int]) -> dict:
+    idx = torch.as_tensor(rows, dtype=torch.long)
+    return {"features": feats["features"][idx], "cam2world": feats["cam2world"][idx],
+            "scene_id": [feats["scene_id"][i] for i in rows], "view_ids": feats["view_ids"][idx],
+            "family": [feats["family"][i] for i in rows]}
+
+
 def _stats(values: Sequence[float]) -> dict:
     v = np.asarray(values, dtype=float)
     return {"per_seed": [float(x) for x in v], "mean": float(v.mean()),
@@ -89,92 +110,178 @@ def _errors_summary(err: dict[str, torch.Tensor], scale: float) -> dict[str, flo
             "rotation_error_rad": float(r.mean()), "rotation_error_deg": float(torch.rad2deg(r).mean())}
 
 
+def _pairs_frame(name: str, pooling, s: int, feats: dict, pairs: dict, err: dict) -> pd.DataFrame:
+    vids = feats["view_ids"]
+    return pd.DataFrame({
+        "encoder": name, "seed": s,
+        "scene_id": [feats["scene_id"][i] for i in pairs["sample"].tolist()],
+        "view_a": vids[pairs["sample"], pairs["view_a"]].numpy(), "view_b": vids[pairs["sample"], pairs["view_b"]].numpy(),
+        "translation_error": err["translation_error"].numpy(),
+        "rotation_error_rad": err["rotation_error_rad"].numpy(),
+        "rotation_error_deg": np.rad2deg(err["rotation_error_rad"].numpy()),
+        "true_angle_deg": np.rad2deg(err["true_angle_rad"].numpy()),
+        "pred_angle_deg": np.rad2deg(err["pred_angle_rad"].numpy()),
+        "pooling": pooling if pooling is not None else "-"})
+
+
 def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int = 0,
               cfg: ProbeConfig | None = None, pooling: str = "cls", image_size: int | None = None,
               translation_norm: TranslationNorm = "mean", cache_dir: str | os.PathLike | None = DEFAULT_CACHE,
-              name: str | None = None, progress: bool = True) -> dict:
-    """Probe one frozen encoder on a multi-view dataset; write and return ``result.json``'s dict.
+              name: str | None = None, progress: bool = True, protocol: str = DEFAULT_PROTOCOL,
+              n_boot: int = 2000) -> dict:
+    """Probe one frozen encoder (or a control) on a multi-view dataset; write and return ``result.json``'s dict.
 
-    encoder: run folder / checkpoint / ``"random:<preset>[:<seed>]"`` / an ``nn.Module`` (not modified).
-    data: a dataset folder (train split fits, val split scores) or a (train, val) pair of datasets.
+    encoder: run folder / checkpoint / ``"random:<preset>[:<seed>]"`` / an ``nn.Module`` (not modified),
+    or a control spec ``"control:constant|noise|pixels8|pose:<σ>"`` (:mod:`spa_lite.probe.controls`;
+    ``pooling`` and ``image_size`` do not apply to it).
+    data: a dataset folder (train split fits, val split is held out) or a (train, val) pair of datasets.
     seeds: how many probe seeds (``seed``, ``seed+1``, ...); features are shared by all of them.
+    protocol: ``"controlled"`` (default: early stopping on the last 10 % of training scenes) or
+    ``"paper"`` (Appendix F: all training pairs, ``cfg.epochs`` epochs); see :mod:`spa_lite.probe.protocol`.
+    n_boot: bootstrap resamples of the held-out scenes for ``interval``.
     """
     check_range("seeds", seeds, 1, integer=True)
     check_range("seed", seed, 0, integer=True)
     check_choice("pooling", pooling, POOLINGS)
     check_choice("translation_norm", translation_norm, ("mean", "none"))
+    check_range("n_boot", n_boot, 100, integer=True)
     if image_size is not None:
         check_range("image_size", image_size, 1, integer=True)
+    proto = get_protocol(protocol)
     cfg = cfg or ProbeConfig()
-    module, spec_name = resolve_encoder(encoder)
-    name = name or spec_name
-    train_ds, val_ds, data_key = load_splits(data)
+    control = parse_control(encoder) if is_control(encoder) else None
+    if control is not None:
+        module, name, enc_sha, pooling, image_size = None, name or control.spec, None, None, None
+    else:
+        module, spec_name = resolve_encoder(encoder)
+        name, enc_sha = name or spec_name, encoder_fingerprint(module)
+    train_ds, held_ds, data_key = load_splits(data)
     if data_key is None:
         cache_dir = None  # in-memory datasets have no identity to key a cache on
     feats = {}
-    for split, ds in (("train", train_ds), ("val", val_ds)):
-        feats[split] = cached_features(module, ds, f"{data_key}|{split}", pooling=pooling, cache_dir=cache_dir,
-                                       image_size=image_size, progress=progress)
-    tr = make_pairs(feats["train"]["features"], feats["train"]["cam2world"])
-    va = make_pairs(feats["val"]["features"], feats["val"]["cam2world"])
-    scale = translation_scale(tr["pose_a"].double(), tr["pose_b"].double()) if translation_norm == "mean" else 1.0
-    y_tr, y_va = targets(tr, scale), targets(va, scale)
-    params = {"encoder": name, "encoder_sha256": encoder_fingerprint(module),
+    for split, ds in (("train", train_ds), ("heldout", held_ds)):
+        if control is not None:
+            feats[split] = view_features(control, ds, split, progress=progress)
+        else:
+            cache_split = "train" if split == "train" else "val"  # the cache key of earlier versions
+            feats[split] = cached_features(module, ds, f"{data_key}|{cache_split}", pooling=pooling,
+                                           cache_dir=cache_dir, image_size=image_size, progress=progress)
+    fit_ids, val_ids = split_scenes(feats["train"]["scene_id"], proto.val_fraction)
+    val_set = set(val_ids)
+    rows_fit = [i for i, s in enumerate(feats["train"]["scene_id"]) if s not in val_set]
+    rows_val = [i for i, s in enumerate(feats["train"]["scene_id"]) if s in val_set]
+    parts = {"fit": _subset(feats["train"], rows_fit), "heldout": feats["heldout"]}
+    if rows_val:
+        parts["val"] = _subset(feats["train"], rows_val)
+    pairs = {k: make_pairs(f["features"], f["cam2world"]) for k, f in parts.items()}
+    scale = (translation_scale(pairs["fit"]["pose_a"].double(), pairs["fit"]["pose_b"].double())
+             if translation_norm == "mean" else 1.0)
+    y = {k: targets(p, scale) for k, p in pairs.items()}
+    x = {k: pair_features(control, p, scale, k) if control is not None else p["x"] for k, p in pairs.items()}
+    family, data_params = _data_description(data, train_ds, feats)
+    v = int(feats["train"]["features"].shape[1])
+    n_train_pairs = len(train_ds) * v * (v - 1)  # every ordered pair of the dataset's train split
+    params = {"encoder": name, "encoder_sha256": enc_sha, "control": control.spec if control else None,
               "data": str(data) if data_key is not None else "in-memory", "data_fingerprint": data_key,
-              "pooling": pooling, "image_size": image_size, "translation_norm": translation_norm,
-              "translation_scale_m": scale, "probe": cfg.to_dict(), "pairs": "ordered", "views": int(feats["train"]["features"].shape[1]),
-              "feature_dim": int(feats["train"]["features"].shape[2]),
-              "train_samples": len(train_ds), "val_samples": len(val_ds),
-              "train_pairs": int(y_tr.shape[0]), "val_pairs": int(y_va.shape[0])}
+              "data_family": family, "data_params": data_params,
+              "pooling": pooling, "protocol": proto.name, "protocol_settings": proto.as_dict(),
+              "image_size": image_size, "translation_norm": translation_norm,
+              "translation_scale_m": scale, "probe": cfg.to_dict(), "pairs": "ordered",
+              "views": v, "feature_dim": int(x["fit"].shape[1]),
+              "train_samples": len(train_ds), "val_samples": len(held_ds),
+              "train_pairs": n_train_pairs, "val_pairs": int(y["heldout"].shape[0]),
+              "split": {"train_scenes": len(fit_ids), "val_scenes": len(val_ids),
+                        "heldout_scenes": len(set(feats["heldout"]["scene_id"])),
+                        "train_pairs": int(y["fit"].shape[0]), "val_pairs": int(y["val"].shape[0]) if "val" in y else 0,
+                        "heldout_pairs": int(y["heldout"].shape[0])}}
     out = Path(out)
     seed_dir = out / "seeds"
     per_seed, frames = [], []
     for s in range(seed, seed + seeds):
         jpath, cpath = seed_dir / f"seed_{s}.json", seed_dir / f"pairs_seed_{s}.csv"
         if jpath.is_file() and cpath.is_file() and read_json(jpath).get("params") == params:
-            per_seed.append(read_json(jpath)["errors"])
-            frames.append(pd.read_csv(cpath))
+            per_seed.append(read_json(jpath))
+            frames.append(pd.read_csv(cpath, dtype={"scene_id": str}))
             continue
-        probe = train_probe(tr["x"], y_tr, cfg, seed=s, progress=progress, desc=f"probe seed {s}")
-        pred = predict(probe, va["x"])
-        err = pair_errors(pred, y_va)
-        summary = _errors_summary(err, scale)
-        vids = feats["val"]["view_ids"]
-        df = pd.DataFrame({
-            "encoder": name, "seed": s,
-            "scene_id": [feats["val"]["scene_id"][i] for i in va["sample"].tolist()],
-            "view_a": vids[va["sample"], va["view_a"]].numpy(), "view_b": vids[va["sample"], va["view_b"]].numpy(),
-            "translation_error": err["translation_error"].numpy(),
-            "rotation_error_rad": err["rotation_error_rad"].numpy(),
-            "rotation_error_deg": np.rad2deg(err["rotation_error_rad"].numpy()),
-            "true_angle_deg": np.rad2deg(err["true_angle_rad"].numpy()),
-            "pred_angle_deg": np.rad2deg(err["pred_angle_rad"].numpy())})
+        if control is not None and not control.needs_probe:
+            preds = {k: mean_predictor(y["fit"], v.shape[0]) for k, v in y.items()}
+            info = {"epochs_run": 0, "best_epoch": 0, "val_mse": [], "train_mse": []}
+        else:
+            val = (x["val"], y["val"]) if "val" in x else None
+            probe, info = fit_probe(x["fit"], y["fit"], cfg, seed=s, progress=progress, desc=f"probe seed {s}",
+                                    val=val, patience=proto.patience)
+            preds = {k: predict(probe, v) for k, v in x.items()}
+        errs = {k: pair_errors(preds[k], y[k]) for k in y}
+        record = {"seed": s, "errors": _errors_summary(errs["heldout"], scale),
+                  "train_errors": _errors_summary(errs["fit"], scale),
+                  "val_errors": _errors_summary(errs["val"], scale) if "val" in errs else None,
+                  "fit": info, "params": params}
+        df = _pairs_frame(name, pooling, s, parts["heldout"], pairs["heldout"], errs["heldout"])
         atomic_write_csv(cpath, df)
-        atomic_write_json(jpath, {"seed": s, "errors": summary, "params": params})
-        per_seed.append(summary)
+        atomic_write_json(jpath, record)
+        per_seed.append(record)
         frames.append(df)
-    base = _errors_summary(pair_errors(mean_predictor(y_tr, y_va.shape[0]), y_va), scale)
+    base_err = pair_errors(mean_predictor(y["fit"], y["heldout"].shape[0]), y["heldout"])
+    base = _errors_summary(base_err, scale)
+    all_pairs = pd.concat(frames, ignore_index=True)
+    base_frame = _pairs_frame("constant", None, 0, parts["heldout"], pairs["heldout"], base_err)
     result = {"encoder": name}
     for m in METRICS:
-        result[m] = _stats([e[m] for e in per_seed])
+        result[m] = _stats([e["errors"][m] for e in per_seed])
     result["mean_predictor"] = base
-    result["params"] = {**params, "seed": seed, "seeds": seeds}
+    result["interval"] = pair_intervals(all_pairs, scale, n_boot=n_boot)
+    result["mean_predictor_interval"] = pair_intervals(base_frame, scale, n_boot=n_boot)
+    result["train_error"] = {m: float(np.mean([e["train_errors"][m] for e in per_seed])) for m in METRICS}
+    result["val_error"] = ({m: float(np.mean([e["val_errors"][m] for e in per_seed])) for m in METRICS}
+                           if per_seed[0]["val_errors"] is not None else None)
+    result["epochs"] = {"run": [e["fit"]["epochs_run"] for e in per_seed],
+                        "best": [e["fit"]["best_epoch"] for e in per_seed]}
+    result["params"] = {**params, "seed": seed, "seeds": seeds, "n_boot": n_boot}
     result["environment"] = environment_info()
-    atomic_write_csv(out / "pairs.csv", pd.concat(frames, ignore_index=True))
+    atomic_write_csv(out / "pairs.csv", all_pairs)
     atomic_write_json(out / "result.json", result)
     return result
 
 
-def run_probes(encoders: Sequence, data, out: str | os.PathLike, **kwargs) -> list[dict]:
-    """:func:`run_probe` for several encoders (one folder each under ``out/<slug>``) + ``out/summary.csv``."""
+def folder_name(encoder, pooling: str | None) -> str:
+    """The folder of one (encoder, pooling) under a multi-encoder ``out``: ``<slug>`` for [CLS] and
+    controls (as before poolings were a key), ``<slug>__<pooling>`` otherwise."""
+    base = slug(encoder if not isinstance(encoder, nn.Module) else type(encoder).__name__)
+    return base if pooling in (None, "cls") or is_control(encoder) else f"{base}__{pooling}"
+
+
+def run_probes(encoders: Sequence, data, out: str | os.PathLike, poolings: Sequence[str] | None = None,
+               controls: Sequence[str] | None = None, **kwargs) -> list[dict]:
+    """:func:`run_probe` for every (encoder, pooling) and every control; ``out/summary.csv``.
+
+    ``poolings``: e.g. ``["cls", "mean", "grid2x2"]`` (default: ``[pooling]`` from kwargs, "cls");
+    ``controls``: e.g. ``["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]`` (run first).
+    Results come back controls first, then encoders in order, each with its poolings.
+    """
     if isinstance(encoders, (str, os.PathLike, nn.Module)):
         encoders = [encoders]
-    if len(encoders) == 0:
-        raise ValueError("encoders=[] must name at least one encoder")
-    names = [slug(e if not isinstance(e, nn.Module) else type(e).__name__) for e in encoders]
+    if poolings is None:
+        poolings = [kwargs.pop("pooling", "cls")]
+    elif "pooling" in kwargs:
+        raise ValueError(f"pooling={kwargs['pooling']!r} and poolings={list(poolings)!r} given; allowed: one of them")
+    if isinstance(poolings, str) or len(poolings) == 0:
+        raise ValueError(f"poolings={poolings!r} must be a non-empty list from {list(POOLINGS)}")
+    for p in poolings:
+        check_choice("poolings", p, POOLINGS)
+    from spa_lite.probe.controls import control_spec
+
+    ctrl = [control_spec(c) for c in (controls or [])]
+    jobs = [(c, None) for c in ctrl]
+    for e in encoders:
+        jobs += [(e, None)] if is_control(e) else [(e, p) for p in poolings]
+    if not jobs:
+        raise ValueError("encoders=[] must name at least one encoder (or give controls)")
+    names = [folder_name(e, p) for e, p in jobs]
     if len(set(names)) != len(names):
         raise ValueError(f"encoders={list(map(str, encoders))} give duplicate folder names {names}")
-    results = [run_probe(e, data, Path(out) / n, **kwargs) for e, n in zip(encoders, names)]
+    results = []
+    for (e, p), n in zip(jobs, names):
+        results.append(run_probe(e, data, Path(out) / n, **({**kwargs, "pooling": p} if p else kwargs)))
     atomic_write_csv(Path(out) / "summary.csv", summary_frame(results))
     return results
 
@@ -194,36 +301,23 @@ def read_results(out: str | os.PathLike) -> list[dict]:
     return [read_json(d / "result.json") for d in _result_dirs(out)]
 
 
-def read_pairs(out: str | os.PathLike) -> dict[str, pd.DataFrame]:
-    """Encoder name → its per-pair frame (``pairs.csv``) under a probe output folder."""
-    return {read_json(d / "result.json")["encoder"]: pd.read_csv(d / "pairs.csv") for d in _result_dirs(out)}
+def read_pairs(out: str | os.PathLike, results: Sequence[dict] | None = None) -> dict[str, pd.DataFrame]:
+    """Row label (:func:`spa_lite.probe.tables.result_label`) → its per-pair frame (``pairs.csv``).
 
-
-def summary_frame(results: Sequence[dict]) -> pd.DataFrame:
-    """Long frame: encoder, metric, mean, std, n_seeds (plus the mean-predictor baseline)."""
-    rows = []
-    for r in results:
-        for m in METRICS:
-            rows.append({"encoder": r["encoder"], "metric": m, "mean": r[m]["mean"], "std": r[m]["std"],
-                         "n_seeds": len(r[m]["per_seed"]), "mean_predictor": r["mean_predictor"][m]})
-    return pd.DataFrame(rows)
-
-
-def format_table(results: Sequence[dict], digits: int = 2) -> pd.DataFrame:
-    """The paper's tab:camera-pose shape: rows Trans. (×1e-2), Rot. (×1e-1 rad), Rot. (deg); columns encoders.
-
-    Cells are "mean±std" over seeds, scaled like the paper's table header says.
+    ``results``: keep only these rows (e.g. what :func:`run_probes` just returned, when ``out``
+    also holds older runs); each must be found.
     """
-    rows = {"Trans. (×e-2, norm.)": ("translation_error", 1e2), "Rot. (×e-1, rad)": ("rotation_error_rad", 1e1),
-            "Rot. (deg)": ("rotation_error_deg", 1.0)}
-    table = {}
-    for r in results:
-        table[display_name(r["encoder"])] = [f"{r[m]['mean'] * k:.{digits}f}±{r[m]['std'] * k:.{digits}f}" for m, k in rows.values()]
-        table.setdefault("mean predictor", [f"{r['mean_predictor'][m] * k:.{digits}f}" for m, k in rows.values()])
-    df = pd.DataFrame(table, index=list(rows))
-    cols = [c for c in df.columns if c != "mean predictor"] + ["mean predictor"]
-    return df[cols]
+    found = {}
+    for d in _result_dirs(out):
+        found[result_label(read_json(d / "result.json"))] = pd.read_csv(d / "pairs.csv", dtype={"scene_id": str})
+    if results is None:
+        return found
+    want = [result_label(r) for r in results]
+    missing = [w for w in want if w not in found]
+    if missing:
+        raise ValueError(f"results name rows {missing} that out={str(out)!r} does not hold; allowed: {sorted(found)}")
+    return {w: found[w] for w in want}
 
 
-__all__ = ["display_name", "run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table", "resolve_encoder", "slug",
-           "load_splits", "METRICS"]
+__all__ = ["display_name", "run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table",
+           "resolve_encoder", "slug", "folder_name", "load_splits", "METRICS"]

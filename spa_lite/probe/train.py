@@ -8,6 +8,8 @@ epochs by default. The probe only ever sees cached features: the encoder is not 
 """
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import asdict, dataclass
 
 import torch
@@ -83,11 +85,37 @@ def targets(pairs: dict[str, torch.Tensor], scale: float) -> torch.Tensor:
 
 def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
                 progress: bool = True, desc: str = "probe") -> PoseProbe:
-    """Fit a :class:`PoseProbe` on features x [P, F] → targets y [P, 7] (MSE). Same seed → same probe."""
+    """Fit a :class:`PoseProbe` on features x [P, F] → targets y [P, 7] (MSE) for ``cfg.epochs``
+    epochs, no early stopping (Appendix F). Same seed → same probe."""
+    return fit_probe(x, y, cfg, seed=seed, progress=progress, desc=desc)[0]
+
+
+def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0, progress: bool = True,
+              desc: str = "probe", val: tuple[torch.Tensor, torch.Tensor] | None = None,
+              patience: int | None = None) -> tuple[PoseProbe, dict]:
+    """:func:`train_probe` with optional early stopping; returns ``(probe, info)``.
+
+    ``val`` = (x_val, y_val): after every epoch the probe's MSE on them is measured (eval mode);
+    the returned probe holds the weights of the epoch with the lowest validation MSE, and
+    training stops once ``patience`` epochs in a row did not improve on it (``patience=None``:
+    run all ``cfg.epochs``, still returning the best epoch). The OneCycle schedule is laid out
+    over ``cfg.epochs`` either way, so the same seed gives the same first epochs with or without
+    stopping. ``info``: ``epochs_run``, ``best_epoch`` (1-based; the last epoch without ``val``),
+    ``val_mse`` per epoch, ``train_mse`` per epoch (running mean over its steps).
+    """
     if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
         raise ValueError(f"x must be [P, F] and y [P, 7] with the same P; got {tuple(x.shape)}, {tuple(y.shape)}")
     if x.shape[0] < 2:
         raise ValueError(f"need at least 2 training pairs, got {x.shape[0]}")
+    if patience is not None:
+        check_range("patience", patience, 1, integer=True)
+        if val is None:
+            raise ValueError(f"patience={patience} needs validation pairs (val=(x_val, y_val)); allowed: "
+                             f"patience=None without val")
+    if val is not None and (val[0].ndim != 2 or val[0].shape[1] != x.shape[1] or val[0].shape[0] != val[1].shape[0]
+                            or val[0].shape[0] == 0):
+        raise ValueError(f"val must be (x_val [Q, {x.shape[1]}], y_val [Q, 7]) with Q >= 1; got "
+                         f"{tuple(val[0].shape)}, {tuple(val[1].shape)}")
     gen = torch.Generator(device="cpu").manual_seed(seed)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -98,8 +126,10 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
     opt = torch.optim.AdamW(probe.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = one_cycle(opt, cfg.lr, cfg.epochs * steps_per_epoch, cfg.pct_start)
     probe.train()
+    info = {"epochs_run": 0, "best_epoch": cfg.epochs, "val_mse": [], "train_mse": []}
+    best, best_state, waited = math.inf, None, 0
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not progress, leave=False)
-    for _ in bar:
+    for epoch in bar:
         perm = torch.randperm(n, generator=gen).to(x.device)
         total = 0.0
         for i in range(steps_per_epoch):
@@ -110,9 +140,37 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
             opt.step()
             sched.step()
             total += float(loss.detach())
-        bar.set_postfix(mse=f"{total / steps_per_epoch:.4f}")
+        info["epochs_run"] = epoch + 1
+        info["train_mse"].append(total / steps_per_epoch)
+        post = {"mse": f"{total / steps_per_epoch:.4f}"}
+        if val is not None:
+            v = _mse(probe, *val)
+            probe.train()
+            info["val_mse"].append(v)
+            post["val"] = f"{v:.4f}"
+            if v < best:
+                best, waited, info["best_epoch"] = v, 0, epoch + 1
+                best_state = copy.deepcopy(probe.state_dict())
+            else:
+                waited += 1
+        bar.set_postfix(**post)
+        if patience is not None and waited >= patience:
+            break
+    if val is None:
+        info["best_epoch"] = info["epochs_run"]
+    elif best_state is not None:
+        probe.load_state_dict(best_state)
     probe.eval()
-    return probe
+    return probe, info
+
+
+@torch.no_grad()
+def _mse(probe: PoseProbe, x: torch.Tensor, y: torch.Tensor, batch_size: int = 4096) -> float:
+    """MSE of the raw 7-D output (the training objective) in eval mode."""
+    probe.eval()
+    sq = sum(float(((probe(x[i:i + batch_size]) - y[i:i + batch_size]) ** 2).sum())
+             for i in range(0, x.shape[0], batch_size))
+    return sq / y.numel()
 
 
 def one_cycle(opt: torch.optim.Optimizer, lr: float, total_steps: int, pct_start: float):
@@ -147,5 +205,5 @@ def pair_errors(pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Ten
             "pred_angle_rad": rotation_angle(pred[:, 3:])}
 
 
-__all__ = ["ProbeConfig", "one_cycle", "pair_indices", "make_pairs", "targets", "train_probe", "predict",
+__all__ = ["ProbeConfig", "one_cycle", "pair_indices", "make_pairs", "targets", "train_probe", "fit_probe", "predict",
            "mean_predictor", "pair_errors"]

@@ -1,0 +1,98 @@
+"""Named protocols of the camera-pose probe: the paper's (Appendix F) and the controlled default.
+
+A protocol fixes how the probe is *trained and scored* on a dataset, and which view sampling
+its dataset should have (:func:`dataset_options`). The data's size is the caller's choice;
+the numbers in the README were measured with 1,000 ``objects`` scenes (100 held out).
+
+- ``"paper"`` — Appendix F as written: the probe trains on every training pair for
+  ``epochs`` (100), no early stopping; views at a fixed frame interval (App. E.1; ``objects``:
+  every 4th of 32 frames, 45° apart). [CLS] pooling is the paper's read-out.
+- ``"controlled"`` (default) — the last ``val_fraction`` (10 %) of the *training* scenes are a
+  validation split; the probe keeps the epoch with the lowest validation MSE and stops after
+  ``patience`` epochs without improvement (``epochs`` is then the cap). Views are distinct
+  random frames inside a window of a quarter of the trajectory (90° of the ``objects`` orbit).
+  Why: with a fixed 45° interval on a random-direction orbit the task collapses to a few
+  relative angles ("which way did the camera move"), with near-180° pairs whose quaternion
+  target flips sign; and without early stopping a probe on pure-noise features memorises the
+  training pairs and scores *worse* than the best constant, so no row of the table can be
+  read against the constant. Every table then carries the control rows of
+  :mod:`spa_lite.probe.controls`.
+
+The held-out split is the dataset's ``val`` split in both (the last 10 % of scenes).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from spa_lite.utils.validate import check_choice, check_range
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How the probe is fitted and which views its data should have."""
+
+    name: str  # key in PROTOCOLS
+    val_fraction: float  # share of training scenes held out for early stopping (0 = none)
+    patience: int | None  # epochs without validation improvement before stopping (None = never stop)
+    view_sampling: str  # view rule the protocol's dataset is built with (spa_lite.data)
+    window_share: float | None  # window as a share of the trajectory (view_sampling="window")
+
+    def __post_init__(self) -> None:
+        check_range("val_fraction", self.val_fraction, 0.0, 0.5, hi_inclusive=False)
+        if self.patience is not None:
+            check_range("patience", self.patience, 1, integer=True)
+            if self.val_fraction == 0:
+                raise ValueError(f"patience={self.patience} needs val_fraction > 0; allowed: patience=None "
+                                 f"when val_fraction=0")
+        check_choice("view_sampling", self.view_sampling, ("interval", "window"))
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    "paper": Protocol("paper", val_fraction=0.0, patience=None, view_sampling="interval", window_share=None),
+    "controlled": Protocol("controlled", val_fraction=0.1, patience=10, view_sampling="window", window_share=0.25),
+}
+DEFAULT_PROTOCOL = "controlled"
+
+
+def get_protocol(protocol: str | Protocol) -> Protocol:
+    """A :class:`Protocol` from its name (or itself)."""
+    if isinstance(protocol, Protocol):
+        return protocol
+    check_choice("protocol", protocol, list(PROTOCOLS))
+    return PROTOCOLS[protocol]
+
+
+def dataset_options(protocol: str | Protocol, frames: int = 32, window: int | None = None) -> dict:
+    """``build_dataset`` keyword arguments for a protocol's view sampling.
+
+    ``paper`` → ``{}`` (the family's fixed interval); ``controlled`` → ``view_sampling="window"``
+    and ``window`` (default: ``frames · window_share + 1`` frames, i.e. 9 of 32 = a quarter turn
+    of the ``objects`` orbit).
+    """
+    p = get_protocol(protocol)
+    if p.view_sampling == "interval":
+        if window is not None:
+            raise ValueError(f"window={window!r} is not used by protocol={p.name!r} (fixed-interval views); "
+                             f"allowed: None")
+        return {}
+    w = int(round(frames * p.window_share)) + 1 if window is None else window
+    return {"view_sampling": "window", "window": w}
+
+
+def split_scenes(scene_ids: list[str], val_fraction: float) -> tuple[list[str], list[str]]:
+    """(fit, val) scene ids: the last ``max(1, round(val_fraction · n))`` distinct scenes (in the
+    order they first appear) are the validation split; none when ``val_fraction == 0``."""
+    order = list(dict.fromkeys(scene_ids))
+    if val_fraction == 0:
+        return order, []
+    n_val = max(1, int(round(val_fraction * len(order))))
+    if len(order) - n_val < 1:
+        raise ValueError(f"training scenes={len(order)} are too few to hold out val_fraction={val_fraction} "
+                         f"for early stopping; allowed: at least 2 training scenes")
+    return order[:-n_val], order[-n_val:]
+
+
+__all__ = ["Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "get_protocol", "dataset_options", "split_scenes"]
