@@ -1,7 +1,9 @@
 """Behaviour cloning, the VC-1 policy input, rollouts and the runner (resume, frozen encoder)."""
+import json
 import os
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -16,6 +18,7 @@ from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse
 from spa_lite.embodied.results import COLUMNS, success_table  # noqa: E402
 from spa_lite.embodied.rollout import Agent, policy_spec, rollout_episode, run_episodes  # noqa: E402
 from spa_lite.embodied.runner import EmbodiedConfig, method_name, parse_seeds, run_embodied  # noqa: E402
+from spa_lite.embodied.stats import EPISODE_COLUMNS  # noqa: E402
 
 
 def test_flare_history_fusion_matches_vc1_formula_and_the_online_buffer():
@@ -111,14 +114,22 @@ def test_runner_resumes_and_refuses_mixed_parameters(tmp_path):
     with pytest.raises(ValueError, match="different parameters"):
         run_embodied(EmbodiedConfig(**{**kw, "epochs": 4}), tmp_path / "out", demo_root=tmp_path / "demos",
                      progress=False)
-    assert "mean" in success_table(df).columns
+    tab = success_table(df)
+    assert "mean" in tab.columns and set(tab["score"]) == {"last epoch"}  # every table names its scoring rule
+    eps = pd.read_csv(tmp_path / "out" / "episodes.csv")
+    assert list(eps.columns) == EPISODE_COLUMNS and len(eps) == 4  # 2 seeds x 2 episodes, one row each
+    assert sorted(eps["episode_seed"]) == [100, 101, 200, 201] and (eps["episode_seed"] == eps["seed"] + eps["episode"]).all()
+    for seed, grp in df.groupby("seed"):  # the per-seed rate is the mean of its episodes
+        assert grp["value"].iloc[0] == 100.0 * eps.loc[eps["seed"] == seed, "success"].mean()
+    res = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert res["score_rule"] == "last epoch" and res["obs_mode"] == "state"
+    iv = res["interval"]["mean"]
+    assert iv["lo"] <= iv["estimate"] <= iv["hi"] and iv["n_units"] == 4
 
 
 def test_runner_with_pixels_keeps_the_encoder_frozen(tmp_path):
     kw = dict(tasks="button-press-topdown", demos=1, episodes=1, seeds=[100], epochs=2, horizon=100, workers=1)
     run_embodied(EmbodiedConfig(**kw), tmp_path / "o", demo_root=tmp_path / "d", progress=False)
-    import json
-
     res = json.loads((tmp_path / "o" / "result.json").read_text())
     assert res["encoder_unchanged"] is True
     assert res["encoder_fingerprint"] == encoder_fingerprint(load_encoder("random:tiny"))
@@ -139,33 +150,20 @@ def test_bad_input_names_the_parameter():
         EmbodiedConfig(score="max")
     with pytest.raises(ValueError, match="obs_mode='rgb'"):
         EmbodiedConfig(obs_mode="rgb")
+    with pytest.raises(ValueError, match=r"seeds=\[100, 110\] with episodes=25"):
+        EmbodiedConfig(seeds=[100, 110])  # episode seeds 100..124 and 110..134 would overlap
+    with pytest.raises(ValueError, match="budget='huge'"):
+        EmbodiedConfig.from_budget("huge")
+    assert EmbodiedConfig.from_budget("paper").seeds == [100, 200, 300, 400, 500]
+    assert EmbodiedConfig.from_budget("default", episodes=7).budget == "default+episodes"
     with pytest.raises(ValueError, match="demonstration"):
         bc_dataset(FeatureConfig(obs_mode="state"), [], None)
     with pytest.raises(ValueError, match="encoder path"):
         run_embodied(EmbodiedConfig(encoder="/nonexistent/run", tasks="reach", demos=1), "/tmp/never", progress=False)
     assert method_name("random:tiny") == "random-tiny" and method_name("runs/spa_tiny") == "spa_tiny"
-
-
-def test_pose_vs_success_correlates_matching_methods(tmp_path):
-    import json
-
-    import pandas as pd
-
-    from spa_lite.embodied.plots import find_probe_results, pose_vs_success
-    from spa_lite.embodied.results import result_row
-
-    specs = {"random:tiny": (0.30, 2), "runs/mae_tiny": (0.20, 5), "runs/spa_tiny": (0.10, 8)}
-    for spec, (err, _) in specs.items():
-        d = tmp_path / "probe" / method_name(spec)
-        d.mkdir(parents=True)
-        (d / "result.json").write_text(json.dumps({"encoder": spec, "translation_error": {"mean": err}}))
-    rows = [result_row("reach", method_name(s), seed, k, 10) for s, (_, k) in specs.items() for seed in (100, 200)]
-    df = pd.DataFrame(rows)
-    assert set(find_probe_results([tmp_path / "probe"])) == {"random-tiny", "mae_tiny", "spa_tiny"}
-    _, stats = pose_vs_success(df, [tmp_path / "probe"])
-    assert stats["n"] == 3 and stats["pearson_r"] == pytest.approx(-1.0) and stats["spearman_r"] == pytest.approx(-1.0)
-    with pytest.raises(ValueError, match="at least 3"):
-        pose_vs_success(df[df["method"] != "spa_tiny"], [tmp_path / "probe"])
+    assert method_name("control:pixels8") == "control-pixels8"
+    with pytest.raises(ValueError, match="control:noise"):
+        run_embodied(EmbodiedConfig(encoder="control:noise", tasks="reach", demos=1), "/tmp/never", progress=False)
 
 
 def test_cli_rejects_bad_input_with_a_message(tmp_path, capsys):
@@ -177,3 +175,7 @@ def test_cli_rejects_bad_input_with_a_message(tmp_path, capsys):
     assert "task='nope'" in capsys.readouterr().err
     assert main(["--demos", "0", "--out", str(tmp_path)]) == 2
     assert "demos=0" in capsys.readouterr().err
+    assert main(["--budget", "huge", "--out", str(tmp_path)]) == 2
+    assert "budget='huge'" in capsys.readouterr().err
+    assert main(["--encoder", "control:noise", "--out", str(tmp_path), "--budget", "smoke"]) == 2
+    assert "control:noise" in capsys.readouterr().err

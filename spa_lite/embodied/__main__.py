@@ -1,6 +1,13 @@
-"""CLI: ``python -m spa_lite.embodied --encoder RUN --tasks vc1 --demos 25 --episodes 25
---seeds 100,200,300 --out OUT``. Resumable per (task, seed); writes OUT/results.csv and
-OUT/result.json. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset."""
+"""CLI: ``python -m spa_lite.embodied --encoder A [--encoder B ...] --budget default --out OUT``.
+
+Evaluates every encoder and (unless ``--no-ceiling``) the privileged-state policy with the same
+demos and episode seeds into ``OUT/<method>/`` (resumable per (task, seed)), then writes
+``OUT/results.csv``, ``OUT/episodes.csv`` and ``OUT/result.json`` (intervals, paired
+differences with verdicts, the budget's power; :mod:`spa_lite.embodied.compare`) and prints
+the tables. ``--budget`` (smoke | default | paper) sets demos, episodes, seeds, epochs and
+horizon; any of those flags given explicitly wins. ``--power`` prints what each budget can
+resolve and exits. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset.
+"""
 from __future__ import annotations
 
 import argparse
@@ -10,40 +17,65 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from spa_lite.embodied.runner import EmbodiedConfig, run_embodied
-    from spa_lite.embodied.results import success_table
+    import pandas as pd
 
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__)
-    ap.add_argument("--encoder", default="random:tiny", help="run folder, checkpoint or random:<preset>[:<seed>]")
-    ap.add_argument("--method", default=None, help="name in the results (default: from --encoder)")
+    from spa_lite.embodied.budgets import BUDGETS, budget_power, power_line
+    from spa_lite.embodied.compare import comparison_table, difference_table, run_comparison
+    from spa_lite.embodied.runner import parse_seeds
+
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--encoder", action="append", default=None,
+                    help="run folder, checkpoint, random:<preset>[:<seed>] or control:pixels8; repeat for several "
+                         "(default: random:tiny)")
+    ap.add_argument("--budget", default="default", help=f"named budget: {list(BUDGETS)} (default: default)")
+    ap.add_argument("--power", action="store_true", help="print what every budget (or the given sizes) resolves, exit")
+    ap.add_argument("--no-ceiling", action="store_true", help="skip the privileged-state policy (the ceiling)")
     ap.add_argument("--tasks", default="vc1", help="comma-separated Meta-World tasks; 'vc1' = the paper's five")
-    ap.add_argument("--demos", type=int, default=25, help="expert demonstrations per task")
-    ap.add_argument("--episodes", type=int, default=25, help="evaluation episodes per (task, seed)")
-    ap.add_argument("--seeds", default="100,200,300", help="training seeds, comma-separated")
-    ap.add_argument("--epochs", type=int, default=100, help="BC epochs")
-    ap.add_argument("--horizon", type=int, default=500, help="steps per episode (<= 500)")
+    ap.add_argument("--demos", type=int, default=None, help="expert demonstrations per task (default: budget's)")
+    ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per (task, seed) (budget's)")
+    ap.add_argument("--seeds", default=None, help="training seeds, comma-separated (budget's)")
+    ap.add_argument("--epochs", type=int, default=None, help="BC epochs (budget's)")
+    ap.add_argument("--horizon", type=int, default=None, help="steps per episode, <= 500 (budget's)")
     ap.add_argument("--size", type=int, default=None, help="render size in px (default: encoder's img_size)")
     ap.add_argument("--camera", default="top_cap2", help="camera name")
-    ap.add_argument("--obs-mode", default="pixels", help="pixels | state (privileged-state sanity check)")
     ap.add_argument("--history", type=int, default=3, help="frame history (flare fusion)")
     ap.add_argument("--no-proprio", action="store_true", help="do not append obs[:4]")
     ap.add_argument("--success", default="final", help="final (VC-1) | any")
     ap.add_argument("--eval-every", type=int, default=0, help="also evaluate every N epochs (VC-1: 5)")
-    ap.add_argument("--score", default="last", help="last | max (running max over evaluations)")
+    ap.add_argument("--score", default="last", help="last (last epoch) | max (VC-1's running max over evaluations)")
     ap.add_argument("--workers", type=int, default=2, help="rollout processes")
-    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples for the intervals")
+    ap.add_argument("--out", default=None, help="output folder (required unless --power)")
     ap.add_argument("--demo-root", default="data/demos", help="demonstration cache folder")
     a = ap.parse_args(argv)
     try:
-        cfg = EmbodiedConfig(encoder=a.encoder, method=a.method, tasks=a.tasks, demos=a.demos, episodes=a.episodes,
-                             seeds=a.seeds, epochs=a.epochs, horizon=a.horizon, size=a.size, camera=a.camera,
-                             obs_mode=a.obs_mode, history=a.history, proprio=not a.no_proprio, success=a.success,
-                             eval_every=a.eval_every, score=a.score, workers=a.workers)
-        df = run_embodied(cfg, a.out, demo_root=a.demo_root)
+        if a.power:
+            if a.episodes is not None or a.seeds is not None:
+                n_seeds = len(parse_seeds(a.seeds)) if a.seeds is not None else len(BUDGETS[a.budget].seeds)
+                episodes = a.episodes if a.episodes is not None else BUDGETS[a.budget].episodes
+                print(power_line(budget_power(episodes=episodes, seeds=n_seeds)))
+            else:
+                for name in BUDGETS:
+                    print(power_line(budget_power(name)))
+            return 0
+        if a.out is None:
+            raise ValueError("out=None: give --out OUT (the output folder)")
+        sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
+                 if getattr(a, k) is not None}
+        cmp = run_comparison(a.encoder or ["random:tiny"], a.out, budget=a.budget, ceiling=not a.no_ceiling,
+                             demo_root=a.demo_root, n_boot=a.n_boot, tasks=a.tasks, size=a.size, camera=a.camera,
+                             history=a.history, proprio=not a.no_proprio, success=a.success,
+                             eval_every=a.eval_every, score=a.score, workers=a.workers, **sized)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(success_table(df).to_string())
+    with pd.option_context("display.width", 200, "display.max_columns", 20, "display.max_colwidth", 120):
+        print(f"success rate (%), 95 % interval; score: {cmp.summary['score_rule']}")
+        print(comparison_table(cmp.summary).to_string())
+        if cmp.summary["differences"]:
+            print(difference_table(cmp.summary).to_string(index=False))
+    print(cmp.summary["power"]["line"])
     return 0
 
 

@@ -78,7 +78,8 @@ def check_image_size(encoder, size: int) -> None:
 def embed_frames(encoder, frames: np.ndarray, batch: int = 256) -> torch.Tensor:
     """uint8 frames [T, H, W, 3] → [CLS] features [T, D] (float32, on CPU)."""
     check_image_size(encoder, frames.shape[1])
-    dev = next(encoder.parameters()).device
+    dev = next(iter(encoder.buffers()), None)
+    dev = next(encoder.parameters()).device if dev is None else dev.device
     out = [encoder.forward_features(frames_to_tensor(frames[i:i + batch]).to(dev))["cls"].cpu()
            for i in range(0, len(frames), batch)]
     return torch.cat(out)

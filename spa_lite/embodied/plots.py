@@ -1,4 +1,5 @@
-"""Embodied figures: success per task (bar chart) and our Fig. 6 (success vs pose error)."""
+"""Embodied figures: success per task with intervals and the ceiling, success against image size,
+and our Fig. 6 (success against camera-pose error, both with intervals)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,10 @@ import pandas as pd
 
 from spa_lite.embodied.results import task_means
 from spa_lite.utils.io import read_json
+from spa_lite.utils.validate import check_choice
+
+POSE_METRICS = {"translation_error": "pose-probe translation error (normalised units)",
+                "rotation_error_deg": "pose-probe rotation error (deg)"}
 
 
 def success_bar_chart(df: pd.DataFrame, ax=None, title: str | None = None):
@@ -33,10 +38,70 @@ def success_bar_chart(df: pd.DataFrame, ax=None, title: str | None = None):
     return ax.figure
 
 
-def find_probe_results(probe_results) -> dict[str, Path]:
+def interval_bar_chart(summary: dict, ax=None, title: str | None = None):
+    """Bars of each pixel method's success (%) per task and over tasks with 95 % two-level
+    bootstrap intervals; the state ceiling as a black tick (with its interval) over each group."""
+    methods, ceiling = summary["pixel_methods"], summary.get("ceiling")
+    first = summary["methods"][(methods or [ceiling])[0]]
+    tasks = list(first["tasks"]) + ["mean"]
+    if ax is None:
+        _, ax = plt.subplots(figsize=(1.6 + 1.2 * len(tasks), 3.8))
+    w = 0.8 / max(1, len(methods))
+
+    def get(m, t):
+        d = summary["methods"][m]
+        return d["mean"] if t == "mean" else d["tasks"][t]
+
+    xs = np.arange(len(tasks))
+    for i, m in enumerate(methods):
+        est = np.array([get(m, t)["estimate"] for t in tasks])
+        lo = np.array([get(m, t)["lo"] for t in tasks])
+        hi = np.array([get(m, t)["hi"] for t in tasks])
+        ax.bar(xs + (i - (len(methods) - 1) / 2) * w, est, w, yerr=[est - lo, hi - est], capsize=2, label=m)
+    if ceiling:
+        est = np.array([get(ceiling, t)["estimate"] for t in tasks])
+        lo = np.array([get(ceiling, t)["lo"] for t in tasks])
+        hi = np.array([get(ceiling, t)["hi"] for t in tasks])
+        ax.errorbar(xs, est, yerr=[est - lo, hi - est], fmt="_", color="k", ms=28, mew=2, capsize=3,
+                    label="state ceiling (privileged state)")
+    ax.set_xticks(xs, tasks, rotation=20, ha="right", fontsize=8)
+    ax.set_xlabel("Meta-World task")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    eps = first["episodes_per_seed"]
+    ax.set_title(title or f"Meta-World (VC-1 lite), {len(first['seeds'])} seeds x {eps} episodes per task; "
+                          f"95 % CI; score: {summary['score_rule']}", fontsize=9)
+    return ax.figure
+
+
+def resolution_chart(summary: dict, ax=None, title: str | None = None):
+    """Success (%) over tasks against render size, one line per encoder, 95 % intervals."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 3.8))
+    for enc, by_size in summary["curves"].items():
+        sizes = sorted(int(s) for s in by_size)
+        est = np.array([by_size[str(s)]["estimate"] for s in sizes])
+        lo = np.array([by_size[str(s)]["lo"] for s in sizes])
+        hi = np.array([by_size[str(s)]["hi"] for s in sizes])
+        ax.errorbar(sizes, est, yerr=[est - lo, hi - est], marker="o", capsize=3, label=enc)
+    ax.set_xlabel("rendered image side (px)")
+    ax.set_ylabel(f"success rate over {', '.join(summary['tasks'])} (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title or f"success vs image size ({summary['trials']} episodes per task and point; 95 % CI)",
+                 fontsize=9)
+    return ax.figure
+
+
+def find_probe_results(probe_results, pooling: str = "cls") -> dict[str, Path]:
     """Method name → probe ``result.json`` from a dict {method: path} or a list of paths
     (``result.json`` files or folders searched recursively, e.g. notebook 02's ``out_dir``);
-    names come from each result's ``encoder`` spec via :func:`runner.method_name`."""
+    names come from each result's ``encoder`` via :func:`runner.method_name` (a probe control
+    ``control:pixels8`` → ``control-pixels8``, as the embodied control). Only results of
+    ``pooling`` (the paper's [CLS] by default) and controls are kept."""
     from spa_lite.embodied.runner import method_name
 
     if isinstance(probe_results, dict):
@@ -49,29 +114,95 @@ def find_probe_results(probe_results) -> dict[str, Path]:
         if not p.exists():
             raise ValueError(f"probe_results entry {str(p)!r} does not exist")
         for f in [p] if p.is_file() else sorted(p.rglob("result.json")):
-            enc = read_json(f).get("encoder")
-            if enc is not None:
-                found[method_name(enc)] = f
+            r = read_json(f)
+            enc = r.get("encoder")
+            if enc is None:
+                continue
+            params = r.get("params", {})
+            if params.get("pooling", "cls") not in (None, pooling):
+                continue
+            found[method_name(enc)] = f
     return found
 
 
-def pose_vs_success(df: pd.DataFrame, probe_results, ax=None):
-    """Our Fig. 6: mean success (%) against pose-probe translation error, one point per method.
+def _probe_point(result: dict, metric: str) -> tuple[float, float, float, str]:
+    """(estimate, lo, hi, source) of a probe metric: its interval over held-out scenes when the
+    result has one, else mean ± std over probe seeds."""
+    iv = (result.get("interval") or {}).get(metric)
+    if iv is not None:
+        return float(iv["estimate"]), float(iv["lo"]), float(iv["hi"]), f"{100 * iv.get('level', 0.95):.0f}% CI over held-out scenes"
+    m = result.get(metric)
+    if m is None:
+        raise ValueError(f"metric={metric!r} is not in the probe result (keys: {sorted(result)})")
+    return float(m["mean"]), float(m["mean"] - m["std"]), float(m["mean"] + m["std"]), "mean ± std over probe seeds"
 
-    ``probe_results``: see :func:`find_probe_results`. Returns ``(fig, stats)`` from
-    ``spa_lite.plots.correlation_plot`` (Pearson and Spearman with p-values).
+
+def fig6_points(embodied: pd.DataFrame, probe_results, metric: str = "translation_error", n_boot: int = 2000,
+                pooling: str = "cls") -> pd.DataFrame:
+    """One row per method with both a probe result and embodied results: ``x`` (pose error) with
+    ``x_lo``/``x_hi``, ``y`` (mean success over tasks, %) with ``y_lo``/``y_hi`` and where each
+    interval comes from.
+
+    ``embodied``: per-episode results (``episodes.csv``: y intervals by the two-level bootstrap
+    of :mod:`spa_lite.embodied.stats`) or the long results frame (y = mean ± std over seeds).
     """
-    from spa_lite.plots import correlation_plot
+    from spa_lite.embodied.stats import success_interval
 
-    found = find_probe_results(probe_results)
-    means = df.groupby(["method", "seed"])["value"].mean().groupby("method").mean()
-    names = [n for n in found if n in means.index]
-    if len(names) < 3:
-        raise ValueError(f"probe results match {names} of the embodied methods {sorted(means.index)}; "
-                         f"a correlation needs at least 3")
-    err = [read_json(found[n])["translation_error"]["mean"] for n in names]
-    return correlation_plot(err, [means[n] for n in names], names, xlabel="pose-probe translation error (m)",
-                            ylabel="Meta-World mean success rate (%)", title="Success vs camera-pose error", ax=ax)
+    check_choice("metric", metric, list(POSE_METRICS))
+    found = find_probe_results(probe_results, pooling=pooling)
+    per_episode = "episode_seed" in embodied.columns
+    names = [n for n in found if n in set(embodied["method"])]
+    rows = []
+    for n in names:
+        x, xlo, xhi, xsrc = _probe_point(read_json(found[n]), metric)
+        sub = embodied[embodied["method"] == n]
+        if per_episode:
+            iv = success_interval(sub, n_boot=n_boot)
+            y, ylo, yhi, ysrc = iv.estimate, iv.lo, iv.hi, "95% CI, bootstrap over seeds and episodes"
+        else:
+            per_seed = sub.groupby("seed")["value"].mean()
+            y, s = float(per_seed.mean()), float(per_seed.std(ddof=0))
+            ylo, yhi, ysrc = y - s, y + s, "mean ± std over seeds"
+        rows.append({"method": n, "x": x, "x_lo": xlo, "x_hi": xhi, "x_source": xsrc,
+                     "y": y, "y_lo": ylo, "y_hi": yhi, "y_source": ysrc, "probe_result": str(found[n])})
+    return pd.DataFrame(rows, columns=["method", "x", "x_lo", "x_hi", "x_source", "y", "y_lo", "y_hi", "y_source",
+                                       "probe_result"])
 
 
-__all__ = ["success_bar_chart", "find_probe_results", "pose_vs_success"]
+def pose_vs_success(embodied: pd.DataFrame, probe_results, ax=None, metric: str = "translation_error",
+                    n_boot: int = 2000, pooling: str = "cls"):
+    """Our Fig. 6: mean success (%) against a pose-probe error, one point per method with both
+    intervals, Pearson and Spearman with p-values and bootstrap intervals (methods resampled).
+
+    Returns ``(fig, stats, points)``; ``stats`` from :func:`spa_lite.plots.correlation_plot`.
+    """
+    from spa_lite.plots.correlation import correlation_plot
+
+    pts = fig6_points(embodied, probe_results, metric, n_boot=n_boot, pooling=pooling)
+    if len(pts) < 3:
+        raise ValueError(f"probe results match {list(pts['method'])} of the embodied methods "
+                         f"{sorted(set(embodied['method']))}; a correlation needs at least 3")
+    xerr = np.stack([pts["x"] - pts["x_lo"], pts["x_hi"] - pts["x"]])
+    yerr = np.stack([pts["y"] - pts["y_lo"], pts["y_hi"] - pts["y"]])
+    src = f"x: {pts['x_source'].iloc[0]}; y: {pts['y_source'].iloc[0]}"
+    fig, stats = correlation_plot(pts["x"], pts["y"], pts["method"], xlabel=POSE_METRICS[metric],
+                                  ylabel="Meta-World mean success rate (%)", ax=ax, xerr=xerr, yerr=yerr,
+                                  n_boot=n_boot, title=f"Success vs camera-pose error (n={len(pts)})\n{src}")
+    fig.axes[0].title.set_fontsize(8)
+    return fig, stats, pts
+
+
+def pose_vs_success_figure(embodied: pd.DataFrame, probe_results, metrics=tuple(POSE_METRICS), n_boot: int = 2000,
+                           pooling: str = "cls"):
+    """:func:`pose_vs_success` for each metric side by side; returns ``(fig, {metric: stats}, points)``."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.6 * len(metrics), 4.4), squeeze=False)
+    stats, points = {}, []
+    for ax, m in zip(axes[0], metrics):
+        _, stats[m], pts = pose_vs_success(embodied, probe_results, ax=ax, metric=m, n_boot=n_boot, pooling=pooling)
+        points.append(pts.assign(metric=m))
+    fig.tight_layout()
+    return fig, stats, pd.concat(points, ignore_index=True)
+
+
+__all__ = ["success_bar_chart", "interval_bar_chart", "resolution_chart", "find_probe_results", "fig6_points",
+           "pose_vs_success", "pose_vs_success_figure", "POSE_METRICS"]

@@ -5,6 +5,11 @@ Meta-World evaluation at lite scale), ``task`` (short name, e.g. "drawer-open"),
 ``method`` (encoder name), ``seed`` (training seed), ``value`` (success rate in percent,
 0–100), plus ``value_raw`` (successes / episodes), ``scale`` ("percent") and ``note``
 (the scoring rule, e.g. "success at final step; last epoch; 10 episodes").
+
+Per-episode results (:func:`episode_frame`, ``episodes.csv``): ``task``, ``method``, ``seed``,
+``episode`` (0-based index within the seed), ``episode_seed`` (``seed + episode``),
+``success`` (at the final step — or at any step when the evaluation scores ``success="any"``:
+the outcome the ``value`` column counts), ``success_any``, ``first_success_step`` (−1: never).
 """
 from __future__ import annotations
 
@@ -24,6 +29,33 @@ def result_row(task: str, method: str, seed: int, successes: int, episodes: int,
             "note": note}
 
 
+def episode_frame(method: str, episodes: dict[tuple[str, int], list[dict]], success_key: str | None = None
+                  ) -> pd.DataFrame:
+    """Per-episode rows from ``{(task, seed): [rollout result, ...]}`` (rollout results as
+    :func:`spa_lite.embodied.rollout.rollout_episode` returns them)."""
+    from spa_lite.embodied.stats import EPISODE_COLUMNS
+
+    rows = []
+    for (task, seed), eps in episodes.items():
+        for r in eps:
+            key = success_key or "success_final"
+            rows.append({"task": task, "method": method, "seed": int(seed),
+                         "episode": int(r["episode_seed"]) - int(seed), "episode_seed": int(r["episode_seed"]),
+                         "success": bool(r[key]), "success_any": bool(r["success_any"]),
+                         "first_success_step": int(r["first_success_step"])})
+    return pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+
+
+def score_rule(df: pd.DataFrame) -> str:
+    """The scoring rule(s) of a results frame, from its ``note`` column ("last epoch" or
+    "max over evals every N epochs (VC-1)")."""
+    rules = []
+    for note in df["note"].dropna().unique():
+        parts = [p.strip() for p in str(note).split(";")]
+        rules += [p for p in parts if p.startswith(("last epoch", "max over evals"))]
+    return " / ".join(dict.fromkeys(rules)) or "unknown"
+
+
 def to_frame(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows, columns=COLUMNS)
     return df.sort_values(["method", "task", "seed"], kind="stable").reset_index(drop=True)
@@ -40,12 +72,16 @@ def task_means(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def success_table(df: pd.DataFrame, decimals: int = 1) -> pd.DataFrame:
-    """Methods × tasks table of "mean±std" strings (the paper's table layout)."""
+    """Methods × tasks table of "mean±std" strings over seeds (the paper's table layout), with a
+    ``score`` column saying which evaluation the numbers are (last epoch or VC-1's running max)."""
     m = task_means(df)
     m["cell"] = [f"{a:.{decimals}f}±{b:.{decimals}f}" for a, b in zip(m["mean"], m["std"])]
     tab = m.pivot(index="method", columns="task", values="cell")
     cols = [c for c in tab.columns if c != "mean"] + ["mean"]
-    return tab[cols]
+    tab = tab[cols].copy()
+    tab["score"] = [score_rule(df[df["method"] == meth]) for meth in tab.index]
+    return tab
 
 
-__all__ = ["BENCHMARK", "SUITE", "COLUMNS", "result_row", "to_frame", "task_means", "success_table"]
+__all__ = ["BENCHMARK", "SUITE", "COLUMNS", "result_row", "episode_frame", "score_rule", "to_frame", "task_means",
+           "success_table"]

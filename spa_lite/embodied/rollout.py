@@ -120,9 +120,9 @@ def _get_encoder(spec: RolloutSpec):
     if spec.features.obs_mode == "state":
         return None
     if spec.encoder not in _ENCODERS:
-        from spa_lite import load_encoder
+        from spa_lite.embodied.controls import load_feature_encoder
 
-        _ENCODERS[spec.encoder] = load_encoder(spec.encoder)
+        _ENCODERS[spec.encoder] = load_feature_encoder(spec.encoder)
     enc = _ENCODERS[spec.encoder]
     check_image_size(enc, spec.size)
     return enc

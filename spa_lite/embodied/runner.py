@@ -2,13 +2,25 @@
 
 Layout of ``out_dir``: ``pairs/<task>__seed<seed>.json`` (one per finished (task, seed),
 written atomically — a rerun with the same parameters skips them; different parameters
-raise rather than mix), ``results.csv`` (long format, :mod:`spa_lite.embodied.results`)
-and ``result.json`` (parameters, environment, per-task means, timings).
+raise rather than mix), ``results.csv`` (long format, :mod:`spa_lite.embodied.results`),
+``episodes.csv`` (one row per scored evaluation episode: task, method, seed, episode,
+episode_seed, success, success_any, first_success_step — the unit of every interval) and
+``result.json`` (parameters, environment, per-task means and two-level bootstrap intervals,
+the demo and episode seeds, timings).
+
+Paired design: the demonstrations of a task are a function of the demo parameters only
+(task, size, camera, horizon, demo seed, success rule; :class:`~spa_lite.embodied.demos.DemoConfig`)
+and the evaluation episodes of training seed ``s`` are ``s + e``; neither depends on the
+encoder, so two encoders evaluated with the same parameters see the same demos and the same
+episodes (``tests/test_embodied_paired.py`` checks it, initial states included), and
+:func:`spa_lite.embodied.stats.paired_success_difference` compares them episode by episode.
 
 Scoring (``score``): VC-1 evaluates every 5 epochs and logs the running maximum; whether
 papers report that maximum or the last epoch is not stated (vc1_protocol.md). Default here
 ``score="last"`` with ``eval_every=0`` (one evaluation after the last epoch — 20× cheaper);
-``eval_every=5, score="max"`` is VC-1's logged number. Every results row says which in ``note``.
+``eval_every=5, score="max"`` is VC-1's logged number. Every results row says which in ``note``,
+and result.json in ``score_rule``. (A max over evaluations picks the luckiest of them, so its
+intervals are optimistic.)
 """
 from __future__ import annotations
 
@@ -26,7 +38,9 @@ from tqdm.auto import tqdm
 from spa_lite.embodied.bc import BCConfig, FeatureConfig, bc_dataset, demo_embeddings, encoder_fingerprint, train_bc
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS, check_gl
-from spa_lite.embodied.results import result_row, task_means, to_frame
+from spa_lite.embodied.budgets import check_seed_spacing, get_budget
+from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
+from spa_lite.embodied.stats import method_intervals
 from spa_lite.embodied.rollout import close_cached, make_pool, policy_spec, run_episodes
 from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS, parse_tasks
 from spa_lite.utils.env import environment_info
@@ -55,8 +69,11 @@ def parse_seeds(seeds) -> list[int]:
 
 
 def method_name(encoder: str) -> str:
-    """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``."""
+    """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``;
+    ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name)."""
     s = str(encoder)
+    if s.startswith("control:"):
+        return "control-" + s[len("control:"):].replace(":", "-")
     if s.startswith("random:"):
         return "random-" + "-".join(p for p in s.split(":")[1:] if p) if s != "random:" else "random-tiny"
     p = Path(s)
@@ -70,7 +87,7 @@ def method_name(encoder: str) -> str:
 class EmbodiedConfig:
     """An embodied evaluation of one encoder (VC-1 Meta-World protocol at lite scale)."""
 
-    encoder: str = "random:tiny"  # run folder, checkpoint file or "random:<preset>[:<seed>]"
+    encoder: str = "random:tiny"  # run folder, checkpoint file, "random:<preset>[:<seed>]" or "control:pixels8"
     method: str | None = None  # name in the results (default: from the encoder spec)
     tasks: list[str] = field(default_factory=lambda: list(VC1_METAWORLD_TASKS))  # task names ("vc1" = the five)
     demos: int = 25  # successful expert demonstrations per task (VC-1 Meta-World: 25)
@@ -91,6 +108,16 @@ class EmbodiedConfig:
     demo_seed: int = 0  # demonstration seed family
     workers: int = 2  # rollout processes (spawn)
     fast_render: bool = True  # no shadows/reflections/multisampling
+    budget: str = "custom"  # label only: the named budget the evaluation sizes came from
+
+    @classmethod
+    def from_budget(cls, budget: str, **overrides) -> "EmbodiedConfig":
+        """The config of a named budget (``smoke``, ``default``, ``paper``; see
+        :mod:`spa_lite.embodied.budgets`), ``overrides`` winning (the label then says so)."""
+        b = get_budget(budget)
+        sized = {k for k in b.config() if k in overrides}
+        label = b.name if not sized else f"{b.name}+" + ",".join(sorted(sized))
+        return cls(**{**b.config(), **overrides, "budget": label})
 
     def __post_init__(self) -> None:
         self.tasks = parse_tasks(self.tasks)
@@ -112,25 +139,24 @@ class EmbodiedConfig:
         check_range("workers", self.workers, 1, 64, integer=True)
         if self.method is None:
             self.method = "state-oracle" if self.obs_mode == "state" else method_name(self.encoder)
+        check_seed_spacing(self.seeds, self.episodes)
         if max(self.seeds) + self.episodes > 1_000_000:
             raise ValueError(f"seeds + episodes must stay below the demo seeds (1e6); got seeds={self.seeds}")
 
     def pair_params(self) -> dict:
         """Parameters that define every (task, seed) result (all but tasks/seeds/workers)."""
         d = dataclasses.asdict(self)
-        for k in ("tasks", "seeds", "workers"):
+        for k in ("tasks", "seeds", "workers", "budget"):
             d.pop(k)
         return d
 
+    def score_rule(self) -> str:
+        """Which evaluation a number is: the last epoch's, or VC-1's running maximum."""
+        return "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs (VC-1)"
+
     def note(self) -> str:
         when = "final step" if self.success == "final" else "any step"
-        rule = "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs"
-        return f"success at {when}; {rule}; {self.episodes} episodes; {self.demos} demos"
-
-
-def _any_rate(episodes: list[dict]) -> float:
-    """Success at any step (%) of one evaluation — reported beside the final-step score."""
-    return 100.0 * sum(e["success_any"] for e in episodes) / len(episodes)
+        return f"success at {when}; {self.score_rule()}; {self.episodes} episodes; {self.demos} demos"
 
 
 def _pair_path(out: Path, task: str, seed: int) -> Path:
@@ -139,8 +165,11 @@ def _pair_path(out: Path, task: str, seed: int) -> Path:
 
 def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,
                  progress: bool = True) -> pd.DataFrame:
-    """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results frame."""
-    from spa_lite import load_encoder
+    """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results frame.
+
+    The per-episode outcomes are in ``out_dir/episodes.csv`` (:func:`load_episodes`).
+    """
+    from spa_lite.embodied.controls import load_feature_encoder
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -148,7 +177,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     size = cfg.size or 64
     if cfg.obs_mode == "pixels":
         check_gl()
-        encoder = load_encoder(cfg.encoder)
+        encoder = load_feature_encoder(cfg.encoder)
         size = cfg.size or encoder.config.img_size
         fp_before = encoder_fingerprint(encoder)
     params = {**cfg.pair_params(), "size": size}
@@ -156,7 +185,8 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     fc = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
     bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
     pool = None
-    rows, timings, any_rates = [], {}, {}
+    pairs: dict[tuple[str, int], dict] = {}  # (task, seed) → {"row", "episodes", "demo_seeds"}
+    timings: dict[str, float] = {}
     try:
         for task in tqdm(cfg.tasks, desc=f"tasks [{cfg.method}]", disable=not progress):
             todo = []
@@ -167,8 +197,10 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                     if done["params_hash"] != phash:
                         raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
                                          f"({done['params']}); use a new out_dir")
-                    rows.append(done["row"])
-                    any_rates[(task, seed)] = _any_rate(done["episodes"])
+                    if cfg.score == "max" and "scored_epoch" not in done:
+                        raise ValueError(f"out_dir={str(out)!r}: {p.name} predates per-episode results of the "
+                                         f"scored evaluation (score='max'); use a new out_dir")
+                    pairs[(task, seed)] = done
                 else:
                     todo.append(seed)
             if not todo:
@@ -188,7 +220,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                 pool = make_pool(cfg.workers)
             for seed in todo:
                 t1 = time.time()
-                ep_seeds = [seed + e for e in range(cfg.episodes)]
+                ep_seeds = episode_seeds(seed, cfg.episodes)
                 kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
                           camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render)
                 key = "success_final" if cfg.success == "final" else "success_any"
@@ -205,14 +237,16 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                 evaluate(cfg.epochs, policy)
                 best = max(curve, key=lambda c: c["successes"]) if cfg.score == "max" else curve[-1]
                 row = result_row(task, cfg.method, seed, best["successes"], cfg.episodes, note=cfg.note())
-                atomic_write_json(_pair_path(out, task, seed), {
+                record = {
                     "row": row, "params": params, "params_hash": phash, "bc_loss": losses,
                     "curve": [{"epoch": c["epoch"], "success_rate": 100.0 * c["successes"] / cfg.episodes}
                               for c in curve],
-                    "episodes": curve[-1]["episodes"], "wall_s": round(time.time() - t1, 2),
-                    "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()})
-                rows.append(row)
-                any_rates[(task, seed)] = _any_rate(curve[-1]["episodes"])
+                    "scored_epoch": best["epoch"], "episodes": best["episodes"],
+                    "episodes_last_epoch": None if best is curve[-1] else curve[-1]["episodes"],
+                    "wall_s": round(time.time() - t1, 2),
+                    "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
+                atomic_write_json(_pair_path(out, task, seed), record)
+                pairs[(task, seed)] = record
     finally:
         if pool is not None:
             pool.close()
@@ -223,18 +257,42 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
         unchanged = encoder_fingerprint(encoder) == fp_before
         if not unchanged:
             raise RuntimeError("the encoder's weights changed during the embodied evaluation (it must stay frozen)")
-    df = to_frame(rows)
+    order = [(t, s) for t in cfg.tasks for s in cfg.seeds]
+    df = to_frame([pairs[k]["row"] for k in order])
+    eps = episode_frame(cfg.method, {k: pairs[k]["episodes"] for k in order},
+                        success_key="success_final" if cfg.success == "final" else "success_any")
     atomic_write_csv(out / "results.csv", df)
+    atomic_write_csv(out / "episodes.csv", eps)
     means = task_means(df)
+    iv = method_intervals(eps)[cfg.method]
     atomic_write_json(out / "result.json", {
-        "method": cfg.method, "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers},
+        "method": cfg.method, "obs_mode": cfg.obs_mode, "budget": cfg.budget, "score_rule": cfg.score_rule(),
+        "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers},
         "per_task_mean": {r.task: {"mean": r.mean, "std": r.std, "seeds": int(r.seeds)}
                           for r in means.itertuples() if r.method == cfg.method},
-        "success_any_step_last_epoch": {t: sum(v for (tt, _), v in any_rates.items() if tt == t) /
-                                        max(1, sum(tt == t for tt, _ in any_rates)) for t in cfg.tasks},
+        "interval": {"tasks": {t: v.as_dict() for t, v in iv["tasks"].items()}, "mean": iv["mean"].as_dict(),
+                     "method": "two-level bootstrap: training seeds, then episodes within a seed; tasks "
+                               "resampled separately (spa_lite.embodied.stats)"},
+        "success_any_step": {t: float(100.0 * eps.loc[eps["task"] == t, "success_any"].mean()) for t in cfg.tasks},
+        "demo_seeds": {t: pairs[(t, cfg.seeds[0])]["demo_seeds"] for t in cfg.tasks},
+        "episode_seeds": {str(s): episode_seeds(s, cfg.episodes) for s in cfg.seeds},
         "encoder_fingerprint": fp_before, "encoder_unchanged": unchanged, "timings": timings,
         "environment": environment_info()})
     return df
 
 
-__all__ = ["EmbodiedConfig", "run_embodied", "parse_seeds", "method_name", "PAPER_SEEDS"]
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """VC-1: episode ``e`` of training seed ``seed`` starts from episode seed ``seed + e``."""
+    return [seed + e for e in range(episodes)]
+
+
+def load_episodes(out_dir: str | Path) -> pd.DataFrame:
+    """The per-episode results (``episodes.csv``) of a :func:`run_embodied` output folder."""
+    p = Path(out_dir) / "episodes.csv"
+    if not p.is_file():
+        raise ValueError(f"out_dir={str(out_dir)!r} has no episodes.csv; run spa_lite.embodied.run_embodied there first")
+    return pd.read_csv(p)
+
+
+__all__ = ["EmbodiedConfig", "run_embodied", "parse_seeds", "method_name", "episode_seeds", "load_episodes",
+           "PAPER_SEEDS"]

@@ -1,0 +1,162 @@
+"""Named evaluation budgets, each with the difference it can resolve (a power calculation).
+
+A Meta-World success rate is a binomial proportion: with ``n`` episodes per task its sd is
+``sqrt(p(1 − p) / n)`` — 22 points at p = 0.5 and n = 5. Before spending hours on rollouts, the
+kit says what a budget can tell apart: :func:`budget_power` asks
+:func:`spa_lite.stats.binomial_power` for the smallest difference of the five-task mean
+success rate between two encoders that a budget detects at α = 0.05 (two-sided) with power
+0.8, and for the episodes per task a 10-point difference needs.
+
+Assumptions, stated with every number: the ``trials`` of a task (episodes × training seeds)
+are independent Bernoulli draws with rate ``p`` per task (default 0.5, the worst case, so the
+numbers hold whatever the rates turn out to be; pass measured rates to sharpen them). Seed-to-
+seed variation of the BC policy adds variance the binomial model leaves out, and pairing (the
+same episode seeds for both encoders) removes some; after a run,
+:func:`spa_lite.embodied.stats.resolvable_difference` gives the observed counterpart with both.
+
+Budgets (wall times measured on the 2-core machine, see the README):
+
+- ``smoke`` — seconds; the committed notebook's size; resolves nothing.
+- ``default`` — the study's embodied stage: random, MAE and SPA + the state ceiling on the
+  five VC-1 tasks in ~20–25 min on 2 cores with 2 workers.
+- ``paper`` — VC-1's 25 demos and horizon 500 with 5 seeds × 20 episodes per task (100
+  trials), the issue's minimum for claims; hours on 2 cores.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from spa_lite.stats import binomial_power
+from spa_lite.utils.validate import check_choice, check_range
+
+ALPHA = 0.05
+POWER = 0.8
+TARGET_DELTA = 0.10  # the difference (10 points) whose cost every budget states
+
+
+def check_seed_spacing(seeds, episodes: int) -> None:
+    """Episode seeds are ``seed + e`` (VC-1): two training seeds closer than ``episodes`` would
+    share episodes, and the seeds → episodes nesting the intervals assume would break."""
+    s = sorted(int(x) for x in seeds)
+    if not s:
+        raise ValueError(f"seeds={list(seeds)!r} must name at least one training seed")
+    close = [(a, b) for a, b in zip(s, s[1:]) if b - a < episodes]
+    if close:
+        raise ValueError(f"seeds={list(seeds)!r} with episodes={episodes}: training seeds {close[0]} are closer than "
+                         f"episodes, so their episode seeds (seed + e) overlap; space the seeds at least "
+                         f"{episodes} apart (e.g. 100, 200, 300)")
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much evaluation an embodied comparison gets."""
+
+    name: str  # "smoke" | "default" | "paper" | "custom"
+    demos: int  # expert demonstrations per task
+    episodes: int  # evaluation episodes per (task, seed)
+    seeds: tuple[int, ...]  # training seeds
+    epochs: int  # BC epochs
+    horizon: int  # steps per episode
+    purpose: str = ""  # what the budget is for
+
+    def __post_init__(self) -> None:
+        check_range("demos", self.demos, 1, integer=True)
+        check_range("episodes", self.episodes, 1, integer=True)
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("horizon", self.horizon, 1, 500, integer=True)
+        if not self.seeds:
+            raise ValueError(f"seeds={self.seeds!r} must name at least one training seed")
+        check_seed_spacing(self.seeds, self.episodes)
+
+    @property
+    def trials(self) -> int:
+        """Evaluation episodes per task per encoder (episodes × seeds)."""
+        return self.episodes * len(self.seeds)
+
+    def config(self) -> dict:
+        """The :class:`~spa_lite.embodied.runner.EmbodiedConfig` fields this budget sets."""
+        return {"demos": self.demos, "episodes": self.episodes, "seeds": list(self.seeds), "epochs": self.epochs,
+                "horizon": self.horizon}
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["seeds"] = list(self.seeds)
+        d["trials"] = self.trials
+        return d
+
+
+BUDGETS: dict[str, Budget] = {
+    "smoke": Budget("smoke", demos=2, episodes=2, seeds=(100,), epochs=3, horizon=100,
+                    purpose="checks that the pipeline runs (seconds); resolves nothing"),
+    "default": Budget("default", demos=10, episodes=5, seeds=(100, 200, 300), epochs=100, horizon=500,
+                      purpose="the study's embodied stage: 3 encoders + the state ceiling, 5 tasks, "
+                              "~20-25 min on 2 cores with 2 workers"),
+    "paper": Budget("paper", demos=25, episodes=20, seeds=(100, 200, 300, 400, 500), epochs=100, horizon=500,
+                    purpose="VC-1's demos and horizon with 5 seeds x 20 episodes per task: the minimum for a claim"),
+}
+
+
+def get_budget(budget: str | Budget) -> Budget:
+    """A :class:`Budget` by name (``smoke``, ``default``, ``paper``) or as given."""
+    if isinstance(budget, Budget):
+        return budget
+    check_choice("budget", budget, list(BUDGETS))
+    return BUDGETS[budget]
+
+
+def budget_power(budget: str | Budget | None = None, tasks: int = 5, rates=None, episodes: int | None = None,
+                 seeds: int | None = None, alpha: float = ALPHA, power: float = POWER,
+                 target: float = TARGET_DELTA) -> dict:
+    """What a budget resolves: ``{"trials", "delta_points", "sd_points", "trials_for_target",
+    "episodes_for_target", ...}`` for the mean success rate over ``tasks`` tasks.
+
+    Give a ``budget`` (name or :class:`Budget`) or ``episodes`` and ``seeds`` (counts).
+    ``rates``: assumed success rate per task in [0, 1] (default 0.5 for every task, the worst
+    case). ``episodes_for_target``: episodes per seed, at this budget's number of seeds, for a
+    ``target`` difference (a fraction: 0.10 = 10 points).
+    """
+    if budget is not None:
+        b = get_budget(budget)
+        episodes, n_seeds, name = b.episodes, len(b.seeds), b.name
+    else:
+        if episodes is None or seeds is None:
+            raise ValueError(f"give a budget or both episodes and seeds (got episodes={episodes!r}, seeds={seeds!r})")
+        n_seeds, name = seeds, "custom"
+    check_range("episodes", episodes, 1, integer=True)
+    check_range("seeds", n_seeds, 1, integer=True)
+    check_range("tasks", tasks, 1, integer=True)
+    check_range("target", target, 0.0, 1.0, lo_inclusive=False)
+    if rates is None:
+        rates = [0.5] * tasks
+    rates = [float(r) for r in rates]
+    if len(rates) != tasks:
+        raise ValueError(f"rates={rates!r} has {len(rates)} entries; give one per task (tasks={tasks})")
+    trials = episodes * n_seeds
+    res = binomial_power(rates, episodes=trials, alpha=alpha, power=power)
+    need = binomial_power(rates, delta=target, alpha=alpha, power=power)
+    return {"budget": name, "tasks": tasks, "episodes": episodes, "seeds": n_seeds, "trials": trials,
+            "rates": rates, "alpha": alpha, "power": power, "delta_points": 100.0 * res["delta"],
+            "sd_points": 100.0 * res["sd_difference"], "target_points": 100.0 * target,
+            "trials_for_target": need["episodes"], "episodes_for_target": math.ceil(need["episodes"] / n_seeds),
+            "model": "independent binomial trials per task (no seed variance, no pairing gain)"}
+
+
+def power_line(p: dict) -> str:
+    """One printed sentence for a :func:`budget_power` result."""
+    rates = "p=0.5 per task (worst case)" if all(r == 0.5 for r in p["rates"]) else \
+        "p=" + "/".join(f"{r:.2f}" for r in p["rates"])
+    return (f"budget {p['budget']}: {p['episodes']} episodes x {p['seeds']} seeds = {p['trials']} trials per task "
+            f"per encoder; two encoders' {p['tasks']}-task mean success rates must differ by >= "
+            f"{p['delta_points']:.1f} points to be resolved (alpha={p['alpha']:g} two-sided, power={p['power']:g}; "
+            f"{rates}); a {p['target_points']:.0f}-point difference needs {p['trials_for_target']} trials per task "
+            f"({p['episodes_for_target']} episodes x {p['seeds']} seeds)")
+
+
+def power_table(tasks: int = 5, rates=None) -> list[dict]:
+    """:func:`budget_power` of every named budget."""
+    return [budget_power(name, tasks=tasks, rates=rates) for name in BUDGETS]
+
+
+__all__ = ["Budget", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table", "ALPHA", "POWER",
+           "TARGET_DELTA"]
