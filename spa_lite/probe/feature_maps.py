@@ -19,8 +19,10 @@ same patch grid, the controls — ``rgb_pixels`` (each patch's raw pixels, 3·p�
 view) — and the ``oracle`` (each patch's mean world point over its pixels with depth).
 ``oracle_l2`` is the same oracle retrieved by Euclidean distance: the cosine of centred positions
 measures the direction from the scene's centroid, not proximity, so under cosine the oracle is
-no ceiling (on :class:`~spa_lite.probe.synthetic.SyntheticViews`, whose colour is a unique smooth
-function of the world point, RGB pixels out-retrieve it); its consistency score equals ``oracle``'s.
+no ceiling (measured on 6 :class:`~spa_lite.probe.synthetic.SyntheticViews` scenes at 64 px, whose colour
+is a smooth view-independent function of the world point: RGB pixels 0.46, the cosine oracle 0.36, the
+L2 oracle 0.80); its consistency score equals ``oracle``'s. On the same scenes the consistency score
+ranks image position (0.87) above the oracle (0.45): it is confounded, the matching accuracy less so.
 Colour and position alone already score: a picture that "paints the same surface the same
 colour" and a positive consistency are no evidence of 3D awareness by themselves.
 
