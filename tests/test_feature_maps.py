@@ -97,7 +97,8 @@ def test_patch_feature_maps_and_study_with_a_real_encoder(sample, tmp_path):
     enc.train()
     fm = patch_feature_maps(enc, sample["rgb"])
     assert fm.shape == (3, 192, 6, 6) and enc.training
-    out = feature_map_study(["random:tiny", ("mine", enc)], sample, points_per_pair=64, controls=["rgb_pixels", "oracle"])
+    out = feature_map_study(["random:tiny", ("mine", enc)], sample, points_per_pair=64,
+                            controls=["rgb_pixels", "oracle"])
     assert list(out["maps"]) == ["random:tiny", "mine", RGB_PIXELS, ORACLE]
     assert out["kinds"] == {"random:tiny": "encoder", "mine": "encoder", RGB_PIXELS: "control", ORACLE: "oracle"}
     assert out["maps"]["mine"].shape == (3, 6, 6, 3) and out["maps"][ORACLE].shape == (3, 6, 6, 3)
@@ -147,14 +148,18 @@ def test_matching_accuracy_is_exact_on_hand_built_features(sample):
         feats[b] = eye.reshape(36, 6, 6)  # candidates: one-hot of their own patch id
     q0 = pp["query"][pp["view_b"] == 1]
     t0 = pp["target"][pp["view_b"] == 1]
+    assert len(q0) > 10
     sub = {k: (v[pp["view_b"] == 1] if v.ndim else v) for k, v in pp.items()}
     feats[0].reshape(36, 36)[:, q0] = eye[:, t0]  # each query carries the one-hot id of its true correspondence
     for center in (False, True):
         hits = matching_rows(feats, sub, center=center)
         assert torch.equal(hits, torch.ones_like(hits)), center
     # relabel the candidates by every cyclic shift: on average over the 36 shifts, exactly chance
-    mean = sum(float(matching_rows(torch.cat([feats[:1], eye[:, (torch.arange(36) + k) % 36].reshape(1, 36, 6, 6)
-                                              .expand(2, 36, 6, 6)]), sub, center=False).mean()) for k in range(36)) / 36
+    total = 0.0
+    for k in range(36):
+        shifted = eye[:, (torch.arange(36) + k) % 36].reshape(1, 36, 6, 6).expand(2, 36, 6, 6)
+        total += float(matching_rows(torch.cat([feats[:1], shifted]), sub, center=False).mean())
+    mean = total / 36
     assert mean == pytest.approx(1 / 36, abs=1e-12)
     # a constant feature: every candidate ties, so each query scores exactly 1 / candidates
     acc = patch_matching_accuracy(torch.ones(3, 4, 6, 6), d, K, c2w)
@@ -186,7 +191,8 @@ def test_controls_are_the_patches_pixels_colour_and_position(sample):
     mean = control_feature_maps("rgb_mean", sample, img, (6, 6))
     torch.testing.assert_close(mean[2, :, 5, 0], img[2, :, 40:48, 0:8].mean(dim=(1, 2)))
     pos = control_feature_maps("position", sample, img, (6, 6))
-    assert torch.equal(pos[0], pos[2]) and pos[0, :, 0, 5].tolist() == pytest.approx([5 / 6, -5 / 6])  # centre (5.5 / 6, 0.5 / 6) in [-1, 1]
+    # patch (row 0, column 5) of 6: centre (5.5 / 6, 0.5 / 6) of the image, i.e. (5/6, -5/6) in [-1, 1]
+    assert torch.equal(pos[0], pos[2]) and pos[0, :, 0, 5].tolist() == pytest.approx([5 / 6, -5 / 6])
     ora = control_feature_maps("oracle", sample, img, (6, 6))
     world = world_point_maps(sample["depth"], sample["K"], sample["cam2world"])
     torch.testing.assert_close(ora[0, :, 3, 3], world[0, :, 24:32, 24:32].mean(dim=(1, 2)), atol=1e-5, rtol=0)

@@ -343,7 +343,8 @@ def format_table(table) -> str:
         return f"{f.format(r[k])} [{f.format(r[k + '_lo'])}, {f.format(r[k + '_hi'])}]"
 
     def claim(r, k):
-        return "–" if r[f"claim_{k}"] is None or r[f"claim_{k}"] != r[f"claim_{k}"] else ("yes" if r[f"claim_{k}"] else "no")
+        c = r[f"claim_{k}"]
+        return "–" if c is None or c != c else ("yes" if c else "no")  # None / NaN: an RGB control itself
 
     lvl = int(round(100 * float(table["level"].iloc[0])))
     lines = [f"| source | kind | consistency (matched − random) [{lvl} % CI] | − RGB (paired) | above RGB | "
@@ -453,7 +454,8 @@ def plot_feature_maps(images: torch.Tensor, maps: dict[str, torch.Tensor], score
 
 
 __all__ = ["Source", "consistency_table", "collect_scores", "summarise_scores", "format_table", "ScoreRows",
-           "check_parameters", "plot_scores", "feature_sources", "control_feature_maps", "patch_feature_maps", "pca_rgb",
+           "check_parameters", "plot_scores", "feature_sources", "control_feature_maps", "patch_feature_maps",
+           "pca_rgb",
            "backproject", "project", "correspondences", "sample_features", "consistency_score",
            "patch_matching_accuracy", "world_point_maps", "plot_feature_maps", "feature_map_study",
            "CONTROLS", "RGB_CONTROLS", "CLAIM_RULE", "ORACLE", "ORACLE_L2", "RGB_PIXELS", "RGB_MEAN", "POSITION"]
