@@ -36,7 +36,8 @@ from spa_lite.stats import bootstrap_ci, paired_difference, verdict
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.validate import check_range
 
-METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True}  # name → lower is better
+METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True, "accuracy_m": True, "completeness_m": True}
+PER_SAMPLE = ("chamfer_m", "accuracy_m", "completeness_m")  # one value per sample (geometry), not per view
 
 
 def sample_indices(n_total: int, max_samples: int | None) -> list[int]:
@@ -95,15 +96,16 @@ def spa_records(model, dataset, variant: str, features: str = "image", novel_vie
         if geometry and not novel_view:
             mesh = sdf_mesh(out["sdf"][0, 0], out["bounds"][0])
             truth = depth_points(depth, batch["K"][0], batch["cam2world"][0], out["bounds"][0])
-            geo = chamfer(None if mesh is None else mesh[0], truth) if len(truth) else {"chamfer": math.nan}
-            meta["chamfer_m"] = geo["chamfer"]
+            nan = {"chamfer": math.nan, "accuracy": math.nan, "completeness": math.nan}
+            geo = chamfer(None if mesh is None else mesh[0], truth) if len(truth) else nan
+            meta.update(chamfer_m=geo["chamfer"], accuracy_m=geo["accuracy"], completeness_m=geo["completeness"])
         name = f"{variant}_novel" if novel_view else variant
         rows.append(pd.DataFrame({"variant": name, **meta, **rec}))
         if variant == "trained":
             b_rgb, b_d = _baseline(rgb[idx], depth[idx])
             base = _view_rows(b_rgb, b_d, rgb[idx], depth[idx], idx)
             rows.append(pd.DataFrame({"variant": "per_view_mean_novel" if novel_view else "per_view_mean",
-                                      **{k: v for k, v in meta.items() if k != "chamfer_m"}, **base}))
+                                      **{k: v for k, v in meta.items() if k not in PER_SAMPLE}, **base}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -185,7 +187,7 @@ def summarize(records: pd.DataFrame, n_boot: int = 2000, seed: int = 0) -> dict[
         if metric not in records.columns:
             continue
         data = records.dropna(subset=[metric])
-        if metric == "chamfer_m":  # one value per sample: keep one row each
+        if metric in PER_SAMPLE:  # one value per sample: keep one row each
             data = data.drop_duplicates(subset=["variant", "run", "sample"])
         for variant, g in data.groupby("variant", sort=False):
             ci = bootstrap_ci(g[metric].to_numpy(), groups=g["scene_id"].to_numpy(), n_boot=n_boot, seed=seed)
@@ -198,7 +200,7 @@ def summarize(records: pd.DataFrame, n_boot: int = 2000, seed: int = 0) -> dict[
                 other = data[data["variant"] == f"{control}{suffix}"]
                 if other.empty:
                     continue
-                m = ref.merge(other, on=keys if metric != "chamfer_m" else ["run", "scene_id", "sample"],
+                m = ref.merge(other, on=keys if metric not in PER_SAMPLE else ["run", "scene_id", "sample"],
                               suffixes=("", "_c"))
                 if m.empty:
                     continue

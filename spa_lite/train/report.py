@@ -7,7 +7,14 @@
   the masked patches. The trivial baseline predicts each view's own mean colour (and, for
   SPA, its mean valid depth) everywhere — a bar any representation that knows geometry
   must clear, and one that uses the target view itself, so it is not a weak one.
-- :func:`plot_curves`, :func:`plot_renders`, :func:`plot_reconstructions` make the figures.
+- :func:`plot_curves`, :func:`plot_renders`, :func:`plot_reconstructions` make the figures;
+  :func:`plot_geometry` draws the SDF's zero level set beside the ground-truth depth points,
+  :func:`plot_controls` the held-out report (spa_lite.train.heldout) as intervals per variant,
+  :func:`diagnostics_summary` reads the geometry diagnostics a run logged.
+
+The controlled held-out evaluation (trained vs mean-feature ablation vs untrained vs per-view mean,
+with intervals and paired verdicts) is :mod:`spa_lite.train.heldout`; :func:`evaluate_heldout`
+here is the older pooled score kept for the ablation runner.
 """
 from __future__ import annotations
 
@@ -134,12 +141,13 @@ def _depth_img(d: torch.Tensor, vmax: float) -> np.ndarray:
 
 @torch.no_grad()
 def plot_renders(model: torch.nn.Module, dataset, index: int = 0, max_views: int = 3,
-                 chunk: int | None = None) -> plt.Figure:
-    """SPA: ground truth vs rendering of RGB, depth and semantics for the views of one sample."""
+                 chunk: int | None = None, source_views: list[int] | None = None) -> plt.Figure:
+    """SPA: ground truth vs rendering of RGB, depth and semantics for the views of one sample
+    (``source_views``: the volume is built from those views only; the others are novel views)."""
     from spa_lite.data import CLASS_NAMES
 
     batch = next(iter(DataLoader(torch.utils.data.Subset(dataset, [index]), batch_size=1)))
-    out = model.render_images(batch, chunk=chunk)
+    out = model.render_images(batch, chunk=chunk, source_views=source_views)
     v = min(max_views, batch["rgb"].shape[1])
     has_sem = "semantic_class" in out
     cols = ["RGB (truth)", "RGB (rendered)", "depth (truth)", "depth (rendered)"]
@@ -163,7 +171,8 @@ def plot_renders(model: torch.nn.Module, dataset, index: int = 0, max_views: int
             ax.set_yticks([])
             if r == 0:
                 ax.set_title(cols[c], fontsize=8)
-        axes[r, 0].set_ylabel(f"view {int(batch['view_ids'][0, r])}", fontsize=8)
+        novel = source_views is not None and r not in source_views
+        axes[r, 0].set_ylabel(f"view {int(batch['view_ids'][0, r])}" + (" (novel)" if novel else ""), fontsize=8)
     fig.suptitle(f"held-out scene {batch['scene_id'][0]} (depth colour scale 0–{vmax:.2f} m)", fontsize=9)
     fig.tight_layout()
     return fig
@@ -192,4 +201,87 @@ def plot_reconstructions(model: torch.nn.Module, dataset, index: int = 0, max_vi
     return fig
 
 
-__all__ = ["load_run_model", "plot_curves", "evaluate_heldout", "plot_renders", "plot_reconstructions"]
+@torch.no_grad()
+def plot_geometry(models: dict[str, torch.nn.Module], dataset, index: int = 0, features: dict[str, str] | None = None,
+                  max_points: int = 3000) -> plt.Figure:
+    """Per model (e.g. trained / mean-feature / untrained): the SDF's zero level set (marching-cubes
+    vertices, red) over the ground-truth depth points (grey) of one held-out sample, in 3D inside the
+    scene box, with Chamfer distance, accuracy (surface → truth) and completeness (truth → surface)."""
+    from spa_lite.train.geometry import chamfer, depth_points, sdf_mesh
+
+    batch = next(iter(DataLoader(torch.utils.data.Subset(dataset, [index]), batch_size=1)))
+    features = features or {}
+    fig = plt.figure(figsize=(4.2 * len(models), 4.4))
+    for c, (name, model) in enumerate(models.items()):
+        out = model.render_images(batch, features=features.get(name, "image"), target_views=[0])
+        bounds = out["bounds"][0]
+        truth = depth_points(batch["depth"][0], batch["K"][0], batch["cam2world"][0], bounds, max_points=max_points)
+        mesh = sdf_mesh(out["sdf"][0, 0], bounds)
+        verts = None if mesh is None else mesh[0]
+        score = chamfer(verts, truth)
+        ax = fig.add_subplot(1, len(models), c + 1, projection="3d")
+        ax.scatter(*truth.T, s=0.5, c="0.55", label="ground-truth depth points")
+        if verts is not None:
+            sub = verts[:: max(1, len(verts) // max_points)]
+            ax.scatter(*sub.T, s=0.5, c="tab:red", label="SDF zero level set")
+        lo, hi = bounds.numpy()
+        ax.set_xlim(lo[0], hi[0]), ax.set_ylim(lo[1], hi[1]), ax.set_zlim(lo[2], hi[2])
+        ax.set_box_aspect(hi - lo)
+        ax.set_xlabel("x [m]", fontsize=7), ax.set_ylabel("y [m]", fontsize=7), ax.set_zlabel("z [m]", fontsize=7)
+        ax.tick_params(labelsize=6)
+        txt = "no zero crossing" if verts is None else (
+            f"Chamfer {100 * score['chamfer']:.1f} cm (acc. {100 * score['accuracy']:.1f}, "
+            f"compl. {100 * score['completeness']:.1f})")
+        ax.set_title(f"{name}\n{txt}", fontsize=8)
+        if c == 0:
+            ax.legend(fontsize=7, markerscale=10, loc="upper left")
+    fig.suptitle(f"held-out scene {batch['scene_id'][0]}: learned surface vs depth points, inside the scene box",
+                 fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_controls(summary: dict[str, Any], metrics: tuple[str, ...] = ("psnr", "depth_abs_rel")) -> plt.Figure:
+    """The held-out report's variants as estimates with 95 % intervals, one panel per metric."""
+    labels = {"psnr": "PSNR [dB] (higher is better)", "depth_abs_rel": "depth abs-rel [-] (lower is better)",
+              "chamfer_m": "Chamfer distance [m] (lower is better)"}
+    metrics = tuple(m for m in metrics if any(m in v for v in summary["variants"].values()))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.0 * len(metrics), 0.45 * len(summary["variants"]) + 1.4),
+                             squeeze=False)
+    for ax, m in zip(axes[0], metrics):
+        order = ["trained", "mean_features", "untrained", "per_view_mean"]
+        rank = {f"{n}{s}": i + 10 * j for j, s in enumerate(("", "_novel")) for i, n in enumerate(order)}
+        names = sorted((n for n, v in summary["variants"].items() if m in v), key=lambda n: rank.get(n, 99))
+        est = np.array([summary["variants"][n][m]["estimate"] for n in names])
+        lo = np.array([summary["variants"][n][m]["lo"] for n in names])
+        hi = np.array([summary["variants"][n][m]["hi"] for n in names])
+        y = np.arange(len(names))
+        for yi, n, e, a, b in zip(y, names, est, lo, hi):
+            color = "tab:red" if n.startswith("trained") else "0.4"
+            ax.errorbar([e], [yi], xerr=[[e - a], [b - e]], fmt="o", color=color, capsize=3, ms=4)
+        ax.set_yticks(y)
+        ax.set_yticklabels(names, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(labels.get(m, m))
+        ax.grid(axis="x", alpha=0.3)
+    fig.suptitle(f"held-out: {summary['n_scenes']} scenes, {summary['n_runs']} run(s); 95 % bootstrap over scenes",
+                 fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def diagnostics_summary(run_dir: str | Path, last: int = 50) -> pd.Series:
+    """Means over the last ``last`` logged steps of the geometry diagnostics (``diag/*``), the NeuS
+    sharpness, and the share of all steps whose gradient was clipped."""
+    df = pd.read_csv(Path(run_dir) / METRICS_NAME)
+    tail = df.tail(last)
+    out = {c: float(tail[c].mean()) for c in df.columns if c.startswith("diag/")}
+    if "metric/inv_s" in df.columns:
+        out["metric/inv_s (last)"] = float(df["metric/inv_s"].iloc[-1])
+    if "clipped" in df.columns:
+        out["clipped (share of steps)"] = float(df["clipped"].mean())
+    return pd.Series(out, name=Path(run_dir).name)
+
+
+__all__ = ["load_run_model", "plot_curves", "evaluate_heldout", "plot_renders", "plot_reconstructions",
+           "plot_geometry", "plot_controls", "diagnostics_summary"]
