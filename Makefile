@@ -23,7 +23,10 @@ $(STAMP): environment.txt pyproject.toml scripts/check_system.sh
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (spa-lite)" >/dev/null
 	touch $(STAMP)
 
+# The fused CPU kernels (spa_lite/kernels): compiled once per machine and source version (a no-op
+# when built); a failed build is reported and the PyTorch paths are used.
 setup: $(STAMP)
+	$(PY) -m spa_lite.kernels build
 
 study: setup
 	$(PY) -m spa_lite.study --budget $(BUDGET)

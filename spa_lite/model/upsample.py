@@ -58,26 +58,26 @@ class _ConstantHalfConv(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, split: int):
         h, w = x.shape[-2:]
-        xp, cls = x[:, :split], x[:, split:, 0, 0]
-        out = F.conv2d(xp, weight[:, :split], bias, padding=1) + constant_conv(cls, weight[:, split:], h, w)
-        ctx.save_for_backward(x, weight)
-        ctx.split, ctx.has_bias = split, bias is not None
+        xp, xc = x[:, :split].contiguous(), x[:, split:].contiguous()
+        wp, wc = weight[:, :split].contiguous(), weight[:, split:].contiguous()  # split once, used thrice
+        out = F.conv2d(xp, wp, bias, padding=1) + constant_conv(xc[:, :, 0, 0], wc, h, w)
+        ctx.save_for_backward(xp, xc, wp, wc)
+        ctx.has_bias = bias is not None
         return out
 
     @staticmethod
     def backward(ctx, g):
-        x, weight = ctx.saved_tensors
-        split, (h, w) = ctx.split, x.shape[-2:]
+        xp, xc, wp, wc = ctx.saved_tensors
+        h, w = xp.shape[-2:]
+        g = g.contiguous()
         conv = dict(bias_sizes=None, stride=[1, 1], padding=[1, 1], dilation=[1, 1], transposed=False,
                     output_padding=[0, 0], groups=1)
-        gxp, gwp, _ = torch.ops.aten.convolution_backward(g, x[:, :split], weight[:, :split], output_mask=[True, True, False],
-                                                          **conv)
+        gxp, gwp, _ = torch.ops.aten.convolution_backward(g, xp, wp, output_mask=[True, True, False], **conv)
         # exact input gradient of the constant half (a full transposed convolution) ...
-        gxc, _, _ = torch.ops.aten.convolution_backward(g, x[:, split:], weight[:, split:], output_mask=[True, False, False],
-                                                        **conv)
+        gxc, _, _ = torch.ops.aten.convolution_backward(g, xc, wc, output_mask=[True, False, False], **conv)
         # ... but its weight gradient only needs the gradient summed over each tap's valid pixels
         per_tap = g.flatten(2) @ tap_mask(h, w, g.device, g.dtype).t()  # [B, O, 9]
-        gwc = torch.einsum("bok,bi->oik", per_tap, x[:, split:, 0, 0]).reshape(weight[:, split:].shape)
+        gwc = torch.einsum("bok,bi->oik", per_tap, xc[:, :, 0, 0]).reshape(wc.shape)
         gb = g.sum((0, 2, 3)) if ctx.has_bias else None
         return torch.cat([gxp, gxc], 1), torch.cat([gwp, gwc], 1), gb, None
 

@@ -24,7 +24,7 @@ import torch.nn as nn
 from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
 from spa_lite.render.rays import Rays
 from spa_lite.render.samplers import neus_importance, uniform_samples
-from spa_lite.render.sh import ColorMode, sh_color
+from spa_lite.render.sh import ColorMode, sh_color_rays
 from spa_lite.utils.validate import check_choice, check_range
 
 
@@ -109,15 +109,15 @@ def render_rays(sdf: torch.Tensor, sh: torch.Tensor, semantic: torch.Tensor | No
         parts = [sdf, sh] + ([] if semantic is None else [semantic])
         vol = torch.cat([x.permute(0, 2, 3, 4, 1) for x in parts], -1).contiguous()  # [B, X, Y, Z, 1 + C_sh + C]
         values, grad = sample_channels_last(vol, p, bounds, with_grad=need_grad)
-        s = values[..., 0].reshape(b, r, s_count)
-        f = values[..., 1:].reshape(b, r, s_count, -1)  # [B, R, S, C_sh + C]
     else:
         s, grad = sample_sdf_with_grad(sdf, p, bounds, mode=cfg.sdf_gradient, with_grad=need_grad)
-        s = s.reshape(b, r, s_count)
         feats = sh if semantic is None else torch.cat([sh, semantic], 1)
-        f = sample_volume(feats, p, bounds).reshape(b, r, s_count, -1)  # [B, R, S, C_sh + C]
+        values = torch.cat([s[..., None], sample_volume(feats, p, bounds)], -1)  # [B, R·S, 1 + C_sh + C]
+    # split, not slices: the backward of a split is one concatenation, that of each slice a zero-filled copy
     n_sh = sh.shape[1]
-    color = sh_color(f[..., :n_sh], d[:, :, None].expand(-1, -1, s_count, -1), cfg.l_max, cfg.color_mode)
+    s, k, f_sem = values.reshape(b, r, s_count, -1).split([1, n_sh, values.shape[-1] - 1 - n_sh], -1)
+    s = s[..., 0]  # [B, R, S]
+    color = sh_color_rays(k, d, cfg.l_max, cfg.color_mode)  # [B, R, S, 3]
     w = neus_weights(neus_alpha(s, inv_s))  # [B, R, S-1]
     # interval j gets the mean of its end values: Σ_j w_j (v_j + v_{j+1}) / 2 = Σ_k v_k ω_k with
     # per-sample ω_k = (w_{k-1} + w_k) / 2 — cheaper than slicing the [B, R, S, C] features
@@ -132,7 +132,7 @@ def render_rays(sdf: torch.Tensor, sh: torch.Tensor, semantic: torch.Tensor | No
         "sdf": s,
         "sdf_grad": None if grad is None else grad.reshape(b, r, s_count, 3),
     }
-    out["semantic"] = None if semantic is None else (ws[..., None] * f[..., n_sh:]).sum(2)
+    out["semantic"] = None if semantic is None else (ws[..., None] * f_sem).sum(2)
     return out
 
 

@@ -62,4 +62,19 @@ def sh_color(coeffs: torch.Tensor, directions: torch.Tensor, l_max: int,
     return torch.sigmoid((k * y[..., None, :]).sum(-1))
 
 
-__all__ = ["sh_basis", "sh_color", "num_sh_basis", "ColorMode", "C0", "MAX_DEGREE"]
+def sh_color_rays(coeffs: torch.Tensor, directions: torch.Tensor, l_max: int,
+                  color_mode: ColorMode = "sh") -> torch.Tensor:
+    """:func:`sh_color` for the samples of each ray: ``coeffs`` [B, R, S, 3 * n_basis] seen along the
+    rays' ``directions`` [B, R, 3] → [B, R, S, 3]. The basis is evaluated once per ray, not per sample."""
+    check_choice("color_mode", color_mode, ["sh", "view_independent"])
+    n = num_sh_basis(l_max)
+    if coeffs.shape[-1] != 3 * n:
+        raise ValueError(f"coeffs last dim {coeffs.shape[-1]} != 3 * (l_max + 1)**2 = {3 * n} for l_max={l_max}")
+    k = coeffs.reshape(*coeffs.shape[:-1], 3, n)  # [B, R, S, 3, n]
+    if color_mode == "view_independent":
+        return torch.sigmoid(k.sum(-1))
+    y = sh_basis(directions, l_max)[:, :, None, None, :]  # [B, R, 1, 1, n]
+    return torch.sigmoid((k * y).sum(-1))
+
+
+__all__ = ["sh_basis", "sh_color", "sh_color_rays", "num_sh_basis", "ColorMode", "C0", "MAX_DEGREE"]
