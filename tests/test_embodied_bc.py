@@ -127,6 +127,23 @@ def test_runner_resumes_and_refuses_mixed_parameters(tmp_path):
     assert iv["lo"] <= iv["estimate"] <= iv["hi"] and iv["n_units"] == 4
 
 
+def test_the_numbers_do_not_depend_on_the_number_of_workers(tmp_path):
+    """BC trains each seed on one thread (in a worker or in-process) and rollouts are per-episode
+    pure functions, so one worker and two give identical policies, curves and episodes."""
+    kw = dict(obs_mode="state", tasks="reach", demos=2, episodes=2, seeds="100,200", epochs=4, eval_every=2,
+              score="max", horizon=60)
+    runs = {w: run_embodied(EmbodiedConfig(**kw, workers=w), tmp_path / f"w{w}", demo_root=tmp_path / "d",
+                            progress=False) for w in (1, 2)}
+    assert runs[1].equals(runs[2])
+    for name in ("reach__seed100.json", "reach__seed200.json"):
+        a, b = (json.loads((tmp_path / f"w{w}" / "pairs" / name).read_text()) for w in (1, 2))
+        assert a["bc_loss"] == b["bc_loss"] and a["curve"] == b["curve"] and a["episodes"] == b["episodes"]
+        assert [c["epoch"] for c in a["curve"]] == [2, 4]  # snapshots every 2 epochs, then the last
+        assert a["scored_epoch"] in (2, 4)
+    res = json.loads((tmp_path / "w1" / "result.json").read_text())
+    assert res["score_rule"] == "max over evals every 2 epochs (VC-1)"
+
+
 def test_runner_with_pixels_keeps_the_encoder_frozen(tmp_path):
     kw = dict(tasks="button-press-topdown", demos=1, episodes=1, seeds=[100], epochs=2, horizon=100, workers=1)
     run_embodied(EmbodiedConfig(**kw), tmp_path / "o", demo_root=tmp_path / "d", progress=False)

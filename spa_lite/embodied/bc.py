@@ -153,5 +153,58 @@ def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
     return policy, losses
 
 
+def train_snapshots(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int, keep_epochs=()) -> dict:
+    """:func:`train_bc` on one thread, keeping the policy's weights after each of ``keep_epochs``
+    and after the last epoch: ``{"policy_config", "states": {epoch: state_dict}, "losses"}``.
+
+    One thread, in a worker or in-process alike, so the weights do not depend on where (or with how
+    many workers) a policy was trained; periodic evaluation (VC-1's every 5 epochs) then rolls the
+    kept snapshots out, which lets the training seeds of a task train in parallel.
+    """
+    keep = set(int(e) for e in keep_epochs)
+    states: dict[int, dict] = {}
+
+    def snap(epoch: int, policy: BCPolicy) -> None:
+        if epoch in keep:
+            states[epoch] = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        policy, losses = train_bc(x, y, cfg, seed=seed, callback=snap if keep else None, progress=False)
+    finally:
+        torch.set_num_threads(n)
+    states[cfg.epochs] = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+    return {"policy_config": policy.cfg, "states": states, "losses": losses}
+
+
+def _train_job(job: tuple) -> dict:
+    return train_snapshots(*job)
+
+
+def train_policies(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seeds: list[int], keep_epochs=(), pool=None,
+                   progress: bool = True, desc: str = "bc") -> list[dict]:
+    """:func:`train_snapshots` for every training seed, in parallel over ``pool``'s workers when
+    given; results in seed order, identical with or without a pool."""
+    jobs = [(x, y, cfg, int(s), tuple(keep_epochs)) for s in seeds]
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, leave=False)
+    out = []
+    try:
+        it = map(_train_job, jobs) if pool is None else pool.imap(_train_job, jobs)
+        for r in it:
+            out.append(r)
+            bar.update(1)
+    finally:
+        bar.close()
+    return out
+
+
+def policy_from(policy_config: PolicyConfig, state: dict) -> BCPolicy:
+    """A :class:`BCPolicy` (eval mode) with the given weights."""
+    p = BCPolicy(policy_config)
+    p.load_state_dict(state)
+    return p.eval()
+
+
 __all__ = ["FeatureConfig", "BCConfig", "encoder_fingerprint", "check_image_size", "embed_frames", "demo_embeddings",
-           "episode_inputs", "bc_dataset", "train_bc"]
+           "episode_inputs", "bc_dataset", "train_bc", "train_snapshots", "train_policies", "policy_from"]

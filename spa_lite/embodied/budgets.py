@@ -146,10 +146,12 @@ def power_line(p: dict) -> str:
     """One printed sentence for a :func:`budget_power` result."""
     rates = "p=0.5 per task (worst case)" if all(r == 0.5 for r in p["rates"]) else \
         "p=" + "/".join(f"{r:.2f}" for r in p["rates"])
+    resolves = (f"must differ by >= {p['delta_points']:.1f} points to be resolved" if p["delta_points"] <= 100 else
+                f"cannot be resolved at all (it would take {p['delta_points']:.0f} points)")
     return (f"budget {p['budget']}: {p['episodes']} episodes x {p['seeds']} seeds = {p['trials']} trials per task "
-            f"per encoder; two encoders' {p['tasks']}-task mean success rates must differ by >= "
-            f"{p['delta_points']:.1f} points to be resolved (alpha={p['alpha']:g} two-sided, power={p['power']:g}; "
-            f"{rates}); a {p['target_points']:.0f}-point difference needs {p['trials_for_target']} trials per task "
+            f"per encoder; two encoders' {p['tasks']}-task mean success rates {resolves} "
+            f"(alpha={p['alpha']:g} two-sided, power={p['power']:g}; {rates}); a {p['target_points']:.0f}-point "
+            f"difference needs {p['trials_for_target']} trials per task "
             f"({p['episodes_for_target']} episodes x {p['seeds']} seeds)")
 
 

@@ -8,6 +8,10 @@ episode_seed, success, success_any, first_success_step — the unit of every int
 ``result.json`` (parameters, environment, per-task means and two-level bootstrap intervals,
 the demo and episode seeds, timings).
 
+Training: the seeds of a task train in parallel over the rollout workers, each on one thread
+(:func:`spa_lite.embodied.bc.train_policies`), so the weights — and every number after them — do
+not depend on the number of workers.
+
 Paired design: the demonstrations of a task are a function of the demo parameters only
 (task, size, camera, horizon, demo seed, success rule; :class:`~spa_lite.embodied.demos.DemoConfig`)
 and the evaluation episodes of training seed ``s`` are ``s + e``; neither depends on the
@@ -18,7 +22,8 @@ episodes (``tests/test_embodied_paired.py`` checks it, initial states included),
 Scoring (``score``): VC-1 evaluates every 5 epochs and logs the running maximum; whether
 papers report that maximum or the last epoch is not stated (vc1_protocol.md). Default here
 ``score="last"`` with ``eval_every=0`` (one evaluation after the last epoch — 20× cheaper);
-``eval_every=5, score="max"`` is VC-1's logged number. Every results row says which in ``note``,
+``eval_every=5, score="max"`` is VC-1's logged number (the policy's weights are kept at every
+evaluation epoch and rolled out after training). Every results row says which in ``note``,
 and result.json in ``score_rule``. (A max over evaluations picks the luckiest of them, so its
 intervals are optimistic.)
 """
@@ -35,7 +40,8 @@ from typing import Literal
 import pandas as pd
 from tqdm.auto import tqdm
 
-from spa_lite.embodied.bc import BCConfig, FeatureConfig, bc_dataset, demo_embeddings, encoder_fingerprint, train_bc
+from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, demo_embeddings, encoder_fingerprint,
+                                  policy_from, train_policies)
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS, check_gl
 from spa_lite.embodied.budgets import check_seed_spacing, get_budget
@@ -218,27 +224,27 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
             timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
             if pool is None and cfg.workers > 1:
                 pool = make_pool(cfg.workers)
-            for seed in todo:
+            keep = list(range(cfg.eval_every, cfg.epochs, cfg.eval_every)) if cfg.eval_every else []
+            t1 = time.time()
+            trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
+                                     desc=f"bc {task} seeds {todo}")
+            timings[f"{task}/bc_s"] = round(time.time() - t1, 2)
+            for seed, tr in zip(todo, trained):
                 t1 = time.time()
                 ep_seeds = episode_seeds(seed, cfg.episodes)
                 kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
                           camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render)
                 key = "success_final" if cfg.success == "final" else "success_any"
                 curve: list[dict] = []
-
-                def evaluate(epoch, policy, _seed=seed):
+                for epoch in sorted(tr["states"]):  # periodic snapshots (VC-1), then the last epoch
+                    policy = policy_from(tr["policy_config"], tr["states"][epoch])
                     res = run_episodes(policy_spec(policy, **kw), ep_seeds, pool=pool, progress=progress,
-                                       desc=f"{task} s{_seed} ep{epoch}")
+                                       desc=f"{task} s{seed} ep{epoch}")
                     curve.append({"epoch": epoch, "successes": sum(r[key] for r in res), "episodes": res})
-
-                cb = (lambda ep, pol: evaluate(ep, pol) if ep % cfg.eval_every == 0 and ep != cfg.epochs else None) \
-                    if cfg.eval_every else None
-                policy, losses = train_bc(x, y, bcc, seed=seed, callback=cb, progress=progress)
-                evaluate(cfg.epochs, policy)
                 best = max(curve, key=lambda c: c["successes"]) if cfg.score == "max" else curve[-1]
                 row = result_row(task, cfg.method, seed, best["successes"], cfg.episodes, note=cfg.note())
                 record = {
-                    "row": row, "params": params, "params_hash": phash, "bc_loss": losses,
+                    "row": row, "params": params, "params_hash": phash, "bc_loss": tr["losses"],
                     "curve": [{"epoch": c["epoch"], "success_rate": 100.0 * c["successes"] / cfg.episodes}
                               for c in curve],
                     "scored_epoch": best["epoch"], "episodes": best["episodes"],
