@@ -1,121 +1,50 @@
 """papermill sweeps: run one notebook for every point of a parameter grid.
 
 Each point gets its own folder ``<out>/<point-name>/`` holding the executed notebook
-(``notebook.ipynb``), ``params.json`` and a ``DONE`` marker written last (atomically).
-A rerun skips finished points and re-executes unfinished ones, so an interrupted sweep
-resumes; the notebooks' own caches (datasets, run folders, probe seeds) make a re-executed
-point cheap where it had got far.
+(``notebook.ipynb``), ``params.json`` and one marker: ``RUNNING`` while it executes (host, pid,
+job id; refreshed every 30 s), then ``DONE`` (written last, atomically) or ``FAILED`` (the
+error in one line; the executed notebook, error included, stays). ``<out>/sweep.json`` holds
+the plan and the summary (one record per point, totals). A rerun skips done points and runs
+failed, interrupted and missing ones again; the notebooks' own caches make a re-executed point
+cheap where it had got far. Every point's parameters are checked before the first one starts:
+names against the notebook's ``parameters`` cell, values by the library's own checks
+(:mod:`spa_lite.sweep_validate`).
 
-    python -m spa_lite.sweep notebooks/01_pretrain.ipynb \
-        --grid mask_ratio=0.0,0.25,0.5,0.75 --set steps=2000 --out results/sweeps/mask_ratio
+    python -m spa_lite.sweep notebooks/01_pretrain.ipynb \\
+        --grid mask_ratio=0.0,0.25,0.5,0.75 --set steps=2000 --out results/sweeps/mask_ratio --jobs 2
+    python -m spa_lite.sweep notebooks/01_pretrain.ipynb --grid mask_ratio=0.0,0.5 --set preset=vit-b \\
+        --out results/sweeps/vitb --executor submitit --slurm-partition gpu --slurm-gpus 1 --slurm-time 600
+    python -m spa_lite.sweep status results/sweeps/mask_ratio
+
+Exit status: 0 when every point is done, 1 when a point failed (or still runs elsewhere),
+2 for bad arguments. ``status`` exits 0 when every point is done, else 1.
 """
 from __future__ import annotations
 
 import argparse
-import itertools
-import json
 import os
-import re
+import shutil
+import socket
 import sys
+import threading
+import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterator
 
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json, read_json
+from spa_lite.utils.validate import check_choice, check_range
+# the grid and its checks live in sweep_validate; re-exported here (spa_lite.study imports them from here)
+from spa_lite.sweep_validate import (check_parameters, grid_points, notebook_parameters, parse_assignments,  # noqa: F401
+                                     parse_value, plan_sweep, point_name)
 
 KERNEL = "spa-lite"
-
-
-def notebook_parameters(notebook: str | os.PathLike) -> dict[str, dict]:
-    """The parameters of a notebook's ``parameters``-tagged cell (papermill's inspection)."""
-    import papermill as pm
-
-    path = Path(notebook)
-    if not path.is_file():
-        raise ValueError(f"notebook={str(notebook)!r} does not exist")
-    params = pm.inspect_notebook(str(path))
-    if not params:
-        raise ValueError(f"notebook={str(notebook)!r} has no cell tagged 'parameters'")
-    return params
-
-
-def check_parameters(notebook: str | os.PathLike, names: Iterable[str]) -> None:
-    """Refuse parameter names the notebook does not declare (papermill would only warn)."""
-    known = notebook_parameters(notebook)
-    unknown = sorted(set(names) - set(known))
-    if unknown:
-        raise ValueError(f"parameters {unknown} are not declared by {Path(notebook).name}; "
-                         f"allowed: {sorted(known)}")
-
-
-def parse_value(text: str) -> Any:
-    """A command-line value → Python: JSON where it parses (numbers, true/false, null, lists), else str."""
-    low = text.strip()
-    if low in ("True", "False"):
-        return low == "True"
-    if low == "None":
-        return None
-    try:
-        return json.loads(low)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_assignments(items: Iterable[str], multi: bool) -> dict[str, Any]:
-    """``["a=1,2", "b=x"]`` → ``{"a": [1, 2], "b": ["x"]}`` (multi) or ``{"a": 1, "b": "x"}``.
-
-    In multi mode values split at top-level commas; a JSON list value (``[..]``) counts as one.
-    """
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"parameter assignment {item!r} must look like name=value")
-        name, value = item.split("=", 1)
-        name = name.strip()
-        if not re.fullmatch(r"[A-Za-z_]\w*", name):
-            raise ValueError(f"parameter name {name!r} is not a Python identifier")
-        if multi:
-            parts = _split_top_level(value)
-            if not parts:
-                raise ValueError(f"--grid {name} has no values")
-            out[name] = [parse_value(p) for p in parts]
-        else:
-            out[name] = parse_value(value)
-    return out
-
-
-def _split_top_level(text: str) -> list[str]:
-    parts, depth, cur = [], 0, ""
-    for ch in text:
-        if ch in "[{":
-            depth += 1
-        elif ch in "]}":
-            depth -= 1
-        if ch == "," and depth == 0:
-            parts.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    if cur:
-        parts.append(cur)
-    return [p for p in (s.strip() for s in parts) if p]
-
-
-def point_name(point: dict[str, Any]) -> str:
-    """A readable folder name for a grid point, e.g. ``mask_ratio=0.75__method=spa``."""
-    if not point:
-        return "default"
-    bits = []
-    for k in sorted(point):
-        v = point[k]
-        v = ",".join(map(str, v)) if isinstance(v, list) else str(v)
-        bits.append(f"{k}={re.sub(r'[^A-Za-z0-9._,:-]+', '-', v)}")
-    return "__".join(bits)
-
-
-def grid_points(grid: dict[str, list]) -> list[dict[str, Any]]:
-    keys = sorted(grid)
-    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
+EXECUTORS = ("local", "submitit")  # local processes | one submitit job per point
+CLUSTERS = ("slurm", "local", "debug")  # submitit back-ends: Slurm, LocalExecutor (tests), DebugExecutor
+HEARTBEAT_S = 30  # a running point refreshes its RUNNING marker this often
+STALE_AFTER_S = 300  # another host's RUNNING marker not refreshed for this long is an interrupted point
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 def execute_point(notebook: str | os.PathLike, params: dict[str, Any], folder: str | os.PathLike,
@@ -141,36 +70,339 @@ def execute_point(notebook: str | os.PathLike, params: dict[str, Any], folder: s
     return "done"
 
 
+# ----------------------------------------------------------------------------- one point, with markers
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def cores() -> int:
+    """CPU cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def error_line(exc: BaseException) -> str:
+    """An exception as one line: papermill's failing cell and error, else ``Type: message``."""
+    from papermill.exceptions import PapermillExecutionError
+
+    if isinstance(exc, PapermillExecutionError):
+        text = f"In [{exc.exec_count}]: {exc.ename}: {exc.evalue}"
+    else:
+        text = f"{type(exc).__name__}: {exc}"
+    text = " ".join(text.split())
+    return text if len(text) <= 500 else text[:497] + "..."
+
+
+def mark_failed(folder: str | os.PathLike, params: dict[str, Any], error: str) -> None:
+    """Write ``folder/FAILED`` (and drop ``RUNNING``): the point ran and raised ``error``."""
+    folder = Path(folder)
+    nb = folder / "notebook.ipynb"
+    atomic_write_json(folder / "FAILED", {"error": error, "params": params, "finished": _now(),
+                                          "host": socket.gethostname(),
+                                          "notebook": str(nb) if nb.is_file() else None})
+    (folder / "RUNNING").unlink(missing_ok=True)
+
+
+def _job_id() -> str | None:
+    env = os.environ
+    if env.get("SLURM_ARRAY_JOB_ID"):
+        return f"{env['SLURM_ARRAY_JOB_ID']}_{env.get('SLURM_ARRAY_TASK_ID', '')}"
+    return env.get("SLURM_JOB_ID") or env.get("SUBMITIT_LOCAL_JOB_ID")
+
+
+def run_point(notebook: str | os.PathLike, params: dict[str, Any], folder: str | os.PathLike,
+              kernel: str = KERNEL, progress: bool = False, threads: int | None = None) -> dict[str, Any]:
+    """Execute one point through :func:`execute_point`, recording it; never raises for the notebook.
+
+    Returns ``{"status": "done" | "skipped" | "failed", "error": one line (failed only), "seconds"}``.
+    ``threads`` sets ``OMP_NUM_THREADS`` & co. for the point's kernel (None: leave the environment).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    if threads is not None:
+        for var in THREAD_VARS:
+            os.environ[var] = str(threads)
+    full = {**params, "out_dir": str(folder)}
+    running = folder / "RUNNING"
+    (folder / "FAILED").unlink(missing_ok=True)
+    atomic_write_json(running, {"host": socket.gethostname(), "pid": os.getpid(), "job_id": _job_id(),
+                                "started": _now(), "threads": threads})
+    stop = threading.Event()
+
+    def beat() -> None:  # lets another host tell a live point from an interrupted one
+        while not stop.wait(HEARTBEAT_S):
+            try:
+                os.utime(running)
+            except OSError:
+                return
+
+    threading.Thread(target=beat, daemon=True).start()
+    t0 = time.time()
+    try:
+        rec: dict[str, Any] = {"status": execute_point(notebook, params, folder, kernel=kernel, progress=progress)}
+    except Exception as e:  # the sweep goes on: the point is recorded as failed
+        rec = {"status": "failed", "error": error_line(e)}
+        mark_failed(folder, full, rec["error"])
+    finally:
+        stop.set()
+        running.unlink(missing_ok=True)
+    rec["seconds"] = round(time.time() - t0, 1)
+    return rec
+
+
+def pid_alive(pid: int) -> bool:
+    """Does process ``pid`` of this host still run (a zombie does not)?"""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _alive(marker: dict, path: Path) -> bool:
+    if marker.get("host") == socket.gethostname() and isinstance(marker.get("pid"), int):
+        return pid_alive(marker["pid"])
+    try:
+        return time.time() - path.stat().st_mtime < STALE_AFTER_S
+    except FileNotFoundError:
+        return False
+
+
+def _read(path: Path) -> dict | None:
+    try:
+        return read_json(path)
+    except (OSError, ValueError):
+        return None
+
+
+def _same_point(a: dict, b: dict) -> bool:
+    # out_dir is this very folder, however it was spelled (relative, absolute, before a move)
+    return {k: v for k, v in a.items() if k != "out_dir"} == {k: v for k, v in b.items() if k != "out_dir"}
+
+
+def point_state(folder: str | os.PathLike, params: dict[str, Any] | None = None) -> dict[str, str]:
+    """``{"state": "done" | "running" | "failed" | "pending", "detail": ...}`` of one point folder.
+
+    ``done`` needs a DONE marker (with ``params``, when given); a RUNNING marker whose process
+    is gone (same host) or silent for ``STALE_AFTER_S`` (another host) is an interrupted point,
+    i.e. pending.
+    """
+    folder = Path(folder)
+    done = _read(folder / "DONE")
+    stale = ""
+    if done is not None:
+        if params is None or _same_point(done.get("params", {}), params):
+            return {"state": "done", "detail": ""}
+        stale = "DONE marker of other parameters"
+    run = _read(folder / "RUNNING")
+    if run is not None:
+        if _alive(run, folder / "RUNNING"):
+            job = f", job {run['job_id']}" if run.get("job_id") else ""
+            return {"state": "running", "detail": f"pid {run.get('pid')} on {run.get('host')}{job} "
+                                                  f"since {run.get('started')}"}
+        stale = "interrupted (its RUNNING marker is stale)"
+    failed = _read(folder / "FAILED")
+    if failed is not None:
+        return {"state": "failed", "detail": failed.get("error", "")}
+    return {"state": "pending", "detail": stale}
+
+
+# ----------------------------------------------------------------------------- executors
+@dataclass
+class SlurmOptions:
+    """Resources of each point's job under ``executor="submitit"``."""
+
+    partition: str | None = None  # Slurm partition (None: the cluster's default)
+    time_min: int = 240  # wall-time limit per point, minutes
+    cpus: int = 4  # CPU cores per point (its OMP_NUM_THREADS on Slurm)
+    gpus: int = 0  # GPUs per point
+    mem_gb: float | None = None  # memory per point, GB (None: the partition's default)
+    cluster: str = "slurm"  # slurm | local (submitit's LocalExecutor: subprocesses) | debug (in-process)
+
+    def __post_init__(self) -> None:
+        check_choice("cluster", self.cluster, CLUSTERS)
+        check_range("time_min", self.time_min, 1, integer=True)
+        check_range("cpus", self.cpus, 1, integer=True)
+        check_range("gpus", self.gpus, 0, integer=True)
+        if self.mem_gb is not None:
+            check_range("mem_gb", self.mem_gb, 0.0, lo_inclusive=False)
+
+
+def _sequential(todo: list[dict], notebook, kernel, progress) -> Iterator[tuple[int, dict]]:
+    for i, r in enumerate(todo):
+        yield i, run_point(notebook, r["params"], r["folder"], kernel, progress)
+
+
+def _pool(todo: list[dict], notebook, kernel, jobs: int) -> Iterator[tuple[int, dict]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    workers = min(jobs, len(todo))
+    threads = max(1, cores() // workers)
+    # spawn, not fork: the driver may hold torch's thread pools (validators import it)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futs = {pool.submit(run_point, notebook, r["params"], r["folder"], kernel, False, threads): i
+                for i, r in enumerate(todo)}
+        for fut in as_completed(futs):
+            i = futs[fut]
+            try:
+                yield i, fut.result()
+            except Exception as e:  # the worker process died (killed, out of memory)
+                err = error_line(e)
+                mark_failed(todo[i]["folder"], todo[i]["params"], err)
+                yield i, {"status": "failed", "error": err}
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _submitit(todo: list[dict], notebook, kernel, jobs: int | None, slurm: SlurmOptions,
+              folder: Path) -> Iterator[tuple[int, dict]]:
+    import submitit
+
+    ex = submitit.AutoExecutor(folder=folder, cluster=slurm.cluster)
+    params: dict[str, Any] = dict(name=f"sweep-{folder.parent.name}", timeout_min=slurm.time_min,
+                                  cpus_per_task=slurm.cpus, gpus_per_node=slurm.gpus)
+    if slurm.mem_gb is not None:
+        params["mem_gb"] = slurm.mem_gb
+    if slurm.partition:
+        params["slurm_partition"] = slurm.partition
+    if jobs is not None:
+        params["slurm_array_parallelism"] = jobs
+    ex.update_parameters(**params)
+    # on Slurm a point owns its cpus; submitit's local executor starts every point at once here
+    threads = slurm.cpus if slurm.cluster == "slurm" else max(1, cores() // len(todo))
+    with ex.batch():
+        handles = [ex.submit(run_point, notebook, r["params"], r["folder"], kernel, False, threads) for r in todo]
+    for r, h in zip(todo, handles):
+        r["job_id"] = str(h.job_id)
+    yield -1, {}  # job ids are known: let the caller record them
+    order = handles if slurm.cluster == "debug" else submitit.helpers.as_completed(
+        handles, poll_frequency=1 if slurm.cluster == "local" else 15)
+    for h in order:
+        i = handles.index(h)
+        try:
+            yield i, h.result()
+        except Exception as e:  # the job itself failed: timeout, preemption, node failure
+            err = error_line(e)
+            mark_failed(todo[i]["folder"], todo[i]["params"], err)
+            yield i, {"status": "failed", "error": err}
+
+
+# ----------------------------------------------------------------------------- the sweep
+def _totals(records: list[dict]) -> dict[str, int]:
+    t = {s: 0 for s in ("done", "skipped", "failed", "running", "pending")}
+    for r in records:
+        t[r["status"]] += 1
+    return {"points": len(records), **t}
+
+
 def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.PathLike,
-              base: dict[str, Any] | None = None, kernel: str = KERNEL, progress: bool = True) -> list[dict]:
+              base: dict[str, Any] | None = None, kernel: str = KERNEL, progress: bool = True,
+              jobs: int | None = None, executor: str = "local", slurm: SlurmOptions | None = None) -> list[dict]:
     """Execute ``notebook`` for every grid point (``base`` parameters beneath, the point on top).
 
-    Each point's ``out_dir`` parameter is set to its own folder. Returns one record per point
-    (``name``, ``params``, ``folder``, ``status`` in {"done", "skipped"}); see
-    :func:`execute_point` for resume and failure behaviour.
+    Each point's ``out_dir`` is its own folder. ``executor="local"`` runs ``jobs`` points at once
+    in local processes (each with ``cores // jobs`` threads; ``jobs`` None or 1: one after another
+    in this process); ``"submitit"`` submits one job per point with ``slurm``'s resources (``jobs``
+    caps how many run at once). Every point is validated before the first starts. Returns one
+    record per point (``name``, ``params``, ``folder``, ``status`` in {"done", "skipped", "failed",
+    "running"}, ``error`` for failed ones); a failed point does not stop the others.
     """
-    base = dict(base or {})
-    for k, v in grid.items():
-        if not isinstance(v, list) or not v:
-            raise ValueError(f"grid[{k!r}]={v!r} must be a non-empty list of values")
-    check_parameters(notebook, set(base) | set(grid) | {"out_dir"})
+    check_choice("executor", executor, EXECUTORS)
+    if jobs is not None:
+        check_range("jobs", jobs, 1, integer=True)
+    slurm = slurm if slurm is not None else SlurmOptions()
+    if not isinstance(slurm, SlurmOptions):
+        raise ValueError(f"slurm={slurm!r} must be a SlurmOptions")
+    if executor == "submitit" and slurm.cluster == "slurm" and shutil.which("sbatch") is None:
+        raise ValueError("executor='submitit' with cluster='slurm' needs sbatch on PATH; allowed: a Slurm login "
+                         "node, or cluster='local' / 'debug' (--submitit-cluster)")
+    records = plan_sweep(notebook, grid, out, base)
     out = Path(out)
-    records = []
-    points = grid_points(grid)
-    for i, point in enumerate(points):
-        name = point_name(point)
-        folder = out / name
-        if progress:
-            print(f"[sweep {i + 1}/{len(points)}] {name}", file=sys.stderr, flush=True)
-        status = execute_point(notebook, {**base, **point}, folder, kernel=kernel, progress=progress)
-        records.append({"name": name, "params": {**base, **point, "out_dir": str(folder)},
-                        "folder": str(folder), "status": status})
-    atomic_write_json(out / "sweep.json", {"notebook": str(notebook), "grid": grid, "base": base,
-                                           "points": records})
+    for r in records:  # resume: done points are skipped, failed and interrupted ones run again
+        st = point_state(r["folder"], r["params"])
+        if st["state"] == "done":
+            r["status"] = "skipped"
+        elif st["state"] == "running":
+            r.update(status="running", detail=f"not started again: still running ({st['detail']})")
+    todo = [r for r in records if r["status"] == "pending"]
+    meta = {"notebook": str(notebook), "grid": grid, "base": dict(base or {}), "executor": executor,
+            "jobs": jobs, "slurm": vars(slurm) if executor == "submitit" else None, "started": _now(),
+            "environment": environment_info()}
+
+    def save(finished: bool = False) -> None:
+        atomic_write_json(out / "sweep.json", {**meta, "finished": _now() if finished else None,
+                                               "totals": _totals(records), "points": records})
+
+    save()
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(records), initial=len(records) - len(todo), desc="sweep", unit="point",
+               disable=not progress or not todo)
+    if not todo:
+        runs: Iterator[tuple[int, dict]] = iter(())
+    elif executor == "submitit":
+        runs = _submitit(todo, notebook, kernel, jobs, slurm, out / ".submitit")
+    elif jobs is None or jobs == 1:
+        runs = _sequential(todo, notebook, kernel, progress)
+    else:
+        runs = _pool(todo, notebook, kernel, jobs)
+    try:
+        for i, res in runs:
+            if i >= 0:
+                todo[i].update(res)
+                bar.update(1)
+                bar.set_postfix(failed=sum(r["status"] == "failed" for r in records))
+                if res["status"] == "failed" and progress:
+                    bar.write(f"failed  {todo[i]['name']}: {res['error']}")
+            save()
+    finally:
+        bar.close()
+    save(finished=True)
     return records
 
 
+def sweep_status(out: str | os.PathLike) -> list[dict]:
+    """Per point of the sweep folder ``out``: ``name``, ``folder``, ``state``, ``detail`` (markers decide)."""
+    out = Path(out)
+    meta = _read(out / "sweep.json")
+    if meta is not None:
+        points = [(r["name"], r["params"]) for r in meta["points"]]
+    else:  # a folder of point folders without the summary: every sub-folder with params.json
+        points = [(d.name, (_read(d / "params.json") or {}).get("params"))
+                  for d in sorted(out.iterdir() if out.is_dir() else []) if (d / "params.json").is_file()]
+    if not points:
+        raise ValueError(f"out={str(out)!r} is not a sweep folder (no sweep.json, no point folders)")
+    return [{"name": n, "folder": str(out / n), **point_state(out / n, p)} for n, p in points]
+
+
+# ----------------------------------------------------------------------------- CLI
+def status_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.sweep status",
+                                 description="done / running / failed / pending per point of a sweep folder")
+    ap.add_argument("out", help="the sweep folder (its sweep.json and point folders)")
+    args = ap.parse_args(argv)
+    try:
+        points = sweep_status(args.out)
+    except ValueError as e:
+        ap.error(str(e))
+    width = max(len(p["name"]) for p in points)
+    for p in points:
+        print(f"{p['state']:8s} {p['name']:{width}s}  {p['detail']}".rstrip())
+    counts = {s: sum(p["state"] == s for p in points) for s in ("done", "running", "failed", "pending")}
+    print(f"{len(points)} points: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+    return 0 if counts["done"] == len(points) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["status"]:
+        return status_main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m spa_lite.sweep", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("notebook", help="the notebook to execute (its parameters cell is checked)")
@@ -180,15 +412,38 @@ def main(argv: list[str] | None = None) -> int:
                     help="a fixed parameter for every point (repeatable)")
     ap.add_argument("--out", required=True, help="sweep folder; one sub-folder per point")
     ap.add_argument("--kernel", default=KERNEL, help=f"Jupyter kernel (default {KERNEL})")
+    ap.add_argument("--jobs", type=int, default=None, metavar="N",
+                    help="points at once: local processes with cores//N threads each (default 1); "
+                         "with --executor submitit, the most jobs running at once (default: no cap)")
+    ap.add_argument("--executor", default="local", choices=EXECUTORS,
+                    help="local processes (default) or one submitit job per point")
+    slurm = ap.add_argument_group("submitit jobs (with --executor submitit)")
+    slurm.add_argument("--slurm-partition", default=None, help="partition (default: the cluster's)")
+    slurm.add_argument("--slurm-time", type=int, default=None, metavar="MIN", help="minutes per point (240)")
+    slurm.add_argument("--slurm-cpus", type=int, default=None, help="CPU cores per point (4)")
+    slurm.add_argument("--slurm-gpus", type=int, default=None, help="GPUs per point (0)")
+    slurm.add_argument("--slurm-mem", type=float, default=None, metavar="GB", help="memory per point")
+    slurm.add_argument("--submitit-cluster", default=None, choices=CLUSTERS,
+                       help="slurm (default), local (subprocesses, no Slurm) or debug (in this process)")
     args = ap.parse_args(argv)
+    given = {k: v for k, v in dict(partition=args.slurm_partition, time_min=args.slurm_time, cpus=args.slurm_cpus,
+                                   gpus=args.slurm_gpus, mem_gb=args.slurm_mem,
+                                   cluster=args.submitit_cluster).items() if v is not None}
     try:
+        if given and args.executor != "submitit":
+            raise ValueError(f"--slurm-* / --submitit-cluster options {sorted(given)} need --executor submitit")
         records = run_sweep(args.notebook, parse_assignments(args.grid, multi=True), args.out,
-                            base=parse_assignments(args.set, multi=False), kernel=args.kernel)
+                            base=parse_assignments(args.set, multi=False), kernel=args.kernel, jobs=args.jobs,
+                            executor=args.executor, slurm=SlurmOptions(**given))
     except ValueError as e:
         ap.error(str(e))
     for r in records:
-        print(f"{r['status']:8s} {r['folder']}")
-    return 0
+        note = r.get("error") or r.get("detail") or ""
+        print(f"{r['status']:8s} {r['folder']}  {note}".rstrip())
+    t = _totals(records)
+    print(f"{t['points']} points: {t['done']} done, {t['skipped']} skipped (done before), {t['failed']} failed, "
+          f"{t['running']} running elsewhere; summary in {Path(args.out) / 'sweep.json'}")
+    return 0 if t["failed"] == 0 and t["running"] == 0 else 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,368 @@
+"""A sweep's grid and its checks, all before the first point starts.
+
+The grid: ``name=v1,v2`` assignments parsed into values (:func:`parse_assignments`), the
+product of the swept values (:func:`grid_points`), a folder name per point (:func:`point_name`).
+
+The checks: :func:`check_parameters` refuses *names* the notebook's ``parameters`` cell does
+not declare. The validators refuse bad *values*: each takes one point's full parameter dict
+(the notebook's defaults beneath, the sweep's ``--set`` and grid values on top) and calls the
+library's own config / validation code for that notebook — the calls the notebook's first
+cell makes, minus any work (no dataset built, no model or checkpoint loaded, no file read). A
+bad value raises the library's ``ValueError``, which names the parameter, the value and what
+is allowed. ``VALIDATORS`` maps a notebook's file stem (``01_pretrain``) to its check; a
+notebook without one gets the name check only (add one with :func:`register`).
+:func:`plan_sweep` runs all of it for every point.
+"""
+from __future__ import annotations
+
+import ast
+import itertools
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+# ----------------------------------------------------------------------------- the grid
+def parse_value(text: str) -> Any:
+    """A command-line value → Python: JSON where it parses (numbers, true/false, null, lists), else str."""
+    low = text.strip()
+    if low in ("True", "False"):
+        return low == "True"
+    if low == "None":
+        return None
+    try:
+        return json.loads(low)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_assignments(items: Iterable[str], multi: bool) -> dict[str, Any]:
+    """``["a=1,2", "b=x"]`` → ``{"a": [1, 2], "b": ["x"]}`` (multi) or ``{"a": 1, "b": "x"}``.
+
+    In multi mode values split at top-level commas; a JSON list value (``[..]``) counts as one.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"parameter assignment {item!r} must look like name=value")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        if not re.fullmatch(r"[A-Za-z_]\w*", name):
+            raise ValueError(f"parameter name {name!r} is not a Python identifier")
+        if multi:
+            parts = _split_top_level(value)
+            if not parts:
+                raise ValueError(f"--grid {name} has no values")
+            out[name] = [parse_value(p) for p in parts]
+        else:
+            out[name] = parse_value(value)
+    return out
+
+
+def _split_top_level(text: str) -> list[str]:
+    parts, depth, cur = [], 0, ""
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    if cur:
+        parts.append(cur)
+    return [p for p in (s.strip() for s in parts) if p]
+
+
+def point_name(point: dict[str, Any]) -> str:
+    """A readable folder name for a grid point, e.g. ``mask_ratio=0.75__method=spa``."""
+    if not point:
+        return "default"
+    bits = []
+    for k in sorted(point):
+        v = point[k]
+        v = ",".join(map(str, v)) if isinstance(v, list) else str(v)
+        bits.append(f"{k}={re.sub(r'[^A-Za-z0-9._,:-]+', '-', v)}")
+    return "__".join(bits)
+
+
+def grid_points(grid: dict[str, list]) -> list[dict[str, Any]]:
+    keys = sorted(grid)
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
+
+
+# ----------------------------------------------------------------------------- names
+def notebook_parameters(notebook: str | os.PathLike) -> dict[str, dict]:
+    """The parameters of a notebook's ``parameters``-tagged cell, by name.
+
+    Each entry has papermill's inspection keys (``name``, ``inferred_type_name``, ``default``
+    as source text, ``help`` from the trailing comment). Parsed with :mod:`ast`, since
+    papermill's line parser drops parameters whose comment holds a ``;`` or ``)``.
+    """
+    import nbformat
+
+    path = Path(notebook)
+    if not path.is_file():
+        raise ValueError(f"notebook={str(notebook)!r} does not exist")
+    nb = nbformat.read(str(path), as_version=4)
+    cell = next((c for c in nb.cells if c.cell_type == "code" and "parameters" in c.metadata.get("tags", [])), None)
+    if cell is None:
+        raise ValueError(f"notebook={str(notebook)!r} has no cell tagged 'parameters'")
+    src = cell.source
+    try:
+        tree = ast.parse(src)
+    except SyntaxError as e:
+        raise ValueError(f"notebook={str(notebook)!r}: its parameters cell does not parse ({e})") from None
+    lines = src.splitlines()
+    out: dict[str, dict] = {}
+    for node in tree.body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value is not None:
+            name, kind = node.target.id, ast.get_source_segment(src, node.annotation)
+        elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            name, kind = node.targets[0].id, "None"
+        else:
+            continue
+        tail = lines[node.end_lineno - 1][node.end_col_offset:].strip()
+        out[name] = {"name": name, "inferred_type_name": kind, "default": ast.get_source_segment(src, node.value),
+                     "help": tail[1:].strip() if tail.startswith("#") else ""}
+    if not out:
+        raise ValueError(f"notebook={str(notebook)!r}: its parameters cell assigns no parameters")
+    return out
+
+
+def check_parameters(notebook: str | os.PathLike, names: Iterable[str]) -> None:
+    """Refuse parameter names the notebook does not declare (papermill would only warn)."""
+    known = notebook_parameters(notebook)
+    unknown = sorted(set(names) - set(known))
+    if unknown:
+        raise ValueError(f"parameters {unknown} are not declared by {Path(notebook).name}; "
+                         f"allowed: {sorted(known)}")
+
+
+# ----------------------------------------------------------------------------- values
+Validator = Callable[[dict[str, Any]], None]
+VALIDATORS: dict[str, Validator] = {}
+
+
+def register(stem: str) -> Callable[[Validator], Validator]:
+    """Decorator: ``fn`` validates the parameters of ``notebooks/<stem>.ipynb``."""
+    def deco(fn: Validator) -> Validator:
+        VALIDATORS[stem] = fn
+        return fn
+    return deco
+
+
+def notebook_defaults(notebook: str | os.PathLike) -> dict[str, Any]:
+    """The ``parameters`` cell's values as Python objects (plain literals, as papermill needs)."""
+    out = {}
+    for name, info in notebook_parameters(notebook).items():
+        try:
+            out[name] = ast.literal_eval(info["default"])
+        except (ValueError, SyntaxError):  # not a literal: left to the notebook itself
+            pass
+    return out
+
+
+def validator_for(notebook: str | os.PathLike) -> Validator | None:
+    return VALIDATORS.get(Path(notebook).stem)
+
+
+def validate_point(notebook: str | os.PathLike, params: dict[str, Any],
+                   defaults: dict[str, Any] | None = None) -> None:
+    """Check one point's values (``params`` over the notebook's defaults) with the notebook's validator."""
+    fn = validator_for(notebook)
+    if fn is None:
+        return
+    full = {**(notebook_defaults(notebook) if defaults is None else defaults), **params}
+    try:
+        fn(full)
+    except KeyError as e:  # the notebook no longer declares a parameter its validator reads
+        raise ValueError(f"the validator of {Path(notebook).name} reads parameter {e.args[0]!r}, which the "
+                         f"notebook does not declare; update spa_lite.sweep_validate") from None
+    except TypeError as e:  # e.g. a list where the library expects a number
+        raise ValueError(f"a parameter of {Path(notebook).name} has the wrong type: {e}") from None
+
+
+# ----------------------------------------------------------------------------- every point
+def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.PathLike,
+               base: dict[str, Any] | None = None) -> list[dict]:
+    """Validate every point (names, then values) and return one record per point; runs nothing."""
+    base = dict(base or {})
+    for k, v in grid.items():
+        if not isinstance(v, list) or not v:
+            raise ValueError(f"grid[{k!r}]={v!r} must be a non-empty list of values")
+    check_parameters(notebook, set(base) | set(grid) | {"out_dir"})
+    points = grid_points(grid)
+    names = [point_name(p) for p in points]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"grid={grid!r} gives points with the same folder name {dup}; allowed: values that "
+                         f"differ after replacing characters outside [A-Za-z0-9._,:-] by '-'")
+    defaults = notebook_defaults(notebook) if validator_for(notebook) else None
+    out = Path(out)
+    records, errors = [], []
+    for name, point in zip(names, points):
+        params = {**base, **point, "out_dir": str(out / name)}
+        try:
+            validate_point(notebook, params, defaults)
+        except ValueError as e:
+            errors.append(f"grid point {name!r}: {e}")
+        records.append({"name": name, "params": params, "folder": str(out / name), "status": "pending"})
+    if errors:
+        more = f" (and {len(errors) - 3} more points)" if len(errors) > 3 else ""
+        raise ValueError("; ".join(errors[:3]) + more)
+    return records
+
+
+
+# ----------------------------------------------------------------------------- the kit's notebooks
+@register("00_data_tour")
+def _data_tour(p: dict[str, Any]) -> None:
+    from spa_lite.data import FAMILIES, resolve_params
+    from spa_lite.utils.validate import check_choice
+
+    if not isinstance(p["families"], list) or not p["families"]:
+        raise ValueError(f"families={p['families']!r} must be a non-empty list; allowed: {sorted(FAMILIES)}")
+    for f in p["families"]:
+        check_choice("families", f, sorted(FAMILIES))
+        resolve_params(family=f, scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["seed"])
+
+
+@register("01_pretrain")
+def _pretrain(p: dict[str, Any]) -> None:
+    from spa_lite import pretrain
+    from spa_lite.data import resolve_params
+    from spa_lite.utils.validate import check_choice, check_range
+
+    method, seeds = p["method"], p["seeds"]
+    check_choice("method", method, pretrain.METHODS)
+    check_choice("bounds_mode", p["bounds_mode"], ["depth", "cameras"])
+    check_choice("if_changed", p["if_changed"], pretrain.IF_CHANGED)
+    if (not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds)
+            or len(set(seeds)) != len(seeds)):
+        raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct integers >= 0")
+    check_range("layer_decay", p["layer_decay"], 0.0, 1.0)
+    check_range("heldout_samples", p["heldout_samples"], 0, integer=True)
+    if p["heldout_seed"] == p["seed"]:
+        raise ValueError(f"heldout_seed={p['heldout_seed']} equals seed={p['seed']}; allowed: another seed "
+                         f"(held-out scenes must be unseen)")
+    if not isinstance(p["options"], dict):
+        raise ValueError(f"options={p['options']!r} must be a dict of config fields")
+    data = dict(mix=p["mix"], views=p["views"], size=p["size"])
+    resolve_params(scenes=p["scenes"], seed=p["seed"], **data)
+    resolve_params(scenes=p["heldout_scenes"], seed=p["heldout_seed"], **data)
+    overrides = dict(mask_ratio=p["mask_ratio"], color_loss=p["color_loss"], depth_loss=p["depth_loss"],
+                     semantic_loss=p["semantic_loss"], bounds_mode=p["bounds_mode"], **p["options"])
+    overrides = pretrain.applicable(method, batch_size=p["batch_size"], lr=p["lr"], **overrides)
+    if p["init_from"]:
+        overrides["init_from"] = str(p["init_from"])  # its existence is the notebook's to check
+    if p["layer_decay"]:
+        overrides["layer_decay"] = p["layer_decay"]
+    for s in seeds:  # what pretrain.run resolves before any work
+        pretrain.resolve_configs(method, p["preset"], steps=p["steps"], seed=s, **overrides)
+
+
+@register("02_camera_pose_probe")
+def _probe(p: dict[str, Any]) -> None:
+    from spa_lite.data import resolve_params
+    from spa_lite.probe import ProbeConfig, dataset_options
+    from spa_lite.probe.controls import parse_control
+    from spa_lite.probe.features import POOLINGS
+    from spa_lite.utils.validate import check_choice, check_range
+
+    check_range("views", p["views"], 2, integer=True)
+    check_range("seeds", p["seeds"], 1, integer=True)
+    check_range("n_boot", p["n_boot"], 1, integer=True)
+    for q in p["poolings"]:
+        check_choice("poolings", q, POOLINGS)
+    for c in p["controls"]:
+        parse_control(c)
+    ProbeConfig(epochs=p["epochs"], batch_size=p["batch_size"])
+    view_options = dataset_options(p["protocol"], window=p["window"])
+    resolve_params(family=p["family"], scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["data_seed"],
+                   interval=p["interval"], **view_options)
+
+
+@register("03_feature_maps")
+def _feature_maps(p: dict[str, Any]) -> None:
+    from spa_lite.data import resolve_params
+    from spa_lite.probe.feature_maps import check_parameters
+
+    check_parameters(p["encoders"], p["controls"] + p["picture_controls"], p["views"], p["scenes"],
+                     p["score_samples"], p["points_per_pair"], p["depth_tol"], p["similarity"], p["n_boot"],
+                     p["level"])
+    if not p["data"]:
+        resolve_params(family=p["family"], scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["data_seed"])
+
+
+@register("04_embodied_eval")
+def _embodied(p: dict[str, Any]) -> None:
+    from spa_lite.embodied.compare import CEILING
+    from spa_lite.embodied.runner import EmbodiedConfig
+
+    # comparison_configs' checks without check_encoders (which loads every encoder)
+    encoders, ceiling = p["encoders"], p["ceiling"]
+    if isinstance(encoders, str) or not isinstance(encoders, list) or not encoders:
+        raise ValueError(f"encoders={encoders!r} must be a non-empty list of encoder specs")
+    if not isinstance(ceiling, bool):
+        raise ValueError(f"ceiling={ceiling!r} must be a bool (True or False)")
+    sized = {k: p[k] for k in ("demos", "episodes", "seeds", "epochs", "horizon") if p[k]}
+    options = dict(tasks=p["tasks"], size=p["size"], score=p["score"], eval_every=p["eval_every"],
+                   workers=p["workers"], demo_seed=p["seed"], **sized)
+    cfgs = [EmbodiedConfig.from_budget(p["budget"], encoder=str(e), **options) for e in encoders]
+    if ceiling:
+        kw = {k: v for k, v in options.items() if k != "size"}
+        cfgs.append(EmbodiedConfig.from_budget(p["budget"], obs_mode="state", method=CEILING, **kw))
+    names = [c.method for c in cfgs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"encoders={encoders!r} give the method names {names}; {dup} repeat — "
+                         f"rename the run folders so every method has its own name")
+
+
+@register("05_paper_figures")
+def _paper_figures(p: dict[str, Any]) -> None:
+    from spa_lite.paper import derive, metrics
+    from spa_lite.paper.tables import MAIN_METHODS
+    from spa_lite.utils.validate import check_choice
+
+    check_choice("std_convention", p["std_convention"], metrics.STD_CONVENTIONS)
+    check_choice("ddof", p["ddof"], (0, 1))
+    check_choice("tie", p["tie"], metrics.TIES)
+    check_choice("missing", p["missing"], metrics.MISSING)
+    check_choice("radar_normalize", p["radar_normalize"], ("max", "none"))
+    check_choice("fig6_success", p["fig6_success"], ("printed", "recomputed"))
+    derive.split_methods(p["radar_extra"], MAIN_METHODS)
+
+
+@register("06_ablations")
+def _ablations(p: dict[str, Any]) -> None:
+    import dataclasses
+
+    from spa_lite import ablations
+    from spa_lite.embodied.runner import EmbodiedConfig
+    from spa_lite.utils.validate import check_range
+
+    # run_ablation's checks before its first dataset, then the plan (configs of every point)
+    check_range("views", p["views"], 2, integer=True)
+    check_range("probe_epochs", p["probe_epochs"], 1, integer=True)
+    check_range("probe_seeds", p["probe_seeds"], 1, integer=True)
+    check_range("probe_scenes", p["probe_scenes"], 2, integer=True)
+    check_range("heldout_samples", p["heldout_samples"], 0, integer=True)
+    check_range("seed", p["seed"], 0, integer=True)
+    if not isinstance(p["embodied"], bool):
+        raise ValueError(f"embodied={p['embodied']!r} must be a bool (True or False)")
+    ablations.plan(p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], seed=p["seed"],
+                   batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"])
+    if p["embodied"]:
+        opts = p["embodied_options"]
+        allowed = sorted(f.name for f in dataclasses.fields(EmbodiedConfig) if f.name not in ("encoder", "method"))
+        bad = sorted(set(opts) - set(allowed))
+        if bad:
+            raise ValueError(f"embodied_options={opts!r} has keys {bad}; allowed: {allowed} "
+                             f"(encoder and method are set per point)")
+        EmbodiedConfig(**{"tasks": ["button-press-topdown"], "demos": 5, "episodes": 5, "seeds": [100],
+                          "epochs": 20, **opts})
