@@ -68,3 +68,19 @@ def test_cli_runs_controls_and_several_poolings_in_one_table(objects_data, tmp_p
     assert main(["--encoder", "random:tiny", "--data", str(objects_data), "--out", str(out), "--protocol", "x",
                  "--quiet"]) == 2
     assert "protocol='x' is not allowed" in capsys.readouterr().err
+
+
+def test_a_relative_or_absolute_data_path_resumes_the_same_seeds(objects_data, tmp_path, monkeypatch):
+    from spa_lite.probe import ProbeConfig, run_probe
+
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data_root"))
+    cfg = ProbeConfig(epochs=1, batch_size=8)
+    first = run_probe("control:pose:0.1", str(objects_data), tmp_path / "o", seeds=1, cfg=cfg, progress=False)
+    stamp = (tmp_path / "o" / "seeds" / "seed_0.json").stat().st_mtime_ns
+    monkeypatch.chdir(objects_data.parent)
+    again = run_probe("control:pose:0.1", objects_data.name, tmp_path / "o", seeds=1, cfg=cfg, progress=False)
+    assert (tmp_path / "o" / "seeds" / "seed_0.json").stat().st_mtime_ns == stamp  # not retrained
+    assert again["translation_error"] == first["translation_error"] and again["params"]["data"] == objects_data.name
+    other = run_probe("control:pose:0.1", objects_data.name, tmp_path / "o", seeds=1, cfg=ProbeConfig(epochs=2, batch_size=8),
+                      progress=False)
+    assert other["params"]["probe"]["epochs"] == 2 and (tmp_path / "o" / "seeds" / "seed_0.json").stat().st_mtime_ns != stamp

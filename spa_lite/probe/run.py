@@ -98,6 +98,18 @@ def _subset(feats: dict, rows: list[int]) -> dict:
             "family": [feats["family"][i] for i in rows]}
 
 
+_LABELS = ("encoder", "data")  # display strings; the identity is encoder_sha256 / control and data_fingerprint
+
+
+def _same_run(saved: dict | None, params: dict) -> bool:
+    """A finished seed is reused when everything but the display strings matches (so a run folder
+    given as a relative or an absolute path, or a dataset folder likewise, resumes the same seeds)."""
+    if not isinstance(saved, dict):
+        return False
+    strip = lambda d: {k: v for k, v in d.items() if k not in _LABELS}  # noqa: E731
+    return strip(saved) == strip(params)
+
+
 def _stats(values: Sequence[float]) -> dict:
     v = np.asarray(values, dtype=float)
     return {"per_seed": [float(x) for x in v], "mean": float(v.mean()),
@@ -199,9 +211,11 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     per_seed, frames = [], []
     for s in range(seed, seed + seeds):
         jpath, cpath = seed_dir / f"seed_{s}.json", seed_dir / f"pairs_seed_{s}.csv"
-        if jpath.is_file() and cpath.is_file() and read_json(jpath).get("params") == params:
+        if jpath.is_file() and cpath.is_file() and _same_run(read_json(jpath).get("params"), params):
             per_seed.append(read_json(jpath))
-            frames.append(pd.read_csv(cpath, dtype={"scene_id": str}))
+            df = pd.read_csv(cpath, dtype={"scene_id": str})
+            df["encoder"] = name  # the label may differ (a relative vs an absolute path), the identity not
+            frames.append(df)
             continue
         if control is not None and not control.needs_probe:
             preds = {k: mean_predictor(y["fit"], v.shape[0]) for k, v in y.items()}
