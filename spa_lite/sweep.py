@@ -260,22 +260,32 @@ def _pool(todo: list[dict], notebook, kernel, jobs: int) -> Iterator[tuple[int, 
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _submitit(todo: list[dict], notebook, kernel, jobs: int | None, slurm: SlurmOptions,
-              folder: Path) -> Iterator[tuple[int, dict]]:
+def submitit_executor(slurm: SlurmOptions, folder: str | os.PathLike, jobs: int | None = None,
+                      name: str = "sweep"):
+    """A submitit executor with ``slurm``'s resources per job (logs and pickles under ``folder``)."""
     import submitit
 
     ex = submitit.AutoExecutor(folder=folder, cluster=slurm.cluster)
-    params: dict[str, Any] = dict(name=f"sweep-{folder.parent.name}", timeout_min=slurm.time_min,
-                                  cpus_per_task=slurm.cpus, gpus_per_node=slurm.gpus)
+    params: dict[str, Any] = dict(name=name, timeout_min=slurm.time_min, cpus_per_task=slurm.cpus,
+                                  gpus_per_node=slurm.gpus)
     if slurm.mem_gb is not None:
         params["mem_gb"] = slurm.mem_gb
     if slurm.partition:
         params["slurm_partition"] = slurm.partition
     if jobs is not None:
         params["slurm_array_parallelism"] = jobs
-    ex.update_parameters(**params)
-    # on Slurm a point owns its cpus; submitit's local executor starts every point at once here
-    threads = slurm.cpus if slurm.cluster == "slurm" else max(1, cores() // len(todo))
+    ex.update_parameters(**params)  # slurm_* keys are ignored by the local / debug executors
+    return ex
+
+
+def _submitit(todo: list[dict], notebook, kernel, jobs: int | None, slurm: SlurmOptions,
+              folder: Path) -> Iterator[tuple[int, dict]]:
+    import submitit
+
+    ex = submitit_executor(slurm, folder, jobs, name=f"sweep-{folder.parent.name}")
+    # on Slurm a point owns its cpus; the local executor starts every point at once on this machine;
+    # the debug executor runs them one by one in this process (threads left as they are)
+    threads = {"slurm": slurm.cpus, "local": max(1, cores() // len(todo)), "debug": None}[slurm.cluster]
     with ex.batch():
         handles = [ex.submit(run_point, notebook, r["params"], r["folder"], kernel, False, threads) for r in todo]
     for r, h in zip(todo, handles):
@@ -322,8 +332,11 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
     if executor == "submitit" and slurm.cluster == "slurm" and shutil.which("sbatch") is None:
         raise ValueError("executor='submitit' with cluster='slurm' needs sbatch on PATH; allowed: a Slurm login "
                          "node, or cluster='local' / 'debug' (--submitit-cluster)")
+    # absolute: the notebooks resolve a relative out_dir from the repository root, not from the cwd,
+    # and a Slurm job may start elsewhere; resume ignores how out_dir was spelled (see point_state)
+    out = Path(out).resolve()
     records = plan_sweep(notebook, grid, out, base)
-    out = Path(out)
+    nb = str(Path(notebook).resolve())
     for r in records:  # resume: done points are skipped, failed and interrupted ones run again
         st = point_state(r["folder"], r["params"])
         if st["state"] == "done":
@@ -347,17 +360,17 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
     if not todo:
         runs: Iterator[tuple[int, dict]] = iter(())
     elif executor == "submitit":
-        runs = _submitit(todo, notebook, kernel, jobs, slurm, out / ".submitit")
+        runs = _submitit(todo, nb, kernel, jobs, slurm, out / ".submitit")
     elif jobs is None or jobs == 1:
-        runs = _sequential(todo, notebook, kernel, progress)
+        runs = _sequential(todo, nb, kernel, progress)
     else:
-        runs = _pool(todo, notebook, kernel, jobs)
+        runs = _pool(todo, nb, kernel, jobs)
     try:
         for i, res in runs:
             if i >= 0:
                 todo[i].update(res)
+                bar.set_postfix(failed=sum(r["status"] == "failed" for r in records), refresh=False)
                 bar.update(1)
-                bar.set_postfix(failed=sum(r["status"] == "failed" for r in records))
                 if res["status"] == "failed" and progress:
                     bar.write(f"failed  {todo[i]['name']}: {res['error']}")
             save()

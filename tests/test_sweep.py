@@ -13,7 +13,7 @@ import pytest
 
 from spa_lite import sweep_validate
 from spa_lite.sweep import (SlurmOptions, cores, grid_points, main, notebook_parameters, parse_assignments,
-                            pid_alive, point_name, point_state, run_sweep, sweep_status)
+                            pid_alive, point_name, point_state, run_sweep, submitit_executor, sweep_status)
 from spa_lite.utils.paths import REPO_ROOT
 
 # x < 0 raises; x == 3 waits for the file `hold` (when given); every execution appends a line to runs.txt
@@ -155,6 +155,19 @@ def test_submitit_local_executor_same_layout_and_resume(tmp_path):
                      progress=False)
     assert [r["status"] for r in recs] == ["skipped", "skipped"]
     assert sorted(p.name for p in (out / ".submitit").iterdir()) == jobs_before  # nothing submitted
+
+
+def test_slurm_options_reach_the_sbatch_script(tmp_path, monkeypatch):
+    from submitit.slurm.slurm import SlurmExecutor
+
+    monkeypatch.setattr(SlurmExecutor, "affinity", classmethod(lambda cls: 1))  # no srun on this machine
+    slurm = SlurmOptions(partition="gpu", time_min=600, cpus=8, gpus=1, mem_gb=32.0)
+    ex = submitit_executor(slurm, tmp_path, jobs=3, name="sweep-mr")
+    text = ex._executor._make_submission_file_text(command="python -m x", uid="0")
+    for line in ("--partition=gpu", "--time=600", "--cpus-per-task=8", "--gpus-per-node=1", "--mem=32GB",
+                 "--job-name=sweep-mr"):
+        assert f"#SBATCH {line}\n" in text
+    assert ex._executor.parameters["array_parallelism"] == 3
 
 
 def _gone(pid: int) -> bool:
