@@ -14,7 +14,6 @@ import torch
 from spa_lite import kernels
 from spa_lite.model.deform_attn import MultiViewDeformableAttention, attend_pairs
 from spa_lite.model.upsample import FeatureUpsampler, constant_conv, tap_mask
-from spa_lite.render import grid
 from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
 
 if not kernels.available() and os.environ.get("CI"):
@@ -54,16 +53,6 @@ def test_shared_corner_sampling_equals_grid_sample_and_the_analytic_sdf_gradient
     (a,) = grads([ref_v, ref_g], [vol], [w1, w2])
     (b,) = grads([val, g], [vol], [w1, w2])
     assert rel(b, a) < tol
-
-
-def test_torch_gather_in_chunks_equals_one_gather(monkeypatch):
-    vol, pts, bounds = volume_case(torch.float64, c=3, n=301)
-    cl = vol.permute(0, 2, 3, 4, 1)
-    with kernels.forced_mode("off"):
-        whole = sample_channels_last(cl, pts, bounds, with_grad=True)
-        monkeypatch.setattr(grid, "GATHER_CHUNK", 8 * 3 * 50)  # 50 points per chunk
-        parts = sample_channels_last(cl, pts, bounds, with_grad=True)
-    assert torch.equal(whole[0], parts[0]) and torch.equal(whole[1], parts[1])
 
 
 def attention_case(key, dtype, seed=0, m=40, v=3, heads=4):

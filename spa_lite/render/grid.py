@@ -37,10 +37,6 @@ import torch.nn.functional as F
 from spa_lite import kernels
 from spa_lite.utils.validate import check_choice
 
-# corner k = (dx, dy, dz) with dx the bit 4, dy the bit 2, dz the bit 1 (the C++ kernel's order)
-_BITS = torch.tensor([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)])
-# bound on the [points, 8, C] corner rows the PyTorch gather holds at once (elements)
-GATHER_CHUNK = 1 << 22
 
 
 def normalize_points(points: torch.Tensor, bounds: torch.Tensor) -> torch.Tensor:
@@ -123,7 +119,9 @@ def sample_sdf_with_grad(sdf: torch.Tensor, points: torch.Tensor, bounds: torch.
 
 def _corner_gather(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, with_grad: bool
                    ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """PyTorch :func:`sample_channels_last`: one gather of [B, M·8] corner rows, then the weights."""
+    """PyTorch :func:`sample_channels_last`: corner by corner, one row gather of all C channels
+    (``index_select``; its backward is one ``index_add``) times the corner's weight. Never holds more
+    than one [B·M, C] corner block, unlike a single [B, M, 8, C] gather."""
     b, nx, ny, nz, c = volume.shape
     sizes = torch.tensor([nx, ny, nz], device=points.device, dtype=points.dtype)
     extent = bounds[:, 1] - bounds[:, 0]  # [B, 3]
@@ -132,24 +130,28 @@ def _corner_gather(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Ten
     inside = (u >= 0) & (u <= hi)
     uc = torch.minimum(u.clamp(min=0), hi)
     i0 = uc.floor().clamp(max=(hi - 1).clamp(min=0))
-    f = uc - i0
-    i0 = i0.long()
+    f = (uc - i0).reshape(-1, 3)  # [B·M, 3]
+    i0 = i0.long().reshape(-1, 3)
     i1 = torch.minimum(i0 + 1, hi.long())
-    bits = _BITS.to(points.device)  # [8, 3]
-    idx3 = torch.where(bits.bool(), i1[:, :, None], i0[:, :, None])  # [B, M, 8, 3]
-    idx = (idx3[..., 0] * ny + idx3[..., 1]) * nz + idx3[..., 2]  # [B, M, 8]
-    fw = torch.where(bits.bool(), f[:, :, None], 1 - f[:, :, None])  # per-axis weights [B, M, 8, 3]
-    w = fw.prod(-1)  # [B, M, 8]
-    flat = volume.reshape(b, nx * ny * nz, c)
-    rows = torch.gather(flat, 1, idx.reshape(b, -1, 1).expand(-1, -1, c)).reshape(*idx.shape, c)  # [B, M, 8, C]
-    values = (w[..., None] * rows).sum(2)
+    base = (torch.arange(b, device=points.device) * (nx * ny * nz)).repeat_interleave(points.shape[1])  # [B·M]
+    flat = volume.reshape(-1, c)  # [B·X·Y·Z, C]
+    values = grad = None
+    for k in range(8):
+        bits = ((k >> 2) & 1, (k >> 1) & 1, k & 1)
+        ix, iy, iz = ((i1 if bit else i0)[:, a] for a, bit in enumerate(bits))
+        fw = [f[:, a] if bit else 1 - f[:, a] for a, bit in enumerate(bits)]  # per-axis weights
+        rows = flat.index_select(0, base + (ix * ny + iy) * nz + iz)  # [B·M, C]
+        term = rows * (fw[0] * fw[1] * fw[2])[:, None]
+        values = term if values is None else values + term
+        if with_grad:
+            sign = [1.0 if bit else -1.0 for bit in bits]  # d (per-axis weight) / d f
+            dw = torch.stack([sign[0] * fw[1] * fw[2], fw[0] * sign[1] * fw[2], fw[0] * fw[1] * sign[2]], -1)
+            term = rows[:, :1] * dw
+            grad = term if grad is None else grad + term
+    values = values.reshape(b, -1, c)
     if not with_grad:
         return values, None
-    sign = bits.to(points.dtype) * 2 - 1  # d (per-axis weight) / d f
-    dw = torch.stack([sign[:, 0] * fw[..., 1] * fw[..., 2], fw[..., 0] * sign[:, 1] * fw[..., 2],
-                      fw[..., 0] * fw[..., 1] * sign[:, 2]], -1)  # [B, M, 8, 3]
-    grad = (dw * rows[..., :1]).sum(2) * inside * (sizes / extent[:, None])
-    return values, grad
+    return values, grad.reshape(b, -1, 3) * inside * (sizes / extent[:, None])
 
 
 def sample_channels_last(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor,
@@ -166,12 +168,7 @@ def sample_channels_last(volume: torch.Tensor, points: torch.Tensor, bounds: tor
         from spa_lite.kernels.functions import trilinear
 
         return trilinear(volume, points, bounds, with_grad)
-    per = max(1, GATHER_CHUNK // (8 * volume.shape[-1]))  # points per chunk: bounded corner rows
-    if points.shape[1] <= per:
-        return _corner_gather(volume, points, bounds, with_grad)
-    parts = [_corner_gather(volume, points[:, i:i + per], bounds, with_grad) for i in range(0, points.shape[1], per)]
-    values = torch.cat([p[0] for p in parts], 1)
-    return values, torch.cat([p[1] for p in parts], 1) if with_grad else None
+    return _corner_gather(volume, points, bounds, with_grad)
 
 
 __all__ = ["normalize_points", "sample_volume", "sample_sdf_with_grad", "sample_channels_last"]
