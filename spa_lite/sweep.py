@@ -304,6 +304,20 @@ def _submitit(todo: list[dict], notebook, kernel, jobs: int | None, slurm: Slurm
 
 
 # ----------------------------------------------------------------------------- the sweep
+def _refuse_shared_writes(todo: list[dict], how: str) -> None:
+    """Points run at once must not write one folder (e.g. 06_ablations' shared pre-training runs)."""
+    writers: dict[str, list[str]] = {}
+    for r in todo:
+        for folder in r.get("shared", []):
+            writers.setdefault(folder, []).append(r["name"])
+    clash = {f: names for f, names in writers.items() if len(names) > 1}
+    if clash:
+        f, names = next(iter(clash.items()))
+        raise ValueError(f"points {names} would write {f} at the same time ({how}; {len(clash)} such folders); "
+                         f"allowed: jobs=1 with the local executor (the points then share it in turn), or a grid "
+                         f"whose points write distinct folders")
+
+
 def _totals(records: list[dict]) -> dict[str, int]:
     t = {s: 0 for s in ("done", "skipped", "failed", "running", "pending")}
     for r in records:
@@ -344,6 +358,8 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
         elif st["state"] == "running":
             r.update(status="running", detail=f"not started again: still running ({st['detail']})")
     todo = [r for r in records if r["status"] == "pending"]
+    if executor == "submitit" or (jobs or 1) > 1:
+        _refuse_shared_writes(todo, f"executor={executor!r}, jobs={jobs}")
     meta = {"notebook": str(notebook), "grid": grid, "base": dict(base or {}), "executor": executor,
             "jobs": jobs, "slurm": vars(slurm) if executor == "submitit" else None, "started": _now(),
             "environment": environment_info()}
@@ -431,10 +447,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--executor", default="local", choices=EXECUTORS,
                     help="local processes (default) or one submitit job per point")
     slurm = ap.add_argument_group("submitit jobs (with --executor submitit)")
-    slurm.add_argument("--slurm-partition", default=None, help="partition (default: the cluster's)")
+    slurm.add_argument("--slurm-partition", default=None, metavar="NAME", help="partition (default: the cluster's)")
     slurm.add_argument("--slurm-time", type=int, default=None, metavar="MIN", help="minutes per point (240)")
-    slurm.add_argument("--slurm-cpus", type=int, default=None, help="CPU cores per point (4)")
-    slurm.add_argument("--slurm-gpus", type=int, default=None, help="GPUs per point (0)")
+    slurm.add_argument("--slurm-cpus", type=int, default=None, metavar="N", help="CPU cores per point (4)")
+    slurm.add_argument("--slurm-gpus", type=int, default=None, metavar="N", help="GPUs per point (0)")
     slurm.add_argument("--slurm-mem", type=float, default=None, metavar="GB", help="memory per point")
     slurm.add_argument("--submitit-cluster", default=None, choices=CLUSTERS,
                        help="slurm (default), local (subprocesses, no Slurm) or debug (in this process)")

@@ -143,7 +143,10 @@ def check_parameters(notebook: str | os.PathLike, names: Iterable[str]) -> None:
 
 
 # ----------------------------------------------------------------------------- values
-Validator = Callable[[dict[str, Any]], None]
+# a validator raises ValueError for a bad value; it may return the folders outside out_dir the point
+# writes and another point may write too (run folders shared by configuration), so that a parallel
+# sweep can refuse two points writing one folder at once
+Validator = Callable[[dict[str, Any]], "Iterable[str] | None"]
 VALIDATORS: dict[str, Validator] = {}
 
 
@@ -171,14 +174,17 @@ def validator_for(notebook: str | os.PathLike) -> Validator | None:
 
 
 def validate_point(notebook: str | os.PathLike, params: dict[str, Any],
-                   defaults: dict[str, Any] | None = None) -> None:
-    """Check one point's values (``params`` over the notebook's defaults) with the notebook's validator."""
+                   defaults: dict[str, Any] | None = None) -> list[str]:
+    """Check one point's values (``params`` over the notebook's defaults) with the notebook's validator.
+
+    Returns the shared folders the point writes (see ``Validator``), sorted; [] when none or no validator.
+    """
     fn = validator_for(notebook)
     if fn is None:
-        return
+        return []
     full = {**(notebook_defaults(notebook) if defaults is None else defaults), **params}
     try:
-        fn(full)
+        return sorted(fn(full) or [])
     except KeyError as e:  # the notebook no longer declares a parameter its validator reads
         raise ValueError(f"the validator of {Path(notebook).name} reads parameter {e.args[0]!r}, which the "
                          f"notebook does not declare; update spa_lite.sweep_validate") from None
@@ -189,7 +195,10 @@ def validate_point(notebook: str | os.PathLike, params: dict[str, Any],
 # ----------------------------------------------------------------------------- every point
 def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.PathLike,
                base: dict[str, Any] | None = None) -> list[dict]:
-    """Validate every point (names, then values) and return one record per point; runs nothing."""
+    """Validate every point (names, then values) and return one record per point; runs nothing.
+
+    A record's ``shared`` lists the folders outside its own that the point writes and others may too.
+    """
     base = dict(base or {})
     for k, v in grid.items():
         if not isinstance(v, list) or not v:
@@ -206,11 +215,15 @@ def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os
     records, errors = [], []
     for name, point in zip(names, points):
         params = {**base, **point, "out_dir": str(out / name)}
+        rec = {"name": name, "params": params, "folder": str(out / name), "status": "pending"}
         try:
-            validate_point(notebook, params, defaults)
+            shared = validate_point(notebook, params, defaults)
         except ValueError as e:
             errors.append(f"grid point {name!r}: {e}")
-        records.append({"name": name, "params": params, "folder": str(out / name), "status": "pending"})
+        else:
+            if shared:
+                rec["shared"] = shared
+        records.append(rec)
     if errors:
         more = f" (and {len(errors) - 3} more points)" if len(errors) > 3 else ""
         raise ValueError("; ".join(errors[:3]) + more)
@@ -344,6 +357,7 @@ def _ablations(p: dict[str, Any]) -> None:
 
     from spa_lite import ablations
     from spa_lite.embodied.runner import EmbodiedConfig
+    from spa_lite.utils.paths import repo_path
     from spa_lite.utils.validate import check_range
 
     # run_ablation's checks before its first dataset, then the plan (configs of every point)
@@ -355,8 +369,8 @@ def _ablations(p: dict[str, Any]) -> None:
     check_range("seed", p["seed"], 0, integer=True)
     if not isinstance(p["embodied"], bool):
         raise ValueError(f"embodied={p['embodied']!r} must be a bool (True or False)")
-    ablations.plan(p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], seed=p["seed"],
-                   batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"])
+    plans = ablations.plan(p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], seed=p["seed"],
+                           batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"])
     if p["embodied"]:
         opts = p["embodied_options"]
         allowed = sorted(f.name for f in dataclasses.fields(EmbodiedConfig) if f.name not in ("encoder", "method"))
@@ -366,3 +380,7 @@ def _ablations(p: dict[str, Any]) -> None:
                              f"(encoder and method are set per point)")
         EmbodiedConfig(**{"tasks": ["button-press-topdown"], "demos": 5, "episodes": 5, "seeds": [100],
                           "epochs": 20, **opts})
+    # the pre-training run folders (named by configuration, as run_ablation names them): the baselines
+    # and e.g. mr0.50-CDS recur across ablations, and two processes training one folder would corrupt it
+    runs = repo_path(p["runs_dir"])
+    return [str(runs / f"{pl['point'].method}_{pl['key']}") for pl in plans]

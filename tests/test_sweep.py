@@ -216,6 +216,12 @@ def test_malformed_grid_fails_before_anything_runs(tmp_path, monkeypatch, capsys
     with pytest.raises(ValueError, match=r"grid point 'x=3': x=3 is out of range"):
         run_sweep(nb, {"x": [1, 3]}, out, progress=False)
     assert not out.exists()  # not even the valid first point ran
+    # points that write one shared folder may run in turn, never at once
+    monkeypatch.setitem(sweep_validate.VALIDATORS, "nb", lambda p: [str(tmp_path / "shared_run")])
+    for kw in (dict(jobs=2), dict(executor="submitit", slurm=SlurmOptions(cluster="local"))):
+        with pytest.raises(ValueError, match=r"points \['x=1', 'x=2'\] would write .*shared_run at the same time"):
+            run_sweep(nb, {"x": [1, 2]}, out, progress=False, **kw)
+    monkeypatch.setitem(sweep_validate.VALIDATORS, "nb", check)
     with pytest.raises(ValueError, match=r"parameters \['z'\] are not declared"):
         run_sweep(nb, {"z": [1]}, out, progress=False)
     with pytest.raises(ValueError, match="non-empty list"):
@@ -252,6 +258,13 @@ def test_validators_accept_the_notebooks_defaults_and_name_a_bad_value(tmp_path)
         for params, msg in cases:
             with pytest.raises(ValueError, match=msg):
                 sweep_validate.validate_point(REPO_ROOT / "notebooks" / f"{stem}.ipynb", params)
+    # 06_ablations' points share pre-training runs (the baselines, mr0.50-CDS): refused in parallel
+    abl = REPO_ROOT / "notebooks" / "06_ablations.ipynb"
+    loss, mr = (set(sweep_validate.validate_point(abl, {"ablation": a})) for a in ("loss", "mask_ratio"))
+    assert len(loss & mr) == 3 and loss != mr  # MAE, random, SPA at mask ratio 0.5 with all losses
+    with pytest.raises(ValueError, match="would write"):
+        run_sweep(abl, {"ablation": ["loss", "mask_ratio"]}, tmp_path / "abl", jobs=2, progress=False)
+    assert not (tmp_path / "abl").exists()
     # through the sweep: the first, valid point does not start either
     out = tmp_path / "s"
     with pytest.raises(ValueError, match=r"grid point 'mask_ratio=1.5': mask_ratio=1.5"):
