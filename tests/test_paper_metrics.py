@@ -41,6 +41,9 @@ def test_benchmark_means_seed_convention(toy):
     assert bmt.loc["A", "std"] == pytest.approx(np.std([15, 40], ddof=1))
     bms = M.benchmark_means(toy, std="task_std").set_index("method")
     assert bms.loc["A", "std"] == pytest.approx((np.std([10, 20], ddof=1) + 0.0) / 2)
+    bmp = M.benchmark_means(toy, std="pooled").set_index("method")
+    assert bmp.loc["A", "std"] == pytest.approx(np.std([10, 20, 40, 40], ddof=1))
+    assert bmp.loc["C", "mean"] == 0.0 and bmp.loc["C", "n_tasks"] == 2  # OOM t1 counted, not averaged
 
 
 def test_benchmark_means_all_missing_block_is_flagged():

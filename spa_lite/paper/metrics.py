@@ -73,36 +73,43 @@ def benchmark_means(df: pd.DataFrame, std: str = "runs", ddof: int = 1,
     """Mean ± std per (method, benchmark, suite); columns ``mean, std, n_tasks, n_seeds``.
 
     A (method, benchmark) block with every value missing gets ``mean`` NaN and
-    ``status='missing'`` (the paper's OOM cells).
+    ``status='missing'`` (the paper's OOM cells). A block with a single run (or task) has std 0.
     """
     check_choice("std", std, STD_CONVENTIONS)
     check_choice("ddof", ddof, (0, 1))
     d = _prep(df)
-    rows = []
-    for key, g in d.groupby(["method", *by], sort=False):
-        n_tasks = g[list(TASK_KEYS)].drop_duplicates().shape[0]
-        n_seeds = g["seed"].nunique()
-        gv = g.dropna(subset=["value"])
-        rec = dict(zip(["method", *by], key), n_tasks=n_tasks, n_seeds=n_seeds)
-        if gv.empty:
-            rows.append({**rec, "mean": math.nan, "std": math.nan, "status": "missing"})
-            continue
-        per_task = gv.groupby(list(TASK_KEYS))["value"].mean()
-        mean = float(per_task.mean())
-        if std in ("runs", "seeds"):
-            run = ["seed", "view"] if std == "runs" else ["seed"]
-            per_run = gv.groupby(run)["value"].mean()  # tasks averaged within each run
-            mean = float(per_run.mean())
-            s = _std(per_run.to_numpy(), ddof)
-        elif std == "tasks":
-            s = _std(per_task.to_numpy(), ddof)
-        elif std == "task_std":
-            tv = gv.groupby([*TASK_KEYS, "seed"])["value"].mean().groupby(list(TASK_KEYS))
-            s = float(tv.std(ddof=ddof).fillna(0.0).mean())
-        else:  # pooled
-            s = _std(gv.groupby([*TASK_KEYS, "seed"])["value"].mean().to_numpy(), ddof)
-        rows.append({**rec, "mean": mean, "std": s, "status": "ok"})
-    return pd.DataFrame(rows)
+    keys = ["method", *by]
+    task = list(dict.fromkeys([*keys, *TASK_KEYS]))  # one row per (block, task)
+    out = d.groupby(keys, sort=False).agg(n_seeds=("seed", "nunique"))
+    out.insert(0, "n_tasks", d.drop_duplicates(task).groupby(keys, sort=False).size())
+    gv = d.dropna(subset=["value"])
+    per_task = gv.groupby(task, sort=False)["value"].mean()
+    if std in ("runs", "seeds"):
+        run = ["seed", "view"] if std == "runs" else ["seed"]
+        per_run = gv.groupby([*keys, *run], sort=False)["value"].mean()  # tasks averaged within each run
+        spread = per_run.groupby(level=keys, sort=False)
+        mean = spread.mean()
+    else:
+        mean = per_task.groupby(level=keys, sort=False).mean()
+        if std == "tasks":
+            spread = per_task.groupby(level=keys, sort=False)
+        else:
+            per_seed = gv.groupby(list(dict.fromkeys([*task, "seed"])), sort=False)["value"].mean()
+            if std == "pooled":
+                spread = per_seed.groupby(level=keys, sort=False)
+            else:  # task_std: each task's std across seeds, averaged over the tasks
+                ts = per_seed.groupby(level=task, sort=False).std(ddof=ddof).fillna(0.0)
+                spread = None
+                s = ts.groupby(level=keys, sort=False).mean()
+    if spread is not None:
+        n = spread.size()
+        s = spread.std(ddof=ddof).where(n > ddof, 0.0)
+    out["mean"] = mean
+    out["std"] = s
+    out["status"] = np.where(out["mean"].notna(), "ok", "missing")
+    out = out.reset_index()
+    out[["n_tasks", "n_seeds"]] = out[["n_tasks", "n_seeds"]].astype(int)
+    return out[[*keys, "n_tasks", "n_seeds", "mean", "std", "status"]]
 
 
 def _std(x: np.ndarray, ddof: int) -> float:
