@@ -5,6 +5,7 @@ import pandas as pd
 import pytest
 
 from spa_lite.paper import checks as K
+from spa_lite.paper import derive
 from spa_lite.paper import metrics as M
 from spa_lite.paper.consistency import (REPRODUCED, STATUSES, Check, _split, build_checks, decimals_of,
                                         evaluate, summary, summary_line)
@@ -161,6 +162,9 @@ def test_main_mean_sr_is_the_per_task_sum_over_168_for_six_methods(report):
     assert fits == six
     assert not {m for m in MAIN_METHODS if round(total[m] / 268, 2) == printed[m]}  # the caption's mean
     implied = total / printed
+    table = derive.mean_sr_denominators(long, MAIN_METHODS)
+    assert set(table.index[table["sum / 168, rounded = printed"]]) == six
+    assert table["implied denominator"].to_dict() == pytest.approx(implied[list(MAIN_METHODS)].to_dict())
     assert implied[list(six)].between(167.98, 168.03).all()
     assert implied["SPA"] == pytest.approx(167.60, abs=0.005) and implied["CLIP"] == pytest.approx(168.17, abs=0.005)
     sr = report[(report["table"] == MAIN) & (report["quantity"] == "mean_sr")].set_index("method")

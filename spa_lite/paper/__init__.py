@@ -2,5 +2,6 @@
 
 ``extract`` (LaTeX → ``data/paper/*.csv``), ``tables`` (loaders), ``metrics`` (means ± std,
 Mean S.R., ranks, correlation — also for our own long-format results), ``derive`` (the
-paper's tables recomputed in their printed shape), ``consistency`` (printed vs recomputed).
+paper's tables recomputed in their printed shape), ``checks`` (every printed number with its
+candidate recomputations and the printed cells each reads), ``consistency`` (the statuses).
 """

@@ -113,7 +113,7 @@ def _printed_rows_mean_sr(table: str, printed: pd.DataFrame) -> dict[str, tuple[
     return out
 
 
-def _main_mean_sr_sums(long: pd.DataFrame, printed: pd.DataFrame):
+def _main_mean_sr_sums(table: str, long: pd.DataFrame, printed: pd.DataFrame):
     """Sum of the per-task means (OOM = 0) per method, and the same with every copied block
     (see :func:`copied_blocks`) replaced by its printed row mean × task count."""
     tm = M.task_means(long, missing="zero")
@@ -126,7 +126,7 @@ def _main_mean_sr_sums(long: pd.DataFrame, printed: pd.DataFrame):
         p = pr.loc[(m, *cell)]
         fixed[m] += float(p["value"]) * len(block) - float(block["value"].sum())
         tol[m] += len(block) * 0.5 * 10.0 ** -decimals_of(p["value_raw"])
-        keys[m] += (value_key("tab:main-comparison", m, *cell),)
+        keys[m] += (value_key(table, m, *cell),)
     return total, fixed, tol, keys
 
 
@@ -142,7 +142,9 @@ def _mean_sr_checks(table: str, printed: pd.DataFrame, long: pd.DataFrame | None
         if malformed(long).any():
             per_task[f"per-task, tasks, {DROPPED}"] = M.mean_success_rate(drop_malformed(long), missing="drop")
     if denominator is not None:
-        total, fixed, fix_tol, fix_keys = _main_mean_sr_sums(long, printed)
+        total, fixed, fix_tol, fix_keys = _main_mean_sr_sums(table, long, printed)
+        n = long[["benchmark", "suite", "task"]].drop_duplicates().shape[0]
+        conv = f"per-task sum / {denominator} (= {n}/{denominator} = {n / denominator:.3f} x task mean)"
     for _, r in printed[printed["suite"] == "Mean S.R."].iterrows():
         m = r["method"]
         cand, keys = rows.get(m, ({}, ()))
@@ -153,8 +155,6 @@ def _mean_sr_checks(table: str, printed: pd.DataFrame, long: pd.DataFrame | None
                 cand[k] = float(s[m])
         note = ""
         if denominator is not None and m in total.index:
-            n = long[["benchmark", "suite", "task"]].drop_duplicates().shape[0]
-            conv = f"per-task sum / {denominator} (= {n}/{denominator} = {n / denominator:.3f} x task mean)"
             cand[conv] = float(total[m] / denominator)
             if fix_keys[m]:
                 cand[f"{conv}, copied blocks as printed"] = (float(fixed[m] / denominator),

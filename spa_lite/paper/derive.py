@@ -76,6 +76,27 @@ def ablation_mean_sr() -> pd.DataFrame:
     return out
 
 
+def mean_sr_denominators(long: pd.DataFrame, methods=None) -> pd.DataFrame:
+    """tab:main-comparison's printed Mean S.R. beside the sum of each method's per-task means
+    (OOM = 0): the caption's mean over all tasks, the sum divided by 168 (the convention the
+    printed row follows for six methods, see ``data/paper/NOTES.md``) and the denominator each
+    printed value implies (sum / printed)."""
+    from spa_lite.paper.checks import MAIN_MEAN_SR_DENOMINATOR as D
+
+    tm = M.task_means(long, missing="zero")
+    n = tm[["benchmark", "suite", "task"]].drop_duplicates().shape[0]
+    total = tm.groupby("method", sort=False)["value"].sum()
+    main = load_table("main_comparison")
+    printed = main[main["suite"] == "Mean S.R."].set_index("method")["value"]
+    methods = list(methods) if methods is not None else [m for m in printed.index if m in total.index]
+    out = pd.DataFrame({"printed": printed[methods], "sum of per-task means": total[methods]})
+    out[f"sum / {n} (task mean)"] = out["sum of per-task means"] / n
+    out[f"sum / {D}"] = out["sum of per-task means"] / D
+    out[f"sum / {D}, rounded = printed"] = out[f"sum / {D}"].round(2) == out["printed"]
+    out["implied denominator"] = out["sum of per-task means"] / out["printed"]
+    return out
+
+
 def save_report(report: pd.DataFrame, out_dir: str | Path, params: dict | None = None) -> Path:
     """Write ``paper_consistency.csv`` plus ``params.json`` and ``environment.json`` beside it."""
     out_dir = Path(out_dir)
