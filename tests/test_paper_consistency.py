@@ -9,7 +9,8 @@ from spa_lite.paper import derive
 from spa_lite.paper import metrics as M
 from spa_lite.paper.consistency import (REPRODUCED, STATUSES, Check, _split, build_checks, decimals_of,
                                         evaluate, summary, summary_line)
-from spa_lite.paper.tables import MAIN_METHODS, PAPER_DIR, PER_TASK_TABLES, TABLE_NAMES, load_table, per_task_results
+from spa_lite.paper.tables import (MAIN_METHODS, PAPER_DIR, PER_TASK_TABLES, TABLE_NAMES, load_table,
+                                   per_task_results)
 
 MAIN = "tab:main-comparison"
 KEY = ["table", "quantity", "method", "cell"]
@@ -53,7 +54,8 @@ def test_a_value_computed_from_printed_numbers_reproduces_only_through_reproduce
         Check("text", "increase", "A", "4.16 (73.66 -> 77.82)", 4.16, 2,
               {"per-task": 3.85, "difference": 4.16}, "per-task", inputs={"difference": (quoted,)},
               quotes=(quoted,)),
-        Check("t", "self", "A", "x", 7.0, 1, {"itself": 7.0}, "itself", inputs={"itself": (("t", "self", "A", "x"),)}),
+        Check("t", "self", "A", "x", 7.0, 1, {"itself": 7.0}, "itself",
+              inputs={"itself": (("t", "self", "A", "x"),)}),
         Check("t", "mean", "A", "row", 5.0, 1, {"per-task": 5.01}, "per-task"),
         Check("t", "mean", "B", "row", 10.0, 1, {"per-task": 10.3}, "per-task"),
         Check("text", "claim", "A", "77.82", 77.82, 2, {"per-task": 77.82}, "per-task"),
@@ -79,7 +81,8 @@ def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="not a candidate"):
         evaluate([a, Check("t", "sr", "A", "S", 5.0, 1, {"x": 5.0}, "x", inputs={"y": (a.key,)})])
     with pytest.raises(ValueError, match="no check has that key"):  # a typo would pass as data
-        evaluate([a, Check("t", "sr", "A", "S", 5.0, 1, {"x": 5.0}, "x", inputs={"x": (("t", "mean", "Z", "row"),)})])
+        evaluate([a, Check("t", "sr", "A", "S", 5.0, 1, {"x": 5.0}, "x",
+                           inputs={"x": (("t", "mean", "Z", "row"),)})])
     with pytest.raises(ValueError, match="cyclic"):
         evaluate([Check("t", "p", "A", "x", 1.0, 1, {"q": 1.0}, "q", inputs={"q": (("t", "q", "A", "x"),)}),
                   Check("t", "q", "A", "x", 1.0, 1, {"p": 1.0}, "p", inputs={"p": (("t", "p", "A", "x"),)})])
@@ -166,7 +169,8 @@ def test_main_mean_sr_is_the_per_task_sum_over_168_for_six_methods(report):
     assert set(table.index[table["sum / 168, rounded = printed"]]) == six
     assert table["implied denominator"].to_dict() == pytest.approx(implied[list(MAIN_METHODS)].to_dict())
     assert implied[list(six)].between(167.98, 168.03).all()
-    assert implied["SPA"] == pytest.approx(167.60, abs=0.005) and implied["CLIP"] == pytest.approx(168.17, abs=0.005)
+    assert implied["SPA"] == pytest.approx(167.60, abs=0.005)
+    assert implied["CLIP"] == pytest.approx(168.17, abs=0.005)
     sr = report[(report["table"] == MAIN) & (report["quantity"] == "mean_sr")].set_index("method")
     rwc = sr[sr["status"] == "reproduced_with_convention"]
     assert set(rwc.index) == six and rwc["convention"].str.startswith("per-task sum / 168").all()
@@ -223,7 +227,8 @@ def test_values_resting_on_unreproduced_printed_rows_are_only_consistent(report)
         assert row["status"] == "consistent_with_printed", (table, q, m)
         assert f"the per-task data give {per_task}" in row["finding"], row["finding"]
     inc = report[report["quantity"] == "vc1_mean_sr_increase"].iloc[0]
-    assert "difference of the two printed values = 4.160, computed from numbers the statement itself" in inc["finding"]
+    assert ("difference of the two printed values = 4.160, computed from numbers the statement itself"
+            in inc["finding"])
     spa_l = report[(report["quantity"] == "vc1_mean_sr") & (report["method"] == "SPA")].iloc[0]
     assert spa_l["status"] == "reproduced"  # SPA-L's 77.82 from its per-task rows
 

@@ -254,7 +254,8 @@ def _best_or_second(c, main: pd.DataFrame, rec: dict) -> list[Check]:
         if g.loc["SPA", "mark"] in ("best", "second"):
             marked.append((label, "mark", "SPA", f"{cell[0]} / {cell[1]}"))
     where = (c["source"], c["method"], c["statement"][:60], float(c["printed"]), int(c["decimals"]))
-    return [Check(where[0], c["claim"], *where[1:], {"printed values": n_printed, "per-task values": n_per_task},
+    return [Check(where[0], c["claim"], *where[1:],
+                  {"printed values": n_printed, "per-task values": n_per_task},
                   "printed values", inputs={"printed values": tuple(read)}),
             Check(where[0], f"{c['claim']}, printed marks", *where[1:], {"printed marks": len(marked)},
                   "printed marks", "the claim counted from the bold/underline marks instead of the values",
@@ -285,7 +286,8 @@ def _claims(long: pd.DataFrame, main: pd.DataFrame, rec: dict, paper_dir) -> lis
             continue
         elif c["claim"] == "vc1_mean_sr":
             rows, read = rows_l.get(m) or rows_b.get(m)
-            cand = {"per-task": float(vc1_sr[m]), "printed rows, task-weighted": rows["printed rows, task-weighted"]}
+            cand = {"per-task": float(vc1_sr[m]),
+                    "printed rows, task-weighted": rows["printed rows, task-weighted"]}
             default, inputs = "per-task", {"printed rows, task-weighted": read}
         elif c["claim"] == "vc1_mean_sr_increase":  # "increases by 4.16 (73.66 -> 77.82)"
             (ra, ka), (rb, kb) = rows_l["SPA"], rows_b["SPA-B"]
@@ -306,8 +308,9 @@ def _claims(long: pd.DataFrame, main: pd.DataFrame, rec: dict, paper_dir) -> lis
             inputs = {default: tuple(("tab:camera-pose", "value", x, metric) for x in r["method"].iloc[:2])}
         elif c["claim"] == "total_tasks":
             n = main.groupby(["benchmark", "suite"], sort=False)["n_tasks"].first()
+            distinct = long[["benchmark", "suite", "task"]].drop_duplicates().shape[0]
             cand = {"sum of n_tasks in tab:main-comparison": int(n.sum()),
-                    "distinct tasks in per-task tables": int(long[["benchmark", "suite", "task"]].drop_duplicates().shape[0])}
+                    "distinct tasks in per-task tables": int(distinct)}
             default = "distinct tasks in per-task tables"
             inputs = {"sum of n_tasks in tab:main-comparison": tuple(
                 ("tab:main-comparison", "n_tasks", "all", f"{b} / {s}") for b, s in n.index)}

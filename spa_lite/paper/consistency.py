@@ -51,7 +51,7 @@ class Check:
     note: str = ""
     inputs: dict = field(default_factory=dict)  # convention → keys of the printed cells it reads
     quotes: tuple = ()  # keys of other printed numbers the checked statement itself quotes
-    finest: tuple = ()  # keys among the inputs of cells checked elsewhere in their table but with no finer data here
+    finest: tuple = ()  # input keys of a checked kind that have no check: the paper prints nothing finer
 
     @property
     def key(self) -> Key:
@@ -181,12 +181,13 @@ def evaluate(checks: list[Check]) -> pd.DataFrame:
             finding = ""
             if ok_default and _match(dv, c.printed, c.decimals):
                 st, conv = "reproduced", c.default
-            elif alt in c.candidates and may_reproduce(c, alt) and _match(c.candidates[alt], c.printed, c.decimals):
+            elif (alt in c.candidates and may_reproduce(c, alt)
+                  and _match(c.candidates[alt], c.printed, c.decimals)):
                 st, conv = "reproduced_with_convention", alt
             elif ok_default and _truncates(dv, c.printed, c.decimals):
                 st, conv = "reproduced_with_convention", c.default + ", truncated"
             else:
-                order = [c.default, alt] + [k for k in c.candidates if k not in (c.default, alt)]
+                order = dict.fromkeys([c.default, alt, *c.candidates])  # default, group's alternative, rest
                 printed_only = [k for k in order if k in c.candidates and not may_reproduce(c, k)
                                 and _match(c.candidates[k], c.printed, c.decimals)]
                 if printed_only:
