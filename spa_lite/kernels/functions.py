@@ -5,7 +5,14 @@ from __future__ import annotations
 import torch
 from torch.autograd.function import once_differentiable
 
+from spa_lite import kernels
+
 _F32 = dict(device_type="cpu", cast_inputs=torch.float32)  # under CPU autocast the kernels run in float32
+
+
+def _require() -> None:
+    if not kernels.available():  # loads the library on first use
+        raise RuntimeError(f"spa_lite.kernels: the fused kernels are unavailable: {kernels.unavailable_reason()}")
 
 
 class _Trilinear(torch.autograd.Function):
@@ -32,6 +39,7 @@ def trilinear(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, 
     """Channels-last ``volume`` [B, X, Y, Z, C] at ``points`` [B, M, 3] in the box ``bounds`` [B, 2, 3]
     → values [B, M, C] and channel 0's spatial gradient [B, M, 3] (None without ``with_grad``).
     No gradient reaches ``points`` or ``bounds``."""
+    _require()
     values, grad = _Trilinear.apply(volume, points.detach(), bounds.detach(), with_grad)
     return values, grad if with_grad else None
 
@@ -58,6 +66,7 @@ class _DeformAttn(torch.autograd.Function):
 def deform_attn(value: torch.Tensor, ref: torch.Tensor, visible: torch.Tensor, offsets: torch.Tensor,
                 logits: torch.Tensor, q: torch.Tensor | None) -> torch.Tensor:
     """Fused multi-view deformable attention (layouts in ``csrc/deform_attn.cpp``) → [B, M, D]."""
+    _require()
     return _DeformAttn.apply(value, ref, visible, offsets, logits, q)
 
 
