@@ -4,8 +4,9 @@ scored by the held-out report with its controls (spa_lite.train.heldout).
     OMP_NUM_THREADS=1 .venv/bin/python scripts/screen_pretrain.py --arms base cameras kfv --steps 300 \
         --train data/mix_27ad451f58 --heldout data/heldout_mix32_seed1 --out results/p9 --seeds 0
 
-Every arm is a set of config overrides on the ``tiny`` SPA preset (``ARMS`` below; ``--set k=v`` adds
-overrides to every arm). Runs resume (pretrain.run), reports are cached per run, and the table
+Every arm is a set of config overrides on the ``tiny`` SPA preset: a name from ``ARMS`` below, or an
+inline arm ``name:key=value,key=value`` (e.g. ``"mae_init:init_from=RUN,layer_decay=0.8"``; values
+are JSON where they parse); ``--set k=v`` adds overrides to every arm. Runs resume (pretrain.run), reports are cached per run, and the table
 ``<out>/screen.csv`` / ``screen.txt`` gains one row per (arm, variant or difference). Held-out data
 should be scenes the runs never saw (a dataset built with another seed), scored whole.
 """
@@ -56,9 +57,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-samples", type=int, default=None, help="held-out samples to score (default all)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override for every arm")
     args = ap.parse_args(argv)
-    unknown = [a for a in args.arms if a not in ARMS]
-    if unknown:
-        ap.error(f"--arms {unknown} are not defined; choose from {sorted(ARMS)}")
+    arms: dict[str, dict] = {}
+    for spec in args.arms:
+        name, sep, rest = spec.partition(":")
+        if not sep:
+            if name not in ARMS:
+                ap.error(f"--arms {name!r} is not defined; choose from {sorted(ARMS)} or give name:key=value,...")
+            arms[name] = ARMS[name]
+            continue
+        over = {}
+        for kv in rest.split(","):
+            k, eq, v = kv.partition("=")
+            if not eq:
+                ap.error(f"--arms {spec!r}: {kv!r} must be key=value")
+            over[k] = parse_value(v)
+        arms[name] = over
     common = {}
     for kv in args.set:
         k, sep, v = kv.partition("=")
@@ -68,10 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     heldout = load_dataset(args.heldout)
     rows = []
-    for arm in args.arms:
+    for arm, arm_over in arms.items():
         runs = []
         for seed in args.seeds:
-            over = {**ARMS[arm], **common}
+            over = {**arm_over, **common}
             runs.append(run("spa", "tiny", data=args.train, out=out / "runs" / f"{arm}_s{seed}", steps=args.steps,
                             seed=seed, batch_size=args.batch_size, if_changed="restart", **over))
         summary = heldout_report(runs, heldout, out=out / "reports" / arm, max_samples=args.max_samples)
@@ -83,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     prev = out / "screen.csv"
     if prev.is_file():  # keep earlier arms' rows, replace the ones rerun now
         old = pd.read_csv(prev)
-        df = pd.concat([old[~old["arm"].isin(args.arms)], df], ignore_index=True)
+        df = pd.concat([old[~old["arm"].isin(list(arms))], df], ignore_index=True)
     from spa_lite.utils.io import atomic_write_csv, atomic_write_text
 
     atomic_write_csv(prev, df)
