@@ -8,10 +8,11 @@ the plan and the summary (one record per point, totals). A rerun skips done poin
 failed, interrupted and missing ones again; the notebooks' own caches make a re-executed point
 cheap where it had got far. Every point's parameters are checked before the first one starts:
 names against the notebook's ``parameters`` cell, values by the library's own checks
-(:mod:`spa_lite.sweep_validate`).
+(:mod:`spa_lite.sweep_validate`). ``{out_dir}`` in a ``--set`` value stands for the point's folder.
 
     python -m spa_lite.sweep notebooks/01_pretrain.ipynb \\
-        --grid mask_ratio=0.0,0.25,0.5,0.75 --set steps=2000 --out results/sweeps/mask_ratio --jobs 2
+        --grid mask_ratio=0.0,0.25,0.5,0.75 --set steps=2000 --set "fig_dir={out_dir}/figures" \\
+        --out results/sweeps/mask_ratio --jobs 2
     python -m spa_lite.sweep notebooks/01_pretrain.ipynb --grid mask_ratio=0.0,0.5 --set preset=vit-b \\
         --out results/sweeps/vitb --executor submitit --slurm-partition gpu --slurm-gpus 1 --slurm-time 600
     python -m spa_lite.sweep status results/sweeps/mask_ratio
@@ -438,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                     help="a swept parameter and its values (repeatable; the grid is the product)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="a fixed parameter for every point (repeatable)")
+                    help="a fixed parameter for every point (repeatable); {out_dir} in it is the point's folder")
     ap.add_argument("--out", required=True, help="sweep folder; one sub-folder per point")
     ap.add_argument("--kernel", default=KERNEL, help=f"Jupyter kernel (default {KERNEL})")
     ap.add_argument("--jobs", type=int, default=None, metavar="N",

@@ -193,11 +193,23 @@ def validate_point(notebook: str | os.PathLike, params: dict[str, Any],
 
 
 # ----------------------------------------------------------------------------- every point
+def _with_folder(value: Any, folder: Path) -> Any:
+    """``{out_dir}`` in a fixed parameter's text → the point's folder (e.g. ``fig_dir={out_dir}/figures``)."""
+    if isinstance(value, str):
+        return value.replace("{out_dir}", str(folder))
+    if isinstance(value, list):
+        return [_with_folder(v, folder) for v in value]
+    if isinstance(value, dict):
+        return {k: _with_folder(v, folder) for k, v in value.items()}
+    return value
+
+
 def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.PathLike,
                base: dict[str, Any] | None = None) -> list[dict]:
     """Validate every point (names, then values) and return one record per point; runs nothing.
 
-    A record's ``shared`` lists the folders outside its own that the point writes and others may too.
+    ``{out_dir}`` in a ``base`` value stands for the point's folder. A record's ``shared`` lists the
+    folders outside its own that the point writes and others may too.
     """
     base = dict(base or {})
     for k, v in grid.items():
@@ -214,7 +226,7 @@ def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os
     out = Path(out)
     records, errors = [], []
     for name, point in zip(names, points):
-        params = {**base, **point, "out_dir": str(out / name)}
+        params = {**_with_folder(base, out / name), **point, "out_dir": str(out / name)}
         rec = {"name": name, "params": params, "folder": str(out / name), "status": "pending"}
         try:
             shared = validate_point(notebook, params, defaults)

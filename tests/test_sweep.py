@@ -94,18 +94,21 @@ def test_parameters_cell_is_read_whole(tmp_path):
 def test_sweep_runs_each_point_and_resumes(tmp_path):
     nb = _notebook(tmp_path / "nb.ipynb")
     out = tmp_path / "sweep"
-    recs = run_sweep(nb, {"x": [1, 3]}, out, progress=False)
+    (out / "x=3").mkdir(parents=True)
+    (out / "x=3" / "go").write_text("")  # x=3 waits for its `hold` file: there already
+    recs = run_sweep(nb, {"x": [1, 3]}, out, base={"hold": "{out_dir}/go"}, progress=False)
     assert [r["status"] for r in recs] == ["done", "done"]
     for x in (1, 3):
         folder = out / f"x={x}"
         assert _y(folder)["y"] == 2 * x
+        assert json.loads((folder / "params.json").read_text())["params"]["hold"] == str(folder / "go")
         assert (folder / "notebook.ipynb").is_file() and (folder / "DONE").is_file()
         assert not (folder / "RUNNING").exists() and not (folder / "FAILED").exists()
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["totals"] == {"points": 2, "done": 2, "skipped": 0, "failed": 0, "running": 0, "pending": 0}
     # a rerun skips finished points; a point whose DONE marker is missing runs again
     (out / "x=3" / "DONE").unlink()
-    recs = run_sweep(nb, {"x": [1, 3]}, out, progress=False)
+    recs = run_sweep(nb, {"x": [1, 3]}, out, base={"hold": "{out_dir}/go"}, progress=False)
     assert [r["status"] for r in recs] == ["skipped", "done"]
     assert (_runs(out / "x=1"), _runs(out / "x=3")) == (1, 2)
 
