@@ -118,7 +118,8 @@ def test_runner_resumes_and_refuses_mixed_parameters(tmp_path):
     assert "mean" in tab.columns and set(tab["score"]) == {"last epoch"}  # every table names its scoring rule
     eps = pd.read_csv(tmp_path / "out" / "episodes.csv")
     assert list(eps.columns) == EPISODE_COLUMNS and len(eps) == 4  # 2 seeds x 2 episodes, one row each
-    assert sorted(eps["episode_seed"]) == [100, 101, 200, 201] and (eps["episode_seed"] == eps["seed"] + eps["episode"]).all()
+    assert sorted(eps["episode_seed"]) == [100, 101, 200, 201]
+    assert (eps["episode_seed"] == eps["seed"] + eps["episode"]).all()
     for seed, grp in df.groupby("seed"):  # the per-seed rate is the mean of its episodes
         assert grp["value"].iloc[0] == 100.0 * eps.loc[eps["seed"] == seed, "success"].mean()
     res = json.loads((tmp_path / "out" / "result.json").read_text())

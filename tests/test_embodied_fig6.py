@@ -9,7 +9,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from spa_lite.embodied.plots import fig6_points, find_probe_results, pose_vs_success, pose_vs_success_figure  # noqa: E402
+from spa_lite.embodied.plots import (fig6_points, find_probe_results, pose_vs_success,  # noqa: E402
+                                     pose_vs_success_figure)
 from spa_lite.embodied.results import result_row  # noqa: E402
 from spa_lite.embodied.runner import method_name  # noqa: E402
 from spa_lite.embodied.stats import EPISODE_COLUMNS  # noqa: E402
@@ -111,6 +112,9 @@ def test_fig6_from_the_long_results_frame_and_bad_input(tmp_path):
         fig6_points(df, [tmp_path / "probe"], metric="psnr")
     with pytest.raises(ValueError, match="does not exist"):
         find_probe_results([tmp_path / "nope"])
+    _probe(tmp_path / "probe2" / "again", "runs/spa_tiny", 0.5, interval=False)
+    with pytest.raises(ValueError, match="two results for 'spa_tiny'"):
+        find_probe_results([tmp_path / "probe", tmp_path / "probe2"])
     with pytest.raises(ValueError, match="method='kendall'"):
         correlation_interval([1, 2, 3], [1, 2, 3], method="kendall")
     with pytest.raises(ValueError, match="at least 3"):

@@ -160,5 +160,6 @@ def power_table(tasks: int = 5, rates=None) -> list[dict]:
     return [budget_power(name, tasks=tasks, rates=rates) for name in BUDGETS]
 
 
-__all__ = ["Budget", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table", "ALPHA", "POWER",
+__all__ = ["Budget", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table",
+           "ALPHA", "POWER",
            "TARGET_DELTA"]

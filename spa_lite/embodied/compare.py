@@ -198,5 +198,6 @@ def load_comparison(out_dir: str | Path) -> Comparison:
                       read_json(out / "result.json"))
 
 
-__all__ = ["CEILING", "CEILING_LABEL", "Comparison", "comparison_configs", "check_encoders", "run_comparison", "summarize",
+__all__ = ["CEILING", "CEILING_LABEL", "Comparison", "comparison_configs", "check_encoders", "run_comparison",
+           "summarize",
            "comparison_table", "difference_table", "load_comparison"]

@@ -121,7 +121,11 @@ def find_probe_results(probe_results, pooling: str = "cls") -> dict[str, Path]:
             params = r.get("params", {})
             if params.get("pooling", "cls") not in (None, pooling):
                 continue
-            found[method_name(enc)] = f
+            name = method_name(enc)
+            if name in found and found[name].resolve() != f.resolve():
+                raise ValueError(f"probe_results hold two results for {name!r} ({found[name]} and {f}); pass a "
+                                 f"narrower folder or a dict {{method: result.json}}")
+            found[name] = f
     return found
 
 
@@ -130,7 +134,8 @@ def _probe_point(result: dict, metric: str) -> tuple[float, float, float, str]:
     result has one, else mean ± std over probe seeds."""
     iv = (result.get("interval") or {}).get(metric)
     if iv is not None:
-        return float(iv["estimate"]), float(iv["lo"]), float(iv["hi"]), f"{100 * iv.get('level', 0.95):.0f}% CI over held-out scenes"
+        src = f"{100 * iv.get('level', 0.95):.0f}% CI over held-out scenes"
+        return float(iv["estimate"]), float(iv["lo"]), float(iv["hi"]), src
     m = result.get(metric)
     if m is None:
         raise ValueError(f"metric={metric!r} is not in the probe result (keys: {sorted(result)})")

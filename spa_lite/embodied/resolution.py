@@ -167,8 +167,8 @@ def resolution_table(summary: dict, decimals: int = 1) -> pd.DataFrame:
     rows = {}
     ref = summary["sizes"][0]
     for n in summary["encoders"]:
-        rows[n] = {f"{s}px": "{estimate:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]".format(d=decimals, **summary["curves"][n][str(s)])
-                   for s in summary["sizes"]}
+        rows[n] = {f"{s}px": "{estimate:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]".format(
+            d=decimals, **summary["curves"][n][str(s)]) for s in summary["sizes"]}
         rows[f"{n}: minus {ref}px"] = {f"{ref}px": "—", **{
             f"{s}px": "{estimate:+.{d}f} [{lo:+.{d}f}, {hi:+.{d}f}]".format(d=decimals, **v["difference"])
             for s, v in ((int(k), v) for k, v in summary["vs_smallest"][n].items())}}

@@ -296,7 +296,8 @@ def load_episodes(out_dir: str | Path) -> pd.DataFrame:
     """The per-episode results (``episodes.csv``) of a :func:`run_embodied` output folder."""
     p = Path(out_dir) / "episodes.csv"
     if not p.is_file():
-        raise ValueError(f"out_dir={str(out_dir)!r} has no episodes.csv; run spa_lite.embodied.run_embodied there first")
+        raise ValueError(f"out_dir={str(out_dir)!r} has no episodes.csv; run spa_lite.embodied.run_embodied "
+                         f"there first")
     return pd.read_csv(p)
 
 
