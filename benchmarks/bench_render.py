@@ -4,7 +4,8 @@
 
 1. NeuS renderer rays/s (training: forward + backward incl. eikonal; and no-grad render) on the
    tiny volumes (32×32×16; 27 SH + 16 semantic channels), 48 + 16 samples per ray, with the SDF
-   gradient computed analytically vs by autograd through stock ``grid_sample`` (double backward).
+   gradient computed analytically (shared-corner sampling: the fused kernel of ``spa_lite.kernels``
+   and its PyTorch fallback) vs by autograd through stock ``grid_sample`` (double backward).
 2. Decoding: "cnn" = the paper's shallow 3D CNN over the whole volume, then trilinear sampling of
    its outputs; "mlp" = Ponder's trilinear sampling of the volume features, then a pointwise MLP
    (same hidden width) per sample point. Same sample points, same output channels
@@ -24,6 +25,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from spa_lite import kernels
 from spa_lite.losses import eikonal_loss
 from spa_lite.model.heads import VolumeHeads
 from spa_lite.render.grid import sample_volume
@@ -66,7 +68,9 @@ def bench_renderer(repeats: int, n_rays: int, grid=(32, 32, 16), sem=16) -> list
     rays = rays_from_pixels(torch.arange(side * side)[None, None], side, K, c2w[None, None],
                             torch.ones(1, 1, side, side), bounds)
     rows = []
-    for mode in ("analytic", "autograd"):
+    # analytic ∇s: shared-corner sampling, fused C++ kernel ("auto" when built) or its PyTorch gather
+    # ("off"); autograd ∇s: stock grid_sample with double backward
+    for mode, kmode in (("analytic", "auto"), ("analytic", "off"), ("autograd", "off")):
         cfg = RenderConfig(n_samples=48, n_importance=16, sdf_gradient=mode)
 
         def train_step():
@@ -75,9 +79,12 @@ def bench_renderer(repeats: int, n_rays: int, grid=(32, 32, 16), sem=16) -> list
                 + eikonal_loss(out["sdf_grad"], rays.hit)
             loss.backward()
 
-        dt = timed(train_step, repeats)
-        rows.append(dict(part="renderer", what=f"train fwd+bwd, sdf_gradient={mode}", rays=rays.num_rays,
-                         samples=64, seconds=dt, cpu_seconds=CPU_SECONDS[-1], rays_per_s=rays.num_rays / dt))
+        with kernels.forced_mode(kmode):
+            used = kernels.use_kernels(sdf)
+            dt = timed(train_step, repeats)
+        rows.append(dict(part="renderer", what=f"train fwd+bwd, sdf_gradient={mode}, kernels={used}",
+                         rays=rays.num_rays, samples=64, seconds=dt, cpu_seconds=CPU_SECONDS[-1],
+                         rays_per_s=rays.num_rays / dt))
     with torch.no_grad():
         cfg = RenderConfig(n_samples=48, n_importance=16)
         dt = timed(lambda: render_rays(sdf, sh, semv, bounds, rays, torch.tensor(50.0), cfg, need_grad=False), repeats)
@@ -127,7 +134,7 @@ def main() -> None:
         rows += bench_decoders(args.repeats, grid, dim, hidden, sem, n)
     for r in rows:
         extra = f"{r['rays_per_s']:9.0f} rays/s" if "rays_per_s" in r else f"grid {r['grid']:>10} points {r['points']:7d}"
-        print(f"{r['part']:9s} {r['what']:40s} {r['seconds'] * 1000:9.1f} ms (cpu {r['cpu_seconds'] * 1000:8.1f} ms)  {extra}")
+        print(f"{r['part']:9s} {r['what']:56s} {r['seconds'] * 1000:9.1f} ms (cpu {r['cpu_seconds'] * 1000:8.1f} ms)  {extra}")
     atomic_write_json(args.out, {"params": vars(args), "torch_threads": torch.get_num_threads(), "rows": rows,
                                  "environment": environment_info()})
     print(f"wrote {args.out}")
