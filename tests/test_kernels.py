@@ -14,7 +14,7 @@ import torch
 from spa_lite import kernels
 from spa_lite.model.deform_attn import MultiViewDeformableAttention, attend_pairs
 from spa_lite.model.upsample import FeatureUpsampler, constant_conv, tap_mask
-from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
+from spa_lite.render.grid import contract_sh, sample_channels_last, sample_sdf_with_grad, sample_volume
 
 if not kernels.available() and os.environ.get("CI"):
     raise RuntimeError(f"CI: the fused kernels must be built by `make setup`: {kernels.unavailable_reason()}")
@@ -53,6 +53,59 @@ def test_shared_corner_sampling_equals_grid_sample_and_the_analytic_sdf_gradient
     (a,) = grads([ref_v, ref_g], [vol], [w1, w2])
     (b,) = grads([val, g], [vol], [w1, w2])
     assert rel(b, a) < tol
+
+
+@pytest.mark.parametrize("path", PATHS)
+def test_sh_block_contracted_with_the_ray_basis_equals_sampling_then_contracting(path):
+    vol, pts, bounds = volume_case(torch.float64, c=1 + 12 + 2, n=6 * 10)  # l_max = 1: 3 × 4 SH channels
+    basis = torch.randn(2, 6, 4, dtype=torch.float64)  # 6 rays × 10 samples per sample
+    ref = contract_sh(sample_volume(vol, pts, bounds), basis, 1)
+    with kernels.forced_mode("on" if path == "kernel" else "off"):
+        out, g = sample_channels_last(vol.permute(0, 2, 3, 4, 1), pts, bounds, with_grad=True, basis=basis, sh_start=1)
+    assert out.shape == (2, 60, 1 + 3 + 2) and rel(out, ref) < 1e-10
+    w = torch.randn_like(ref)
+    assert rel(grads([out], [vol], [w])[0], grads([ref], [vol], [w])[0]) < 1e-10
+    with pytest.raises(ValueError, match="basis"):
+        sample_channels_last(vol.permute(0, 2, 3, 4, 1), pts, bounds, basis=torch.ones(2, 7, 4, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("color_mode", ["sh", "view_independent"])
+def test_render_rays_fast_paths_equal_stock_grid_sample_rendering(color_mode):
+    from spa_lite.render.neus import RenderConfig, render_rays
+    from spa_lite.render.rays import rays_from_pixels
+
+    g = torch.Generator().manual_seed(0)
+    grid_ = (8, 7, 6)
+    x, y, z = torch.meshgrid(*[torch.linspace(-1, 1, n) for n in grid_], indexing="ij")
+    sdf = ((x * x + y * y + z * z).sqrt() - 0.5)[None, None].repeat(2, 1, 1, 1, 1)
+    sdf = (sdf + 0.05 * torch.randn(sdf.shape, generator=g)).requires_grad_(True)
+    sh = (0.3 * torch.randn(2, 27, *grid_, generator=g)).requires_grad_(True)
+    sem = torch.randn(2, 5, *grid_, generator=g).requires_grad_(True)
+    bounds = torch.tensor([[[-1.0] * 3, [1.0] * 3], [[-1.2, -1, -0.9], [1, 1.1, 1]]])
+    K = torch.tensor([[8.0, 0, 4], [0, 8, 4], [0, 0, 1]]).expand(2, 1, 3, 3)
+    c2w = torch.eye(4).repeat(2, 1, 1, 1)
+    c2w[..., 2, 3] = -2.5
+    rays = rays_from_pixels(torch.arange(64).expand(2, 1, 64), 8, K, c2w, torch.ones(2, 1, 8, 8), bounds)
+    res = {}
+    for name, mode, km in (("kernel", "analytic", "on"), ("torch", "analytic", "off"), ("stock", "autograd", "off")):
+        if name == "kernel" and not kernels.available():
+            continue
+        cfg = RenderConfig(n_samples=12, n_importance=6, color_mode=color_mode, sdf_gradient=mode)
+        with kernels.forced_mode(km):
+            out = render_rays(sdf, sh, sem, bounds, rays, torch.tensor(30.0), cfg)
+        loss = out["rgb"].square().sum() + out["depth"].sum() + out["semantic"].square().sum()
+        res[name] = (loss.detach(), torch.autograd.grad(loss, [sdf, sh, sem], retain_graph=True))
+        if name != "stock":  # ∇s against the hand trilinear gradient at the same samples (the autograd
+            # one differs where a sample sits exactly on a clamping boundary, by convention)
+            p = (rays.origins[:, :, None] + out["t"][..., None] * rays.directions[:, :, None]).reshape(2, -1, 3)
+            _, ref = sample_sdf_with_grad(sdf, p, bounds, mode="analytic")
+            w = torch.randn_like(ref)
+            assert rel(out["sdf_grad"].reshape(ref.shape), ref) < 1e-6
+            assert rel(grads([out["sdf_grad"].reshape(ref.shape)], [sdf], [w])[0], grads([ref], [sdf], [w])[0]) < 1e-4
+    for name in res:
+        assert abs(float(res[name][0] - res["stock"][0])) <= 1e-6 * abs(float(res["stock"][0]))
+        for a, b in zip(res[name][1], res["stock"][1]):
+            assert rel(a, b) < 1e-4
 
 
 def attention_case(key, dtype, seed=0, m=40, v=3, heads=4):

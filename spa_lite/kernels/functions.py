@@ -18,29 +18,34 @@ def _require() -> None:
 class _Trilinear(torch.autograd.Function):
     @staticmethod
     @torch.amp.custom_fwd(**_F32)
-    def forward(ctx, volume, points, bounds, with_grad: bool):
-        values, grad = torch.ops.spa_lite.trilinear_forward(volume, points, bounds, with_grad)
-        ctx.save_for_backward(points, bounds)
-        ctx.grid, ctx.with_grad = tuple(volume.shape[1:4]), with_grad
+    def forward(ctx, volume, points, bounds, with_grad: bool, basis, sh_start: int):
+        basis_arg = volume.new_empty(0) if basis is None else basis
+        values, grad = torch.ops.spa_lite.trilinear_forward(volume, points, bounds, with_grad, basis_arg, sh_start)
+        ctx.save_for_backward(points, bounds, basis_arg)
+        ctx.grid, ctx.channels, ctx.with_grad, ctx.sh_start = tuple(volume.shape[1:4]), volume.shape[4], with_grad, sh_start
         return values, grad
 
     @staticmethod
     @once_differentiable
     @torch.amp.custom_bwd(device_type="cpu")
     def backward(ctx, g_values, g_grad):
-        points, bounds = ctx.saved_tensors
+        points, bounds, basis = ctx.saved_tensors
         gs = g_grad if ctx.with_grad else g_values.new_empty(0)
-        gv = torch.ops.spa_lite.trilinear_backward(g_values, gs, points, bounds, *ctx.grid)
-        return gv, None, None, None
+        gv = torch.ops.spa_lite.trilinear_backward(g_values, gs, points, bounds, *ctx.grid, ctx.channels, basis,
+                                                   ctx.sh_start)
+        return gv, None, None, None, None, None
 
 
-def trilinear(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, with_grad: bool
-              ) -> tuple[torch.Tensor, torch.Tensor | None]:
+def trilinear(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor, with_grad: bool,
+              basis: torch.Tensor | None = None, sh_start: int = 0) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Channels-last ``volume`` [B, X, Y, Z, C] at ``points`` [B, M, 3] in the box ``bounds`` [B, 2, 3]
     → values [B, M, C] and channel 0's spatial gradient [B, M, 3] (None without ``with_grad``).
-    No gradient reaches ``points`` or ``bounds``."""
+    With ``basis`` [B, R, NB] (M = R · S points in ray order) the SH block of 3 NB channels from
+    ``sh_start`` comes out contracted with its ray's basis: 3 colour logits instead, [B, M, C − 3 NB + 3].
+    No gradient reaches ``points``, ``bounds`` or ``basis``."""
     _require()
-    values, grad = _Trilinear.apply(volume, points.detach(), bounds.detach(), with_grad)
+    values, grad = _Trilinear.apply(volume, points.detach(), bounds.detach(), with_grad,
+                                    None if basis is None else basis.detach(), sh_start)
     return values, grad if with_grad else None
 
 

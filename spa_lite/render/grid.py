@@ -154,21 +154,41 @@ def _corner_gather(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Ten
     return values, grad.reshape(b, -1, 3) * inside * (sizes / extent[:, None])
 
 
+def contract_sh(values: torch.Tensor, basis: torch.Tensor, sh_start: int) -> torch.Tensor:
+    """Replace the SH block of ``values`` [B, M, C] (3·n channels from ``sh_start``, layout
+    [R(all basis), G(...), B(...)]) by its 3 colour logits Σ_j k_cj Y_j, with ``basis`` [B, R, n] the
+    ray's Y(d) and M = R·S points in ray order → [B, M, C − 3n + 3]."""
+    b, m, c = values.shape
+    r, n = basis.shape[1:]
+    head, k, tail = values.split([sh_start, 3 * n, c - sh_start - 3 * n], -1)
+    logits = (k.reshape(b, r, m // r, 3, n) * basis[:, :, None, None, :]).sum(-1).reshape(b, m, 3)
+    return torch.cat([head, logits, tail], -1)
+
+
 def sample_channels_last(volume: torch.Tensor, points: torch.Tensor, bounds: torch.Tensor,
-                         with_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+                         with_grad: bool = False, basis: torch.Tensor | None = None, sh_start: int = 0
+                         ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Trilinear values of a channels-last ``volume`` [B, X, Y, Z, C] at world ``points`` [B, M, 3]
     → [B, M, C], and with ``with_grad`` channel 0's analytic gradient ∇_p [B, M, 3] (world units).
+    With ``basis`` the SH block comes out as colour logits (:func:`contract_sh`), inside the fused
+    kernel so that the per-sample coefficients are never stored.
 
     Same conventions and values as :func:`sample_volume` and :func:`sample_sdf_with_grad`
     (tests/test_kernels.py). Gradients flow into ``volume`` only: the points are treated as
     constants (the renderer's samples are).
     """
     points, bounds = points.detach(), bounds.detach()
-    if kernels.use_kernels(volume, points, bounds):
+    if basis is not None:
+        basis = basis.detach()
+        if basis.dim() != 3 or points.shape[1] % basis.shape[1] or sh_start + 3 * basis.shape[2] > volume.shape[-1]:
+            raise ValueError(f"basis {tuple(basis.shape)} must be [B, R, n] with points {tuple(points.shape)} = "
+                             f"R · S per sample and 3·n SH channels from sh_start={sh_start} in {volume.shape[-1]}")
+    if kernels.use_kernels(volume, points, bounds, basis):
         from spa_lite.kernels.functions import trilinear
 
-        return trilinear(volume, points, bounds, with_grad)
-    return _corner_gather(volume, points, bounds, with_grad)
+        return trilinear(volume, points, bounds, with_grad, basis, sh_start)
+    values, grad = _corner_gather(volume, points, bounds, with_grad)
+    return (values if basis is None else contract_sh(values, basis, sh_start)), grad
 
 
-__all__ = ["normalize_points", "sample_volume", "sample_sdf_with_grad", "sample_channels_last"]
+__all__ = ["normalize_points", "sample_volume", "sample_sdf_with_grad", "sample_channels_last", "contract_sh"]

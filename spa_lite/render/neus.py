@@ -24,7 +24,7 @@ import torch.nn as nn
 from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
 from spa_lite.render.rays import Rays
 from spa_lite.render.samplers import neus_importance, uniform_samples
-from spa_lite.render.sh import ColorMode, sh_color_rays
+from spa_lite.render.sh import ColorMode, num_sh_basis, sh_basis, sh_color_rays
 from spa_lite.utils.validate import check_choice, check_range
 
 
@@ -105,19 +105,28 @@ def render_rays(sdf: torch.Tensor, sh: torch.Tensor, semantic: torch.Tensor | No
     t = neus_importance(t, sdf_at, cfg.n_importance, cfg.importance_steps, cfg.base_inv_s, jitter, generator)
     s_count = t.shape[-1]
     p = points(t)
+    n_sh, n_sem = sh.shape[1], 0 if semantic is None else semantic.shape[1]
+    if n_sh != 3 * num_sh_basis(cfg.l_max):
+        raise ValueError(f"sh volume has {n_sh} channels != 3 * (l_max + 1)**2 = {3 * num_sh_basis(cfg.l_max)} "
+                         f"for l_max={cfg.l_max}")
+    # split, not slices: the backward of a split is one concatenation, that of each slice a zero-filled copy
     if shared:
         parts = [sdf, sh] + ([] if semantic is None else [semantic])
         vol = torch.cat([x.permute(0, 2, 3, 4, 1) for x in parts], -1).contiguous()  # [B, X, Y, Z, 1 + C_sh + C]
-        values, grad = sample_channels_last(vol, p, bounds, with_grad=need_grad)
+        # the SH block comes out as colour logits Σ k·Y(d) (the basis once per ray; "view_independent"
+        # sums the raw coefficients: a basis of ones)
+        basis = sh_basis(d, cfg.l_max) if cfg.color_mode == "sh" else torch.ones_like(d[..., :1]).expand(
+            -1, -1, n_sh // 3)
+        values, grad = sample_channels_last(vol, p, bounds, with_grad=need_grad, basis=basis, sh_start=1)
+        s, logits, f_sem = values.reshape(b, r, s_count, -1).split([1, 3, n_sem], -1)
+        color = torch.sigmoid(logits)  # [B, R, S, 3]
     else:
         s, grad = sample_sdf_with_grad(sdf, p, bounds, mode=cfg.sdf_gradient, with_grad=need_grad)
         feats = sh if semantic is None else torch.cat([sh, semantic], 1)
         values = torch.cat([s[..., None], sample_volume(feats, p, bounds)], -1)  # [B, R·S, 1 + C_sh + C]
-    # split, not slices: the backward of a split is one concatenation, that of each slice a zero-filled copy
-    n_sh = sh.shape[1]
-    s, k, f_sem = values.reshape(b, r, s_count, -1).split([1, n_sh, values.shape[-1] - 1 - n_sh], -1)
+        s, k, f_sem = values.reshape(b, r, s_count, -1).split([1, n_sh, n_sem], -1)
+        color = sh_color_rays(k, d, cfg.l_max, cfg.color_mode)  # [B, R, S, 3]
     s = s[..., 0]  # [B, R, S]
-    color = sh_color_rays(k, d, cfg.l_max, cfg.color_mode)  # [B, R, S, 3]
     w = neus_weights(neus_alpha(s, inv_s))  # [B, R, S-1]
     # interval j gets the mean of its end values: Σ_j w_j (v_j + v_{j+1}) / 2 = Σ_k v_k ω_k with
     # per-sample ω_k = (w_{k-1} + w_k) / 2 — cheaper than slicing the [B, R, S, C] features

@@ -9,6 +9,12 @@
 // With with_grad, the analytic gradient of channel 0 (the SDF) w.r.t. position comes out as well;
 // it is linear in the volume, so the eikonal loss needs only this first-order backward.
 // Points and bounds get no gradient (the renderer's sample positions are constants).
+//
+// Optionally (basis [B, R, NB], M = R * S points in ray order) the SH block — channels
+// [sh_start, sh_start + 3 NB), laid out [R(all basis), G(...), B(...)] — is contracted with its
+// ray's basis values Y(d) on the fly: the output then holds 3 colour logits Σ_j k_cj Y_j in place
+// of the 3 NB coefficients (render/sh.py's colour, before the sigmoid), so the per-sample
+// coefficients are never written out.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <torch/library.h>
@@ -68,8 +74,24 @@ void check_inputs(const at::Tensor& volume, const at::Tensor& points, const at::
               "volume, points and bounds must share a dtype");
 }
 
+struct ShBlock {
+  int64_t start = 0, nb = 0, per_ray = 1;  // nb = 0: no contraction
+};
+
+ShBlock sh_block(const at::Tensor& basis, int64_t sh_start, int64_t B, int64_t M, int64_t C) {
+  ShBlock sh;
+  if (basis.numel() == 0) return sh;
+  TORCH_CHECK(basis.dim() == 3 && basis.size(0) == B && M % basis.size(1) == 0, "basis must be [B, R, NB] with M = R * S");
+  sh.nb = basis.size(2);
+  sh.start = sh_start;
+  sh.per_ray = M / basis.size(1);
+  TORCH_CHECK(sh_start >= 0 && sh_start + 3 * sh.nb <= C, "the SH block does not fit the volume's channels");
+  return sh;
+}
+
 std::tuple<at::Tensor, at::Tensor> trilinear_forward(const at::Tensor& volume_in, const at::Tensor& points_in,
-                                                     const at::Tensor& bounds_in, bool with_grad) {
+                                                     const at::Tensor& bounds_in, bool with_grad,
+                                                     const at::Tensor& basis_in, int64_t sh_start) {
   check_inputs(volume_in, points_in, bounds_in);
   const auto volume = volume_in.contiguous();
   const auto points = points_in.contiguous();
@@ -77,7 +99,10 @@ std::tuple<at::Tensor, at::Tensor> trilinear_forward(const at::Tensor& volume_in
   const int64_t B = volume.size(0), C = volume.size(4), M = points.size(1);
   const int64_t n[3] = {volume.size(1), volume.size(2), volume.size(3)};
   const int64_t nvox = n[0] * n[1] * n[2];
-  auto values = at::empty({B, M, C}, volume.options());
+  const ShBlock sh = sh_block(basis_in, sh_start, B, M, C);
+  const auto basis = sh.nb ? basis_in.contiguous() : basis_in;
+  const int64_t C_out = sh.nb ? C - 3 * sh.nb + 3 : C;
+  auto values = at::empty({B, M, C_out}, volume.options());
   auto grad = with_grad ? at::empty({B, M, 3}, volume.options()) : at::empty({0}, volume.options());
   AT_DISPATCH_FLOATING_TYPES(volume.scalar_type(), "trilinear_forward", [&] {
     const scalar_t* vol = volume.data_ptr<scalar_t>();
@@ -85,14 +110,16 @@ std::tuple<at::Tensor, at::Tensor> trilinear_forward(const at::Tensor& volume_in
     const scalar_t* bnd = bounds.data_ptr<scalar_t>();
     scalar_t* out = values.data_ptr<scalar_t>();
     scalar_t* gout = with_grad ? grad.data_ptr<scalar_t>() : nullptr;
+    const scalar_t* bas = sh.nb ? basis.data_ptr<scalar_t>() : nullptr;
     at::parallel_for(0, B * M, 1024, [&](int64_t begin, int64_t end) {
       Corners<scalar_t> c;
+      std::vector<scalar_t> full(sh.nb ? C : 0);  // all interpolated channels before the contraction
       for (int64_t i = begin; i < end; ++i) {
         const int64_t b = i / M;
         const scalar_t* lo = bnd + b * 6;
         corners(pts + i * 3, lo, lo + 3, n, c);
         const scalar_t* vb = vol + b * nvox * C;
-        scalar_t* o = out + i * C;
+        scalar_t* o = sh.nb ? full.data() : out + i * C;
         for (int64_t ch = 0; ch < C; ++ch) o[ch] = 0;
         scalar_t g[3] = {0, 0, 0};
         for (int k = 0; k < 8; ++k) {
@@ -108,6 +135,18 @@ std::tuple<at::Tensor, at::Tensor> trilinear_forward(const at::Tensor& volume_in
         if (gout) {
           for (int a = 0; a < 3; ++a) gout[i * 3 + a] = g[a] * c.scale[a];
         }
+        if (sh.nb) {  // [.. sh_start) as is, 3 logits, the channels after the SH block as is
+          scalar_t* dst = out + i * C_out;
+          const scalar_t* y = bas + (b * (M / sh.per_ray) + (i % M) / sh.per_ray) * sh.nb;
+          for (int64_t ch = 0; ch < sh.start; ++ch) dst[ch] = o[ch];
+          for (int col = 0; col < 3; ++col) {
+            const scalar_t* k = o + sh.start + col * sh.nb;
+            scalar_t l = 0;
+            for (int64_t j = 0; j < sh.nb; ++j) l += k[j] * y[j];
+            dst[sh.start + col] = l;
+          }
+          for (int64_t ch = sh.start + 3 * sh.nb; ch < C; ++ch) dst[ch - 3 * sh.nb + 3] = o[ch];
+        }
       }
     });
   });
@@ -115,16 +154,20 @@ std::tuple<at::Tensor, at::Tensor> trilinear_forward(const at::Tensor& volume_in
 }
 
 // grad_values [B, M, C]; grad_spatial [B, M, 3] (of channel 0) or an empty tensor → grad volume.
+// With a basis, grad_values has the contracted layout and C is the volume's channel count.
 at::Tensor trilinear_backward(const at::Tensor& grad_values_in, const at::Tensor& grad_spatial_in,
                               const at::Tensor& points_in, const at::Tensor& bounds_in, int64_t nx, int64_t ny,
-                              int64_t nz) {
+                              int64_t nz, int64_t C, const at::Tensor& basis_in, int64_t sh_start) {
   const auto gv = grad_values_in.contiguous();
   const bool has_gs = grad_spatial_in.numel() > 0;
   const auto gs = has_gs ? grad_spatial_in.contiguous() : grad_spatial_in;
   const auto points = points_in.contiguous();
   const auto bounds = bounds_in.contiguous();
-  const int64_t B = gv.size(0), M = gv.size(1), C = gv.size(2);
+  const int64_t B = gv.size(0), M = gv.size(1), C_in = gv.size(2);
   TORCH_CHECK(points.size(0) == B && points.size(1) == M, "grad_values and points disagree");
+  const ShBlock sh = sh_block(basis_in, sh_start, B, M, C);
+  const auto basis = sh.nb ? basis_in.contiguous() : basis_in;
+  TORCH_CHECK(C_in == (sh.nb ? C - 3 * sh.nb + 3 : C), "grad_values channels do not match the volume");
   const int64_t n[3] = {nx, ny, nz};
   const int64_t nvox = nx * ny * nz;
   auto grad_volume = at::zeros({B, nx, ny, nz, C}, gv.options());
@@ -134,17 +177,28 @@ at::Tensor trilinear_backward(const at::Tensor& grad_values_in, const at::Tensor
     const scalar_t* pts = points.data_ptr<scalar_t>();
     const scalar_t* bnd = bounds.data_ptr<scalar_t>();
     scalar_t* gvol = grad_volume.data_ptr<scalar_t>();
+    const scalar_t* bas = sh.nb ? basis.data_ptr<scalar_t>() : nullptr;
     // one sample's gradient volume per task: scatters of different samples never collide, and
     // each sample's sum runs in point order, so the result does not depend on the thread count
     at::parallel_for(0, B, 1, [&](int64_t b0, int64_t b1) {
       Corners<scalar_t> c;
+      std::vector<scalar_t> full(sh.nb ? C : 0);  // the gradient of every interpolated channel
       for (int64_t b = b0; b < b1; ++b) {
         const scalar_t* lo = bnd + b * 6;
         scalar_t* vb = gvol + b * nvox * C;
         for (int64_t m = 0; m < M; ++m) {
           const int64_t i = b * M + m;
           corners(pts + i * 3, lo, lo + 3, n, c);
-          const scalar_t* gi = g + i * C;
+          const scalar_t* gi = g + i * C_in;
+          if (sh.nb) {  // d logit_c / d k_cj = Y_j
+            const scalar_t* y = bas + (b * (M / sh.per_ray) + m / sh.per_ray) * sh.nb;
+            for (int64_t ch = 0; ch < sh.start; ++ch) full[ch] = gi[ch];
+            for (int col = 0; col < 3; ++col) {
+              for (int64_t j = 0; j < sh.nb; ++j) full[sh.start + col * sh.nb + j] = gi[sh.start + col] * y[j];
+            }
+            for (int64_t ch = sh.start + 3 * sh.nb; ch < C; ++ch) full[ch] = gi[ch - 3 * sh.nb + 3];
+            gi = full.data();
+          }
           scalar_t s[3] = {0, 0, 0};
           if (gsp) {
             for (int a = 0; a < 3; ++a) s[a] = gsp[i * 3 + a] * c.scale[a];
@@ -165,9 +219,10 @@ at::Tensor trilinear_backward(const at::Tensor& grad_values_in, const at::Tensor
 }  // namespace
 
 TORCH_LIBRARY_FRAGMENT(spa_lite, m) {
-  m.def("trilinear_forward(Tensor volume, Tensor points, Tensor bounds, bool with_grad) -> (Tensor, Tensor)");
+  m.def("trilinear_forward(Tensor volume, Tensor points, Tensor bounds, bool with_grad, Tensor basis, int sh_start) "
+        "-> (Tensor, Tensor)");
   m.def("trilinear_backward(Tensor grad_values, Tensor grad_spatial, Tensor points, Tensor bounds, int nx, int ny, "
-        "int nz) -> Tensor");
+        "int nz, int channels, Tensor basis, int sh_start) -> Tensor");
 }
 
 TORCH_LIBRARY_IMPL(spa_lite, CPU, m) {
