@@ -89,7 +89,7 @@ def projection(budget, r: dict, state: dict, encoders: int, workers: int, bc_pix
     feat_s = encoders * tasks * steps * r["encoder_batched_ms_per_frame"] / 1e3
     trials = tasks * seeds * budget.episodes * budget.horizon
     roll_s = (encoders * trials * r["total_ms"] + trials * state["total_ms"]) / 1e3 / workers
-    bc_s = tasks * np.ceil(seeds / workers) * (encoders * bc_pix + bc_state)
+    bc_s = float(tasks * np.ceil(seeds / workers) * (encoders * bc_pix + bc_state))
     return {"budget": budget.name, "tasks": tasks, "demos": budget.demos, "seeds": seeds, "episodes": budget.episodes,
             "horizon": budget.horizon, "encoders": encoders, "ceiling": True, "workers": workers,
             "demo_collection_min": round(demo_s / 60, 1), "demo_features_min": round(feat_s / 60, 2),
