@@ -114,6 +114,11 @@ def build(verbose: bool = False) -> Path:
     if not path.is_file():
         raise RuntimeError(f"the kernel build finished but {path} is missing")
     _state["loaded"] = True
+    import shutil
+
+    for old in build_dir().glob("spa_lite_kernels_*"):  # builds of older sources or other machines
+        if old.is_dir() and old != path.parent:
+            shutil.rmtree(old, ignore_errors=True)
     return path
 
 
