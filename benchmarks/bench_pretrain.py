@@ -235,9 +235,6 @@ def _baseline_tree(rev: str, paths: list[str]) -> str:
 
 
 def phases_main(args) -> None:
-    from spa_lite.utils.env import environment_info
-    from spa_lite.utils.io import atomic_write_json
-
     variants: list[tuple[str, dict]] = [("current", {})]
     for v in args.variant:
         name, _, spec = v.partition(":")
@@ -246,6 +243,17 @@ def phases_main(args) -> None:
         variants.insert(0, (f"baseline {args.baseline_rev}",
                             {"PYTHONPATH": _baseline_tree(args.baseline_rev, args.baseline_paths)}))
     results: dict[str, list[dict]] = {n: [] for n, _ in variants}
+    try:
+        _run_variants(args, variants, results)
+    finally:
+        if args.baseline_rev:
+            import shutil
+
+            shutil.rmtree(variants[0][1]["PYTHONPATH"], ignore_errors=True)
+    _print_phases(args, variants, results)
+
+
+def _run_variants(args, variants, results) -> None:
     for _ in range(args.rounds):
         for name, env in variants:
             e = {**os.environ, **env}
@@ -258,6 +266,12 @@ def phases_main(args) -> None:
             if not line:
                 raise SystemExit(f"variant {name!r} failed:\n{p.stderr[-3000:]}")
             results[name].append(json.loads(line[-1][7:]))
+
+
+def _print_phases(args, variants, results) -> None:
+    from spa_lite.utils.env import environment_info
+    from spa_lite.utils.io import atomic_write_json
+
     med = lambda xs: statistics.median(xs)  # noqa: E731
     table = {}
     for name, rs in results.items():
