@@ -161,11 +161,18 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                  points: list[str] | None = None, baselines: bool = True, batch_size: int = 1, lr: float = 1e-3,
                  preset: str = "tiny", probe_scenes: int = 12, probe_views: int | None = None,
                  heldout_samples: int = 0, runs_dir: str | Path | None = None,
-                 embodied_options: dict | None = None, progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame."""
+                 embodied_options: dict | None = None, probe_protocol: str = "controlled",
+                 progress: bool = True) -> pd.DataFrame:
+    """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
+
+    ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
+    window views and early stopping — or "paper", Appendix F); it builds the probe data's views.
+    """
     from spa_lite.data import build_dataset, load_dataset
     from spa_lite.probe import ProbeConfig, run_probe
+    from spa_lite.probe.protocol import dataset_options, get_protocol
 
+    get_protocol(probe_protocol)  # validates the name
     check_range("views", views, 2, integer=True)
     check_range("probe_epochs", probe_epochs, 1, integer=True)
     check_range("probe_seeds", probe_seeds, 1, integer=True)
@@ -195,12 +202,12 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     params = dict(name=name, steps=steps, scenes=scenes, views=views, size=size, probe_epochs=probe_epochs,
                   probe_seeds=probe_seeds, seed=seed, embodied=embodied, embodied_options=emb_cfg,
                   batch_size=batch_size, lr=lr, preset=preset, probe_scenes=probe_scenes, probe_views=probe_views,
-                  heldout_samples=heldout_samples)
+                  heldout_samples=heldout_samples, probe_protocol=probe_protocol)
     atomic_write_json(out / "params.json", {**params, "points": [p["point"].name for p in plans],
                                             "runs_dir": str(runs)})
     atomic_write_json(out / "environment.json", environment_info())
     probe_data = build_dataset(family="objects", scenes=probe_scenes, views=probe_views, size=size, seed=seed,
-                               progress=False)
+                               progress=False, **dataset_options(probe_protocol))
     rows = []
     bar = tqdm(plans, desc=f"ablation {name}", unit="point", disable=not progress)
     for pl in bar:
@@ -220,9 +227,10 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         pretrain.run(method=p.method, preset=preset, data=data_path, out=run_dir, steps=steps, seed=seed,
                      progress=progress, **pl["overrides"])
         metrics = pd.read_csv(run_dir / "metrics.csv")
-        probe = run_probe(str(run_dir), probe_data, run_dir / f"probe_{_hash([str(probe_data), probe_epochs, seed])}",
+        probe = run_probe(str(run_dir), probe_data,
+                          run_dir / f"probe_{_hash([str(probe_data), probe_epochs, seed, probe_protocol])}",
                           seeds=probe_seeds, seed=seed, cfg=ProbeConfig(epochs=probe_epochs), progress=progress,
-                          name=p.name)
+                          name=p.name, protocol=probe_protocol)
         held = {}
         if heldout_samples and p.method != "random":
             held = _heldout(run_dir, data_path, heldout_samples, seed)
@@ -241,6 +249,10 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                "rot_err_deg_mean": rd["mean"], "rot_err_deg_std": rd["std"],
                "rot_err_rad_mean": rr["mean"], "rot_err_rad_std": rr["std"],
                "probe_seeds": len(te["per_seed"]),
+               **{f"{k}_{end}": probe.get("interval", {}).get(m, {}).get(end, float("nan"))
+                  for k, m in (("trans_err", "translation_error"), ("rot_err_deg", "rotation_error_deg"))
+                  for end in ("lo", "hi")},  # 95 % over held-out scenes
+               "probe_protocol": probe_protocol,
                "mean_predictor_trans": probe["mean_predictor"]["translation_error"],
                "mean_predictor_rot_deg": probe["mean_predictor"]["rotation_error_deg"],
                "pretrain_loss": _final(metrics, "loss"),
