@@ -77,22 +77,28 @@ def interval_bar_chart(summary: dict, ax=None, title: str | None = None):
 
 
 def resolution_chart(summary: dict, ax=None, title: str | None = None):
-    """Success (%) over tasks against render size, one line per encoder, 95 % intervals."""
+    """Success (%) over tasks against render size, one line per encoder (dodged sideways so the
+    intervals do not overlap), 95 % two-level bootstrap intervals."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(5.5, 3.8))
-    for enc, by_size in summary["curves"].items():
+        _, ax = plt.subplots(figsize=(5.8, 3.9))
+    names = list(summary["curves"])
+    for i, enc in enumerate(names):
+        by_size = summary["curves"][enc]
         sizes = sorted(int(s) for s in by_size)
         est = np.array([by_size[str(s)]["estimate"] for s in sizes])
         lo = np.array([by_size[str(s)]["lo"] for s in sizes])
         hi = np.array([by_size[str(s)]["hi"] for s in sizes])
-        ax.errorbar(sizes, est, yerr=[est - lo, hi - est], marker="o", capsize=3, label=enc)
+        dx = (i - (len(names) - 1) / 2) * 1.5
+        ax.errorbar(np.array(sizes) + dx, est, yerr=[est - lo, hi - est], marker="o", capsize=3, label=enc)
+    ax.set_xticks(summary["sizes"])
     ax.set_xlabel("rendered image side (px)")
-    ax.set_ylabel(f"success rate over {', '.join(summary['tasks'])} (%)")
+    ax.set_ylabel(f"success rate, {' + '.join(summary['tasks'])} (%)", fontsize=8)
     ax.set_ylim(0, 105)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(title or f"success vs image size ({summary['trials']} episodes per task and point; 95 % CI)",
-                 fontsize=9)
+    ax.set_title(title or f"success vs image size: {len(summary['seeds'])} seeds x {summary['episodes']} episodes "
+                          f"per task and point, horizon {summary['horizon']}, {summary['demos']} demos\n"
+                          f"95 % CI (bootstrap over seeds and episodes); score: {summary['score_rule']}", fontsize=8)
     return ax.figure
 
 
