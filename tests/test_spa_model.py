@@ -291,3 +291,13 @@ def test_source_views_build_the_volume_from_a_subset_and_render_every_view():
         model.render_images(batch, source_views=[5])
     with pytest.raises(ValueError, match="target_views"):
         model.render_images(batch, target_views=[])
+
+
+def test_feature_maps_equal_the_upsampled_dpt_readout_with_masking():
+    """The split [CLS] path of feature_maps is the paper's read-out: upsampler(concat(patch, CLS))."""
+    model = small_model()
+    rgb = torch.rand(1, 2, 3, 32, 32, generator=torch.Generator().manual_seed(1))
+    fast = model.feature_maps(rgb, 0.5, torch.Generator().manual_seed(0))
+    latent, _ = model.encoder.readout_map(rgb.flatten(0, 1), mask_ratio=0.5, generator=torch.Generator().manual_seed(0))
+    plain = model.upsampler(latent).reshape(fast.shape)
+    assert (fast - plain).abs().max() < 1e-5

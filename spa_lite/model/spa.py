@@ -152,7 +152,7 @@ class SPAConfig:
         return RenderConfig(**{k: getattr(self, k) for k in names})
 
 
-# `tiny`: the CPU default (~0.6 s per step for B=2×3 views at 64 px); `paper`: Sec. 2 / App. E.2 sizes.
+# `tiny`: the CPU default (benchmarks/bench_pretrain.py measures its step); `paper`: Sec. 2 / App. E.2 sizes.
 SPA_PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {},
     "paper": dict(grid_x=128, grid_y=128, grid_z=32, volume_dim=64, feature_dim=64, upsample_hidden=128,
@@ -220,8 +220,12 @@ class SPAModel(nn.Module):
         if self.cfg.feature_source == "rgb":
             return rgb
         b, v, _, h, w = rgb.shape
-        latent, _ = self.encoder.readout_map(rgb.flatten(0, 1), mask_ratio=mask_ratio, generator=generator)
-        return self.upsampler(latent).reshape(b, v, -1, h, w)
+        # the read-out concat([patch tokens, CLS]) of encoder.readout_map, without forming it: the
+        # upsampler's first conv takes the per-image-constant [CLS] half as one product per image
+        o = self.encoder.forward_encoder(rgb.flatten(0, 1), mask_ratio=mask_ratio, generator=generator)
+        tok, (gh, gw) = o["patch_tokens"], o["grid"]
+        patch_map = tok.transpose(1, 2).reshape(tok.shape[0], tok.shape[2], gh, gw)
+        return self.upsampler.forward_split(patch_map, o["cls"]).reshape(b, v, -1, h, w)
 
     def family_depths(self, batch: dict[str, Any]) -> torch.Tensor:
         """``bounds_mode="cameras"``: [B, 3] = (near, far, mean) metres of each sample's family."""
