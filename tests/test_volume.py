@@ -140,3 +140,40 @@ def test_depth_statistics_per_family_from_valid_pixels_only():
     assert stats["b"] == pytest.approx([5.0, 5.0, 5.0])
     with pytest.raises(ValueError, match="no valid depth"):
         depth_statistics([{"depth": torch.zeros(2, 2), "family": "a"}])
+
+
+def test_view_variance_is_zero_where_views_agree_and_ignores_views_that_do_not_see():
+    from spa_lite.model.volume import ViewVariance
+
+    torch.manual_seed(0)
+    vv = ViewVariance(feature_dim=3, dim=4, stat_dim=3)
+    with torch.no_grad():  # identity statistics, so the output is readable
+        vv.proj_in.weight.copy_(torch.eye(3)[:, :, None, None])
+        vv.proj_in.bias.zero_()
+        vv.proj_out.weight.zero_()
+        vv.proj_out.weight[:4, :4] = torch.eye(4)
+    maps = torch.zeros(1, 3, 3, 4, 4)
+    maps[0, 0, :, :, :2] = 1.0  # view 0: left half 1, right half 0
+    maps[0, 1] = 1.0  # view 1: all 1
+    maps[0, 2] = 5.0  # view 2: all 5, but it will not see the points
+    uv = torch.tensor([[1.0, 2.0], [3.0, 2.0]]).expand(1, 3, 2, 2).clone()  # point 0 on the left, point 1 right
+    visible = torch.tensor([[[True, True], [True, True], [False, False]]])
+    out = vv(maps, uv, visible)[0]  # [M, dim]
+    assert torch.allclose(out[0, :3], torch.zeros(3), atol=1e-6)  # views 0 and 1 agree (1 and 1)
+    assert torch.allclose(out[1, :3], torch.full((3,), 0.25), atol=1e-6)  # 0 and 1 differ: variance 0.25
+    assert torch.allclose(out[:, 3], torch.full((2,), 2 / 3))  # two of three views see each point
+    fresh = ViewVariance(3, 4)
+    assert fresh(maps, uv, visible).abs().max() == 0  # zero-initialised: a no-op at step 0
+
+
+def test_feature_volume_with_view_variance_has_gradients_to_the_maps():
+    K, c2w = views(16)
+    maps = torch.randn(1, 3, 8, 16, 16, requires_grad=True)
+    vol = FeatureVolume((4, 4, 4), 8, 8, 2, 2, view_variance=True)
+    with torch.no_grad():
+        vol.variance.proj_out.weight.normal_()
+    bounds = torch.tensor([[[-0.5, -0.5, -0.3], [0.5, 0.5, 0.7]]])
+    out, info = vol(maps, K, c2w, bounds)
+    out.sum().backward()
+    assert out.shape == (1, 8, 4, 4, 4) and maps.grad.abs().sum() > 0
+    assert vol.variance.proj_in.weight.grad.abs().sum() > 0

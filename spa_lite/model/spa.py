@@ -67,6 +67,7 @@ class SPAConfig:
     attn_heads: int = 4  # deformable-attention heads (paper 8)
     attn_points: int = 4  # sampling points per head and view (paper 5)
     key_from_values: bool = False  # also q·k(sampled value) in the attention logits (off = Deformable DETR)
+    view_variance: bool = False  # add the features' variance across views per voxel (MVS cue; not in the paper)
     bounds_mode: Literal["depth", "cameras"] = "depth"  # box + ray scale from the sample's depth (paper) or leak-free
     bounds_percentile: float = 0.5  # scene box from the p-th..(100-p)-th depth-point percentiles
     bounds_margin: float = 0.1  # box widened by this share of its extent on each side
@@ -178,7 +179,7 @@ class SPAModel(nn.Module):
         self.upsampler = FeatureUpsampler(2 * d, cfg.feature_dim, p, cfg.upsample_hidden)
         value_dim = 3 if cfg.feature_source == "rgb" else cfg.feature_dim  # the rgb control skips the encoder
         self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, value_dim, cfg.attn_heads, cfg.attn_points,
-                                    cfg.key_from_values)
+                                    cfg.key_from_values, cfg.view_variance)
         sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
         self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale,
                                  cfg.sh_scale_terms)

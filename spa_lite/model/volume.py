@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from spa_lite.model.deform_attn import MultiViewDeformableAttention
 from spa_lite.utils.validate import check_range
@@ -151,11 +152,47 @@ def project_points(points: torch.Tensor, K: torch.Tensor, cam2world: torch.Tenso
     return uv, z, visible
 
 
+class ViewVariance(nn.Module):
+    """A photo-consistency cue the paper's volume does not have (``SPAConfig.view_variance``).
+
+    Per voxel: the variance, across the views that see it, of (1×1-projected) features sampled
+    bilinearly at the voxel's projection, plus the share of views that see it — MVSNet's variance
+    cost volume. On a surface all views see the same point (low variance); in free space or behind
+    a surface they see different ones. Deformable attention only forms a weighted *mean* over views,
+    from which that agreement cannot be read off (measured, issue 9: with raw RGB as the features,
+    rendered depth was no better than with the features replaced by their mean).
+    """
+
+    def __init__(self, feature_dim: int, dim: int, stat_dim: int = 16) -> None:
+        super().__init__()
+        check_range("stat_dim", stat_dim, 1, integer=True)
+        self.proj_in = nn.Conv2d(feature_dim, stat_dim, 1)
+        self.proj_out = nn.Linear(stat_dim + 1, dim)
+        nn.init.zeros_(self.proj_out.weight)  # starts as a no-op on the attention's volume
+        nn.init.zeros_(self.proj_out.bias)
+
+    def forward(self, feature_maps: torch.Tensor, uv: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        """``feature_maps`` [B, V, C, H, W], pixel ``uv`` [B, V, M, 2], ``visible`` [B, V, M] → [B, M, dim]."""
+        b, v, c, h, w = feature_maps.shape
+        f = self.proj_in(feature_maps.reshape(b * v, c, h, w))  # [B·V, S, H, W]
+        size = torch.tensor([w, h], device=uv.device, dtype=uv.dtype)
+        grid = (uv / size * 2.0 - 1.0).reshape(b * v, -1, 1, 2)  # align_corners=False pixel centres
+        s = F.grid_sample(f, grid.to(f.dtype), mode="bilinear", padding_mode="border", align_corners=False)
+        s = s[..., 0].reshape(b, v, -1, uv.shape[2])  # [B, V, S, M]
+        wgt = visible.to(s.dtype)[:, :, None]  # [B, V, 1, M]
+        n = wgt.sum(1).clamp(min=1.0)  # [B, 1, M]
+        mean = (s * wgt).sum(1) / n
+        var = ((s - mean[:, None]) ** 2 * wgt).sum(1) / n  # [B, S, M]; 0 for a voxel one view sees
+        share = wgt.sum(1) / v  # [B, 1, M]: how many views the variance is over
+        return self.proj_out(torch.cat([var, share], 1).transpose(1, 2))
+
+
 class FeatureVolume(nn.Module):
-    """Learnable voxel queries → multi-view deformable attention → Conv3D refine → [B, dim, X, Y, Z]."""
+    """Learnable voxel queries → multi-view deformable attention (+ optional view variance) → Conv3D refine
+    → [B, dim, X, Y, Z]."""
 
     def __init__(self, grid: tuple[int, int, int], dim: int, feature_dim: int, num_heads: int = 4,
-                 num_points: int = 4, key_from_values: bool = False) -> None:
+                 num_points: int = 4, key_from_values: bool = False, view_variance: bool = False) -> None:
         super().__init__()
         for name, n in zip(("grid_x", "grid_y", "grid_z"), grid):
             check_range(name, n, 1, integer=True)
@@ -163,6 +200,7 @@ class FeatureVolume(nn.Module):
         self.dim = dim
         self.query = nn.Parameter(torch.randn(dim, *self.grid) * 0.02)  # learnable positional embedding
         self.attn = MultiViewDeformableAttention(dim, feature_dim, num_heads, num_points, key_from_values)
+        self.variance = ViewVariance(feature_dim, dim) if view_variance else None
         self.norm = nn.LayerNorm(dim)
         self.refine = nn.Sequential(nn.Conv3d(dim, dim, 3, padding=1), nn.GELU())
 
@@ -175,11 +213,14 @@ class FeatureVolume(nn.Module):
         uv, _, visible = project_points(centres, K, cam2world, h, w)
         q = self.query.flatten(1).t()[None].expand(b, -1, -1)  # [B, M, dim]
         att, seen = self.attn(q, uv, visible, feature_maps)
-        x = self.norm(q + att)  # [B, M, dim]
+        x = q + att
+        if self.variance is not None:
+            x = x + self.variance(feature_maps, uv, visible)
+        x = self.norm(x)  # [B, M, dim]
         # [B, dim, X, Y, Z] as a view of the [B, M, dim] memory (channels_last_3d): no copy, and
         # mkldnn's 3D convolutions run faster in that layout
         x = x.view(b, *self.grid, self.dim).permute(0, 4, 1, 2, 3)
         return self.refine(x), {"seen": seen}
 
 
-__all__ = ["FeatureVolume", "scene_bounds", "camera_bounds", "depth_statistics", "voxel_centers", "project_points", "backproject_depth"]
+__all__ = ["FeatureVolume", "ViewVariance", "scene_bounds", "camera_bounds", "depth_statistics", "voxel_centers", "project_points", "backproject_depth"]
