@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-size", type=int, default=2)
     ap.add_argument("--max-samples", type=int, default=None, help="held-out samples to score (default all)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override for every arm")
+    ap.add_argument("--compare", nargs="+", default=[], metavar="ARM_DIR",
+                    help="report folders (<out>/reports/<arm>) to pair every arm against: paired trained − "
+                         "reference differences on the same held-out views, in <out>/compare.csv")
     args = ap.parse_args(argv)
     arms: dict[str, dict] = {}
     for spec in args.arms:
@@ -93,6 +96,21 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(table.rename_axis("row").reset_index())
         print(f"== {arm} ({len(runs)} runs, {summary['n_scenes']} held-out scenes)\n{table.to_string()}", flush=True)
     df = pd.concat(rows, ignore_index=True)
+    if args.compare:
+        from spa_lite.train.heldout import compare
+
+        comp = []
+        for ref in args.compare:
+            ref_rec = pd.read_csv(Path(ref) / "heldout_records.csv")
+            for arm in arms:
+                rec = pd.read_csv(out / "reports" / arm / "heldout_records.csv")
+                for variant in ("trained", "trained_novel"):
+                    for metric, d in compare(rec, ref_rec, arm, Path(ref).name, variant=variant).items():
+                        comp.append({"arm": arm, "reference": str(ref), "variant": variant, "metric": metric, **d})
+                        print(f"{variant:14s} {metric:14s} {d['verdict']}", flush=True)
+        from spa_lite.utils.io import atomic_write_csv
+
+        atomic_write_csv(out / "compare.csv", pd.DataFrame(comp))
     prev = out / "screen.csv"
     if prev.is_file():  # keep earlier arms' rows, replace the ones rerun now
         old = pd.read_csv(prev)

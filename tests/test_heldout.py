@@ -104,3 +104,18 @@ def test_sample_subset_is_spread_over_the_whole_dataset():
     idx = sample_indices(32, 16)  # a 4-family mix stored family by family: 4 of each
     assert len(idx) == 16 and idx[0] == 0 and idx[-1] == 31
     assert [sum(8 * f <= i < 8 * (f + 1) for i in idx) for f in range(4)] == [4, 4, 4, 4]
+
+
+def test_compare_pairs_two_configurations_on_the_same_views():
+    from spa_lite.train.heldout import compare
+
+    rng = np.random.default_rng(0)
+    rows = pd.DataFrame({"variant": "trained", "run": "r", "scene_id": np.repeat([f"s{i}" for i in range(12)], 3),
+                         "sample": np.repeat(np.arange(12), 3), "view": np.tile([0, 1, 2], 12),
+                         "psnr": rng.normal(15, 2, 36), "depth_abs_rel": rng.uniform(0.2, 0.6, 36)})
+    better = rows.assign(psnr=rows["psnr"] + 0.5, run="r2")  # another run, +0.5 dB on every view
+    out = compare(better, rows, "b", "a", n_boot=300)
+    assert out["psnr"]["estimate"] == pytest.approx(0.5) and out["psnr"]["lo"] == pytest.approx(0.5)
+    assert out["psnr"]["verdict"].startswith("b better than a")
+    assert out["depth_abs_rel"]["estimate"] == pytest.approx(0.0)
+    assert "no difference resolved" in out["depth_abs_rel"]["verdict"]

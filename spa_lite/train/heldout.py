@@ -212,6 +212,27 @@ def summarize(records: pd.DataFrame, n_boot: int = 2000, seed: int = 0) -> dict[
     return out
 
 
+def compare(records_a: pd.DataFrame, records_b: pd.DataFrame, name_a: str = "a", name_b: str = "b",
+            variant: str = "trained", n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Paired ``a − b`` per metric between two configurations scored on the same held-out views
+    (e.g. two arms of a screen), for one ``variant``; runs (seeds) are averaged per view first."""
+    out: dict[str, Any] = {}
+    keys = ["scene_id", "sample", "view"]
+    for metric, lower in METRICS.items():
+        if metric not in records_a.columns or metric not in records_b.columns:
+            continue
+        k = keys if metric not in PER_SAMPLE else ["scene_id", "sample"]
+        a = records_a[records_a["variant"] == variant].groupby(k)[metric].mean()
+        b = records_b[records_b["variant"] == variant].groupby(k)[metric].mean()
+        m = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna().reset_index()
+        if m.empty:
+            continue
+        d = paired_difference(m["a"].to_numpy(), m["b"].to_numpy(), groups=m["scene_id"].to_numpy(),
+                              n_boot=n_boot, seed=seed)
+        out[metric] = {**d.as_dict(), "verdict": verdict(d, name_a, name_b, lower_is_better=lower)}
+    return out
+
+
 def format_summary(summary: dict[str, Any], digits: int = 3) -> pd.DataFrame:
     """One row per variant / difference: each metric as "estimate [lo, hi]"."""
     def cell(d):
@@ -265,5 +286,5 @@ def _mtime(run_dir) -> int:
     return p.stat().st_mtime_ns if p.is_file() else 0
 
 
-__all__ = ["sample_indices", "spa_records", "mae_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
+__all__ = ["compare", "sample_indices", "spa_records", "mae_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
            "heldout_report", "METRICS"]
