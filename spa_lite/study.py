@@ -37,27 +37,47 @@ class Stage:
     budgets: dict[str, dict[str, Any]] = field(default_factory=dict)  # budget → parameters
 
 
-# The default budget fits a 2-core CPU in roughly an hour (measured figures are in the
-# README); smoke leaves every notebook at its committed parameters. Figures of a study run
-# go to <out>/figures, so the committed figures under figures/ stay as they are.
+# The default budget is sized for a 2-core CPU (measured durations are in the README); smoke leaves
+# every notebook at its committed parameters. Figures of a study run go to <out>/figures, so the
+# committed figures under figures/ stay as they are.
+#
+# Pre-training arms (issue 9), each with its held-out report and controls on 32 unseen scenes
+# (the same mix built with another seed; 16 scored), two pre-training seeds where they decide a claim:
+#   spa          the paper's SPA (scene box from the views' depth), seeds 0 and 1
+#   spa_cameras  the same with the leak-free box (camera frusta, per-family depth range), seed 0
+#   mae          MAE on the same data and steps, seeds 0 and 1
+#   mae_spa      SPA started from the MAE run's encoder with layer decay 0.8 (paper App. E.2)
 _DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
+_HELD = dict(heldout_scenes=32, heldout_seed=1, heldout_samples=16)
 _FIGS = dict(fig_dir="{out}/figures")
-_ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
+_PRE = dict(steps=1000, batch_size=2, **_DATA, **_HELD)
+_ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run",
+             "{out}/01_pretrain_spa_cameras/run", "{out}/01_pretrain_mae_spa/run"]
+_CONTROLS = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
 _DEFAULT: dict[str, dict[str, Any]] = {
     "00_data_tour": dict(scenes=4, views=4, size=128),
-    "01_pretrain_spa": dict(method="spa", steps=1000, batch_size=2, **_DATA),
-    "01_pretrain_mae": dict(method="mae", steps=1000, batch_size=2, **_DATA),
-    "02_camera_pose_probe": dict(encoders=_ENCODERS, scenes=200, views=6, size=64, epochs=100, seeds=3),
-    "03_feature_maps": dict(encoders=_ENCODERS, scenes=8, score_samples=8),
-    "04_embodied_eval": dict(encoders=_ENCODERS, tasks=["vc1"], demos=10, episodes=5, seeds=[100, 200, 300],
-                             epochs=100, horizon=500, size=64, workers=2,
-                             probe_results=["{out}/02_camera_pose_probe"]),
+    "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **_PRE),
+    "01_pretrain_spa_cameras": dict(method="spa", seeds=[0], bounds_mode="cameras", **_PRE),
+    "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **_PRE),
+    "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
+                                **_PRE),
+    "02_camera_pose_probe": dict(encoders=_ENCODERS, scenes=1000, views=6, size=64, epochs=100, seeds=1,
+                                 batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
+                                 controls=_CONTROLS, n_boot=2000),
+    "03_feature_maps": dict(encoders=_ENCODERS, scenes=32, score_samples=32, n_boot=2000),
+    "04_embodied_eval": dict(encoders=_ENCODERS[:3] + ["{out}/01_pretrain_mae_spa/run"], budget="default",
+                             tasks=["vc1"], size=64, workers=2, probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }
-# smoke: the notebooks' own parameters, but the MAE stage pre-trains MAE
-_SMOKE: dict[str, dict[str, Any]] = {"01_pretrain_mae": dict(method="mae")}
+# smoke: the notebooks' own parameters, but each pre-training stage runs its own method / arm
+_SMOKE: dict[str, dict[str, Any]] = {
+    "01_pretrain_spa_cameras": dict(bounds_mode="cameras"),
+    "01_pretrain_mae": dict(method="mae"),
+    "01_pretrain_mae_spa": dict(init_from="{out}/01_pretrain_mae/run", layer_decay=0.8),
+}
 _NOTEBOOK = {"00_data_tour": "00_data_tour.ipynb", "01_pretrain_spa": "01_pretrain.ipynb",
-             "01_pretrain_mae": "01_pretrain.ipynb", "02_camera_pose_probe": "02_camera_pose_probe.ipynb",
+             "01_pretrain_spa_cameras": "01_pretrain.ipynb", "01_pretrain_mae": "01_pretrain.ipynb",
+             "01_pretrain_mae_spa": "01_pretrain.ipynb", "02_camera_pose_probe": "02_camera_pose_probe.ipynb",
              "03_feature_maps": "03_feature_maps.ipynb", "04_embodied_eval": "04_embodied_eval.ipynb",
              "05_paper_figures": "05_paper_figures.ipynb"}
 STAGES: list[Stage] = [
