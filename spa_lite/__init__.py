@@ -14,7 +14,8 @@ def load_encoder(path, map_location="cpu"):
 
     ``path`` is a pre-training run folder, a checkpoint file, or ``"random:<preset>"``
     (e.g. ``"random:tiny"``) for a randomly initialised encoder with seed 0 — or
-    ``"random:<preset>:<seed>"``. See :func:`spa_lite.model.encoder.load_encoder`.
+    ``"random:<preset>:<seed>"`` — or ``"zoo:<name>"`` for an encoder shipped in ``data/encoders``
+    (:mod:`spa_lite.zoo`). See :func:`spa_lite.model.encoder.load_encoder`.
     """
     from spa_lite.model.encoder import load_encoder as _load
 

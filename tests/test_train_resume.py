@@ -195,3 +195,26 @@ def test_heldout_scores_and_baseline():
     same = evaluate_heldout(Oracle(True), DATA)
     assert same["psnr"] == pytest.approx(same["baseline_psnr"], rel=1e-5)
     assert same["depth_abs_rel"] == pytest.approx(same["baseline_depth_abs_rel"], rel=1e-5)
+
+
+def test_snapshots_keep_the_ema_encoder_of_their_step_and_survive_a_resume(uninterrupted, tmp_path):
+    """A run with snapshot_steps=(3,), interrupted at step 4 and resumed, keeps snapshots/step_000003
+    whose EMA encoder is the one an uninterrupted run has at step 3; the run itself ends equal to a
+    run without snapshots (snapshot_steps is operational), and the snapshot never resumes."""
+    from spa_lite.train.loop import snapshot_dir
+
+    out = tmp_path / "run"
+    run("mae", "tiny", data=DATA, out=out, stop_after=4, snapshot_steps=[3], **KW)
+    snap = snapshot_dir(out, 3)
+    at3 = spa_lite.load_encoder(snap).state_dict()
+    ref = tmp_path / "ref"
+    run("mae", "tiny", data=DATA, out=ref, stop_after=3, **KW)  # stops at 3 with its checkpoint
+    ref3 = spa_lite.load_encoder(ref).state_dict()
+    assert all(torch.equal(at3[k], ref3[k]) for k in ref3)
+    run("mae", "tiny", data=DATA, out=out, snapshot_steps=[3], **KW)
+    pd.testing.assert_frame_equal(_numbers(out), _numbers(uninterrupted))
+    snap_ck = torch.load(snap / "checkpoint.pt", weights_only=False)
+    assert snap_ck["step"] == 3 and "optimizer" not in snap_ck
+    assert pd.read_csv(snap / "metrics.csv")["step"].max() == 3
+    with pytest.raises(ValueError, match="snapshot_steps"):
+        TrainConfig(snapshot_steps=[0])

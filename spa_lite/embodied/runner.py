@@ -49,6 +49,7 @@ from spa_lite.embodied.results import episode_frame, result_row, task_means, to_
 from spa_lite.embodied.stats import method_intervals
 from spa_lite.embodied.rollout import close_cached, make_pool, policy_spec, run_episodes
 from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS, parse_tasks
+from spa_lite.utils.device import resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.validate import check_choice, check_range
@@ -82,6 +83,8 @@ def method_name(encoder: str) -> str:
         return "control-" + s[len("control:"):].replace(":", "-")
     if s.startswith("random:"):
         return "random-" + "-".join(p for p in s.split(":")[1:] if p) if s != "random:" else "random-tiny"
+    if s.startswith("zoo:"):  # a shipped release (spa_lite.zoo)
+        return "zoo-" + s[len("zoo:"):]
     p = Path(s)
     if p.suffix == ".pt":
         p = p.parent
@@ -115,6 +118,7 @@ class EmbodiedConfig:
     workers: int = 2  # rollout processes (spawn)
     fast_render: bool = True  # no shadows/reflections/multisampling
     budget: str = "custom"  # label only: the named budget the evaluation sizes came from
+    device: str = "cpu"  # auto | cpu | cuda: frozen encoder (demo features, rollouts) and BC training; not in a result's identity
 
     @classmethod
     def from_budget(cls, budget: str, **overrides) -> "EmbodiedConfig":
@@ -143,6 +147,7 @@ class EmbodiedConfig:
         if self.score == "max" and self.eval_every == 0:
             raise ValueError("score='max' needs eval_every > 0 (a running max over periodic evaluations)")
         check_range("workers", self.workers, 1, 64, integer=True)
+        self.device = str(resolve_device(self.device))  # validates, and "auto" becomes what it chose
         if self.method is None:
             self.method = "state-oracle" if self.obs_mode == "state" else method_name(self.encoder)
         check_seed_spacing(self.seeds, self.episodes)
@@ -152,7 +157,7 @@ class EmbodiedConfig:
     def pair_params(self) -> dict:
         """Parameters that define every (task, seed) result (all but tasks/seeds/workers)."""
         d = dataclasses.asdict(self)
-        for k in ("tasks", "seeds", "workers", "budget"):
+        for k in ("tasks", "seeds", "workers", "budget", "device"):
             d.pop(k)
         return d
 
@@ -183,7 +188,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     size = cfg.size or 64
     if cfg.obs_mode == "pixels":
         check_gl()
-        encoder = load_feature_encoder(cfg.encoder)
+        encoder = load_feature_encoder(cfg.encoder).to(cfg.device)
         size = cfg.size or encoder.config.img_size
         fp_before = encoder_fingerprint(encoder)
     params = {**cfg.pair_params(), "size": size}
@@ -227,13 +232,13 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
             keep = list(range(cfg.eval_every, cfg.epochs, cfg.eval_every)) if cfg.eval_every else []
             t1 = time.time()
             trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
-                                     desc=f"bc {task} seeds {todo}")
+                                     desc=f"bc {task} seeds {todo}", device=cfg.device)
             timings[f"{task}/bc_s"] = round(time.time() - t1, 2)
             for seed, tr in zip(todo, trained):
                 t1 = time.time()
                 ep_seeds = episode_seeds(seed, cfg.episodes)
                 kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
-                          camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render)
+                          camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render, device=cfg.device)
                 key = "success_final" if cfg.success == "final" else "success_any"
                 curve: list[dict] = []
                 for epoch in sorted(tr["states"]):  # periodic snapshots (VC-1), then the last epoch
@@ -273,7 +278,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     iv = method_intervals(eps)[cfg.method]
     atomic_write_json(out / "result.json", {
         "method": cfg.method, "obs_mode": cfg.obs_mode, "budget": cfg.budget, "score_rule": cfg.score_rule(),
-        "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers},
+        "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers, "device": cfg.device},
         "per_task_mean": {r.task: {"mean": r.mean, "std": r.std, "seeds": int(r.seeds)}
                           for r in means.itertuples() if r.method == cfg.method},
         "interval": {"tasks": {t: v.as_dict() for t, v in iv["tasks"].items()}, "mean": iv["mean"].as_dict(),

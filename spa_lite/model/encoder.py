@@ -275,8 +275,13 @@ CHECKPOINT_NAME = "checkpoint.pt"
 
 
 def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
-    """Frozen encoder from a run folder, a checkpoint file, or ``random:<preset>[:<seed>]``."""
+    """Frozen encoder from a run folder, a checkpoint file, ``random:<preset>[:<seed>]`` or a shipped
+    release ``zoo:<name>`` (:mod:`spa_lite.zoo`; its sha256 is checked)."""
     spec = str(path)
+    if spec.startswith("zoo:"):
+        from spa_lite.zoo import zoo_path
+
+        path = spec = str(zoo_path(spec[len("zoo:"):]))
     if spec.startswith("random:"):
         parts = spec.split(":")
         preset = parts[1] if len(parts) > 1 and parts[1] else "tiny"
@@ -287,7 +292,8 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
         p = p / CHECKPOINT_NAME
     if not p.is_file():
         raise ValueError(f"encoder path={spec!r} is neither a run folder with {CHECKPOINT_NAME}, a checkpoint "
-                         f"file, nor 'random:<preset>[:<seed>]' (presets: {sorted(ENCODER_PRESETS)})")
+                         f"file, 'random:<preset>[:<seed>]' (presets: {sorted(ENCODER_PRESETS)}), nor "
+                         f"'zoo:<name>' (a release in data/encoders)")
     try:
         ckpt = torch.load(p, map_location=map_location, weights_only=False)
     except Exception as e:  # not a torch file

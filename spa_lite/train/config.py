@@ -41,6 +41,7 @@ class TrainConfig:
     seed: int = 0  # seeds init, data order, masking, rays and augmentation
     log_every: int = 1  # write a metrics.csv row every this many steps
     ckpt_every: int = 100  # write checkpoint.pt every this many steps (and at the end / on stop)
+    snapshot_steps: tuple[int, ...] = ()  # also keep snapshots/step_<N>/ (EMA model, no optimizer) at these steps
     num_workers: int = 0  # DataLoader worker processes
     split: Literal["train", "all"] = "train"  # dataset split to train on ("train" keeps val scenes held out)
     augment: Literal["none", "color_jitter"] = "color_jitter"  # same for every method (Finding 5's fairness)
@@ -66,6 +67,10 @@ class TrainConfig:
             raise ValueError(f"init_from={self.init_from!r} must be a run folder or checkpoint path (or None)")
         check_range("log_every", self.log_every, 1, integer=True)
         check_range("ckpt_every", self.ckpt_every, 1, integer=True)
+        if isinstance(self.snapshot_steps, int) or not all(
+                isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in self.snapshot_steps):
+            raise ValueError(f"snapshot_steps={self.snapshot_steps!r} must be a list of positive step counts")
+        self.snapshot_steps = tuple(sorted(set(self.snapshot_steps)))
         check_range("num_workers", self.num_workers, 0, integer=True)
         check_choice("split", self.split, SPLITS)
         check_choice("augment", self.augment, AUGMENTS)

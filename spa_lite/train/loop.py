@@ -32,7 +32,7 @@ from spa_lite.train.config import TrainConfig
 from spa_lite.train.ema import ModelEMA
 from spa_lite.train.optim import build_optimizer
 from spa_lite.train.sampler import ResumableBatchSampler
-from spa_lite.utils.io import atomic_write_csv
+from spa_lite.utils.io import atomic_torch_save, atomic_write_csv, atomic_write_text
 from spa_lite.utils.seed import seed_everything
 
 METRICS_NAME = "metrics.csv"
@@ -191,14 +191,44 @@ def _train(model, dataset, cfg, out, run_config, method, stop_after, progress, i
                    "cpu_s": time.process_time() - c0}  # CPU time of this process (all threads): load-independent
             rows.append(row)
             bar.set_postfix(loss=f"{row['loss']:.4f}")
-        if done % cfg.ckpt_every == 0 or done == end:
+        if done % cfg.ckpt_every == 0 or done == end or done in cfg.snapshot_steps:
             checkpoint(done)
+        if done in cfg.snapshot_steps and info.is_main:
+            save_snapshot(out, done)
     bar.close()
     return {"step": end, "done": end >= cfg.steps, "rows": rows, "model": model, "ema": ema}
 
 
 # Train fields that do not change the numbers; a resume may change them.
-_OPERATIONAL = ("num_workers", "ckpt_every")
+_OPERATIONAL = ("num_workers", "ckpt_every", "snapshot_steps")
+
+SNAPSHOTS = "snapshots"
+
+
+def snapshot_dir(run_dir: str | Path, step: int) -> Path:
+    """``RUN/snapshots/step_<N>``: a run-folder-shaped copy of the run at step N (see save_snapshot)."""
+    return Path(run_dir) / SNAPSHOTS / f"step_{int(step):06d}"
+
+
+def save_snapshot(run_dir: str | Path, step: int) -> Path:
+    """Keep the run as it is at ``step`` (just checkpointed) under ``snapshot_dir``: the checkpoint
+    without optimizer, scheduler and RNG state, plus config.json / environment.json / metrics.csv up
+    to that step, so the folder loads like any run (``load_encoder``, ``load_run_model``, the held-out
+    report) and never resumes. Written atomically; an existing snapshot is kept as it is."""
+    run_dir = Path(run_dir)
+    dest = snapshot_dir(run_dir, step)
+    if (dest / "checkpoint.pt").is_file():
+        return dest
+    state = load_checkpoint(checkpoint_path(run_dir), map_location="cpu")
+    keep = {k: state[k] for k in ("encoder_config", "encoder_ema", "model_ema", "step", "config", "method")}
+    keep["snapshot_of"] = str(run_dir)
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "environment.json"):
+        if (run_dir / name).is_file():
+            atomic_write_text(dest / name, (run_dir / name).read_text())
+    write_metrics(dest, [r for r in state["metrics"] if r["step"] <= step])
+    atomic_torch_save(keep, dest / "checkpoint.pt")
+    return dest
 
 
 def config_differences(old: dict, new: dict) -> list[str]:
@@ -224,4 +254,4 @@ def _ckpt_step(path: Path) -> int | str:
         return "unknown"
 
 
-__all__ = ["train", "config_differences", "NonFiniteLossError", "write_metrics", "METRICS_NAME"]
+__all__ = ["train", "save_snapshot", "snapshot_dir", "SNAPSHOTS", "config_differences", "NonFiniteLossError", "write_metrics", "METRICS_NAME"]

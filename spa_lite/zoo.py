@@ -1,0 +1,305 @@
+"""Encoders trained once, long, and shipped with the kit (issue 16).
+
+A *recipe* is a pre-training run: method, preset, overrides, total steps and the steps at which a
+snapshot is released. ``train_recipe`` runs (or resumes) it in ``results/zoo/runs/<recipe>``; the
+runner resumes bit-identically, so the long runs accumulate across sittings. A *release* is one
+snapshot's EMA encoder, stored as float16 under ``data/encoders/<name>/`` with a card
+(``card.json``: the run's full config, the dataset's parameters, the steps and CPU-hours it took,
+its held-out report with controls, reference features for the loading test, a sha256) and its loss
+curve. ``load_encoder("zoo:<name>")`` (and so every CLI that takes an encoder) loads a release
+after checking its sha256; the weights are a cache, never a mystery: ``python -m spa_lite.zoo
+regenerate <name>`` prints the command that rebuilds them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from spa_lite.utils.paths import REPO_ROOT
+
+FORMAT = "spa-lite-zoo/1"
+ENCODER_FILE, CARD_FILE, CURVE_FILE, REFERENCE_FILE = "encoder.pt", "card.json", "curve.csv", "reference.npz"
+# Images every release is checked on (shipped once; drawn from the held-out mix, see reference_images)
+REFERENCE_IMAGES = "reference_images.npz"
+
+# The data every recipe trains on: four families, equal shares, 384 scenes (4x the study's mix).
+ZOO_DATA: dict[str, Any] = dict(mix={"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25},
+                                scenes=384, views=4, size=64, seed=0)
+
+# name -> recipe. Releases are named "<recipe>-<k>k" (e.g. spa-tiny-2k).
+RECIPES: dict[str, dict[str, Any]] = {
+    "mae-tiny": dict(method="mae", preset="tiny", steps=5000, releases=(2000, 5000), overrides={}),
+    "spa-tiny": dict(method="spa", preset="tiny", steps=5000, releases=(1000, 2000, 5000), overrides={}),
+    # the paper's setup at lite scale: SPA started from our MAE (App. E.2: layer decay 0.8)
+    "spa-tiny-maeinit": dict(method="spa", preset="tiny", steps=2000, releases=(1000, 2000),
+                             overrides={"init_from": "zoo-run:mae-tiny@2000", "layer_decay": 0.8}),
+}
+
+
+def run_dir(recipe: str, root: str | Path = "results/zoo") -> Path:
+    return Path(root) / "runs" / recipe
+
+
+def _resolve_init(value: Any, root: str | Path) -> Any:
+    """``zoo-run:<recipe>@<step>`` → that recipe's snapshot folder (which must exist)."""
+    if not (isinstance(value, str) and value.startswith("zoo-run:")):
+        return value
+    from spa_lite.train.loop import snapshot_dir
+
+    recipe, _, step = value[len("zoo-run:"):].partition("@")
+    path = snapshot_dir(run_dir(recipe, root), int(step))
+    if not (path / "checkpoint.pt").is_file():
+        raise ValueError(f"init_from={value!r}: snapshot {path} does not exist yet; train recipe {recipe!r} "
+                         f"to step {step} first")
+    return str(path)
+
+
+def zoo_dataset(progress: bool = True) -> Path:
+    from spa_lite.data import build_dataset
+
+    return build_dataset(progress=progress, **ZOO_DATA)
+
+
+def train_recipe(name: str, root: str | Path = "results/zoo", stop_after: int | None = None,
+                 progress: bool = True) -> Path:
+    """Run or resume recipe ``name``; snapshots at its release steps land in ``<run>/snapshots``."""
+    from spa_lite.pretrain import run
+    from spa_lite.utils.validate import check_choice
+
+    check_choice("recipe", name, tuple(RECIPES))
+    r = RECIPES[name]
+    overrides = {k: _resolve_init(v, root) for k, v in r["overrides"].items()}
+    return run(r["method"], r["preset"], data=zoo_dataset(progress), out=run_dir(name, root), steps=r["steps"],
+               stop_after=stop_after, progress=progress, snapshot_steps=list(r["releases"]), **overrides)
+
+
+def zoo_dir() -> Path:
+    """Where releases live: ``$SPA_LITE_ZOO`` or ``<repo>/data/encoders``."""
+    return Path(os.environ.get("SPA_LITE_ZOO") or REPO_ROOT / "data" / "encoders")
+
+
+def release_name(recipe: str, step: int) -> str:
+    return f"{recipe}-{step // 1000}k" if step % 1000 == 0 else f"{recipe}-{step}"
+
+
+def list_releases(root: str | Path | None = None) -> list[str]:
+    root = Path(root) if root is not None else zoo_dir()
+    return sorted(p.parent.name for p in root.glob(f"*/{CARD_FILE}")) if root.is_dir() else []
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def read_card(name: str, root: str | Path | None = None) -> dict:
+    root = Path(root) if root is not None else zoo_dir()
+    card = root / name / CARD_FILE
+    if not card.is_file():
+        raise ValueError(f"encoder='zoo:{name}' is not a release; allowed: {list_releases(root)} (in {root})")
+    return json.loads(card.read_text())
+
+
+def zoo_path(name: str, root: str | Path | None = None, verify: bool = True) -> Path:
+    """The weights file of release ``name`` after checking it against its card's sha256."""
+    root = Path(root) if root is not None else zoo_dir()
+    card = read_card(name, root)
+    path = root / name / ENCODER_FILE
+    if not path.is_file():
+        raise ValueError(f"encoder='zoo:{name}': {path} is missing (a Git LFS pointer or a partial checkout?)")
+    if verify and sha256_file(path) != card["sha256"]:
+        raise ValueError(f"encoder='zoo:{name}': {path} does not match the sha256 in its card "
+                         f"({card['sha256'][:12]}…); the file is corrupt or was replaced")
+    return path
+
+
+def reference_images(root: str | Path | None = None) -> torch.Tensor:
+    """The shipped check images [N, 3, H, W] in [0, 1]."""
+    root = Path(root) if root is not None else zoo_dir()
+    with np.load(root / REFERENCE_IMAGES) as z:
+        return torch.from_numpy(z["rgb"].astype(np.float32) / 255.0)
+
+
+def make_reference_images(dataset, root: str | Path | None = None, samples: int = 4) -> Path:
+    """Write the check images once: every view of ``samples`` evenly spread samples, as uint8."""
+    from spa_lite.train.heldout import sample_indices
+    from spa_lite.utils.io import atomic_write_bytes
+    import io
+
+    root = Path(root) if root is not None else zoo_dir()
+    rgb = torch.cat([dataset[i]["rgb"] for i in sample_indices(len(dataset), samples)])  # [N, 3, H, W]
+    buf = io.BytesIO()
+    np.savez_compressed(buf, rgb=(rgb.clamp(0, 1) * 255).round().to(torch.uint8).numpy())
+    atomic_write_bytes(root / REFERENCE_IMAGES, buf.getvalue())
+    return root / REFERENCE_IMAGES
+
+
+@torch.no_grad()
+def reference_features(encoder, images: torch.Tensor) -> dict[str, np.ndarray]:
+    """[CLS] and mean patch token of each check image (float32)."""
+    encoder.eval()
+    out = encoder.forward_features(images)
+    return {"cls": out["cls"].float().numpy(), "mean": out["patch_tokens"].float().mean(1).numpy()}
+
+
+def feature_agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, float]:
+    """Largest absolute difference and relative L2 error (‖a − b‖ / ‖a‖) over both poolings."""
+    da = np.concatenate([a[k].ravel() for k in ("cls", "mean")]).astype(np.float64)
+    db = np.concatenate([b[k].ravel() for k in ("cls", "mean")]).astype(np.float64)
+    return {"max_abs": float(np.abs(da - db).max()), "rel_l2": float(np.linalg.norm(da - db) / np.linalg.norm(da))}
+
+
+def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str | Path | None = None,
+            heldout: Any = None, max_samples: int = 16, name: str | None = None, run: str | Path | None = None,
+            progress: bool = True) -> Path:
+    """Release the snapshot of ``recipe`` at ``step`` as ``dest/<name>``: float16 EMA encoder, card,
+    curve, reference features. ``heldout``: a dataset (folder) scored with the held-out report and its
+    controls, recorded in the card (None: no report). ``run``: the run folder (default the recipe's).
+    Everything is written into a temporary folder first and moved into place at the end."""
+    from spa_lite.model.encoder import load_encoder
+    from spa_lite.train.loop import snapshot_dir
+    from spa_lite.utils.io import atomic_torch_save, read_json
+
+    check_range_int("step", step)
+    dest = Path(dest) if dest is not None else zoo_dir()
+    run = Path(run) if run is not None else run_dir(recipe, root)
+    snap = snapshot_dir(run, step)
+    if not (snap / "checkpoint.pt").is_file():
+        raise ValueError(f"step={step}: no snapshot {snap}; snapshots of {run}: "
+                         f"{sorted(p.name for p in (run / 'snapshots').glob('step_*'))}")
+    name = name or release_name(recipe, step)
+    ck = torch.load(snap / "checkpoint.pt", map_location="cpu", weights_only=False)
+    enc32 = load_encoder(snap)
+    dest.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=dest))
+    try:
+        state16 = {k: v.half() if v.is_floating_point() else v for k, v in ck["encoder_ema"].items()}
+        atomic_torch_save({"format": FORMAT, "encoder_config": ck["encoder_config"], "encoder_ema": state16},
+                          tmp / ENCODER_FILE)
+        enc16 = load_encoder(tmp / ENCODER_FILE)
+        images = reference_images(dest)
+        f32, f16 = reference_features(enc32, images), reference_features(enc16, images)
+        np.savez(tmp / REFERENCE_FILE, **{f"fp32_{k}": v for k, v in f32.items()},
+                 **{f"fp16_{k}": v for k, v in f16.items()})
+        metrics = __import__("pandas").read_csv(snap / "metrics.csv")
+        cols = ["step"] + [c for c in metrics.columns if c.startswith(("loss", "metric/"))] + ["lr", "grad_norm"]
+        metrics[[c for c in cols if c in metrics.columns]].to_csv(tmp / CURVE_FILE, index=False)
+        cfg = read_json(snap / "config.json")
+        data_params = None
+        man = Path(cfg.get("data", "")) / "manifest.json"
+        if man.is_file():
+            data_params = json.loads(man.read_text())["params"]
+        card = {
+            "format": FORMAT, "name": name, "recipe": recipe, "step": int(step), "method": cfg["method"],
+            "config": cfg, "dataset_params": data_params,
+            "cpu_hours": float(metrics["cpu_s"].sum() / 3600), "wall_hours": float(metrics["elapsed_s"].iloc[-1] / 3600),
+            "environment": read_json(snap / "environment.json") if (snap / "environment.json").is_file() else None,
+            "sha256": sha256_file(tmp / ENCODER_FILE), "size_bytes": (tmp / ENCODER_FILE).stat().st_size,
+            "dtype": "float16",
+            "fp16_vs_fp32": feature_agreement(f32, f16),
+            "regenerate": [f"OMP_NUM_THREADS=1 python scripts/train_zoo.py --only {recipe}",
+                           f"python -m spa_lite.zoo release {recipe} {step}"],
+            "heldout": None,
+        }
+        if heldout is not None:
+            from spa_lite.train.heldout import format_summary, heldout_report
+            from spa_lite.pretrain import open_dataset
+
+            ds, desc = open_dataset(heldout, "all")
+            rep = heldout_report([snap], ds, out=Path(root) / "reports" / name, max_samples=max_samples,
+                                 progress=progress)
+            card["heldout"] = {"data": desc, "summary": rep,
+                               "table": format_summary(rep).to_dict(orient="index")}
+        (tmp / CARD_FILE).write_text(json.dumps(card, indent=2, default=str))
+        final = dest / name
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return dest / name
+
+
+def check_range_int(name: str, value: Any) -> None:
+    from spa_lite.utils.validate import check_range
+
+    check_range(name, value, 1, integer=True)
+
+
+def verify_release(name: str, root: str | Path | None = None) -> dict[str, float]:
+    """Load ``zoo:<name>`` (sha256 checked) and recompute its features on the check images; returns
+    the agreement with the recorded float16 features and with the float32 ones."""
+    from spa_lite.model.encoder import load_encoder
+
+    root = Path(root) if root is not None else zoo_dir()
+    enc = load_encoder(zoo_path(name, root))
+    got = reference_features(enc, reference_images(root))
+    with np.load(root / name / REFERENCE_FILE) as z:
+        f16 = {k: z[f"fp16_{k}"] for k in ("cls", "mean")}
+        f32 = {k: z[f"fp32_{k}"] for k in ("cls", "mean")}
+    return {**{f"vs_fp16_{k}": v for k, v in feature_agreement(f16, got).items()},
+            **{f"vs_fp32_{k}": v for k, v in feature_agreement(f32, got).items()}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.zoo", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("list", help="the shipped releases with their steps, CPU-hours and size")
+    r = sub.add_parser("release", help="release a recipe's snapshot into data/encoders")
+    r.add_argument("recipe", choices=list(RECIPES))
+    r.add_argument("step", type=int)
+    r.add_argument("--root", default="results/zoo")
+    r.add_argument("--heldout", default=None, help="held-out dataset folder for the card's report")
+    r.add_argument("--max-samples", type=int, default=16)
+    v = sub.add_parser("verify", help="check sha256 and reference features of releases (default all)")
+    v.add_argument("names", nargs="*")
+    g = sub.add_parser("regenerate", help="print the commands that rebuild a release")
+    g.add_argument("name")
+    a = ap.parse_args(argv)
+    try:
+        if a.cmd == "list":
+            for n in list_releases():
+                c = read_card(n)
+                print(f"{n:24s} {c['method']:4s} step={c['step']:6d} cpu_h={c['cpu_hours']:.2f} "
+                      f"{c['size_bytes'] / 1e6:.1f} MB sha256={c['sha256'][:12]}")
+        elif a.cmd == "release":
+            print(release(a.recipe, a.step, root=a.root, heldout=a.heldout, max_samples=a.max_samples))
+        elif a.cmd == "verify":
+            bad = 0
+            for n in a.names or list_releases():
+                agree = verify_release(n)
+                ok = agree["vs_fp16_max_abs"] <= 1e-4
+                bad += not ok
+                print(f"{n:24s} {'ok' if ok else 'MISMATCH'} " + " ".join(f"{k}={x:.2e}" for k, x in agree.items()))
+            return 1 if bad else 0
+        else:
+            print("\n".join(read_card(a.name)["regenerate"]))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+__all__ = ["RECIPES", "ZOO_DATA", "run_dir", "train_recipe", "zoo_dataset", "zoo_dir", "list_releases", "read_card",
+           "zoo_path", "release", "release_name", "verify_release", "reference_images", "make_reference_images",
+           "reference_features", "feature_agreement", "sha256_file"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
