@@ -45,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-every", type=int, default=0, help="also evaluate every N epochs (VC-1: 5)")
     ap.add_argument("--score", default="last", help="last (last epoch) | max (VC-1's running max over evaluations)")
     ap.add_argument("--workers", type=int, default=2, help="rollout processes")
+    ap.add_argument("--device", default="auto",
+                    help="auto (cuda when available) | cpu | cuda: where the frozen encoder and the BC policy run")
     ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples for the intervals")
     ap.add_argument("--out", default=None, help="output folder (required unless --power)")
     ap.add_argument("--demo-root", default="data/demos", help="demonstration cache folder")
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         cmp = run_comparison(a.encoder or ["random:tiny"], a.out, budget=a.budget, ceiling=not a.no_ceiling,
                              demo_root=a.demo_root, n_boot=a.n_boot, tasks=a.tasks, size=a.size, camera=a.camera,
                              history=a.history, proprio=not a.no_proprio, success=a.success,
-                             eval_every=a.eval_every, score=a.score, workers=a.workers, **sized)
+                             eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device, **sized)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

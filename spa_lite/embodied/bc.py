@@ -121,20 +121,24 @@ def bc_dataset(fc: FeatureConfig, demos: list[dict], embeddings: list[torch.Tens
 
 
 def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
-             callback: Callable[[int, BCPolicy], None] | None = None, progress: bool = True) -> tuple[BCPolicy, list[float]]:
+             callback: Callable[[int, BCPolicy], None] | None = None, progress: bool = True,
+             device: torch.device | str = "cpu") -> tuple[BCPolicy, list[float]]:
     """MSE behaviour cloning. ``seed`` fixes the init and the batch order; ``callback(epoch,
-    policy)`` runs after each epoch (periodic evaluation). Returns the policy (eval mode) and
-    the mean loss per epoch."""
+    policy)`` runs after each epoch (periodic evaluation). Returns the policy (eval mode, on
+    ``device``) and the mean loss per epoch. The init and the batch order are drawn on the CPU,
+    so they are the same on every device."""
     gen = torch.Generator().manual_seed(seed)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         policy = BCPolicy(PolicyConfig(in_dim=x.shape[1], act_dim=y.shape[1], hidden=cfg.hidden, layers=cfg.layers))
+    policy.to(device)
+    x, y = x.to(device), y.to(device)
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     losses: list[float] = []
     n = x.shape[0]
     for epoch in tqdm(range(1, cfg.epochs + 1), desc="bc epochs", disable=not progress, leave=False):
         policy.train()
-        perm = torch.randperm(n, generator=gen)
+        perm = torch.randperm(n, generator=gen).to(device)
         tot = 0.0
         for i in range(0, n, cfg.batch_size):
             idx = perm[i:i + cfg.batch_size]
@@ -153,9 +157,11 @@ def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
     return policy, losses
 
 
-def train_snapshots(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int, keep_epochs=()) -> dict:
+def train_snapshots(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int, keep_epochs=(),
+                    device: str = "cpu") -> dict:
     """:func:`train_bc` on one thread, keeping the policy's weights after each of ``keep_epochs``
-    and after the last epoch: ``{"policy_config", "states": {epoch: state_dict}, "losses"}``.
+    and after the last epoch: ``{"policy_config", "states": {epoch: state_dict}, "losses"}`` (states
+    on the CPU; ``device`` is where the policy trains).
 
     One thread, in a worker or in-process alike, so the weights do not depend on where (or with how
     many workers) a policy was trained; periodic evaluation (VC-1's every 5 epochs) then rolls the
@@ -166,15 +172,16 @@ def train_snapshots(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int, 
 
     def snap(epoch: int, policy: BCPolicy) -> None:
         if epoch in keep:
-            states[epoch] = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+            states[epoch] = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
 
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        policy, losses = train_bc(x, y, cfg, seed=seed, callback=snap if keep else None, progress=False)
+        policy, losses = train_bc(x, y, cfg, seed=seed, callback=snap if keep else None, progress=False,
+                                  device=device)
     finally:
         torch.set_num_threads(n)
-    states[cfg.epochs] = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+    states[cfg.epochs] = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
     return {"policy_config": policy.cfg, "states": states, "losses": losses}
 
 
@@ -183,10 +190,13 @@ def _train_job(job: tuple) -> dict:
 
 
 def train_policies(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seeds: list[int], keep_epochs=(), pool=None,
-                   progress: bool = True, desc: str = "bc") -> list[dict]:
+                   progress: bool = True, desc: str = "bc", device: str = "cpu") -> list[dict]:
     """:func:`train_snapshots` for every training seed, in parallel over ``pool``'s workers when
-    given; results in seed order, identical with or without a pool."""
-    jobs = [(x, y, cfg, int(s), tuple(keep_epochs)) for s in seeds]
+    given; results in seed order, identical with or without a pool. ``device="cuda"`` trains in
+    this process, one seed after another (CUDA tensors do not go to spawned workers)."""
+    if str(device) != "cpu":
+        pool = None
+    jobs = [(x, y, cfg, int(s), tuple(keep_epochs), str(device)) for s in seeds]
     bar = tqdm(total=len(jobs), desc=desc, disable=not progress, leave=False)
     out = []
     try:

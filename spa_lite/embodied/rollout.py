@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 from spa_lite.embodied.bc import FeatureConfig, check_image_size, episode_inputs
 from spa_lite.embodied.envs import PixelRenderer, frames_to_tensor, make_env, reset_env
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig
+from spa_lite.utils.device import module_device
 from spa_lite.utils.validate import check_range
 
 THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -43,6 +44,7 @@ class RolloutSpec:
     camera: str = "top_cap2"  # camera name
     horizon: int = 500  # steps per episode
     fast_render: bool = True  # same render settings as the demonstrations
+    device: str = "cpu"  # where the frozen encoder runs in the worker (the policy stays on the CPU)
 
     def __post_init__(self) -> None:
         check_range("horizon", self.horizon, 1, 500, integer=True)
@@ -66,7 +68,8 @@ class Agent:
         if fc.obs_mode == "state":
             x = episode_inputs(fc, obs[None], None)  # [1, 39]
         else:
-            e = self.encoder.forward_features(frames_to_tensor(frame[None]))["cls"][0]  # [D]
+            img = frames_to_tensor(frame[None]).to(module_device(self.encoder))
+            e = self.encoder.forward_features(img)["cls"][0].cpu()  # [D]
             x = self.buffer.push(e)[None]  # [1, h·D]
             if fc.proprio:
                 x = torch.cat([x, torch.as_tensor(obs[None, :4], dtype=torch.float32)], dim=1)
@@ -119,11 +122,12 @@ def _get_env(spec: RolloutSpec):
 def _get_encoder(spec: RolloutSpec):
     if spec.features.obs_mode == "state":
         return None
-    if spec.encoder not in _ENCODERS:
+    key = (spec.encoder, spec.device)
+    if key not in _ENCODERS:
         from spa_lite.embodied.controls import load_feature_encoder
 
-        _ENCODERS[spec.encoder] = load_feature_encoder(spec.encoder)
-    enc = _ENCODERS[spec.encoder]
+        _ENCODERS[key] = load_feature_encoder(spec.encoder).to(spec.device)
+    enc = _ENCODERS[key]
     check_image_size(enc, spec.size)
     return enc
 

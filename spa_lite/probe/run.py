@@ -46,6 +46,7 @@ from spa_lite.probe.protocol import DEFAULT_PROTOCOL, get_protocol, split_scenes
 from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
                                    summary_frame)
 from spa_lite.probe.train import ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, targets
+from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.validate import check_choice, check_range
@@ -140,7 +141,7 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
               cfg: ProbeConfig | None = None, pooling: str = "cls", image_size: int | None = None,
               translation_norm: TranslationNorm = "mean", cache_dir: str | os.PathLike | None = DEFAULT_CACHE,
               name: str | None = None, progress: bool = True, protocol: str = DEFAULT_PROTOCOL,
-              n_boot: int = 2000) -> dict:
+              n_boot: int = 2000, device: str | None = None) -> dict:
     """Probe one frozen encoder (or a control) on a multi-view dataset; write and return ``result.json``'s dict.
 
     encoder: run folder / checkpoint / ``"random:<preset>[:<seed>]"`` / an ``nn.Module`` (not modified),
@@ -151,6 +152,10 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     protocol: ``"controlled"`` (default: early stopping on the last 10 % of training scenes) or
     ``"paper"`` (Appendix F: all training pairs, ``cfg.epochs`` epochs); see :mod:`spa_lite.probe.protocol`.
     n_boot: bootstrap resamples of the held-out scenes for ``interval``.
+    device: ``"auto"`` / ``"cpu"`` / ``"cuda"``: where the frozen encoder extracts features and the
+    probe trains (the encoder is moved back afterwards); None keeps the encoder where it is and
+    trains the probe there. Recorded in ``params["device"]`` and per seed, not part of a seed's
+    identity (a run resumes across devices); the feature cache is keyed by weights, not device.
     """
     check_range("seeds", seeds, 1, integer=True)
     check_range("seed", seed, 0, integer=True)
@@ -160,6 +165,7 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     if image_size is not None:
         check_range("image_size", image_size, 1, integer=True)
     proto = get_protocol(protocol)
+    dev = resolve_device(device)
     cfg = cfg or ProbeConfig()
     control = parse_control(encoder) if is_control(encoder) else None
     if control is not None:
@@ -171,13 +177,21 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     if data_key is None:
         cache_dir = None  # in-memory datasets have no identity to key a cache on
     feats = {}
-    for split, ds in (("train", train_ds), ("heldout", held_ds)):
-        if control is not None:
-            feats[split] = view_features(control, ds, split, progress=progress)
-        else:
-            cache_split = "train" if split == "train" else "val"  # the cache key of earlier versions
-            feats[split] = cached_features(module, ds, f"{data_key}|{cache_split}", pooling=pooling,
-                                           cache_dir=cache_dir, image_size=image_size, progress=progress)
+    home = module_device(module) if module is not None else torch.device("cpu")
+    dev = dev or home  # where the probe trains
+    if module is not None:
+        module.to(dev)
+    try:
+        for split, ds in (("train", train_ds), ("heldout", held_ds)):
+            if control is not None:
+                feats[split] = view_features(control, ds, split, progress=progress)
+            else:
+                cache_split = "train" if split == "train" else "val"  # the cache key of earlier versions
+                feats[split] = cached_features(module, ds, f"{data_key}|{cache_split}", pooling=pooling,
+                                               cache_dir=cache_dir, image_size=image_size, progress=progress)
+    finally:
+        if module is not None:
+            module.to(home)  # a caller's module is left where it was
     fit_ids, val_ids = split_scenes(feats["train"]["scene_id"], proto.val_fraction)
     val_set = set(val_ids)
     rows_fit = [i for i, s in enumerate(feats["train"]["scene_id"]) if s not in val_set]
@@ -221,15 +235,15 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
             preds = {k: mean_predictor(y["fit"], v.shape[0]) for k, v in y.items()}
             info = {"epochs_run": 0, "best_epoch": 0, "val_mse": [], "train_mse": []}
         else:
-            val = (x["val"], y["val"]) if "val" in x else None
-            probe, info = fit_probe(x["fit"], y["fit"], cfg, seed=s, progress=progress, desc=f"probe seed {s}",
-                                    val=val, patience=proto.patience)
-            preds = {k: predict(probe, v) for k, v in x.items()}
+            val = (x["val"].to(dev), y["val"].to(dev)) if "val" in x else None
+            probe, info = fit_probe(x["fit"].to(dev), y["fit"].to(dev), cfg, seed=s, progress=progress,
+                                    desc=f"probe seed {s}", val=val, patience=proto.patience)
+            preds = {k: predict(probe, v.to(dev)).cpu() for k, v in x.items()}
         errs = {k: pair_errors(preds[k], y[k]) for k in y}
         record = {"seed": s, "errors": _errors_summary(errs["heldout"], scale),
                   "train_errors": _errors_summary(errs["fit"], scale),
                   "val_errors": _errors_summary(errs["val"], scale) if "val" in errs else None,
-                  "fit": info, "params": params}
+                  "fit": info, "params": params, "device": str(dev)}
         df = _pairs_frame(name, pooling, s, parts["heldout"], pairs["heldout"], errs["heldout"])
         atomic_write_csv(cpath, df)
         atomic_write_json(jpath, record)
@@ -250,7 +264,7 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
                            if per_seed[0]["val_errors"] is not None else None)
     result["epochs"] = {"run": [e["fit"]["epochs_run"] for e in per_seed],
                         "best": [e["fit"]["best_epoch"] for e in per_seed]}
-    result["params"] = {**params, "seed": seed, "seeds": seeds, "n_boot": n_boot}
+    result["params"] = {**params, "seed": seed, "seeds": seeds, "n_boot": n_boot, "device": str(dev)}
     result["environment"] = environment_info()
     atomic_write_csv(out / "pairs.csv", all_pairs)
     atomic_write_json(out / "result.json", result)
