@@ -74,8 +74,20 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return ckpt
 
 
+def load_weights(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
+    """A checkpoint or a snapshot (``spa_lite.train.loop.save_snapshot``: no optimizer, no RNG) for
+    evaluation: it must hold ``model`` or ``model_ema``."""
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:
+        raise ValueError(f"checkpoint={str(path)!r} cannot be read: {e}") from e
+    if not isinstance(ckpt, dict) or (ckpt.get("model") is None and ckpt.get("model_ema") is None):
+        raise ValueError(f"checkpoint={str(path)!r} holds neither 'model' nor 'model_ema'; not an spa-lite run")
+    return ckpt
+
+
 def checkpoint_path(run_dir: str | Path) -> Path:
     return Path(run_dir) / CHECKPOINT_NAME
 
 
-__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "checkpoint_path"]
+__all__ = ["save_checkpoint", "load_checkpoint", "load_weights", "rng_state", "set_rng_state", "checkpoint_path"]

@@ -29,7 +29,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from spa_lite.model.encoder import EncoderConfig, ViTEncoder
-from spa_lite.train.checkpoint import load_checkpoint
+from spa_lite.train.checkpoint import load_weights
 from spa_lite.train.loop import METRICS_NAME
 from spa_lite.utils.io import read_json
 
@@ -39,7 +39,7 @@ def load_run_model(run_dir: str | Path, ema: bool = True) -> tuple[torch.nn.Modu
     run_dir = Path(run_dir)
     cfg = read_json(run_dir / "config.json")
     method = cfg["method"]
-    ck = load_checkpoint(run_dir / "checkpoint.pt") if method != "random" else None
+    ck = load_weights(run_dir / "checkpoint.pt") if method != "random" else None
     encoder = ViTEncoder(EncoderConfig(**cfg["encoder"]))
     if method == "mae":
         from spa_lite.model.mae import MAEConfig, MAEModel
@@ -53,8 +53,10 @@ def load_run_model(run_dir: str | Path, ema: bool = True) -> tuple[torch.nn.Modu
         raise ValueError(f"run {run_dir} has method={method!r}; only 'spa' and 'mae' runs have a full model")
     if ema and ck.get("model_ema") is not None:
         state = {k[len("module."):]: v for k, v in ck["model_ema"].items() if k.startswith("module.")}
-    else:
+    elif ck.get("model") is not None:
         state = ck["model"]
+    else:
+        raise ValueError(f"run {run_dir} holds only EMA weights (a snapshot); load it with ema=True")
     model.load_state_dict(state)
     return model.eval(), cfg
 
