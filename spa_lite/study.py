@@ -2,12 +2,17 @@
 
 Every stage is one notebook executed by papermill into ``<out>/<stage>/`` with the
 parameters of the chosen budget; ``smoke`` is the notebooks' own (seconds to a minute
-each), ``default`` is the study's budget on a 2-core CPU. A rerun skips finished stages
+each), ``default`` is the study's budget on a 2-core CPU, ``paper`` the ViT-B SPA at the paper's sizes
+for a CUDA machine (``--estimate`` prints its GPU-hours per pre-training point from counted FLOPs,
+:mod:`spa_lite.budget`). A rerun skips finished stages
 (see :func:`spa_lite.sweep.execute_point`), and the notebooks' caches (datasets, run
 folders with checkpoints, per-seed probe results, per-(task, seed) rollouts) make an
 interrupted stage resume where it stopped.
 
-Parameters may refer to other stages' folders as ``{out}/<stage>``.
+Parameters may refer to other stages' folders as ``{out}/<stage>``. The study ends by writing
+``<out>/report.md`` and ``report.html`` (:mod:`spa_lite.study_report`: every table and figure, the
+parameters, the environment and a verdict per testable finding of the paper);
+``python -m spa_lite.study report --out DIR`` rewrites only the report of an existing study folder.
 """
 from __future__ import annotations
 
@@ -25,7 +30,7 @@ from spa_lite.utils.paths import REPO_ROOT
 
 ROOT = REPO_ROOT
 NOTEBOOKS = ROOT / "notebooks"
-BUDGETS = ("smoke", "default")
+BUDGETS = ("smoke", "default", "paper")
 
 
 @dataclass
@@ -69,6 +74,31 @@ _DEFAULT: dict[str, dict[str, Any]] = {
                              tasks=["vc1"], size=64, workers=2, probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }
+# paper: the ViT-B SPA at the paper's sizes (App. E: 224 px; the vit-b preset takes SPA's "paper" model preset,
+# 128×128×32 volume, 8 heads × 5 points, 512 rays per view, 72 + 24 samples; batch 2 × 8 accumulation steps)
+# on one CUDA GPU with bf16 autocast (`options` reach the TrainConfig). 4 views per sample (the paper samples
+# 1-8 frames). The pre-training notebook runs on the GPU; notebooks 02-04 have no device parameter yet, so the
+# probe, the feature maps and the embodied rollouts run their frozen ViT-B on the CPU (slow, see the README).
+_PAPER_DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=1000, views=4, size=224)
+_PAPER_PRE = dict(preset="vit-b", steps=20000, batch_size=2, lr=1e-4, **_PAPER_DATA, heldout_scenes=64,
+                  heldout_seed=1, heldout_samples=32, options={"device": "cuda", "bf16": True})
+_PAPER: dict[str, dict[str, Any]] = {
+    "00_data_tour": dict(scenes=4, views=4, size=224),
+    "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **_PAPER_PRE),
+    "01_pretrain_spa_cameras": dict(method="spa", seeds=[0], bounds_mode="cameras", **_PAPER_PRE),
+    "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **_PAPER_PRE),
+    "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
+                                **_PAPER_PRE),
+    "02_camera_pose_probe": dict(encoders=["random:vit-b"] + _ENCODERS[1:], scenes=1000, views=6, size=224,
+                                 epochs=100, seeds=3, batch_size=256, protocol="controlled",
+                                 poolings=["cls", "grid2x2"], controls=_CONTROLS, n_boot=2000),
+    "03_feature_maps": dict(encoders=["random:vit-b"] + _ENCODERS[1:], scenes=32, size=224, score_samples=32,
+                            n_boot=2000),
+    "04_embodied_eval": dict(encoders=["random:vit-b", _ENCODERS[1], _ENCODERS[2], "{out}/01_pretrain_mae_spa/run"],
+                             budget="paper", tasks=["vc1"], size=224, workers=8,
+                             probe_results=["{out}/02_camera_pose_probe"]),
+    "05_paper_figures": dict(),
+}
 # smoke: the notebooks' own parameters, but each pre-training stage runs its own method / arm
 _SMOKE: dict[str, dict[str, Any]] = {
     "01_pretrain_spa_cameras": dict(bounds_mode="cameras"),
@@ -81,7 +111,8 @@ _NOTEBOOK = {"00_data_tour": "00_data_tour.ipynb", "01_pretrain_spa": "01_pretra
              "03_feature_maps": "03_feature_maps.ipynb", "04_embodied_eval": "04_embodied_eval.ipynb",
              "05_paper_figures": "05_paper_figures.ipynb"}
 STAGES: list[Stage] = [
-    Stage(name, nb, {"default": {**_DEFAULT[name], **_FIGS}, "smoke": {**_SMOKE.get(name, {}), **_FIGS}})
+    Stage(name, nb, {"default": {**_DEFAULT[name], **_FIGS}, "smoke": {**_SMOKE.get(name, {}), **_FIGS},
+                     "paper": {**_PAPER[name], **_FIGS}})
     for name, nb in _NOTEBOOK.items()
 ]
 
@@ -100,6 +131,21 @@ def stage_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]:
     if budget not in BUDGETS:
         raise ValueError(f"budget={budget!r} is not allowed; choose one of {list(BUDGETS)}")
     return _resolve(dict(stage.budgets.get(budget, {})), out)
+
+
+def effective_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]:
+    """The notebook's own defaults (its ``parameters`` cell) overlaid by the budget's parameters."""
+    import ast
+
+    from spa_lite.sweep_validate import notebook_parameters
+
+    defaults = {}
+    for name, p in notebook_parameters(NOTEBOOKS / stage.notebook).items():
+        try:
+            defaults[name] = ast.literal_eval(p["default"])
+        except (ValueError, SyntaxError):
+            defaults[name] = p["default"]
+    return {**defaults, **stage_parameters(stage, budget, out)}
 
 
 def run_study(budget: str = "default", out: str | Path | None = None, only: list[str] | None = None,
@@ -121,15 +167,69 @@ def run_study(budget: str = "default", out: str | Path | None = None, only: list
         check_parameters(nb, set(params) | {"out_dir"})
         plans.append((s, nb, params))
     records = []
-    for i, (s, nb, params) in enumerate(plans):
-        print(f"[study {budget} {i + 1}/{len(plans)}] {s.name}", file=sys.stderr, flush=True)
-        t0 = time.time()
-        status = execute_point(nb, params, out / s.name, kernel=kernel)
-        records.append({"stage": s.name, "notebook": s.notebook, "status": status,
-                        "params": params, "seconds": round(time.time() - t0, 1)})
-        atomic_write_json(out / "study.json", {"budget": budget, "stages": records,
-                                               "environment": environment_info()})
+    try:
+        for i, (s, nb, params) in enumerate(plans):
+            print(f"[study {budget} {i + 1}/{len(plans)}] {s.name}", file=sys.stderr, flush=True)
+            t0 = time.time()
+            try:
+                status = execute_point(nb, params, out / s.name, kernel=kernel)
+            except BaseException as e:  # recorded, then the study stops (later stages read this one's results)
+                records.append({"stage": s.name, "notebook": s.notebook, "status": "failed",
+                                "error": f"{type(e).__name__}: {str(e).strip().splitlines()[-1] if str(e).strip() else ''}",
+                                "params": params, "seconds": round(time.time() - t0, 1)})
+                raise
+            records.append({"stage": s.name, "notebook": s.notebook, "status": status,
+                            "params": params, "seconds": round(time.time() - t0, 1)})
+            atomic_write_json(out / "study.json", {"budget": budget, "stages": records,
+                                                   "environment": environment_info()})
+    finally:
+        if records:
+            atomic_write_json(out / "study.json", {"budget": budget, "stages": records,
+                                                   "environment": environment_info()})
+            from spa_lite.study_report import write_report
+
+            paths = write_report(out)
+            print(f"[study {budget}] report: {paths['md']}", file=sys.stderr, flush=True)
     return records
+
+
+def pretrain_points(budget: str) -> dict[str, dict[str, Any]]:
+    """The budget's pre-training runs (one per stage and seed): method, steps, batch, accumulation."""
+    from spa_lite.pretrain import resolve_configs
+
+    points = {}
+    for s in STAGES:
+        if s.notebook != "01_pretrain.ipynb":
+            continue
+        p = effective_parameters(s, budget, Path("/study"))
+        train = resolve_configs(p["method"], p["preset"])["train"]
+        accum = int(p["options"].get("grad_accum", train.grad_accum))
+        for seed in p["seeds"]:
+            points[f"{s.name} seed {seed}"] = {"method": p["method"], "preset": p["preset"], "views": int(p["views"]),
+                                               "size": int(p["size"]), "steps": int(p["steps"]),
+                                               "batch_size": int(p["batch_size"]), "grad_accum": accum}
+    return points
+
+
+def estimate_table(budget: str = "paper", recount: bool = False, mfu: float | None = None):
+    """GPU-hours per pre-training point of ``budget`` from counted FLOPs (:mod:`spa_lite.budget`)."""
+    import pandas as pd
+
+    from spa_lite import budget as B
+
+    mfu = B.DEFAULT_MFU if mfu is None else mfu
+    pts = pretrain_points(budget)
+    rows = []
+    for shape in dict.fromkeys((p["method"], p["preset"], p["views"], p["size"]) for p in pts.values()):
+        method, preset, views, size = shape
+        rec = B.RECORDED.get(method)
+        if not recount and rec is not None and (rec.preset, rec.views, rec.size) == (preset, views, size):
+            count = rec
+        else:  # one sample (FLOPs are linear in the batch); the trainer's batch is applied by estimate_rows
+            count = B.count_step_flops(method, preset, batch_size=1, views=views, size=size)
+        mine = {k: v for k, v in pts.items() if (v["method"], v["preset"], v["views"], v["size"]) == shape}
+        rows += [{"method": method, **r} for r in B.estimate_rows(count, mine, mfu)]
+    return pd.DataFrame(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,8 +241,35 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only this stage (repeatable); see --list")
     ap.add_argument("--list", action="store_true", help="list the stages and their parameters")
     ap.add_argument("--kernel", default=KERNEL)
+    ap.add_argument("--estimate", action="store_true",
+                    help="print the GPU-hours of every pre-training point of --budget from counted FLOPs, exit")
+    ap.add_argument("--recount", action="store_true",
+                    help="with --estimate: count the FLOPs now (paper: ~2 min, 10 GB on CPU) instead of the recorded ones")
+    ap.add_argument("--mfu", type=float, default=None,
+                    help="with --estimate: assumed sustained share of the GPU's bf16 peak (default 0.3)")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["report"]:
+        return report_main(argv[1:])
     args = ap.parse_args(argv)
     try:
+        if args.budget not in BUDGETS:
+            raise ValueError(f"budget={args.budget!r} is not allowed; choose one of {list(BUDGETS)}")
+        if args.estimate:
+            import pandas as pd
+
+            from spa_lite import budget as B
+
+            table = estimate_table(args.budget, recount=args.recount, mfu=args.mfu)
+            mfu = B.DEFAULT_MFU if args.mfu is None else args.mfu
+            print(f"budget={args.budget}: one forward + backward counted by torch.utils.flop_counter "
+                  f"(matmuls and convolutions only; grid_sample and element-wise ops are not counted, a lower bound);"
+                  f"\nhours = FLOP/sample x samples/step x steps / (peak x {mfu:.0%}); bf16 dense peaks: "
+                  + ", ".join(f"{g} {p / 1e12:.0f} TFLOP/s" for g, p in B.GPU_PEAK.items()))
+            with pd.option_context("display.width", 200, "display.max_columns", 20):
+                print(table.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+            hcols = [c for c in table.columns if c.endswith(" h @ " + f"{mfu:.0%}")]
+            print("total GPU-hours: " + ", ".join(f"{c.split()[0]} {table[c].sum():.3g}" for c in hcols))
+            return 0
         if args.list:
             out = Path(args.out or ROOT / "results" / "study" / args.budget)
             for s in STAGES:
@@ -153,6 +280,23 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     for r in records:
         print(f"{r['status']:8s} {r['seconds']:8.1f}s  {r['stage']}")
+    return 0
+
+
+def report_main(argv: list[str]) -> int:
+    """``python -m spa_lite.study report --out DIR``: rewrite DIR/report.md and report.html only."""
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.study report",
+                                 description="Write <out>/report.md and report.html from an existing study folder.")
+    ap.add_argument("--out", required=True, help="study folder (e.g. results/study/default)")
+    ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples of the verdicts' intervals")
+    args = ap.parse_args(argv)
+    from spa_lite.study_report import write_report
+
+    try:
+        paths = write_report(args.out, n_boot=args.n_boot)
+    except ValueError as e:
+        ap.error(str(e))
+    print(paths["md"])
     return 0
 
 
