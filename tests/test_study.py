@@ -31,3 +31,55 @@ def test_bad_budget_and_stage_fail_clearly(tmp_path):
         run_study("huge", tmp_path)
     with pytest.raises(ValueError, match="stage='nope' does not exist"):
         run_study("smoke", tmp_path, only=["nope"])
+
+
+def test_the_paper_budget_is_the_vit_b_spa_at_the_papers_sizes_on_cuda_with_bf16(tmp_path):
+    from spa_lite.pretrain import resolve_configs
+    from spa_lite.study import effective_parameters
+
+    spa = next(s for s in STAGES if s.name == "01_pretrain_spa")
+    p = effective_parameters(spa, "paper", tmp_path)
+    assert p["preset"] == "vit-b" and p["size"] == 224 and p["options"] == {"device": "cuda", "bf16": True}
+    c = resolve_configs("spa", p["preset"], **p["options"])
+    assert (c["encoder"].img_size, c["encoder"].embed_dim, c["encoder"].depth) == (224, 768, 12)
+    assert c["model"].grid == (128, 128, 32) and (c["model"].n_samples, c["model"].n_importance) == (72, 24)
+    assert c["train"].device == "cuda" and c["train"].bf16 and c["train"].grad_accum == 8
+
+
+def test_counted_flops_are_linear_in_the_batch_and_grow_with_the_volume():
+    from spa_lite.budget import count_step_flops
+
+    kw = dict(views=2, size=32, img_size=32)
+    one, two = (count_step_flops("spa", "tiny", batch_size=b, **kw) for b in (1, 2))
+    assert one.total > 0 and two.total == 2 * one.total and two.per_sample == one.per_sample
+    assert sum(one.by_op.values()) == one.total and "aten.convolution_backward" in one.by_op  # backward counted
+    bigger = count_step_flops("spa", "tiny", batch_size=1, grid_x=64, **kw)  # twice the voxels
+    assert bigger.total > one.total
+    mae = count_step_flops("mae", "tiny", batch_size=2, **kw)
+    assert mae.total == 2 * count_step_flops("mae", "tiny", batch_size=1, **kw).total
+
+
+def test_gpu_hours_match_a_hand_computation_and_the_estimate_table(capsys):
+    import pytest as pt
+
+    from spa_lite.budget import GPU_PEAK, RECORDED, gpu_hours
+    from spa_lite.study import estimate_table, main
+
+    # 1e12 FLOP/sample x 16 samples/step x 1000 steps = 1.6e16 FLOP; H100 at 50 %: 494.5e12 FLOP/s
+    assert gpu_hours(1e12, 2, 8, 1000, "h100", 0.5) == pt.approx(1.6e16 / 494.5e12 / 3600)
+    assert gpu_hours(1e12, 2, 8, 1000, "a100", 0.5) == pt.approx(gpu_hours(1e12, 2, 8, 1000, "h100", 0.5) * 989 / 312)
+    with pt.raises(ValueError, match="gpu='v100' is not allowed"):
+        gpu_hours(1e12, 2, 8, 1000, "v100")
+    with pt.raises(ValueError, match="mfu=0"):
+        gpu_hours(1e12, 2, 8, 1000, "h100", 0)
+    t = estimate_table("paper", mfu=0.3)
+    spa = t[t["point"] == "01_pretrain_spa seed 0"].iloc[0]
+    assert spa["steps"] == 20000 and spa["samples/step"] == 16
+    hand = RECORDED["spa"].total * 16 * 20000 / (GPU_PEAK["h100"] * 0.3) / 3600
+    assert spa["h100 h @ 30%"] == pt.approx(hand) and 0.1 < hand < 10
+    assert len(t) == 6 and set(t["method"]) == {"spa", "mae"}  # SPA x2 seeds, cameras, MAE-init, MAE x2
+    assert main(["--budget", "paper", "--estimate"]) == 0
+    printed = capsys.readouterr().out
+    assert "total GPU-hours" in printed and "h100 989 TFLOP/s" in printed
+    with pt.raises(SystemExit):
+        main(["--budget", "huge", "--estimate"])
