@@ -135,7 +135,9 @@ def test_report_lines_links_and_html(tmp_path):
     page = paths["html"].read_text()
     assert page.startswith("<!DOCTYPE html>") and "<table>" in page and "<strong>replicated</strong>" in page
     assert 'href="01_pretrain_spa/heldout/heldout_report.json"' in page
-    assert build_markdown(out, n_boot=500) == md  # deterministic: regenerating gives the same report
+    # deterministic: regenerating gives the same report (but for the environment's time stamp: no study.json here)
+    head = lambda text: text.split("## Environment")[0]  # noqa: E731
+    assert head(build_markdown(out, n_boot=500)) == head(md)
 
 
 def test_report_from_stage_folders_written_by_the_real_writers(tmp_path):
