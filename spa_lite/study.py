@@ -2,7 +2,9 @@
 
 Every stage is one notebook executed by papermill into ``<out>/<stage>/`` with the
 parameters of the chosen budget; ``smoke`` is the notebooks' own (seconds to a minute
-each), ``default`` is the study's budget on a 2-core CPU, ``paper`` the ViT-B SPA at the paper's sizes
+each), ``default`` is the study's budget on a 2-core CPU (about an hour: the downstream stages measure
+the encoders shipped with the kit, :mod:`spa_lite.zoo`), ``full`` every arm with seeds and the embodied
+stage at its default budget (hours), ``paper`` the ViT-B SPA at the paper's sizes
 for a CUDA machine (``--estimate`` prints its GPU-hours per pre-training point from counted FLOPs,
 :mod:`spa_lite.budget`). A rerun skips finished stages
 (see :func:`spa_lite.sweep.execute_point`), and the notebooks' caches (datasets, run
@@ -30,7 +32,7 @@ from spa_lite.utils.paths import REPO_ROOT
 
 ROOT = REPO_ROOT
 NOTEBOOKS = ROOT / "notebooks"
-BUDGETS = ("smoke", "default", "paper")
+BUDGETS = ("smoke", "default", "full", "paper")
 
 
 @dataclass
@@ -54,11 +56,36 @@ class Stage:
 #   mae_spa      SPA started from the MAE run's encoder with layer decay 0.8 (paper App. E.2)
 _DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
 _HELD = dict(heldout_scenes=32, heldout_seed=1, heldout_samples=16)
-_FIGS = dict(fig_dir="{out}/figures")
+def _figs(stage: str) -> dict[str, str]:
+    """Each stage's figures in ``<out>/figures/<stage>`` (four stages share notebook 01's figure names)."""
+    return dict(fig_dir="{out}/figures/" + stage)
 _PRE = dict(steps=1000, batch_size=2, **_DATA, **_HELD)
 _ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run",
              "{out}/01_pretrain_spa_cameras/run", "{out}/01_pretrain_mae_spa/run"]
 _CONTROLS = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
+# default: what fits in about an hour on 2 cores. The downstream stages measure the encoders shipped with
+# the kit (spa_lite.zoo: trained for thousands of steps, once) beside random init and the study's own
+# short runs; one SPA seed at the screen's 300 steps shows the controls; the embodied stage runs at the
+# smoke budget (it resolves nothing: its power line says so). `full` is the whole study (hours).
+_ZOO = ["zoo:mae-tiny-5k", "zoo:spa-tiny-1k"]
+_DEFAULT_ENCODERS = ["random:tiny", *_ZOO, "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
+_CONTROLS_LIST = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
+_QUICK: dict[str, dict[str, Any] | None] = {
+    "00_data_tour": dict(scenes=4, views=4, size=128),
+    "01_pretrain_spa": dict(method="spa", seeds=[0], steps=300, batch_size=2, **_DATA, **_HELD),
+    "01_pretrain_spa_cameras": None,
+    "01_pretrain_mae": dict(method="mae", seeds=[0], steps=1000, batch_size=2, **_DATA, **_HELD),
+    "01_pretrain_mae_spa": None,
+    "02_camera_pose_probe": dict(encoders=_DEFAULT_ENCODERS, scenes=1000, views=6, size=64, epochs=100, seeds=1,
+                                 batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
+                                 controls=_CONTROLS_LIST, n_boot=2000),
+    "03_feature_maps": dict(encoders=_DEFAULT_ENCODERS, scenes=32, score_samples=32, n_boot=2000),
+    "04_embodied_eval": dict(encoders=["random:tiny", *_ZOO], budget="smoke", tasks=["vc1"], size=64, workers=2,
+                             probe_results=["{out}/02_camera_pose_probe"]),
+    "05_paper_figures": dict(),
+}
+# full: every pre-training arm at 1000 steps with two seeds where they decide a claim, the shipped encoders
+# beside them downstream, the embodied stage at its default budget (several hours on 2 cores)
 _DEFAULT: dict[str, dict[str, Any]] = {
     "00_data_tour": dict(scenes=4, views=4, size=128),
     "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **_PRE),
@@ -66,11 +93,11 @@ _DEFAULT: dict[str, dict[str, Any]] = {
     "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **_PRE),
     "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
                                 **_PRE),
-    "02_camera_pose_probe": dict(encoders=_ENCODERS, scenes=1000, views=6, size=64, epochs=100, seeds=1,
+    "02_camera_pose_probe": dict(encoders=_ENCODERS + _ZOO, scenes=1000, views=6, size=64, epochs=100, seeds=1,
                                  batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
                                  controls=_CONTROLS, n_boot=2000),
-    "03_feature_maps": dict(encoders=_ENCODERS, scenes=32, score_samples=32, n_boot=2000),
-    "04_embodied_eval": dict(encoders=_ENCODERS[:3] + ["{out}/01_pretrain_mae_spa/run"], budget="default",
+    "03_feature_maps": dict(encoders=_ENCODERS + _ZOO, scenes=32, score_samples=32, n_boot=2000),
+    "04_embodied_eval": dict(encoders=_ENCODERS[:3] + ["{out}/01_pretrain_mae_spa/run"] + _ZOO, budget="default",
                              tasks=["vc1"], size=64, workers=2, probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }
@@ -111,8 +138,9 @@ _NOTEBOOK = {"00_data_tour": "00_data_tour.ipynb", "01_pretrain_spa": "01_pretra
              "03_feature_maps": "03_feature_maps.ipynb", "04_embodied_eval": "04_embodied_eval.ipynb",
              "05_paper_figures": "05_paper_figures.ipynb"}
 STAGES: list[Stage] = [
-    Stage(name, nb, {"default": {**_DEFAULT[name], **_FIGS}, "smoke": {**_SMOKE.get(name, {}), **_FIGS},
-                     "paper": {**_PAPER[name], **_FIGS}})
+    Stage(name, nb, {"default": None if _QUICK[name] is None else {**_QUICK[name], **_figs(name)},
+                     "full": {**_DEFAULT[name], **_figs(name)}, "smoke": {**_SMOKE.get(name, {}), **_figs(name)},
+                     "paper": {**_PAPER[name], **_figs(name)}})
     for name, nb in _NOTEBOOK.items()
 ]
 
@@ -127,9 +155,17 @@ def _resolve(value: Any, out: Path) -> Any:
     return value
 
 
+def in_budget(stage: Stage, budget: str) -> bool:
+    """Whether ``budget`` runs ``stage`` (a budget maps a stage it leaves out to None)."""
+    return stage.budgets.get(budget, {}) is not None
+
+
 def stage_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]:
     if budget not in BUDGETS:
         raise ValueError(f"budget={budget!r} is not allowed; choose one of {list(BUDGETS)}")
+    if not in_budget(stage, budget):
+        raise ValueError(f"stage={stage.name!r} is not part of budget={budget!r}; budgets that run it: "
+                         f"{[b for b in BUDGETS if in_budget(stage, b)]}")
     return _resolve(dict(stage.budgets.get(budget, {})), out)
 
 
@@ -158,7 +194,9 @@ def run_study(budget: str = "default", out: str | Path | None = None, only: list
     for o in only or []:
         if o not in names:
             raise ValueError(f"stage={o!r} does not exist; choose from {names}")
-    stages = [s for s in STAGES if not only or s.name in only]
+    for o in only or []:
+        stage_parameters(next(s for s in STAGES if s.name == o), budget, out)  # refuses a stage the budget leaves out
+    stages = [s for s in STAGES if (not only or s.name in only) and in_budget(s, budget)]
     # check every stage's parameters before running the first one
     plans = []
     for s in stages:
@@ -199,7 +237,7 @@ def pretrain_points(budget: str) -> dict[str, dict[str, Any]]:
 
     points = {}
     for s in STAGES:
-        if s.notebook != "01_pretrain.ipynb":
+        if s.notebook != "01_pretrain.ipynb" or not in_budget(s, budget):
             continue
         p = effective_parameters(s, budget, Path("/study"))
         train = resolve_configs(p["method"], p["preset"])["train"]
@@ -273,7 +311,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.list:
             out = Path(args.out or ROOT / "results" / "study" / args.budget)
             for s in STAGES:
-                print(f"{s.name:24s} {s.notebook:30s} {stage_parameters(s, args.budget, out)}")
+                print(f"{s.name:24s} {s.notebook:30s} " + (str(stage_parameters(s, args.budget, out))
+                      if in_budget(s, args.budget) else f"(not in budget {args.budget}; runs in "
+                      f"{[b for b in BUDGETS if in_budget(s, b)]})"))
             return 0
         records = run_study(args.budget, args.out, args.only, kernel=args.kernel)
     except ValueError as e:

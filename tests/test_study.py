@@ -3,27 +3,45 @@ from pathlib import Path
 
 import pytest
 
-from spa_lite.study import BUDGETS, NOTEBOOKS, STAGES, run_study, stage_parameters
+from spa_lite.study import BUDGETS, NOTEBOOKS, STAGES, in_budget, run_study, stage_parameters
 from spa_lite.sweep import check_parameters
 
 
 @pytest.mark.parametrize("budget", BUDGETS)
 def test_every_stage_parameter_is_declared_by_its_notebook(budget, tmp_path):
-    for stage in STAGES:
+    for stage in [s for s in STAGES if in_budget(s, budget)]:
         params = stage_parameters(stage, budget, tmp_path)
         check_parameters(NOTEBOOKS / stage.notebook, set(params) | {"out_dir", "seed"})
 
 
-def test_stage_references_resolve_to_the_study_folder(tmp_path):
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_stage_references_resolve_to_the_study_folder(budget, tmp_path):
     probe = next(s for s in STAGES if s.name == "02_camera_pose_probe")
-    encoders = stage_parameters(probe, "default", tmp_path)["encoders"]
-    assert str(tmp_path / "01_pretrain_spa" / "run") in encoders
-    produced = {s.name for s in STAGES}
-    for s in STAGES:  # every {out}/<stage> reference names a stage that runs before it
-        for v in map(str, stage_parameters(s, "default", Path("/X")).values()):
-            for name in produced:
-                if f"/X/{name}" in v:
-                    assert [t.name for t in STAGES].index(name) < [t.name for t in STAGES].index(s.name)
+    if budget != "smoke":
+        encoders = stage_parameters(probe, budget, tmp_path)["encoders"]
+        assert str(tmp_path / "01_pretrain_spa" / "run") in encoders
+    runs = [s for s in STAGES if in_budget(s, budget)]
+    for s in runs:  # every {out}/<stage> reference names a stage of the same budget that runs before it
+        for v in map(str, stage_parameters(s, budget, Path("/X")).values()):
+            for t in STAGES:
+                if f"/X/{t.name}/" in v + "/":
+                    assert t in runs and runs.index(t) < runs.index(s), (budget, s.name, t.name)
+
+
+def test_the_default_budget_leaves_out_the_long_arms_and_uses_shipped_encoders(tmp_path):
+    from spa_lite import zoo
+
+    names = [s.name for s in STAGES if in_budget(s, "default")]
+    assert "01_pretrain_spa_cameras" not in names and "01_pretrain_mae_spa" not in names
+    assert all(in_budget(s, "full") for s in STAGES)
+    with pytest.raises(ValueError, match="not part of budget='default'.*'full'"):
+        run_study("default", tmp_path, only=["01_pretrain_mae_spa"])
+    probe = next(s for s in STAGES if s.name == "02_camera_pose_probe")
+    shipped = set(zoo.list_releases())
+    for budget in ("default", "full"):  # every zoo encoder a budget names is shipped
+        for e in stage_parameters(probe, budget, tmp_path)["encoders"]:
+            if e.startswith("zoo:"):
+                assert e[len("zoo:"):] in shipped, (budget, e, sorted(shipped))
 
 
 def test_bad_budget_and_stage_fail_clearly(tmp_path):
