@@ -37,6 +37,9 @@ from spa_lite.stats import Interval, paired_difference
 from spa_lite.utils.io import atomic_write_text, read_json
 
 SPA, MAE = "01_pretrain_spa", "01_pretrain_mae"
+# The SPA-vs-MAE findings are tested on each pair present: the study's own runs, and the shipped encoders
+# (spa-tiny 1k steps and mae-tiny 5k steps took about the same CPU time: 0.3-0.4 h; spa_lite.zoo cards).
+PAIRS = ((SPA, MAE), ("zoo:spa-tiny-1k", "zoo:mae-tiny-5k"))
 PROBE, EMBODIED = "02_camera_pose_probe", "04_embodied_eval"
 STATUSES = ("replicated", "not replicated", "inconclusive at this budget", "not run")
 MIN_UNITS = 5  # fewer independent units (scenes, episodes, encoders) than this: inconclusive whatever the interval
@@ -103,33 +106,38 @@ def _probe_dirs(out: Path) -> dict[str, Path]:
     return found
 
 
-def probe_difference(out: Path, metric: str, n_boot: int) -> tuple[Interval, list[Path]] | str:
+def probe_difference(out: Path, metric: str, n_boot: int, pair: tuple[str, str] = (SPA, MAE)
+                     ) -> tuple[Interval, list[Path]] | str:
     from spa_lite.probe.tables import pair_means
 
+    SPA_, MAE_ = pair
     dirs = _probe_dirs(out)
-    missing = [m for m in (SPA, MAE) if m not in dirs]
+    missing = [m for m in pair if m not in dirs]
     if missing:
         return f"no probe result for {missing} under {PROBE}/"
-    a, b = (pair_means(pd.read_csv(dirs[m] / "pairs.csv", dtype={"scene_id": str})) for m in (SPA, MAE))
+    a, b = (pair_means(pd.read_csv(dirs[m] / "pairs.csv", dtype={"scene_id": str})) for m in pair)
     m = pd.concat([a[metric].rename("a"), b[metric].rename("b")], axis=1, join="inner").dropna()
     if m.empty or len(m) != len(a) or len(m) != len(b):
         return f"the SPA and MAE probe rows were scored on different held-out pairs ({len(a)} vs {len(b)})"
     d = paired_difference(m["a"].to_numpy(), m["b"].to_numpy(), groups=m.index.get_level_values("scene_id").to_numpy(),
                           n_boot=n_boot)
-    return d, [dirs[SPA] / "pairs.csv", dirs[MAE] / "pairs.csv"]
+    return d, [dirs[SPA_] / "pairs.csv", dirs[MAE_] / "pairs.csv"]
 
 
-def embodied_difference(out: Path, n_boot: int) -> tuple[Interval, list[Path]] | str:
+def embodied_difference(out: Path, n_boot: int, pair: tuple[str, str] = (SPA, MAE)
+                        ) -> tuple[Interval, list[Path]] | str:
+    from spa_lite.embodied.runner import method_name
     from spa_lite.embodied.stats import paired_success_difference
 
     f = out / EMBODIED / "episodes.csv"
     if not f.is_file():
         return f"no {EMBODIED}/episodes.csv"
     ep = pd.read_csv(f)
-    missing = [m for m in (SPA, MAE) if m not in set(ep["method"])]
+    names = [p if p in (SPA, MAE) else method_name(p) for p in pair]  # zoo:x → zoo-x
+    missing = [m for m in names if m not in set(ep["method"])]
     if missing:
         return f"{EMBODIED}/episodes.csv has no method {missing}"
-    return paired_success_difference(ep, SPA, MAE, n_boot=n_boot), [f]
+    return paired_success_difference(ep, names[0], names[1], n_boot=n_boot), [f]
 
 
 def heldout_difference(out: Path, control: str, metric: str) -> tuple[Interval, list[Path]] | str:
@@ -169,20 +177,31 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
     """One record per finding: finding, status, effect, estimate, lo, hi, level, n_units, test, sources."""
     out = Path(out)
     rows = []
+    todo = []  # (finding, pair or None)
     for f in FINDINGS:
+        pairs = PAIRS if (f.key.startswith("probe_") or f.key == "embodied") else (None,)
+        for i, pair in enumerate(pairs):
+            if i > 0 and not _pair_present(out, pair):
+                continue  # the shipped pair is reported only where the study measured it
+            todo.append((f, pair))
+    for f, pair in todo:
         if f.key.startswith("probe_"):
             res = probe_difference(out, "translation_error" if f.key.endswith("translation") else "rotation_error_deg",
-                                   n_boot)
+                                   n_boot, pair)
             test = TESTS["probe"]
         elif f.key == "embodied":
-            res, test = embodied_difference(out, n_boot), TESTS["embodied"]
+            res, test = embodied_difference(out, n_boot, pair), TESTS["embodied"]
         elif f.key.startswith("controls_"):
             control = "mean_features" if "mean_features" in f.key else "per_view_mean"
             res = heldout_difference(out, control, "psnr" if f.key.endswith("psnr") else "depth_abs_rel")
             test = TESTS["controls"]
         else:
             res, test = fig6_correlation(out, n_boot), TESTS["fig6"]
-        row = {"finding": f.claim, "key": f.key, "effect": f.effect, "test": test}
+        claim, effect = f.claim, f.effect
+        if pair is not None and pair != (SPA, MAE):
+            claim = f"{f.claim} — shipped encoders {pair[0]} vs {pair[1]}"
+            effect = f.effect.replace("SPA − MAE", f"{pair[0]} − {pair[1]}")
+        row = {"finding": claim, "key": f.key, "effect": effect, "test": test}
         if isinstance(res, str):
             rows.append({**row, "status": "not run", "reason": res, "sources": []})
             continue
@@ -193,6 +212,16 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
                      "reason": "not a stage of the study: sweep notebooks/06_ablations.ipynb (README, Sweeps)",
                      "sources": []})
     return rows
+
+
+def _pair_present(out: Path, pair: tuple[str, str]) -> bool:
+    """Whether any probe or embodied result of the study names an encoder of ``pair``."""
+    from spa_lite.embodied.runner import method_name
+
+    if any(p in _probe_dirs(out) for p in pair):
+        return True
+    f = out / EMBODIED / "episodes.csv"
+    return f.is_file() and bool({method_name(p) for p in pair} & set(pd.read_csv(f, usecols=["method"])["method"]))
 
 
 # ----------------------------------------------------------------------------- markdown

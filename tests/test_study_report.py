@@ -170,3 +170,28 @@ def test_report_from_stage_folders_written_by_the_real_writers(tmp_path):
     assert "Camera-pose probe" in md and "Success rate (%)" in md and "Held-out report" in md
     assert "could not read" not in md
     assert json.loads(json.dumps(vs["embodied"]["sources"]))[0].endswith("04_embodied_eval/episodes.csv")
+
+
+def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measured_it(tmp_path):
+    """The probe folders of zoo:spa-tiny-1k / zoo:mae-tiny-5k (SPA better by construction) add their own
+    probe verdicts beside the study's own pair (here: SPA worse); without them no such line appears."""
+    from spa_lite.utils.io import atomic_write_csv, atomic_write_json
+
+    rng = np.random.default_rng(0)
+    out = tmp_path / "s"
+    _probe(out, -1.0, rng)  # the study's own runs: SPA worse
+    assert not any("shipped" in v["finding"] for v in verdicts(out, n_boot=300))
+    pairs = [(f"s{s}", a, b) for s in range(12) for a in range(3) for b in range(3) if a != b]
+    t = rng.uniform(0.3, 0.6, len(pairs))
+    for name, err in (("zoo:mae-tiny-5k", t), ("zoo:spa-tiny-1k", t - 0.1)):
+        d = out / "02_camera_pose_probe" / name.replace(":", "_")
+        atomic_write_csv(d / "pairs.csv", pd.DataFrame({
+            "encoder": name, "seed": 0, "scene_id": [p[0] for p in pairs], "view_a": [p[1] for p in pairs],
+            "view_b": [p[2] for p in pairs], "translation_error": err, "rotation_error_deg": 20 + 100 * err,
+            "pooling": "cls"}))
+        atomic_write_json(d / "result.json", {"encoder": name, "params": {"pooling": "cls", "control": None}})
+    v = {(x["key"], "shipped" in x["finding"]): x for x in verdicts(out, n_boot=300)}
+    assert v[("probe_translation", False)]["status"] == "not replicated"
+    assert v[("probe_translation", True)]["status"] == "replicated"
+    assert "zoo:spa-tiny-1k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
+    assert v[("embodied", False)]["status"] == "not run"
