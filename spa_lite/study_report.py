@@ -294,8 +294,8 @@ def _stage_tables(name: str, folder: Path, out: Path) -> list[str]:
     return parts
 
 
-FIGURE_STAGE = (("data_tour", "00_data_tour"), ("pretrain_", "01_pretrain_* (the pre-training stages share these "
-                "file names: the last one that ran wrote it)"), ("probe_", PROBE), ("feature_maps", "03_feature_maps"),
+FIGURE_STAGE = (("data_tour", "00_data_tour"), ("pretrain_", "01_pretrain_* (a study older than per-stage figure "
+                "folders: the last pre-training stage that ran wrote it)"), ("probe_", PROBE), ("feature_maps", "03_feature_maps"),
                 ("embodied_", EMBODIED))
 
 
@@ -347,7 +347,10 @@ def build_markdown(out: str | os.PathLike, n_boot: int = 2000) -> str:
     if not figs:
         md += ["(none)", ""]
     for p in figs:
-        where = figure_stage(p.stem) if p.parent == out / "figures" else p.relative_to(out).parts[0]
+        rel = p.relative_to(out).parts
+        # <out>/figures/<stage>/x.png (the study's layout), <out>/figures/x.png (older), <out>/<stage>/...
+        where = (rel[1] if rel[0] == "figures" and len(rel) > 2 else figure_stage(p.stem) if rel[0] == "figures"
+                 else rel[0])
         md += [f"**{p.stem}** — written by {where}; parameters under that stage above.", "",
                f"![{p.stem}]({_rel(p, out)})", ""]
     env = study.get("environment") or environment_info()

@@ -90,8 +90,8 @@ BUDGETS: dict[str, Budget] = {
     "smoke": Budget("smoke", demos=2, episodes=2, seeds=(100,), epochs=3, horizon=100,
                     purpose="checks that the pipeline runs (seconds); resolves nothing"),
     "default": Budget("default", demos=10, episodes=5, seeds=(100, 200, 300), epochs=100, horizon=500,
-                      purpose="the study's embodied stage: 3 encoders + the state ceiling, 5 tasks, "
-                              "~20-25 min on 2 cores with 2 workers"),
+                      purpose="the full study's embodied stage; measured ~10 min per task and encoder on the "
+                              "shared 2-core machine (2 workers, load ~3.5), so ~50 min per encoder"),
     "paper": Budget("paper", demos=25, episodes=20, seeds=(100, 200, 300, 400, 500), epochs=100, horizon=500,
                     purpose="VC-1's demos and horizon with 5 seeds x 20 episodes per task: the minimum for a claim"),
 }
