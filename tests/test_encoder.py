@@ -123,3 +123,6 @@ def test_load_encoder_rejects_bad_paths(tmp_path):
     torch.save({"weights": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not an spa-lite checkpoint"):
         spa_lite.load_encoder(tmp_path / "other.pt")
+    for bad in ("random:tiny:abc", "random:huge", "random:tiny:1:2", "random:tiny:-1"):
+        with pytest.raises(ValueError, match=r"not 'random:<preset>\[:<seed>\]'"):
+            spa_lite.load_encoder(bad)

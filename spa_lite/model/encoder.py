@@ -285,6 +285,9 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
     if spec.startswith("random:"):
         parts = spec.split(":")
         preset = parts[1] if len(parts) > 1 and parts[1] else "tiny"
+        if preset not in ENCODER_PRESETS or len(parts) > 3 or (len(parts) == 3 and not parts[2].isdigit()):
+            raise ValueError(f"encoder={spec!r} is not 'random:<preset>[:<seed>]'; allowed presets "
+                             f"{sorted(ENCODER_PRESETS)} and a seed that is a non-negative integer")
         seed = int(parts[2]) if len(parts) > 2 else 0
         return freeze(build_encoder(preset, seed=seed))
     p = Path(spec)
