@@ -22,12 +22,20 @@ def _umask() -> int:
     return mask
 
 
+_CLEANED: set[str] = set()  # folders already swept by this process (a sweep lists the whole folder)
+
+
 def _clean_stale(path: Path) -> None:
-    """Remove temporary files of ``path`` left by a writer killed more than a day ago."""
+    """Remove temporary files left in ``path``'s folder by a writer killed more than a day ago (once per
+    folder and process)."""
     import time
 
+    key = str(path.parent.resolve())
+    if key in _CLEANED:
+        return
+    _CLEANED.add(key)
     now = time.time()
-    for old in path.parent.glob(f".{path.name}.*.tmp"):
+    for old in path.parent.glob(".*.tmp"):
         try:
             if now - old.stat().st_mtime > STALE_TMP_SECONDS:
                 old.unlink()
