@@ -76,6 +76,7 @@ def spa_records(model, dataset, variant: str, features: str = "image", novel_vie
                 progress: bool = True) -> pd.DataFrame:
     """Per-view rows of one SPA variant (plus ``per_view_mean`` rows when ``variant == "trained"``)."""
     from spa_lite.train.geometry import chamfer, depth_points, sdf_mesh
+    from spa_lite.utils.device import flush_denormals
 
     rows = []
     idx_all = sample_indices(len(dataset), max_samples)
@@ -89,7 +90,8 @@ def spa_records(model, dataset, variant: str, features: str = "image", novel_vie
             src, tgt = list(range(v - 1)), [v - 1]
         else:
             src, tgt = None, None
-        out = model.render_images(batch, chunk=chunk, features=features, source_views=src, target_views=tgt)
+        with flush_denormals():  # the renderer's sigmoid underflows into slow denormals once inv_s grows
+            out = model.render_images(batch, chunk=chunk, features=features, source_views=src, target_views=tgt)
         idx = list(range(v)) if tgt is None else tgt
         rec = _view_rows(out["rgb"][0], out["depth"][0], rgb[idx], depth[idx], idx)
         meta = {"sample": i, "scene_id": batch["scene_id"][0], "family": batch["family"][0]}

@@ -75,10 +75,13 @@ def train(model: nn.Module, dataset: Dataset, cfg: TrainConfig, out: str | Path,
     being resumed. ``stop_after`` ends this invocation after that many steps (checkpoint
     written), as an interruption would. Returns ``{"step", "done", "rows", "model", "ema"}``.
     """
+    from spa_lite.utils.device import flush_denormals
+
     out = Path(out)
     info = ddp.init_distributed(cfg.device)
     try:
-        return _train(model, dataset, cfg, out, run_config, method, stop_after, progress, info)
+        with flush_denormals(info.device.type == "cpu"):  # 3x faster once NeuS's sigmoid underflows
+            return _train(model, dataset, cfg, out, run_config, method, stop_after, progress, info)
     finally:
         ddp.cleanup(info)
 

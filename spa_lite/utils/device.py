@@ -6,6 +6,8 @@ bad value or a CUDA request without CUDA.
 """
 from __future__ import annotations
 
+import contextlib
+
 import torch
 
 from spa_lite.utils.validate import check_choice
@@ -40,3 +42,20 @@ def module_device(module: torch.nn.Module) -> torch.device:
 
 
 __all__ = ["DEVICES", "resolve_device", "module_device"]
+
+
+@contextlib.contextmanager
+def flush_denormals(enabled: bool = True):
+    """Flush float32 denormals to zero on the CPU inside the block (restored to torch's default after).
+
+    NeuS's sigmoid(s · inv_s) underflows into the denormal range (|s · inv_s| > 87) once the sharpness
+    grows, and denormal arithmetic is slow on x86: measured on the tiny SPA step at step 600 of a zoo run,
+    4.0 → 1.2 CPU s per step (the same weights and batch, flush off / on). Values below
+    1.2e-38 become 0, which changes nothing a float32 model can resolve; runs stay bit-identical to
+    themselves (every run and resume does the same)."""
+    ok = enabled and torch.set_flush_denormal(True)
+    try:
+        yield bool(ok)
+    finally:
+        if ok:
+            torch.set_flush_denormal(False)
