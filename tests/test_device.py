@@ -115,3 +115,17 @@ def test_embodied_cli_on_an_explicit_cpu_device_gives_the_same_numbers(tmp_path,
     if NO_CUDA:
         with pytest.raises(ValueError, match="device='cuda' was asked for but CUDA is not available"):
             EmbodiedConfig(device="cuda")
+
+
+def test_flush_denormals_zeroes_denormals_inside_the_block_only():
+    import torch
+
+    from spa_lite.utils.device import flush_denormals
+
+    tiny = torch.tensor([1e-40], dtype=torch.float32)  # a float32 denormal
+    assert float(tiny * 1.0) > 0
+    with flush_denormals() as on:
+        if on:  # x86 with SSE3 (every CI machine here)
+            assert float(tiny * 1.0) == 0.0
+            assert float(torch.sigmoid(torch.tensor([-95.0]))) == 0.0  # NeuS's underflow case
+    assert float(tiny * 1.0) > 0  # restored
