@@ -80,8 +80,10 @@ _QUICK: dict[str, dict[str, Any] | None] = {
                                  batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
                                  controls=_CONTROLS_LIST, n_boot=2000),
     "03_feature_maps": dict(encoders=_DEFAULT_ENCODERS, scenes=32, score_samples=32, n_boot=2000),
-    "04_embodied_eval": dict(encoders=["random:tiny", *_ZOO], budget="smoke", tasks=["vc1"], size=64, workers=2,
-                             probe_results=["{out}/02_camera_pose_probe"]),
+    # smoke's demos / episodes / seeds / epochs at VC-1's horizon (at smoke's 100 steps the bin-picking
+    # expert never succeeds, so no demo can be kept)
+    "04_embodied_eval": dict(encoders=["random:tiny", *_ZOO], budget="smoke", horizon=500, tasks=["vc1"], size=64,
+                             workers=2, probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }
 # full: every pre-training arm at 1000 steps with two seeds where they decide a claim, the shipped encoders
