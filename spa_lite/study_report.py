@@ -161,7 +161,10 @@ def fig6_correlation(out: Path, n_boot: int, metric: str = "translation_error") 
         pts = pts[pts["metric"] == metric]
     if len(pts) < 3:
         return f"fig6_points.csv has {len(pts)} encoders for {metric}; a correlation needs >= 3"
-    return correlation_interval(pts["x"], pts["y"], "pearson", n_boot=n_boot), [f]
+    try:
+        return correlation_interval(pts["x"], pts["y"], "pearson", n_boot=n_boot), [f]
+    except ValueError as e:  # e.g. every encoder at the same success rate
+        return f"no correlation over {len(pts)} encoders in fig6_points.csv: {e}"
 
 
 TESTS = {

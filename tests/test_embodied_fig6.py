@@ -121,3 +121,16 @@ def test_fig6_from_the_long_results_frame_and_bad_input(tmp_path):
         correlation_interval([1, 2], [1, 2])
     with pytest.raises(ValueError, match=r"xerr has shape \(2,\)"):
         correlation_plot([1, 2, 3], [1, 2, 4], list("abc"), "x", "y", xerr=[0.1, 0.2])
+
+
+def test_a_constant_success_rate_gives_no_correlation_interval_instead_of_an_error():
+    """At the smoke budget every encoder may score 0 %: the plot is drawn, the CIs are None with the reason."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from spa_lite.plots.correlation import correlation_plot
+
+    fig, stats = correlation_plot(np.array([0.5, 0.6, 0.7, 0.8]), np.zeros(4), ["a", "b", "c", "d"], "pose error",
+                                  "success (%)", n_boot=200)
+    assert stats["pearson_ci"] is None and stats["spearman_ci"] is None
+    plt.close(fig)

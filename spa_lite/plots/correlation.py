@@ -99,7 +99,11 @@ def correlation_plot(x, y, labels, xlabel: str, ylabel: str, title: str | None =
     ci_text = {"pearson": "", "spearman": ""}
     if n_boot:
         for m in METHODS:
-            iv = correlation_interval(x, y, m, n_boot=n_boot, level=level, seed=seed)
+            try:
+                iv = correlation_interval(x, y, m, n_boot=n_boot, level=level, seed=seed)
+            except ValueError as e:  # e.g. every encoder at 0 % success: no coefficient, no interval
+                stats[f"{m}_ci"], ci_text[m] = None, f", no CI: {e}"
+                continue
             stats[f"{m}_ci"] = iv.as_dict()
             ci_text[m] = f", {100 * level:.0f}% CI [{iv.lo:.2f}, {iv.hi:.2f}]"
     if ax is None:
