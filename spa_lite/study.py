@@ -56,9 +56,24 @@ class Stage:
 #   mae_spa      SPA started from the MAE run's encoder with layer decay 0.8 (paper App. E.2)
 _DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=96, views=4, size=64)
 _HELD = dict(heldout_scenes=32, heldout_seed=1, heldout_samples=16)
+
+
 def _figs(stage: str) -> dict[str, str]:
     """Each stage's figures in ``<out>/figures/<stage>`` (four stages share notebook 01's figure names)."""
     return dict(fig_dir="{out}/figures/" + stage)
+
+
+def _pretrain_arms(pre: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The four pre-training stages (arms above) on the shared parameters ``pre``."""
+    return {
+        "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **pre),
+        "01_pretrain_spa_cameras": dict(method="spa", seeds=[0], bounds_mode="cameras", **pre),
+        "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **pre),
+        "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
+                                    **pre),
+    }
+
+
 _PRE = dict(steps=1000, batch_size=2, **_DATA, **_HELD)
 _ENCODERS = ["random:tiny", "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run",
              "{out}/01_pretrain_spa_cameras/run", "{out}/01_pretrain_mae_spa/run"]
@@ -69,7 +84,6 @@ _CONTROLS = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
 # smoke budget (it resolves nothing: its power line says so). `full` is the whole study (hours).
 _ZOO = ["zoo:mae-tiny-5k", "zoo:spa-tiny-1k"]
 _DEFAULT_ENCODERS = ["random:tiny", *_ZOO, "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
-_CONTROLS_LIST = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
 _QUICK: dict[str, dict[str, Any] | None] = {
     "00_data_tour": dict(scenes=4, views=4, size=128),
     "01_pretrain_spa": dict(method="spa", seeds=[0], steps=300, batch_size=2, **_DATA, **_HELD),
@@ -78,7 +92,7 @@ _QUICK: dict[str, dict[str, Any] | None] = {
     "01_pretrain_mae_spa": None,
     "02_camera_pose_probe": dict(encoders=_DEFAULT_ENCODERS, scenes=1000, views=6, size=64, epochs=100, seeds=1,
                                  batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
-                                 controls=_CONTROLS_LIST, n_boot=2000),
+                                 controls=_CONTROLS, n_boot=2000),
     "03_feature_maps": dict(encoders=_DEFAULT_ENCODERS, scenes=32, score_samples=32, n_boot=2000),
     # smoke's demos / episodes / seeds / epochs at VC-1's horizon (at smoke's 100 steps the bin-picking
     # expert never succeeds, so no demo can be kept)
@@ -90,11 +104,7 @@ _QUICK: dict[str, dict[str, Any] | None] = {
 # beside them downstream, the embodied stage at its default budget (several hours on 2 cores)
 _DEFAULT: dict[str, dict[str, Any]] = {
     "00_data_tour": dict(scenes=4, views=4, size=128),
-    "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **_PRE),
-    "01_pretrain_spa_cameras": dict(method="spa", seeds=[0], bounds_mode="cameras", **_PRE),
-    "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **_PRE),
-    "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
-                                **_PRE),
+    **_pretrain_arms(_PRE),
     "02_camera_pose_probe": dict(encoders=_ENCODERS + _ZOO, scenes=1000, views=6, size=64, epochs=100, seeds=1,
                                  batch_size=256, protocol="controlled", poolings=["cls", "grid2x2"],
                                  controls=_CONTROLS, n_boot=2000),
@@ -113,11 +123,7 @@ _PAPER_PRE = dict(preset="vit-b", steps=20000, batch_size=2, lr=1e-4, **_PAPER_D
                   heldout_seed=1, heldout_samples=32, options={"device": "cuda", "bf16": True})
 _PAPER: dict[str, dict[str, Any]] = {
     "00_data_tour": dict(scenes=4, views=4, size=224),
-    "01_pretrain_spa": dict(method="spa", seeds=[0, 1], **_PAPER_PRE),
-    "01_pretrain_spa_cameras": dict(method="spa", seeds=[0], bounds_mode="cameras", **_PAPER_PRE),
-    "01_pretrain_mae": dict(method="mae", seeds=[0, 1], **_PAPER_PRE),
-    "01_pretrain_mae_spa": dict(method="spa", seeds=[0], init_from="{out}/01_pretrain_mae/run", layer_decay=0.8,
-                                **_PAPER_PRE),
+    **_pretrain_arms(_PAPER_PRE),
     "02_camera_pose_probe": dict(encoders=["random:vit-b"] + _ENCODERS[1:], scenes=1000, views=6, size=224,
                                  epochs=100, seeds=3, batch_size=256, protocol="controlled",
                                  poolings=["cls", "grid2x2"], controls=_CONTROLS, n_boot=2000),

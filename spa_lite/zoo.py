@@ -133,9 +133,10 @@ def reference_images(root: str | Path | None = None) -> torch.Tensor:
 
 def make_reference_images(dataset, root: str | Path | None = None, samples: int = 4) -> Path:
     """Write the check images once: every view of ``samples`` evenly spread samples, as uint8."""
+    import io
+
     from spa_lite.train.heldout import sample_indices
     from spa_lite.utils.io import atomic_write_bytes
-    import io
 
     root = Path(root) if root is not None else zoo_dir()
     rgb = torch.cat([dataset[i]["rgb"] for i in sample_indices(len(dataset), samples)])  # [N, 3, H, W]
@@ -167,11 +168,16 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
     curve, reference features. ``heldout``: a dataset (folder) scored with the held-out report and its
     controls, recorded in the card (None: no report). ``run``: the run folder (default the recipe's).
     Everything is written into a temporary folder first and moved into place at the end."""
+    import dataclasses
+
+    import pandas as pd
+
     from spa_lite.model.encoder import load_encoder
     from spa_lite.train.loop import snapshot_dir
     from spa_lite.utils.io import atomic_torch_save, read_json
+    from spa_lite.utils.validate import check_range
 
-    check_range_int("step", step)
+    check_range("step", step, 1, integer=True)
     dest = Path(dest) if dest is not None else zoo_dir()
     run = Path(run) if run is not None else run_dir(recipe, root)
     snap = snapshot_dir(run, step)
@@ -179,20 +185,19 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
         raise ValueError(f"step={step}: no snapshot {snap}; snapshots of {run}: "
                          f"{sorted(p.name for p in (run / 'snapshots').glob('step_*'))}")
     name = name or release_name(recipe, step)
-    ck = torch.load(snap / "checkpoint.pt", map_location="cpu", weights_only=False)
-    enc32 = load_encoder(snap)
+    enc32 = load_encoder(snap)  # the snapshot's EMA encoder, float32
     dest.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=dest))
     try:
-        state16 = {k: v.half() if v.is_floating_point() else v for k, v in ck["encoder_ema"].items()}
-        atomic_torch_save({"format": FORMAT, "encoder_config": ck["encoder_config"], "encoder_ema": state16},
+        state16 = {k: v.half() if v.is_floating_point() else v for k, v in enc32.state_dict().items()}
+        atomic_torch_save({"format": FORMAT, "encoder_config": dataclasses.asdict(enc32.config), "encoder_ema": state16},
                           tmp / ENCODER_FILE)
         enc16 = load_encoder(tmp / ENCODER_FILE)
         images = reference_images(dest)
         f32, f16 = reference_features(enc32, images), reference_features(enc16, images)
         np.savez(tmp / REFERENCE_FILE, **{f"fp32_{k}": v for k, v in f32.items()},
                  **{f"fp16_{k}": v for k, v in f16.items()})
-        metrics = __import__("pandas").read_csv(snap / "metrics.csv")
+        metrics = pd.read_csv(snap / "metrics.csv")
         cols = ["step"] + [c for c in metrics.columns if c.startswith(("loss", "metric/"))] + ["lr", "grad_norm"]
         metrics[[c for c in cols if c in metrics.columns]].to_csv(tmp / CURVE_FILE, index=False)
         cfg = read_json(snap / "config.json")
@@ -230,12 +235,6 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return dest / name
-
-
-def check_range_int(name: str, value: Any) -> None:
-    from spa_lite.utils.validate import check_range
-
-    check_range(name, value, 1, integer=True)
 
 
 def verify_release(name: str, root: str | Path | None = None) -> dict[str, float]:
