@@ -26,6 +26,26 @@ def test_correlation_plot_fits_line_and_reports_stats():
         correlation_plot(x, y, ["a", "b"], "x", "y")
 
 
+def test_correlation_plot_line_passes_through_the_fit_and_band_only_with_bootstrap():
+    from matplotlib.collections import PolyCollection
+
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    y = np.array([3.0, 4.0, 8.0, 9.0, 10.0, 14.0])
+    fig, s = correlation_plot(x, y, list("abcdef"), "x", "y")
+    line = fig.axes[0].get_lines()[0]
+    xs, ys = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+    assert xs.min() == pytest.approx(1.0) and xs.max() == pytest.approx(6.0)  # truncated to the data
+    assert ys == pytest.approx(s["slope"] * xs + s["intercept"])  # the drawn line is the reported fit
+    assert not [c for c in fig.axes[0].collections if isinstance(c, PolyCollection)]  # no band without n_boot
+    plt.close(fig)
+    fig, s = correlation_plot(x, y, list("abcdef"), "x", "y", n_boot=200)
+    bands = [c for c in fig.axes[0].collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 1  # the line's bootstrap band
+    lo, hi = bands[0].get_paths()[0].vertices[:, 1].min(), bands[0].get_paths()[0].vertices[:, 1].max()
+    assert lo < s["intercept"] + s["slope"] * 1.0 and hi > s["intercept"] + s["slope"] * 6.0
+    plt.close(fig)
+
+
 def test_radar_chart_one_line_per_method_and_normalisation():
     v = pd.DataFrame({"A": [50.0, 20.0, 80.0], "B": [25.0, 40.0, np.nan]}, index=["p", "q", "r"])
     fig = radar_chart(v, normalize="max", title="radar")

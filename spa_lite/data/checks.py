@@ -57,14 +57,6 @@ def view_agreement(sample: dict, a: int, b: int, tol: float = 0.01, occlusion: f
     return (float((rel < tol).mean()) if rel.size else 0.0), int(seen.sum())
 
 
-def mean_agreement(sample: dict, min_pixels: int = 100) -> float | None:
-    """Mean :func:`view_agreement` over ordered view pairs with enough overlap (None if none)."""
-    V = sample["depth"].shape[0]
-    fr = [f for a in range(V) for b in range(V) if a != b
-          for f, n in [view_agreement(sample, a, b)] if n >= min_pixels]
-    return float(np.mean(fr)) if fr else None
-
-
 def fuse_views(sample: dict, stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All views' valid pixels as world points: (xyz [N, 3], rgb [N, 3] in [0, 1], view id [N])."""
     pts, cols, vids = [], [], []

@@ -33,8 +33,3 @@ CLASS_NAMES: tuple[str, ...] = (
 )
 CLASS_IDS: dict[str, int] = {name: i for i, name in enumerate(CLASS_NAMES)}
 NUM_CLASSES = len(CLASS_NAMES)
-
-
-def class_id(name: str) -> int:
-    """The id of a class name (``KeyError`` for an unknown name: a bug, not user input)."""
-    return CLASS_IDS[name]

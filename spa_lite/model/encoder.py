@@ -309,10 +309,6 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
     return freeze(enc)
 
 
-def count_parameters(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
-
-
 __all__ = ["EncoderConfig", "ENCODER_PRESETS", "encoder_config", "ViTEncoder", "build_encoder",
-           "load_encoder", "random_masking", "freeze", "count_parameters", "CHECKPOINT_NAME",
+           "load_encoder", "random_masking", "freeze", "CHECKPOINT_NAME",
            "IMAGENET_MEAN", "IMAGENET_STD"]

@@ -5,12 +5,14 @@ its error bars (symmetric, or asymmetric ``[2, n]`` for bootstrap intervals), an
 ``n_boot`` the legend carries a bootstrap interval of each coefficient
 (:func:`correlation_interval`: methods resampled with replacement — the interval says how much
 the coefficient depends on *which* methods were measured; it does not propagate each point's own
-error bars).
+error bars). The fitted line is drawn by seaborn's ``regplot``; with ``n_boot`` it carries the
+line's bootstrap band at the same level.
 """
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+import seaborn as sns
 
 from spa_lite.paper.metrics import correlation
 from spa_lite.stats import Interval
@@ -117,10 +119,12 @@ def correlation_plot(x, y, labels, xlabel: str, ylabel: str, title: str | None =
     for xi, yi, s, k in zip(x, y, labels, ok):
         if k:
             ax.annotate(s, (xi, yi), textcoords="offset points", xytext=(4, 3), fontsize=7)
-    xs = np.linspace(x[ok].min(), x[ok].max(), 50)
-    ax.plot(xs, slope * xs + intercept, "--", lw=1.2, color="tab:red",
-            label=(f"fit: Pearson r={stats['pearson_r']:.2f} (p={stats['pearson_p']:.2g}{ci_text['pearson']})\n"
-                   f"Spearman ρ={stats['spearman_r']:.2f} (p={stats['spearman_p']:.2g}{ci_text['spearman']})"))
+    # The least-squares line by seaborn, with its bootstrap band (points resampled) when n_boot > 0.
+    sns.regplot(x=x[ok], y=y[ok], ax=ax, scatter=False, truncate=True, ci=100 * level if n_boot else None,
+                n_boot=max(n_boot, 1), seed=seed, color="tab:red",
+                line_kws=dict(ls="--", lw=1.2), label=(
+                    f"fit: Pearson r={stats['pearson_r']:.2f} (p={stats['pearson_p']:.2g}{ci_text['pearson']})\n"
+                    f"Spearman ρ={stats['spearman_r']:.2f} (p={stats['spearman_p']:.2g}{ci_text['spearman']})"))
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)

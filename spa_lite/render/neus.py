@@ -22,23 +22,11 @@ import torch
 import torch.nn as nn
 
 from spa_lite.render.grid import sample_channels_last, sample_sdf_with_grad, sample_volume
+from spa_lite.render.opacity import neus_alpha, neus_weights
 from spa_lite.render.rays import Rays
 from spa_lite.render.samplers import neus_importance, uniform_samples
 from spa_lite.render.sh import ColorMode, num_sh_basis, sh_basis, sh_color_rays
 from spa_lite.utils.validate import check_choice, check_range
-
-
-def neus_alpha(sdf: torch.Tensor, inv_s: torch.Tensor) -> torch.Tensor:
-    """Discrete NeuS opacity of each interval: ``sdf`` [..., S] → α [..., S-1] in [0, 1]."""
-    prev_cdf = torch.sigmoid(sdf[..., :-1] * inv_s)
-    next_cdf = torch.sigmoid(sdf[..., 1:] * inv_s)
-    return ((prev_cdf - next_cdf + 1e-5) / (prev_cdf + 1e-5)).clamp(0.0, 1.0)
-
-
-def neus_weights(alpha: torch.Tensor) -> torch.Tensor:
-    """w_j = α_j Π_{k<j}(1 − α_k): α [..., S-1] → weights [..., S-1]."""
-    trans = torch.cumprod(torch.cat([torch.ones_like(alpha[..., :1]), 1.0 - alpha + 1e-7], -1), -1)[..., :-1]
-    return alpha * trans
 
 
 class Sharpness(nn.Module):

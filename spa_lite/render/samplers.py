@@ -11,6 +11,7 @@ from typing import Callable
 
 import torch
 
+from spa_lite.render.opacity import neus_alpha, neus_weights
 
 
 def uniform_samples(nears: torch.Tensor, fars: torch.Tensor, n: int, jitter: bool = False,
@@ -55,7 +56,6 @@ def neus_importance(t: torch.Tensor, sdf_fn: Callable[[torch.Tensor], torch.Tens
     ``sdf_fn`` maps ``t`` [B, R, S'] to SDF values [B, R, S']. Round ``i`` uses sharpness
     ``base_inv_s * 2**i``. Returns sorted ``t`` [B, R, S + n_importance].
     """
-    from spa_lite.render.neus import neus_alpha, neus_weights  # neus imports this module
 
     if n_importance <= 0:
         return t

@@ -31,10 +31,3 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
         raise ValueError(f"{name}={value!r} is out of range; allowed: {lb}{'-inf' if lo is None else lo}, "
                          f"{'inf' if hi is None else hi}{rb}")
     return value
-
-
-def check_multiple(name: str, value: int, base: int) -> int:
-    check_range(name, value, 1, integer=True)
-    if value % base:
-        raise ValueError(f"{name}={value} must be a multiple of {base}")
-    return value
