@@ -67,6 +67,25 @@ def test_matrix_to_quaternion_matches_scipy_and_round_trips():
     np.testing.assert_allclose(quaternion_to_matrix(q).numpy(), r.as_matrix(), atol=1e-9)
 
 
+def test_quaternion_convention_hand_computed():
+    # (w, x, y, z) = (cos 45°, 0, 0, sin 45°): +90° about z, an active rotation taking x to y.
+    h = math.sqrt(0.5)
+    rz = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    np.testing.assert_allclose(quaternion_to_matrix(torch.tensor([h, 0.0, 0.0, h], dtype=torch.float64)).numpy(),
+                               rz.numpy(), atol=1e-12)
+    np.testing.assert_allclose(matrix_to_quaternion(rz).numpy(), [h, 0.0, 0.0, h], atol=1e-12)
+    # +90° about x takes y to z; a scalar-last mix-up or a transposed (passive) matrix fails this.
+    rx = quaternion_to_matrix(torch.tensor([h, h, 0.0, 0.0], dtype=torch.float64))
+    np.testing.assert_allclose((rx @ torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)).numpy(), [0, 0, 1], atol=1e-12)
+    # shapes, dtype and empty batches are kept; an unnormalised quaternion gives the same matrix
+    q = torch.tensor([[2 * h, 0.0, 0.0, 2 * h]] * 6, dtype=torch.float32).reshape(2, 3, 4)
+    m = quaternion_to_matrix(q)
+    assert m.shape == (2, 3, 3, 3) and m.dtype == torch.float32
+    assert matrix_to_quaternion(torch.zeros(0, 3, 3)).shape == (0, 4)
+    with pytest.raises(ValueError, match=r"\[\.\.\., 4\]"):
+        quaternion_to_matrix(torch.zeros(3))
+
+
 def test_canonical_quaternion_tie_break_for_half_turns():
     q = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -0.6, 0.8], [-0.0, 0.0, 0.0, -1.0]])
     c = canonical_quaternion(q)

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 QUAT_EPS = 1e-7  # |w| at or below this counts as a tie (180° rotation) in sign fixing
 
@@ -59,41 +61,34 @@ def canonical_quaternion(q: torch.Tensor, eps: float = QUAT_EPS) -> torch.Tensor
     return q * sign[..., None]
 
 
+def _via_scipy(x: torch.Tensor, event: tuple[int, ...], fn) -> torch.Tensor:
+    """Apply ``fn`` (numpy float64 [N, *event] → [N, *out]) over the leading dims of ``x``."""
+    lead = x.shape[:x.dim() - len(event)]
+    flat = x.detach().cpu().double().reshape(-1, *event).numpy()
+    out = fn(flat) if flat.shape[0] else fn(_IDENTITY[event][None])[:0]  # scipy refuses empty input
+    return torch.from_numpy(np.ascontiguousarray(out)).to(dtype=x.dtype, device=x.device).reshape(*lead, *out.shape[1:])
+
+
+_IDENTITY = {(3, 3): np.eye(3), (4,): np.array([1.0, 0.0, 0.0, 0.0])}
+
+
 def matrix_to_quaternion(rot: torch.Tensor) -> torch.Tensor:
     """Rotation matrices [..., 3, 3] → canonical unit quaternions [..., 4] (w, x, y, z).
 
-    Shepperd's method: of the four algebraically equivalent formulas, use the one whose
-    pivot (4w², 4x², 4y² or 4z²) is largest, which keeps the division well conditioned.
+    By scipy's ``Rotation`` (float64; a matrix that is not exactly orthogonal is projected to the
+    nearest rotation), then :func:`canonical_quaternion`. Not differentiable: pose targets are data.
     """
     if rot.shape[-2:] != (3, 3):
         raise ValueError(f"rotation matrices must be [..., 3, 3], got {tuple(rot.shape)}")
-    m = rot
-    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    pivots = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
-                          1 - m00 + m11 - m22, 1 - m00 - m11 + m22], dim=-1)  # [..., 4] = 4·(w², x², y², z²)
-    # Row k: 4·q_k·q, i.e. the quaternion scaled by 4·q_k, from the pivot k formula.
-    rows = torch.stack([
-        torch.stack([pivots[..., 0], m21 - m12, m02 - m20, m10 - m01], dim=-1),
-        torch.stack([m21 - m12, pivots[..., 1], m10 + m01, m02 + m20], dim=-1),
-        torch.stack([m02 - m20, m10 + m01, pivots[..., 2], m12 + m21], dim=-1),
-        torch.stack([m10 - m01, m20 + m02, m21 + m12, pivots[..., 3]], dim=-1),
-    ], dim=-2)  # [..., 4, 4]
-    best = pivots.argmax(dim=-1)  # [...]
-    q = torch.gather(rows, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
+    q = _via_scipy(rot, (3, 3), lambda m: Rotation.from_matrix(m).as_quat(scalar_first=True))
     return canonical_quaternion(q)
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """Quaternions [..., 4] (w, x, y, z; normalised here) → rotation matrices [..., 3, 3]."""
-    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    w, x, y, z = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+    """Quaternions [..., 4] (w, x, y, z; normalised here) → rotation matrices [..., 3, 3] (scipy)."""
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"quaternions must be [..., 4] (w, x, y, z), got {tuple(q.shape)}")
+    return _via_scipy(q, (4,), lambda v: Rotation.from_quat(v, scalar_first=True).as_matrix())
 
 
 def pose_target(cam2world_a: torch.Tensor, cam2world_b: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
