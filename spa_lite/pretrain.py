@@ -92,10 +92,15 @@ def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict
     """Preset configs for ``method`` merged with ``overrides`` (routed by field name).
 
     Returns ``{"encoder": EncoderConfig, "model": MAEConfig | SPAConfig | None, "train": TrainConfig}``.
-    A key no config of ``method`` has raises (naming the methods it belongs to, if any).
+    A key no config of ``method`` has raises (naming the methods it belongs to, if any). ``random``
+    does not train: its ``steps`` may be any integer >= 0 (0 leaves the preset's in the config).
     """
     check_choice("method", method, METHODS)
     check_choice("preset", preset, PRESETS)
+    if method == "random" and "steps" in overrides:  # it does not train: any step count >= 0 is accepted
+        check_range("steps", overrides["steps"], 0, integer=True)
+        if overrides["steps"] == 0:  # the train config keeps the preset's (a TrainConfig needs >= 1)
+            overrides = {k: v for k, v in overrides.items() if k != "steps"}
     classes = config_classes(method)
     routed: dict[str, dict[str, Any]] = {k: {} for k in classes}
     owners = _all_fields()
@@ -195,6 +200,16 @@ def open_dataset(data: Any, split: str):
     return ds, str(path.resolve())
 
 
+def check_image_size(img_size: int, size: int | None, data_desc: str = "data") -> None:
+    """The encoder's ``img_size`` must be the dataset's image side ``size`` (a dataset folder's manifest, a
+    Dataset's ``size`` attribute; None: unknown, not checked): the run would otherwise train on the data's
+    size and record another, which downstream code (the embodied renders, the probe) then uses."""
+    if isinstance(size, int) and not isinstance(size, bool) and size != img_size:
+        raise ValueError(f"img_size={img_size} does not match the dataset's image size {size} px "
+                         f"(data={data_desc!r}); allowed: img_size={size} (--img-size {size}), or a dataset "
+                         f"built with --size {img_size}")
+
+
 # ----------------------------------------------------------------------------- run
 IF_CHANGED = ("raise", "restart")
 
@@ -221,6 +236,7 @@ def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | 
     if method == "random":
         return _write_random(cfgs, preset, out)
     dataset, data_desc = open_dataset(data, tcfg.split)
+    check_image_size(cfgs["encoder"].img_size, getattr(dataset, "size", None), data_desc)
     mcfg = cfgs["model"]
     if method == "spa" and mcfg.bounds_mode == "cameras" and mcfg.depth_stats is None:
         from spa_lite.model.volume import depth_statistics
@@ -393,7 +409,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["run", "resolve_configs", "applicable", "build_model", "init_encoder", "config_classes", "open_dataset", "build_parser", "main",
+__all__ = ["run", "resolve_configs", "applicable", "build_model", "init_encoder", "config_classes", "open_dataset",
+           "check_image_size", "build_parser", "main",
            "METHODS", "PRESETS"]
 
 if __name__ == "__main__":

@@ -15,6 +15,11 @@ Parameters may refer to other stages' folders as ``{out}/<stage>``. The study en
 ``<out>/report.md`` and ``report.html`` (:mod:`spa_lite.study_report`: every table and figure, the
 parameters, the environment and a verdict per testable finding of the paper);
 ``python -m spa_lite.study report --out DIR`` rewrites only the report of an existing study folder.
+
+Before the first stage runs, every stage's parameters are checked as a sweep checks its points
+(names and values, :mod:`spa_lite.sweep_validate`) and the kernel must be installed; bad input exits 2
+with one line. A stage whose notebook fails stops the study with one line (exit 1): the stage, the
+failing cell and its error, and the path of the executed notebook, which keeps the whole traceback.
 """
 from __future__ import annotations
 
@@ -25,10 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spa_lite.sweep import KERNEL, check_parameters, execute_point
+from spa_lite.sweep import KERNEL, check_parameters, error_line, execute_point
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json
 from spa_lite.utils.paths import REPO_ROOT
+from spa_lite.utils.validate import check_kernel
 
 ROOT = REPO_ROOT
 NOTEBOOKS = ROOT / "notebooks"
@@ -192,11 +198,43 @@ def effective_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]
     return {**defaults, **stage_parameters(stage, budget, out)}
 
 
+class StageFailed(RuntimeError):
+    """A stage's notebook raised: the message is one line (stage, failing cell, error, executed notebook)."""
+
+
+def check_stages(stages: list[Stage], budget: str, out: Path) -> list[tuple[Stage, Path, dict[str, Any]]]:
+    """(stage, notebook, parameters) of every stage, each checked as a sweep checks its points — names
+    against the notebook's parameters cell, values by the library's own checks
+    (:func:`spa_lite.sweep_validate.validate_point`) — before the first one runs."""
+    from spa_lite.sweep_validate import validate_point
+
+    plans, errors = [], []
+    for s in stages:
+        nb = NOTEBOOKS / s.notebook
+        params = stage_parameters(s, budget, out)
+        try:
+            check_parameters(nb, set(params) | {"out_dir"})
+            validate_point(nb, {**params, "out_dir": str(out / s.name)})
+        except ValueError as e:
+            errors.append(f"stage {s.name!r}: {e}")
+        plans.append((s, nb, params))
+    if errors:
+        more = f" (and {len(errors) - 3} more stages)" if len(errors) > 3 else ""
+        raise ValueError("; ".join(errors[:3]) + more)
+    return plans
+
+
 def run_study(budget: str = "default", out: str | Path | None = None, only: list[str] | None = None,
               kernel: str = KERNEL) -> list[dict]:
-    """Execute the study's stages in order; returns one record per stage."""
+    """Execute the study's stages in order; returns one record per stage.
+
+    Every stage's parameters and the kernel are checked before the first stage runs (``ValueError``);
+    a stage whose notebook raises stops the study with :class:`StageFailed` (one line, the executed
+    notebook's path in it; the original error chained).
+    """
     if budget not in BUDGETS:
         raise ValueError(f"budget={budget!r} is not allowed; choose one of {list(BUDGETS)}")
+    check_kernel("kernel", kernel)
     out = Path(out) if out is not None else ROOT / "results" / "study" / budget
     names = [s.name for s in STAGES]
     for o in only or []:
@@ -205,13 +243,7 @@ def run_study(budget: str = "default", out: str | Path | None = None, only: list
     for o in only or []:
         stage_parameters(next(s for s in STAGES if s.name == o), budget, out)  # refuses a stage the budget leaves out
     stages = [s for s in STAGES if (not only or s.name in only) and in_budget(s, budget)]
-    # check every stage's parameters before running the first one
-    plans = []
-    for s in stages:
-        nb = NOTEBOOKS / s.notebook
-        params = stage_parameters(s, budget, out)
-        check_parameters(nb, set(params) | {"out_dir"})
-        plans.append((s, nb, params))
+    plans = check_stages(stages, budget, out)  # every stage's parameters before running the first one
     records = []
     try:
         for i, (s, nb, params) in enumerate(plans):
@@ -220,9 +252,11 @@ def run_study(budget: str = "default", out: str | Path | None = None, only: list
             try:
                 status = execute_point(nb, params, out / s.name, kernel=kernel)
             except BaseException as e:  # recorded, then the study stops (later stages read this one's results)
-                records.append({"stage": s.name, "notebook": s.notebook, "status": "failed",
-                                "error": f"{type(e).__name__}: {str(e).strip().splitlines()[-1] if str(e).strip() else ''}",
+                err = error_line(e, out / s.name / "notebook.ipynb")
+                records.append({"stage": s.name, "notebook": s.notebook, "status": "failed", "error": err,
                                 "params": params, "seconds": round(time.time() - t0, 1)})
+                if isinstance(e, Exception):
+                    raise StageFailed(f"stage {s.name!r} failed: {err}") from e
                 raise
             records.append({"stage": s.name, "notebook": s.notebook, "status": status,
                             "params": params, "seconds": round(time.time() - t0, 1)})
@@ -324,8 +358,11 @@ def main(argv: list[str] | None = None) -> int:
                       f"{[b for b in BUDGETS if in_budget(s, b)]})"))
             return 0
         records = run_study(args.budget, args.out, args.only, kernel=args.kernel)
-    except ValueError as e:
-        ap.error(str(e))
+    except ValueError as e:  # one line, no usage: the message names the parameter and what is allowed
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
+    except StageFailed as e:
+        print(f"{ap.prog}: {e}", file=sys.stderr)
+        return 1
     for r in records:
         print(f"{r['status']:8s} {r['seconds']:8.1f}s  {r['stage']}")
     return 0
@@ -343,7 +380,7 @@ def report_main(argv: list[str]) -> int:
     try:
         paths = write_report(args.out, n_boot=args.n_boot)
     except ValueError as e:
-        ap.error(str(e))
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
     print(paths["md"])
     return 0
 

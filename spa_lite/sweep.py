@@ -8,7 +8,9 @@ the plan and the summary (one record per point, totals). A rerun skips done poin
 failed, interrupted and missing ones again; the notebooks' own caches make a re-executed point
 cheap where it had got far. Every point's parameters are checked before the first one starts:
 names against the notebook's ``parameters`` cell, values by the library's own checks
-(:mod:`spa_lite.sweep_validate`). ``{out_dir}`` in a ``--set`` value stands for the point's folder.
+(:mod:`spa_lite.sweep_validate`), and the kernel must be installed. ``{out_dir}`` in a ``--set`` value
+stands for the point's folder. A failed point is summarised in one line: the failing cell, its error and
+the executed notebook's path.
 
     python -m spa_lite.sweep notebooks/01_pretrain.ipynb \\
         --grid mask_ratio=0.0,0.25,0.5,0.75 --set steps=2000 --set "fig_dir={out_dir}/figures" \\
@@ -18,7 +20,7 @@ names against the notebook's ``parameters`` cell, values by the library's own ch
     python -m spa_lite.sweep status results/sweeps/mask_ratio
 
 Exit status: 0 when every point is done, 1 when a point failed (or still runs elsewhere),
-2 for bad arguments. ``status`` exits 0 when every point is done, else 1.
+2 for bad arguments (one line, before any point runs). ``status`` exits 0 when every point is done, else 1.
 """
 from __future__ import annotations
 
@@ -35,7 +37,7 @@ from typing import Any, Iterator
 
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json, read_json
-from spa_lite.utils.validate import check_choice, check_range
+from spa_lite.utils.validate import check_choice, check_kernel, check_range
 # the grid and its checks live in sweep_validate; re-exported here (spa_lite.study imports them from here)
 from spa_lite.sweep_validate import (check_parameters, grid_points, notebook_parameters, parse_assignments,  # noqa: F401
                                      parse_value, plan_sweep, point_name)
@@ -81,8 +83,9 @@ def cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
-def error_line(exc: BaseException) -> str:
-    """An exception as one line: papermill's failing cell and error, else ``Type: message``."""
+def error_line(exc: BaseException, notebook: str | os.PathLike | None = None) -> str:
+    """An exception as one line: papermill's failing cell and error, else ``Type: message``; with
+    ``notebook`` (the executed notebook, error included) named at the end when it was saved."""
     from papermill.exceptions import PapermillExecutionError
 
     if isinstance(exc, PapermillExecutionError):
@@ -90,7 +93,10 @@ def error_line(exc: BaseException) -> str:
     else:
         text = f"{type(exc).__name__}: {exc}"
     text = " ".join(text.split())
-    return text if len(text) <= 500 else text[:497] + "..."
+    text = text if len(text) <= 500 else text[:497] + "..."
+    if notebook is not None and Path(notebook).is_file():
+        text += f" (executed notebook: {notebook})"
+    return text
 
 
 def mark_failed(folder: str | os.PathLike, params: dict[str, Any], error: str) -> None:
@@ -141,7 +147,7 @@ def run_point(notebook: str | os.PathLike, params: dict[str, Any], folder: str |
     try:
         rec: dict[str, Any] = {"status": execute_point(notebook, params, folder, kernel=kernel, progress=progress)}
     except Exception as e:  # the sweep goes on: the point is recorded as failed
-        rec = {"status": "failed", "error": error_line(e)}
+        rec = {"status": "failed", "error": error_line(e, folder / "notebook.ipynb")}
         mark_failed(folder, full, rec["error"])
     finally:
         stop.set()
@@ -339,6 +345,7 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
     "running"}, ``error`` for failed ones); a failed point does not stop the others.
     """
     check_choice("executor", executor, EXECUTORS)
+    check_kernel("kernel", kernel)  # papermill would fail every point with NoSuchKernel
     if jobs is not None:
         check_range("jobs", jobs, 1, integer=True)
     slurm = slurm if slurm is not None else SlurmOptions()
@@ -420,7 +427,7 @@ def status_main(argv: list[str]) -> int:
     try:
         points = sweep_status(args.out)
     except ValueError as e:
-        ap.error(str(e))
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
     width = max(len(p["name"]) for p in points)
     for p in points:
         print(f"{p['state']:8s} {p['name']:{width}s}  {p['detail']}".rstrip())
@@ -465,8 +472,8 @@ def main(argv: list[str] | None = None) -> int:
         records = run_sweep(args.notebook, parse_assignments(args.grid, multi=True), args.out,
                             base=parse_assignments(args.set, multi=False), kernel=args.kernel, jobs=args.jobs,
                             executor=args.executor, slurm=SlurmOptions(**given))
-    except ValueError as e:
-        ap.error(str(e))
+    except ValueError as e:  # one line, no usage: the message names the parameter and what is allowed
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
     for r in records:
         note = r.get("error") or r.get("detail") or ""
         print(f"{r['status']:8s} {r['folder']}  {note}".rstrip())

@@ -102,16 +102,22 @@ def notebook_parameters(notebook: str | os.PathLike) -> dict[str, dict]:
     as source text, ``help`` from the trailing comment). Parsed with :mod:`ast`, since
     papermill's line parser drops parameters whose comment holds a ``;`` or ``)``.
     """
-    import nbformat
-
     path = Path(notebook)
     if not path.is_file():
         raise ValueError(f"notebook={str(notebook)!r} does not exist")
-    nb = nbformat.read(str(path), as_version=4)
-    cell = next((c for c in nb.cells if c.cell_type == "code" and "parameters" in c.metadata.get("tags", [])), None)
+    try:  # plain JSON (nbformat 4): nbformat itself takes seconds to import, before any check has run
+        nb = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"notebook={str(notebook)!r} is not a notebook (not JSON: {e})") from None
+    if not isinstance(nb, dict) or nb.get("nbformat", 0) < 4:
+        import nbformat
+
+        nb = nbformat.read(str(path), as_version=4)
+    cell = next((c for c in nb.get("cells", []) if c.get("cell_type") == "code"
+                 and "parameters" in c.get("metadata", {}).get("tags", [])), None)
     if cell is None:
         raise ValueError(f"notebook={str(notebook)!r} has no cell tagged 'parameters'")
-    src = cell.source
+    src = cell["source"] if isinstance(cell["source"], str) else "".join(cell["source"])
     try:
         tree = ast.parse(src)
     except SyntaxError as e:
@@ -287,7 +293,9 @@ def _pretrain(p: dict[str, Any]) -> None:
     if p["layer_decay"]:
         overrides["layer_decay"] = p["layer_decay"]
     for s in seeds:  # what pretrain.run resolves before any work
-        pretrain.resolve_configs(method, p["preset"], steps=p["steps"], seed=s, **overrides)
+        cfgs = pretrain.resolve_configs(method, p["preset"], steps=p["steps"], seed=s, **overrides)
+        if method != "random":  # the encoder's input side is the data's (pretrain.run checks it on the dataset)
+            pretrain.check_image_size(cfgs["encoder"].img_size, p["size"], f"size={p['size']}")
 
 
 @register("02_camera_pose_probe")
@@ -295,6 +303,7 @@ def _probe(p: dict[str, Any]) -> None:
     from spa_lite.data import resolve_params
     from spa_lite.probe import ProbeConfig, dataset_options
     from spa_lite.probe.controls import parse_control
+    from spa_lite.probe.protocol import check_data_family
     from spa_lite.probe.features import POOLINGS
     from spa_lite.utils.validate import check_choice, check_range
 
@@ -307,8 +316,10 @@ def _probe(p: dict[str, Any]) -> None:
         parse_control(c)
     ProbeConfig(epochs=p["epochs"], batch_size=p["batch_size"])
     view_options = dataset_options(p["protocol"], window=p["window"])
-    resolve_params(family=p["family"], scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["data_seed"],
+    data = resolve_params(family=p["family"], scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["data_seed"],
                    interval=p["interval"], **view_options)
+    check_data_family(data, p["protocol"], f"family={p['family']!r}",  # run_probes would refuse it after the build
+                      override="i.e. family='objects' (python -m spa_lite.probe --any-family probes another family)")
 
 
 @register("03_feature_maps")

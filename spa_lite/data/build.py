@@ -173,18 +173,15 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
     or ``"window"`` (``views`` distinct random frames inside ``window`` consecutive frames; see
     :func:`spa_lite.data.cameras.select_views_window`).
     A folder holding a complete build with the same parameters is returned as is (after a
-    checksum pass); one holding other parameters is refused.
+    checksum pass), an unfinished one is resumed; one holding other parameters, or a non-empty
+    folder that is not a dataset (no ``manifest.json``, e.g. a run folder), is refused.
     """
     params = resolve_params(family, scenes, views, size, seed, mix, frames, interval,
                             samples_per_scene, patch_size, view_sampling, window, **family_options)
-    render.check_gl()
     h = store.params_hash(params)
     path = Path(out) if out is not None else data_root() / f"{params['name']}_{h}"
-    man = store.read_manifest(path)
-    if man is not None and man.get("params_hash") != h:
-        raise ValueError(f"out={str(path)!r} holds a dataset built with other parameters "
-                         f"(hash {man.get('params_hash')} != {h}); allowed: an empty folder, "
-                         f"the same parameters, or another out")
+    man = store.check_out_folder(path, h)  # refuses another dataset's folder or one that is not a dataset
+    render.check_gl()
     jobs = scene_jobs(params)
     samples_dir = path / "samples"
     status = {}

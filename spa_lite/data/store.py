@@ -85,6 +85,28 @@ def read_manifest(path: Path) -> dict | None:
     return read_json(f) if f.exists() else None
 
 
+def check_out_folder(path, params_hash_: str) -> dict | None:
+    """The manifest of ``path`` when it is a dataset folder of the same parameters (resume / reuse),
+    None when ``path`` is new or empty; anything else raises before a file is written: a dataset of
+    other parameters, or a non-empty folder that is not a dataset (no manifest, e.g. a run folder)."""
+    from spa_lite.utils.validate import check_free_folder
+
+    path = Path(path)
+    man = read_manifest(path) if path.is_dir() else None
+    if man is None:
+        # a manifest is written before the first sample, so a dataset folder always has one; only a killed
+        # atomic writer's temporaries may be there without it
+        check_free_folder("out", path, ignore=(".*.tmp",), what=f" that is not a dataset (no {MANIFEST})",
+                          allowed=f"a new or empty folder, or a dataset folder (with {MANIFEST}) built with the "
+                                  f"same parameters, to resume it")
+        return None
+    if man.get("params_hash") != params_hash_:
+        raise ValueError(f"out={str(path)!r} holds a dataset built with other parameters "
+                         f"(hash {man.get('params_hash')} != {params_hash_}); allowed: an empty folder, "
+                         f"the same parameters, or another out")
+    return man
+
+
 def write_manifest(path: Path, manifest: dict) -> None:
     atomic_write_json(Path(path) / MANIFEST, manifest)
 

@@ -15,13 +15,28 @@ import os
 import sys
 
 
+def _check_size(encoders: list[str], size: int) -> None:
+    """``--size`` must be a multiple of every encoder's patch size (else the first demo's features fail)."""
+    from spa_lite.embodied.bc import check_image_size
+    from spa_lite.embodied.controls import load_feature_encoder
+
+    for spec in dict.fromkeys(encoders):
+        enc = load_feature_encoder(spec)
+        try:
+            check_image_size(enc, size)
+        except ValueError as e:
+            p = enc.config.patch_size
+            raise ValueError(f"{e} (encoder={spec!r}); allowed: a multiple of {p}, e.g. {max(p, size // p * p)} "
+                             f"or {size // p * p + p}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import pandas as pd
 
     from spa_lite.embodied.budgets import BUDGETS, budget_power, power_line
-    from spa_lite.embodied.compare import comparison_table, difference_table, run_comparison
-    from spa_lite.embodied.runner import parse_seeds
+    from spa_lite.embodied.compare import comparison_configs, comparison_table, difference_table, run_comparison
+    from spa_lite.embodied.runner import check_demos, parse_seeds
 
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -65,10 +80,18 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("out=None: give --out OUT (the output folder)")
         sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
                  if getattr(a, k) is not None}
-        cmp = run_comparison(a.encoder or ["random:tiny"], a.out, budget=a.budget, ceiling=not a.no_ceiling,
-                             demo_root=a.demo_root, n_boot=a.n_boot, tasks=a.tasks, size=a.size, camera=a.camera,
-                             history=a.history, proprio=not a.no_proprio, success=a.success,
-                             eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device, **sized)
+        encoders = a.encoder or ["random:tiny"]
+        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history, proprio=not a.no_proprio,
+                    success=a.success, eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
+                    **sized)
+        # before anything is printed, rendered or written: every config (and encoder), --size against each
+        # encoder's patch size, and the expert's demos at this horizon (state-only, no rendering)
+        cfgs = comparison_configs(encoders, a.budget, not a.no_ceiling, **opts)
+        if a.size is not None:
+            _check_size(encoders, a.size)
+        check_demos(cfgs[0], cfgs[0].tasks, a.demo_root)
+        cmp = run_comparison(encoders, a.out, budget=a.budget, ceiling=not a.no_ceiling,
+                             demo_root=a.demo_root, n_boot=a.n_boot, **opts)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

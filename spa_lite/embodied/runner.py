@@ -40,9 +40,9 @@ from typing import Literal
 import pandas as pd
 from tqdm.auto import tqdm
 
-from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, demo_embeddings, encoder_fingerprint,
-                                  policy_from, train_policies)
-from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
+from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, check_image_size, demo_embeddings,
+                                  encoder_fingerprint, policy_from, train_policies)
+from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
 from spa_lite.embodied.envs import CAMERAS, check_gl
 from spa_lite.embodied.budgets import check_seed_spacing, get_budget
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
@@ -174,23 +174,57 @@ def _pair_path(out: Path, task: str, seed: int) -> Path:
     return out / "pairs" / f"{task}__seed{seed}.json"
 
 
+def _demo_config(cfg: EmbodiedConfig, task: str, size: int, pixels: bool) -> DemoConfig:
+    return DemoConfig(task=task, n_demos=cfg.demos, size=size, camera=cfg.camera, horizon=cfg.horizon,
+                      seed=cfg.demo_seed, success=cfg.success, pixels=pixels, fast_render=cfg.fast_render)
+
+
+def _demos_failed(dcfg: DemoConfig, root: str | Path) -> str:
+    """One line for an expert that kept too few demos: names the horizon and what would help."""
+    folder = Path(root) / dcfg.cache_key()
+    kept = len(list(folder.glob("ep_*.npz")))
+    tried = kept + len(list(folder.glob("failed_*.json")))
+    longer = f"a longer horizon (at most {MAX_PATH_LENGTH}, VC-1's), " if dcfg.horizon < MAX_PATH_LENGTH else ""
+    return (f"horizon={dcfg.horizon}: the {dcfg.task} expert succeeded (success={dcfg.success!r}) in only {kept} of "
+            f"{tried} episodes, so demos={dcfg.n_demos} cannot be collected; allowed: {longer}"
+            f"success='any', or fewer demos")
+
+
+def check_demos(cfg: EmbodiedConfig, tasks, demo_root: str | Path = DEMO_ROOT, progress: bool = False) -> None:
+    """Can the expert give ``cfg.demos`` demonstrations of every task at ``cfg.horizon``? Answered before any
+    frame is rendered, by collecting the state-only demos (no rendering; the same episodes, so the same
+    successes, and exactly the demos the state ceiling trains on, so they are reused). Raises ValueError."""
+    for task in tasks:
+        size = (cfg.size or 64) if cfg.obs_mode == "state" else 64  # the ceiling's size: its demo cache key
+        dcfg = _demo_config(cfg, task, size, pixels=False)
+        try:
+            collect_demos(dcfg, root=demo_root, progress=progress)
+        except RuntimeError:
+            raise ValueError(_demos_failed(dcfg, demo_root)) from None
+
+
 def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,
                  progress: bool = True) -> pd.DataFrame:
     """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results frame.
 
-    The per-episode outcomes are in ``out_dir/episodes.csv`` (:func:`load_episodes`).
+    The per-episode outcomes are in ``out_dir/episodes.csv`` (:func:`load_episodes`). Before anything is
+    rendered or ``out_dir`` is created: the render size must suit the encoder, and the expert must reach
+    ``cfg.demos`` successful demos of every task at ``cfg.horizon`` (:func:`check_demos`).
     """
     from spa_lite.embodied.controls import load_feature_encoder
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     encoder = fp_before = None
     size = cfg.size or 64
     if cfg.obs_mode == "pixels":
         check_gl()
         encoder = load_feature_encoder(cfg.encoder).to(cfg.device)
         size = cfg.size or encoder.config.img_size
+        check_image_size(encoder, size)
         fp_before = encoder_fingerprint(encoder)
+    check_demos(cfg, [t for t in cfg.tasks if not all(_pair_path(out, t, s).exists() for s in cfg.seeds)],
+                demo_root, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
     params = {**cfg.pair_params(), "size": size}
     phash = hashlib.sha1(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:12]
     fc = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
@@ -217,10 +251,11 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
             if not todo:
                 continue
             t0 = time.time()
-            dcfg = DemoConfig(task=task, n_demos=cfg.demos, size=size, camera=cfg.camera, horizon=cfg.horizon,
-                              seed=cfg.demo_seed, success=cfg.success, pixels=cfg.obs_mode == "pixels",
-                              fast_render=cfg.fast_render)
-            demos = load_demos(dcfg, root=demo_root, progress=progress)
+            dcfg = _demo_config(cfg, task, size, pixels=cfg.obs_mode == "pixels")
+            try:
+                demos = load_demos(dcfg, root=demo_root, progress=progress)
+            except RuntimeError:  # check_demos passed, yet the rendered run kept too few
+                raise ValueError(_demos_failed(dcfg, demo_root)) from None
             emb = None
             if encoder is not None:
                 cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
@@ -306,5 +341,5 @@ def load_episodes(out_dir: str | Path) -> pd.DataFrame:
     return pd.read_csv(p)
 
 
-__all__ = ["EmbodiedConfig", "run_embodied", "parse_seeds", "method_name", "episode_seeds", "load_episodes",
-           "PAPER_SEEDS"]
+__all__ = ["EmbodiedConfig", "run_embodied", "check_demos", "parse_seeds", "method_name", "episode_seeds",
+           "load_episodes", "PAPER_SEEDS"]

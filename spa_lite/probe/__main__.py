@@ -51,6 +51,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples of held-out scenes (intervals)")
     p.add_argument("--device", default="auto",
                    help="auto (cuda when available) | cpu | cuda: where the frozen encoder and the probe run")
+    p.add_argument("--any-family", action="store_true",
+                   help="probe a dataset of another family than objects (or a mix); the protocols are defined on "
+                        "objects scenes, so this is refused without the flag")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p.parse_args(argv)
@@ -64,7 +67,8 @@ def main(argv=None) -> int:
             raise ValueError("encoder=[] and controls=[]; allowed: at least one --encoder or --controls")
         cfg = ProbeConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr)
         kw = dict(seeds=a.seeds, seed=a.seed, cfg=cfg, image_size=a.image_size, protocol=a.protocol,
-                  translation_norm=a.translation_norm, n_boot=a.n_boot, progress=not a.quiet, device=a.device)
+                  translation_norm=a.translation_norm, n_boot=a.n_boot, progress=not a.quiet, device=a.device,
+                  any_family=a.any_family)
         if a.no_cache:
             kw["cache_dir"] = None
         if len(encoders) == 1 and len(poolings) == 1 and not controls:

@@ -19,6 +19,12 @@ the numbers in the README were measured with 1,000 ``objects`` scenes (100 held 
   :mod:`spa_lite.probe.controls`.
 
 The held-out split is the dataset's ``val`` split in both (the last 10 % of scenes).
+
+Both are defined on ``objects`` scenes (:data:`PROBE_FAMILY`: one object on a turntable, the
+NAVI analogue): the fixed interval's 45°, the window's quarter turn and the held-out scenes'
+relative poses all assume its orbit. :func:`check_data_family` refuses a dataset folder of another
+family (or a mix) unless ``any_family=True`` (``--any-family``); the family and the dataset's
+parameters are recorded in every result (``params["data_family"]``, ``params["data_params"]``).
 """
 from __future__ import annotations
 
@@ -82,6 +88,28 @@ def dataset_options(protocol: str | Protocol, frames: int = 32, window: int | No
     return {"view_sampling": "window", "window": w}
 
 
+PROBE_FAMILY = "objects"  # the family both protocols are defined on
+
+
+def check_data_family(data_params: dict, protocol: str | Protocol, source: str = "the dataset",
+                      any_family: bool = False,
+                      override: str = "or any_family=True (--any-family) to probe this one anyway") -> str:
+    """The dataset's family (``"objects"``, ``"rooms"``, ``"mix"``, ...) from its manifest's ``params``;
+    raises for a family other than :data:`PROBE_FAMILY` (a mix counts as its families) unless
+    ``any_family``. ``source`` names the input in the message (``data='DIR'``, ``family='rooms'``)."""
+    p = get_protocol(protocol)
+    if not isinstance(any_family, bool):
+        raise ValueError(f"any_family={any_family!r} must be a bool (True or False)")
+    name = str(data_params.get("name"))
+    fams = sorted(f for f, n in (data_params.get("allocation") or {}).items() if n) or [name]
+    if fams != [PROBE_FAMILY] and not any_family:
+        held = name if name != "mix" else f"mix of {fams}"
+        raise ValueError(f"{source} holds {held!r} scenes; protocol={p.name!r} is defined on "
+                         f"{PROBE_FAMILY!r} scenes (its views and held-out poses assume the turntable orbit); "
+                         f"allowed: a dataset built with --family {PROBE_FAMILY}, {override}")
+    return name
+
+
 def split_scenes(scene_ids: list[str], val_fraction: float) -> tuple[list[str], list[str]]:
     """(fit, val) scene ids: the last ``max(1, round(val_fraction · n))`` distinct scenes (in the
     order they first appear) are the validation split; none when ``val_fraction == 0``."""
@@ -95,4 +123,5 @@ def split_scenes(scene_ids: list[str], val_fraction: float) -> tuple[list[str], 
     return order[:-n_val], order[-n_val:]
 
 
-__all__ = ["Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "get_protocol", "dataset_options", "split_scenes"]
+__all__ = ["Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "PROBE_FAMILY", "get_protocol", "dataset_options",
+           "check_data_family", "split_scenes"]

@@ -42,7 +42,7 @@ import torch.nn as nn
 from spa_lite.probe.controls import is_control, pair_features, parse_control, view_features
 from spa_lite.probe.features import DEFAULT_CACHE, POOLINGS, cached_features, data_fingerprint, encoder_fingerprint
 from spa_lite.probe.geometry import translation_scale
-from spa_lite.probe.protocol import DEFAULT_PROTOCOL, get_protocol, split_scenes
+from spa_lite.probe.protocol import DEFAULT_PROTOCOL, check_data_family, get_protocol, split_scenes
 from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
                                    summary_frame)
 from spa_lite.probe.train import ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, targets
@@ -141,7 +141,7 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
               cfg: ProbeConfig | None = None, pooling: str = "cls", image_size: int | None = None,
               translation_norm: TranslationNorm = "mean", cache_dir: str | os.PathLike | None = DEFAULT_CACHE,
               name: str | None = None, progress: bool = True, protocol: str = DEFAULT_PROTOCOL,
-              n_boot: int = 2000, device: str | None = None) -> dict:
+              n_boot: int = 2000, device: str | None = None, any_family: bool = False) -> dict:
     """Probe one frozen encoder (or a control) on a multi-view dataset; write and return ``result.json``'s dict.
 
     encoder: run folder / checkpoint / ``"random:<preset>[:<seed>]"`` / an ``nn.Module`` (not modified),
@@ -156,6 +156,9 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     probe trains (the encoder is moved back afterwards); None keeps the encoder where it is and
     trains the probe there. Recorded in ``params["device"]`` and per seed, not part of a seed's
     identity (a run resumes across devices); the feature cache is keyed by weights, not device.
+    any_family: probe a dataset folder of another family than ``objects`` (or a mix), which the
+    protocols are not defined on (:func:`spa_lite.probe.protocol.check_data_family`); refused by
+    default. The family and the dataset's parameters are in ``params["data_family"]`` / ``["data_params"]``.
     """
     check_range("seeds", seeds, 1, integer=True)
     check_range("seed", seed, 0, integer=True)
@@ -165,6 +168,14 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     if image_size is not None:
         check_range("image_size", image_size, 1, integer=True)
     proto = get_protocol(protocol)
+    if not isinstance(any_family, bool):
+        raise ValueError(f"any_family={any_family!r} must be a bool (True or False)")
+    if isinstance(data, (str, os.PathLike)) and Path(data).is_dir():
+        from spa_lite.data.store import read_manifest
+
+        man = read_manifest(data)
+        if man is not None:  # before any encoder is loaded or feature computed
+            check_data_family(man["params"], proto, f"data={str(data)!r}", any_family)
     dev = resolve_device(device)
     cfg = cfg or ProbeConfig()
     control = parse_control(encoder) if is_control(encoder) else None
@@ -174,6 +185,11 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
         module, spec_name = resolve_encoder(encoder)
         name, enc_sha = name or spec_name, encoder_fingerprint(module)
     train_ds, held_ds, data_key = load_splits(data)
+    if hasattr(train_ds, "samples"):  # a dataset folder: enough training scenes for the protocol, before features
+        try:
+            split_scenes([s["scene_id"] for s in train_ds.samples], proto.val_fraction)
+        except ValueError as e:
+            raise ValueError(f"data={str(data)!r} with protocol={proto.name!r}: {e}") from None
     if data_key is None:
         cache_dir = None  # in-memory datasets have no identity to key a cache on
     feats = {}

@@ -31,3 +31,33 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
         raise ValueError(f"{name}={value!r} is out of range; allowed: {lb}{'-inf' if lo is None else lo}, "
                          f"{'inf' if hi is None else hi}{rb}")
     return value
+
+
+def check_free_folder(name: str, path, allowed: str = "a new or empty folder", ignore: Iterable[str] = (),
+                      what: str = "") -> None:
+    """Refuse an output folder that already holds something (files matching a glob in ``ignore``
+    excepted, e.g. a killed atomic writer's ``.*.tmp``), so a run never writes into another's folder.
+    ``what`` follows "a non-empty folder" in the message (e.g. " that is not a dataset")."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.exists():
+        return
+    if not p.is_dir():
+        raise ValueError(f"{name}={str(p)!r} is a file, not a folder; allowed: {allowed}")
+    skip = {q for pattern in ignore for q in p.glob(pattern)}
+    held = sorted(q.name for q in p.iterdir() if q not in skip)
+    if held:
+        shown = ", ".join(held[:4]) + (f" and {len(held) - 4} more" if len(held) > 4 else "")
+        raise ValueError(f"{name}={str(p)!r} is a non-empty folder{what}: it holds {shown}; allowed: {allowed}")
+
+
+def check_kernel(name: str, kernel: str) -> str:
+    """``kernel`` must be an installed Jupyter kernel (what papermill would start)."""
+    from jupyter_client.kernelspec import KernelSpecManager
+
+    known = sorted(KernelSpecManager().find_kernel_specs())
+    if kernel not in known:
+        raise ValueError(f"{name}={kernel!r} is not an installed Jupyter kernel; choose one of {known} "
+                         f"(`jupyter kernelspec list`; `make setup` installs 'spa-lite')")
+    return kernel
