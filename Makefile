@@ -7,6 +7,7 @@ KERNEL := spa-lite
 export MUJOCO_GL ?= egl
 # Two cores: keep BLAS and torch from oversubscribing them.
 export OMP_NUM_THREADS ?= 2
+# Headless CLIs; the notebooks select `%matplotlib inline` themselves, so their figures show anyway.
 export MPLBACKEND ?= Agg
 
 # Budget of `make study`: `default` (minutes to an hour on 2 cores) or `smoke` (seconds).
@@ -31,9 +32,15 @@ setup: $(STAMP)
 study: setup
 	$(PY) -m spa_lite.study --budget $(BUDGET)
 
+# The notebook run writes its figures under NBVAL_FIGURES (ignored: results/), not into the committed
+# figures/ (spa_lite.plots.save_figure honours SPA_LITE_FIGURES_ROOT), so it leaves the work tree clean.
+# TQDM_DELAY (tqdm's own "draw after N seconds" default) keeps raw tqdm bars out of the notebooks'
+# outputs; spa_lite.utils.progress bars ignore it and write one plain line per stage.
+NBVAL_FIGURES ?= results/nbval/figures
+NBVAL_ENV ?= SPA_LITE_FIGURES_ROOT=$(NBVAL_FIGURES) TQDM_DELAY=1e9
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider tests
-	$(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
+	$(NBVAL_ENV) $(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
 	  --nbval-sanitize-with tests/nbval_sanitize.cfg --nbval-cell-timeout 600 notebooks
 
 # The paper's three ablations (mask ratio, loss components, dataset mix) on equal budgets;
@@ -46,7 +53,7 @@ ablations: setup
 	  --set fig_dir=results/ablations/figures --out results/ablations
 
 lab: setup
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+	env -u MPLBACKEND $(VENV)/bin/jupyter lab --notebook-dir=notebooks
 
 bench: setup
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

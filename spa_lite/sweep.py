@@ -377,7 +377,7 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
                                                "totals": _totals(records), "points": records})
 
     save()
-    from tqdm.auto import tqdm
+    from spa_lite.utils.progress import progress as tqdm
 
     bar = tqdm(total=len(records), initial=len(records) - len(todo), desc="sweep", unit="point",
                disable=not progress or not todo)

@@ -195,7 +195,7 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
                 "samples": [{"name": n, "family": j["family"], "scene_id": j["scene_id"]}
                             for j in jobs for n in j["samples"]]}
     store.write_manifest(path, manifest)
-    from tqdm.auto import tqdm
+    from spa_lite.utils.progress import progress as tqdm
 
     t0, n_views = time.perf_counter(), 0
     bar = tqdm(todo, desc=f"build {path.name}", unit="scene", disable=not progress)

@@ -18,7 +18,7 @@ from typing import Callable, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, PolicyConfig, fuse_history

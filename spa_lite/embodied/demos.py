@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.embodied.envs import CAMERAS, PixelRenderer, make_env, reset_env
 from spa_lite.embodied.tasks import resolve_task, short_name

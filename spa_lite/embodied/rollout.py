@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.embodied.bc import FeatureConfig, check_image_size, episode_inputs
 from spa_lite.embodied.envs import PixelRenderer, frames_to_tensor, make_env, reset_env

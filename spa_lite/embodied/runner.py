@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Literal
 
 import pandas as pd
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, check_image_size, demo_embeddings,
                                   encoder_fingerprint, policy_from, train_policies)

@@ -101,7 +101,7 @@ def view_features(control: Control, dataset, split: str, progress: bool = True) 
     noise: N(0, 1) [S, V, 192]; pixels8: area-downsampled RGB [S, V, 192]; constant / pose:
     a zero placeholder [S, V, 1] (their pair features are made by :func:`pair_features`).
     """
-    from tqdm.auto import tqdm
+    from spa_lite.utils.progress import progress as tqdm
 
     check_choice("split", split, list(NOISE_SEEDS))
     if len(dataset) == 0:

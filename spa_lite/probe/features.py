@@ -25,7 +25,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.utils.io import atomic_torch_save
 from spa_lite.utils.validate import check_choice

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn.functional as F
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.probe.geometry import (canonical_quaternion, geodesic_error, pose_target, rotation_angle,
                                      translation_error)

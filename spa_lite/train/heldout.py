@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 import torch
 from torch.utils.data import DataLoader
-from tqdm.auto import tqdm
+from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.stats import bootstrap_ci, paired_difference, verdict
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
