@@ -122,8 +122,8 @@ _DEFAULT: dict[str, dict[str, Any]] = {
 # paper: the ViT-B SPA at the paper's sizes (App. E: 224 px; the vit-b preset takes SPA's "paper" model preset,
 # 128×128×32 volume, 8 heads × 5 points, 512 rays per view, 72 + 24 samples; batch 2 × 8 accumulation steps)
 # on one CUDA GPU with bf16 autocast (`options` reach the TrainConfig). 4 views per sample (the paper samples
-# 1-8 frames). The pre-training notebook runs on the GPU; notebooks 02-04 have no device parameter yet, so the
-# probe, the feature maps and the embodied rollouts run their frozen ViT-B on the CPU (slow, see the README).
+# 1-8 frames). Pre-training, the probe (02) and the embodied evaluation (04: demo features, rollouts, BC) run on
+# the GPU; the feature maps (03, 32 samples) run their frozen ViT-B on the CPU.
 _PAPER_DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=1000, views=4, size=224)
 _PAPER_PRE = dict(preset="vit-b", steps=20000, batch_size=2, lr=1e-4, **_PAPER_DATA, heldout_scenes=64,
                   heldout_seed=1, heldout_samples=32, options={"device": "cuda", "bf16": True})
@@ -132,11 +132,11 @@ _PAPER: dict[str, dict[str, Any]] = {
     **_pretrain_arms(_PAPER_PRE),
     "02_camera_pose_probe": dict(encoders=["random:vit-b"] + _ENCODERS[1:], scenes=1000, views=6, size=224,
                                  epochs=100, seeds=3, batch_size=256, protocol="controlled",
-                                 poolings=["cls", "grid2x2"], controls=_CONTROLS, n_boot=2000),
+                                 poolings=["cls", "grid2x2"], controls=_CONTROLS, n_boot=2000, device="cuda"),
     "03_feature_maps": dict(encoders=["random:vit-b"] + _ENCODERS[1:], scenes=32, size=224, score_samples=32,
                             n_boot=2000),
     "04_embodied_eval": dict(encoders=["random:vit-b", _ENCODERS[1], _ENCODERS[2], "{out}/01_pretrain_mae_spa/run"],
-                             budget="paper", tasks=["vc1"], size=224, workers=8,
+                             budget="paper", tasks=["vc1"], size=224, workers=8, device="cuda",
                              probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }

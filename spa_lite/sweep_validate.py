@@ -305,11 +305,13 @@ def _probe(p: dict[str, Any]) -> None:
     from spa_lite.probe.controls import parse_control
     from spa_lite.probe.protocol import check_data_family
     from spa_lite.probe.features import POOLINGS
+    from spa_lite.utils.device import DEVICES
     from spa_lite.utils.validate import check_choice, check_range
 
     check_range("views", p["views"], 2, integer=True)
     check_range("seeds", p["seeds"], 1, integer=True)
     check_range("n_boot", p["n_boot"], 1, integer=True)
+    check_choice("device", p["device"], DEVICES)  # CUDA's presence is checked where it runs
     for q in p["poolings"]:
         check_choice("poolings", q, POOLINGS)
     for c in p["controls"]:
@@ -338,8 +340,11 @@ def _feature_maps(p: dict[str, Any]) -> None:
 def _embodied(p: dict[str, Any]) -> None:
     from spa_lite.embodied.compare import CEILING
     from spa_lite.embodied.runner import EmbodiedConfig
+    from spa_lite.utils.device import DEVICES
+    from spa_lite.utils.validate import check_choice
 
     # comparison_configs' checks without check_encoders (which loads every encoder)
+    check_choice("device", p["device"], DEVICES)  # CUDA's presence is checked where it runs
     encoders, ceiling = p["encoders"], p["ceiling"]
     if isinstance(encoders, str) or not isinstance(encoders, list) or not encoders:
         raise ValueError(f"encoders={encoders!r} must be a non-empty list of encoder specs")

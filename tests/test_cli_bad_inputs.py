@@ -109,6 +109,9 @@ CASES = [
      "img_size=128 does not match the dataset's image size 64 px"),
     ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "family=rooms", "--out", "{out}"],
      "family='rooms' holds 'rooms' scenes; protocol='controlled' is defined on 'objects' scenes"),
+    ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "device=gpu", "--out", "{out}"],
+     "device='gpu'"),
+    ("sweep", [str(NB / "04_embodied_eval.ipynb"), "--set", "device=tpu", "--out", "{out}"], "device='tpu'"),
     ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "nope=1", "--out", "{out}"],
      "parameters ['nope'] are not declared by 02_camera_pose_probe.ipynb"),
     # pre-training: the encoder's input side against the data's
