@@ -27,8 +27,10 @@ import argparse
 import dataclasses
 import inspect
 import json
+import os
 import re
 import sys
+import types
 import typing
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
@@ -36,6 +38,7 @@ from typing import Any, Literal, get_args, get_origin
 import torch
 
 from spa_lite.model.encoder import ENCODER_PRESETS, EncoderConfig, ViTEncoder, encoder_config, freeze
+from spa_lite.model import spa
 from spa_lite.model.mae import MAEConfig, MAEModel, mae_config
 from spa_lite.train.config import TrainConfig, train_config
 from spa_lite.utils.env import environment_info
@@ -50,15 +53,6 @@ SPA_PRESET_FOR = {"tiny": "tiny", "small": "tiny", "vit-b": "paper", "vit-l": "p
 
 
 # ----------------------------------------------------------------------------- configs
-def _spa_module():
-    """The SPA model module, or None while it is not installed (MAE and random still work)."""
-    try:
-        from spa_lite.model import spa
-    except ImportError:
-        return None
-    return spa
-
-
 def config_classes(method: str) -> dict[str, type]:
     """The config dataclasses ``method`` uses, by section name."""
     check_choice("method", method, METHODS)
@@ -66,9 +60,6 @@ def config_classes(method: str) -> dict[str, type]:
     if method == "mae":
         out["model"] = MAEConfig
     elif method == "spa":
-        spa = _spa_module()
-        if spa is None:
-            raise ValueError("method='spa' needs spa_lite.model.spa (SPAModel, SPAConfig), which is not installed")
         out["model"] = spa.SPAConfig
     out["train"] = TrainConfig
     return out
@@ -78,11 +69,7 @@ def _all_fields() -> dict[str, set[str]]:
     """Field name → the methods whose configs have it."""
     owners: dict[str, set[str]] = {}
     for m in METHODS:
-        try:
-            classes = config_classes(m)
-        except ValueError:
-            continue
-        for cls in classes.values():
+        for cls in config_classes(m).values():
             for f in dataclasses.fields(cls):
                 owners.setdefault(f.name, set()).add(m)
     return owners
@@ -119,7 +106,6 @@ def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict
     if method == "mae":
         model_cfg = mae_config(preset, **routed["model"])
     elif method == "spa":
-        spa = _spa_module()
         spa_preset = preset if preset in spa.SPA_PRESETS else SPA_PRESET_FOR[preset]
         model_cfg = spa.spa_config(spa_preset, **routed["model"])
     else:
@@ -145,7 +131,7 @@ def build_model(method: str, cfgs: dict[str, Any]) -> torch.nn.Module:
         if method == "mae":
             model = MAEModel(encoder, cfgs["model"])
         elif method == "spa":
-            model = _spa_module().SPAModel(encoder, cfgs["model"])
+            model = spa.SPAModel(encoder, cfgs["model"])
         else:
             model = encoder
     if cfgs["train"].init_from is not None:
@@ -277,7 +263,7 @@ def _move_stale(out: Path, run_config: dict) -> None:
         diff = ["<unreadable checkpoint>"]
     if not diff:
         return
-    if int(__import__("os").environ.get("WORLD_SIZE", "1")) > 1 or process_rank() != 0:
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 or process_rank() != 0:
         raise ValueError(f"if_changed='restart' is for single-process runs; out={str(out)!r} differs in {diff}")
     n = 0
     while out.with_name(f"{out.name}.stale-{n}").exists():
@@ -329,7 +315,7 @@ def _add_field(parser: argparse._ArgumentGroup, name: str, tp: Any, help_: str, 
     seen.add(name)
     optional = False
     origin = get_origin(tp)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+    if origin in (typing.Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
         optional = len(args) < len(get_args(tp))
         tp = args[0] if len(args) == 1 else str
@@ -371,11 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="when --out holds a run of another config: raise (default) or restart (old folder "
                          "moved to <out>.stale-<n>)")
     seen: set[str] = set(_FIXED)
-    sections = [("encoder", EncoderConfig), ("mae", MAEConfig)]
-    spa = _spa_module()
-    if spa is not None:
-        sections.append(("spa", spa.SPAConfig))
-    sections.append(("train", TrainConfig))
+    sections = [("encoder", EncoderConfig), ("mae", MAEConfig), ("spa", spa.SPAConfig), ("train", TrainConfig)]
     for title, cls in sections:
         group = ap.add_argument_group(f"{title} config ({cls.__name__})")
         hints = typing.get_type_hints(cls)
