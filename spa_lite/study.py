@@ -88,7 +88,7 @@ _CONTROLS = ["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"]
 # the kit (spa_lite.zoo: trained for thousands of steps, once) beside random init and the study's own
 # short runs; one SPA seed at the screen's 300 steps shows the controls; the embodied stage runs at the
 # smoke budget (it resolves nothing: its power line says so). `full` is the whole study (hours).
-_ZOO = ["zoo:mae-tiny-5k", "zoo:spa-tiny-1k"]
+_ZOO = ["zoo:mae-tiny-5k", "zoo:spa-tiny-maeinit-2k"]  # MAE's longest run; the paper's setup (MAE, then SPA)
 _DEFAULT_ENCODERS = ["random:tiny", *_ZOO, "{out}/01_pretrain_mae/run", "{out}/01_pretrain_spa/run"]
 _QUICK: dict[str, dict[str, Any] | None] = {
     "00_data_tour": dict(scenes=4, views=4, size=128),

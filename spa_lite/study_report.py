@@ -38,8 +38,9 @@ from spa_lite.utils.io import atomic_write_text, read_json
 
 SPA, MAE = "01_pretrain_spa", "01_pretrain_mae"
 # The SPA-vs-MAE findings are tested on each pair present: the study's own runs, and the shipped encoders
-# (spa-tiny 1k steps and mae-tiny 5k steps took about the same CPU time: 0.3-0.4 h; spa_lite.zoo cards).
-PAIRS = ((SPA, MAE), ("zoo:spa-tiny-1k", "zoo:mae-tiny-5k"))
+# in the paper's setup (SPA initialised from MAE: mae-tiny@2000 + 2000 SPA steps, 0.88 CPU-h in all) against
+# MAE's longest shipped run (5000 steps, 0.34 CPU-h; spa_lite.zoo cards).
+PAIRS = ((SPA, MAE), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-5k"))
 PROBE, EMBODIED = "02_camera_pose_probe", "04_embodied_eval"
 STATUSES = ("replicated", "not replicated", "inconclusive at this budget", "not run")
 MIN_UNITS = 5  # fewer independent units (scenes, episodes, encoders) than this: inconclusive whatever the interval

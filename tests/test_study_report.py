@@ -173,7 +173,7 @@ def test_report_from_stage_folders_written_by_the_real_writers(tmp_path):
 
 
 def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measured_it(tmp_path):
-    """The probe folders of zoo:spa-tiny-1k / zoo:mae-tiny-5k (SPA better by construction) add their own
+    """The probe folders of zoo:spa-tiny-maeinit-2k / zoo:mae-tiny-5k (SPA better by construction) add their own
     probe verdicts beside the study's own pair (here: SPA worse); without them no such line appears."""
     from spa_lite.utils.io import atomic_write_csv, atomic_write_json
 
@@ -183,7 +183,7 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
     assert not any("shipped" in v["finding"] for v in verdicts(out, n_boot=300))
     pairs = [(f"s{s}", a, b) for s in range(12) for a in range(3) for b in range(3) if a != b]
     t = rng.uniform(0.3, 0.6, len(pairs))
-    for name, err in (("zoo:mae-tiny-5k", t), ("zoo:spa-tiny-1k", t - 0.1)):
+    for name, err in (("zoo:mae-tiny-5k", t), ("zoo:spa-tiny-maeinit-2k", t - 0.1)):
         d = out / "02_camera_pose_probe" / name.replace(":", "_")
         atomic_write_csv(d / "pairs.csv", pd.DataFrame({
             "encoder": name, "seed": 0, "scene_id": [p[0] for p in pairs], "view_a": [p[1] for p in pairs],
@@ -193,5 +193,5 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
     v = {(x["key"], "shipped" in x["finding"]): x for x in verdicts(out, n_boot=300)}
     assert v[("probe_translation", False)]["status"] == "not replicated"
     assert v[("probe_translation", True)]["status"] == "replicated"
-    assert "zoo:spa-tiny-1k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
+    assert "zoo:spa-tiny-maeinit-2k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
     assert v[("embodied", False)]["status"] == "not run"
