@@ -338,10 +338,10 @@ def build_markdown(out: str | os.PathLike, n_boot: int = 2000) -> str:
         if not folder.exists():
             continue
         md += [f"### {s.name}", ""]
-        pj = folder / "params.json"
-        params = read_json(pj)["params"] if pj.is_file() else records.get(s.name, {}).get("params", {})
+        params = _stage_params(folder) or records.get(s.name, {}).get("params", {})
+        pj = folder / ("DONE" if (folder / "DONE").is_file() else "params.json")
         if params:
-            md += [f"Parameters ([params.json]({_rel(pj, out)})" + (f", [executed notebook]({s.name}/notebook.ipynb)"
+            md += [f"Parameters ([{pj.name}]({_rel(pj, out)})" + (f", [executed notebook]({s.name}/notebook.ipynb)"
                                                                      if (folder / "notebook.ipynb").is_file() else "")
                    + "):", "", "```", json.dumps(params, indent=1, default=str), "```", ""]
         for part in _stage_tables(s.name, folder, out):
@@ -371,6 +371,19 @@ def _inline(text: str) -> str:
     t = re.sub(r"\[([^\]]+)\]\(([^)]+)\)", r'<a href="\2">\1</a>', t)
     t = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", t)
     return re.sub(r"`([^`]+)`", r"<code>\1</code>", t)
+
+
+def _stage_params(folder: Path) -> dict:
+    """The parameters a stage ran with: its ``DONE`` marker's (written by the study), else the study's
+    ``params.json`` — which a notebook may overwrite with its own (notebook 05 writes a ``params.json`` of
+    the paper report into its ``out_dir``), so only a file in the study's format counts."""
+    for name in ("DONE", "params.json"):
+        f = folder / name
+        if f.is_file():
+            d = read_json(f)
+            if isinstance(d, dict) and isinstance(d.get("params"), dict):
+                return d["params"]
+    return {}
 
 
 def markdown_to_html(md: str, title: str = "report") -> str:

@@ -195,3 +195,18 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
     assert v[("probe_translation", True)]["status"] == "replicated"
     assert "zoo:spa-tiny-maeinit-2k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
     assert v[("embodied", False)]["status"] == "not run"
+
+
+def test_stage_parameters_come_from_the_study_marker_not_a_notebook_s_own_params_file(tmp_path):
+    """Notebook 05 writes the paper report's own params.json into its out_dir, over the study's; the report
+    reads the stage's parameters from the DONE marker the study writes after the notebook."""
+    from spa_lite.utils.io import atomic_write_json
+
+    out = tmp_path / "s"
+    stage = out / "05_paper_figures"
+    atomic_write_json(stage / "params.json", {"seed": 0, "std_convention": "population"})  # the notebook's
+    atomic_write_json(stage / "DONE", {"params": {"fig_dir": "F", "out_dir": str(stage)}, "environment": {}})
+    md = build_markdown(out, n_boot=100)
+    section = md.split("### 05_paper_figures")[1].split("###")[0]
+    assert '"fig_dir": "F"' in section and "std_convention" not in section
+    assert "[DONE](05_paper_figures/DONE)" in section
