@@ -151,6 +151,21 @@ def heldout_difference(out: Path, control: str, metric: str) -> tuple[Interval, 
     return _interval(d), [f]
 
 
+def shipped_heldout_difference(name: str, control: str, metric: str) -> tuple[Interval, list[Path]] | str:
+    """The same paired difference for a shipped encoder, from its release card's held-out report
+    (``spa_lite.zoo``: 16 unseen scenes, computed with the run's full model at release)."""
+    from spa_lite.zoo import CARD_FILE, zoo_dir
+
+    f = zoo_dir() / name[len("zoo:"):] / CARD_FILE
+    if not f.is_file():
+        return f"no release card {f}"
+    diffs = read_json(f).get("heldout", {}).get("summary", {}).get("differences", {})
+    d = diffs.get(f"trained − {control}", {}).get(metric)
+    if d is None:
+        return f"{f.name} of {name} has no held-out 'trained − {control}' {metric}"
+    return _interval(d), [f]
+
+
 def fig6_correlation(out: Path, n_boot: int, metric: str = "translation_error") -> tuple[Interval, list[Path]] | str:
     from spa_lite.plots.correlation import correlation_interval
 
@@ -182,12 +197,14 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
     out = Path(out)
     rows = []
     todo = []  # (finding, pair or None)
+    shipped = [p for p in PAIRS[1:] if _pair_present(out, p)]  # reported only where the study measured them
     for f in FINDINGS:
-        pairs = PAIRS if (f.key.startswith("probe_") or f.key == "embodied") else (None,)
-        for i, pair in enumerate(pairs):
-            if i > 0 and not _pair_present(out, pair):
-                continue  # the shipped pair is reported only where the study measured it
-            todo.append((f, pair))
+        if f.key.startswith("probe_") or f.key == "embodied":
+            todo += [(f, pair) for pair in (PAIRS[0], *shipped)]
+        elif f.key.startswith("controls_"):  # the study's own SPA run, then each shipped SPA encoder's card
+            todo += [(f, None)] + [(f, (p[0], None)) for p in shipped]
+        else:
+            todo.append((f, None))
     for f, pair in todo:
         if f.key.startswith("probe_"):
             res = probe_difference(out, "translation_error" if f.key.endswith("translation") else "rotation_error_deg",
@@ -197,12 +214,16 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
             res, test = embodied_difference(out, n_boot, pair), TESTS["embodied"]
         elif f.key.startswith("controls_"):
             control = "mean_features" if "mean_features" in f.key else "per_view_mean"
-            res = heldout_difference(out, control, "psnr" if f.key.endswith("psnr") else "depth_abs_rel")
+            metric = "psnr" if f.key.endswith("psnr") else "depth_abs_rel"
+            res = (heldout_difference(out, control, metric) if pair is None
+                   else shipped_heldout_difference(pair[0], control, metric))
             test = TESTS["controls"]
         else:
             res, test = fig6_correlation(out, n_boot), TESTS["fig6"]
         claim, effect = f.claim, f.effect
-        if pair is not None and pair != (SPA, MAE):
+        if pair is not None and pair[1] is None:
+            claim = f"{f.claim} — shipped encoder {pair[0]} (its release card's held-out report)"
+        elif pair is not None and pair != (SPA, MAE):
             claim = f"{f.claim} — shipped encoders {pair[0]} vs {pair[1]}"
             effect = f.effect.replace("SPA − MAE", f"{pair[0]} − {pair[1]}")
         row = {"finding": claim, "key": f.key, "effect": effect, "test": test}

@@ -194,6 +194,16 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
     assert v[("probe_translation", False)]["status"] == "not replicated"
     assert v[("probe_translation", True)]["status"] == "replicated"
     assert "zoo:spa-tiny-maeinit-2k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
+    # the shipped SPA encoder's held-out controls come from its release card (data/encoders/.../card.json)
+    from spa_lite.zoo import zoo_dir
+
+    card = json.loads((zoo_dir() / "spa-tiny-maeinit-2k" / "card.json").read_text())["heldout"]["summary"]
+    want = card["differences"]["trained − per_view_mean"]["psnr"]
+    got = v[("controls_baseline_psnr", True)]
+    assert got["estimate"] == pytest.approx(want["estimate"]) and got["lo"] == pytest.approx(want["lo"])
+    assert want["lo"] > 0 and got["status"] == "replicated"  # the card: +2.24 [1.11, 3.17] dB
+    assert got["sources"][0].endswith("spa-tiny-maeinit-2k/card.json")
+    assert v[("controls_baseline_psnr", False)]["status"] == "not run"  # no study SPA run here
     assert v[("embodied", False)]["status"] == "not run"
 
 
