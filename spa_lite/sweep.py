@@ -67,8 +67,11 @@ def execute_point(notebook: str | os.PathLike, params: dict[str, Any], folder: s
         return "skipped"
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_json(folder / "params.json", {"notebook": str(notebook), "params": params})
-    pm.execute_notebook(str(notebook), str(folder / "notebook.ipynb"), parameters=params,
-                        kernel_name=kernel, progress_bar=progress, cwd=str(Path(notebook).parent))
+    from spa_lite.utils.progress import progress_mode
+
+    # papermill's cell bar redraws with carriage returns: only where a live bar belongs (a terminal)
+    pm.execute_notebook(str(notebook), str(folder / "notebook.ipynb"), parameters=params, kernel_name=kernel,
+                        progress_bar=progress and progress_mode() == "bar", cwd=str(Path(notebook).parent))
     atomic_write_json(done, {"params": params, "environment": environment_info()})
     return "done"
 

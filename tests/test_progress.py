@@ -94,3 +94,21 @@ def test_tqdm_delay_mutes_raw_bars_but_not_the_lines(monkeypatch):
     for _ in pg.progress(range(2), desc="stage", file=log, delay=1e9):
         pass
     assert log.getvalue().startswith("stage: 100% 2/2")
+
+
+@pytest.mark.parametrize("mode, progress, want", [("lines", True, False), ("bar", True, True), ("bar", False, False),
+                                                   ("off", True, False)])
+def test_papermill_cell_bar_only_where_a_live_bar_belongs(tmp_path, monkeypatch, mode, progress, want):
+    """A sweep point or study stage passes papermill a progress bar only in bar mode (a terminal): its
+    carriage-return redraws would otherwise land in logs."""
+    import papermill as pm
+
+    from spa_lite.sweep import execute_point
+
+    seen = {}
+    monkeypatch.setattr(pm, "execute_notebook", lambda *a, **k: seen.update(k))
+    monkeypatch.setenv("SPA_LITE_PROGRESS", mode)
+    nb = tmp_path / "nb.ipynb"
+    nb.write_text("{}")
+    assert execute_point(nb, {"x": 1}, tmp_path / "point", kernel="python3", progress=progress) == "done"
+    assert seen["progress_bar"] is want
