@@ -321,7 +321,7 @@ def _probe(p: dict[str, Any]) -> None:
     data = resolve_params(family=p["family"], scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["data_seed"],
                    interval=p["interval"], **view_options)
     check_data_family(data, p["protocol"], f"family={p['family']!r}",  # run_probes would refuse it after the build
-                      override="i.e. family='objects' (python -m spa_lite.probe --any-family probes another family)")
+                      any_family=p["any_family"], override="i.e. family='objects', or any_family=True to probe it anyway")
 
 
 @register("03_feature_maps")

@@ -201,3 +201,16 @@ def test_a_bad_study_stage_value_is_refused_before_the_first_stage(data, tmp_pat
     assert rc == 2 and len(err) == 1, err
     assert "stage '01_pretrain_spa': steps=-1 is out of range; allowed: [1, inf]" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_probe_notebook_any_family_overrides_the_family_check():
+    """Notebook 02's any_family parameter, checked as the sweep checks a point: rooms is refused unless it is
+    set, and it must be a bool."""
+    from spa_lite.sweep_validate import validate_point
+
+    nb = NB / "02_camera_pose_probe.ipynb"
+    with pytest.raises(ValueError, match="family='rooms' holds 'rooms' scenes.*any_family=True"):
+        validate_point(nb, {"family": "rooms"})
+    validate_point(nb, {"family": "rooms", "any_family": True})  # no error: probed anyway
+    with pytest.raises(ValueError, match="any_family='yes' must be a bool"):
+        validate_point(nb, {"family": "rooms", "any_family": "yes"})
