@@ -15,21 +15,6 @@ import os
 import sys
 
 
-def _check_size(encoders: list[str], size: int) -> None:
-    """``--size`` must be a multiple of every encoder's patch size (else the first demo's features fail)."""
-    from spa_lite.embodied.bc import check_image_size
-    from spa_lite.embodied.controls import load_feature_encoder
-
-    for spec in dict.fromkeys(encoders):
-        enc = load_feature_encoder(spec)
-        try:
-            check_image_size(enc, size)
-        except ValueError as e:
-            p = enc.config.patch_size
-            raise ValueError(f"{e} (encoder={spec!r}); allowed: a multiple of {p}, e.g. {max(p, size // p * p)} "
-                             f"or {size // p * p + p}") from None
-
-
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import pandas as pd
@@ -84,11 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history, proprio=not a.no_proprio,
                     success=a.success, eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
                     **sized)
-        # before anything is printed, rendered or written: every config (and encoder), --size against each
-        # encoder's patch size, and the expert's demos at this horizon (state-only, no rendering)
+        # before anything is printed, rendered or written: every config and encoder (--size against each
+        # encoder's patch size), and the expert's demos at this horizon (state-only, no rendering)
         cfgs = comparison_configs(encoders, a.budget, not a.no_ceiling, **opts)
-        if a.size is not None:
-            _check_size(encoders, a.size)
         check_demos(cfgs[0], cfgs[0].tasks, a.demo_root)
         cmp = run_comparison(encoders, a.out, budget=a.budget, ceiling=not a.no_ceiling,
                              demo_root=a.demo_root, n_boot=a.n_boot, **opts)

@@ -65,20 +65,26 @@ def comparison_configs(encoders, budget: str = "default", ceiling: bool = True, 
     if dup:
         raise ValueError(f"encoders={list(encoders)!r} give the method names {names}; {dup} repeat — "
                          f"rename the run folders so every method has its own name")
-    check_encoders(c.encoder for c in cfgs if c.obs_mode == "pixels")
+    size = overrides.get("size")  # None: each encoder's own img_size, which it takes
+    check_encoders((c.encoder for c in cfgs if c.obs_mode == "pixels"), sizes=() if size is None else (size,))
     return cfgs
 
 
 def check_encoders(specs, sizes=()) -> None:
-    """Load every encoder spec once (and check it takes each of ``sizes``), so a bad one fails
-    before any evaluation starts."""
+    """Load every encoder spec once (and check it takes each of ``sizes``, i.e. that each is a
+    multiple of its patch size), so a bad one fails before any evaluation starts."""
     from spa_lite.embodied.bc import check_image_size
     from spa_lite.embodied.controls import load_feature_encoder
 
     for s in dict.fromkeys(specs):
         enc = load_feature_encoder(s)
         for size in sizes:
-            check_image_size(enc, size)
+            try:
+                check_image_size(enc, size)
+            except ValueError as e:
+                p = enc.config.patch_size
+                raise ValueError(f"{e} (encoder={s!r}); allowed: a multiple of {p}, e.g. {max(p, size // p * p)} "
+                                 f"or {size // p * p + p}") from None
 
 
 def _pairing_check(out: Path, cfgs: list[EmbodiedConfig]) -> dict:
