@@ -181,18 +181,19 @@ def run_phases(spec: str, steps: int) -> dict:
     from torch.utils.data import default_collate
 
     from spa_lite.model.encoder import ENCODER_PRESETS
-    from spa_lite.pretrain import build_model, resolve_configs
+    from spa_lite.configs import make_config
+    from spa_lite.pretrain import build_model
     from spa_lite.train.optim import build_optimizer
     from spa_lite.train.synthetic import SyntheticRooms
 
     preset, method, batch, views, _, *rest = spec.split(":")
     overrides = {k: json.loads(v) for k, _, v in (kv.partition("=") for kv in (rest[0].split(",") if rest and rest[0] else []))}
-    cfgs = resolve_configs(method, preset, steps=1000, **overrides)
-    model = build_model(method, cfgs)
+    cfg = make_config(method, preset, {"steps": 1000, **overrides})
+    model = build_model(cfg)
     size = ENCODER_PRESETS[preset]["img_size"]
     rooms = SyntheticRooms(scenes=int(batch), views=int(views), size=size, seed=0)
     data = default_collate([rooms[i] for i in range(int(batch))])
-    optimizer, _ = build_optimizer(model, cfgs["train"])
+    optimizer, _ = build_optimizer(model, cfg.train)
     model.train()
     gen = torch.Generator().manual_seed(0)
     rows = [phase_step(model, data, optimizer, gen) for _ in range(steps + 1)][1:]  # first = warm-up

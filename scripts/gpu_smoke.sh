@@ -35,8 +35,9 @@ echo "== 1/4 data: objects, 4 scenes x 4 views at 224 px"
 "$PY" -m spa_lite.data build --family objects --scenes 4 --views 4 --size 224 --seed 0 --out "$OUT/data"
 
 echo "== 2/4 pre-training: SPA vit-b, $STEPS steps, --device cuda --bf16"
-"$PY" -m spa_lite.pretrain --method spa --preset vit-b --data "$OUT/data" --out "$OUT/spa_vitb" \
-    --steps "$STEPS" --batch-size 2 --grad-accum 1 --ckpt-every "$STEPS" --device cuda --bf16
+"$PY" -m spa_lite.pretrain spa-vit-b --data "$OUT/data" --out "$OUT/spa_vitb" \
+    --train.steps "$STEPS" --train.batch-size 2 --train.grad-accum 1 --train.ckpt-every "$STEPS" \
+    --train.device cuda --train.bf16
 "$PY" - "$OUT/spa_vitb" <<'PYEOF'
 import sys
 import pandas as pd

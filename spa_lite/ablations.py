@@ -37,6 +37,7 @@ import pandas as pd
 from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite import pretrain
+from spa_lite.configs import make_config, to_dict
 from spa_lite.probe.run import slug
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
@@ -123,9 +124,10 @@ def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 
         if data is not None:
             resolve_params(**data)  # raises ValueError for sizes/views/scenes the data API refuses
         over = {**(dict(p.model) if p.method == "spa" else {}), "batch_size": batch_size, "lr": lr}
-        cfgs = pretrain.resolve_configs(p.method, preset, steps=steps, seed=seed, **over)
+        tree = make_config(p.method, preset, {"steps": steps, "seed": seed, **over})
+        cfgs = {"encoder": tree.encoder, "model": tree.model, "train": tree.train}
         key = {"method": p.method, "preset": preset, "data": data,
-               "configs": {k: pretrain._asdict(v) for k, v in cfgs.items()}}
+               "configs": {k: v for k, v in to_dict(tree).items() if k != "method"}}
         out.append({"point": p, "data": data, "overrides": over, "configs": cfgs, "key": _hash(key)})
     return out
 

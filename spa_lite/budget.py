@@ -79,15 +79,16 @@ def count_step_flops(method: str = "spa", preset: str = "vit-b", batch_size: int
     """
     from torch.utils.flop_counter import FlopCounterMode
 
-    from spa_lite.pretrain import build_model, resolve_configs
+    from spa_lite.configs import make_config
+    from spa_lite.pretrain import build_model
 
     check_choice("method", method, ("spa", "mae"))
     check_range("batch_size", batch_size, 1, integer=True)
     check_range("views", views, 1, integer=True)
-    cfgs = resolve_configs(method, preset, **overrides)
-    size = size or cfgs["encoder"].img_size
+    cfg = make_config(method, preset, overrides)
+    size = size or cfg.encoder.img_size
     check_range("size", size, 1, integer=True)
-    model = build_model(method, cfgs).to(device).train()
+    model = build_model(cfg).to(device).train()
     batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in synthetic_batch(batch_size, views, size).items()}
     gen = torch.Generator(device=device).manual_seed(0)
     counter = FlopCounterMode(display=False, depth=1)

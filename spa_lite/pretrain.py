@@ -1,4 +1,4 @@
-"""Pre-train an encoder: ``python -m spa_lite.pretrain --preset tiny --method spa --data DIR --steps N --out RUN``.
+"""Pre-train an encoder: ``python -m spa_lite.pretrain spa-tiny --data DIR --out RUN --train.steps N``.
 
 Methods (Finding 5's comparison, on the same data, encoder, steps and augmentation):
 
@@ -7,135 +7,57 @@ Methods (Finding 5's comparison, on the same data, encoder, steps and augmentati
 - ``random``: no training; the run folder holds the seeded, untrained encoder, so downstream
   code treats it like the others.
 
-Every field of the encoder, method and train configs is a flag, generated from the
-dataclasses: ``--mask-ratio 0.75``, ``--depth-loss/--no-depth-loss``, ``--augment none``,
-``--layer-decay none``. A field that several configs share (``mask_ratio`` in the encoder and
-the MAE config) is set in all of them. Unknown keys, a field of another method, and invalid
-values raise at once. The run folder (``--out``) gets ``checkpoint.pt`` (atomic),
-``metrics.csv``, ``config.json`` (the resolved configs) and ``environment.json``; running
-the same command again resumes from the checkpoint. Under ``torchrun --nproc_per_node N``
-the same command trains with DistributedDataParallel.
+The configuration is one tree (:mod:`spa_lite.configs`); the first argument names a preset tree
+(``spa-tiny``, ``spa-vit-b``, ``mae-tiny``, ``random-tiny``, …) and every leaf is a flag under its
+path, parsed by tyro with its default and comment shown in ``--help``: ``--model.mask-ratio 0.75``,
+``--model.loss.no-depth-loss``, ``--train.augment none``, ``--train.layer-decay None``.
+``--print-config`` prints the resolved tree and exits. Unknown flags (also the flat names of older
+versions, e.g. ``--depth-loss``) and invalid values are refused with the closest flag suggested. The
+run folder (``--out``) gets ``checkpoint.pt`` (atomic), ``metrics.csv``, ``config.json`` (the
+resolved tree) and ``environment.json``; running the same command again resumes from the
+checkpoint. Under ``torchrun --nproc_per_node N`` the same command trains with DistributedDataParallel.
 
-Python API (for notebooks)::
+Python API (for notebooks; overrides by dotted path or a leaf's unique bare name)::
 
     run_dir = spa_lite.pretrain.run(method="mae", preset="tiny", data=DIR, out="runs/mae", steps=500,
                                     mask_ratio=0.75)
+    run_dir = spa_lite.pretrain.run("spa", "tiny", data=DIR, out=OUT, **{"model.loss.depth_loss": False})
 """
 from __future__ import annotations
 
-import argparse
+import contextlib
 import dataclasses
-import inspect
+import io
 import json
 import os
 import re
 import sys
-import types
-import typing
 from pathlib import Path
-from typing import Any, Literal, get_args, get_origin
+from typing import Annotated, Any, Literal, Union
 
 import torch
 
-from spa_lite.model.encoder import ENCODER_PRESETS, EncoderConfig, ViTEncoder, encoder_config, freeze
-from spa_lite.model import spa
-from spa_lite.model.mae import MAEConfig, MAEModel, mae_config
-from spa_lite.train.config import TrainConfig, train_config
+from spa_lite.configs import METHODS, PRESETS as CONFIG_PRESETS, SIZES, PretrainConfig, make_config, to_dict
+from spa_lite.model.encoder import ViTEncoder, freeze
+from spa_lite.model.mae import MAEModel
+from spa_lite.model.spa import SPAModel
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json
 from spa_lite.utils.validate import check_choice, check_range
 
-METHODS = ("spa", "mae", "random")
-PRESETS = tuple(ENCODER_PRESETS)
-_FIXED = ("method", "preset", "data", "out", "stop_after")
-# SPA's own presets are "tiny" (CPU volume, rays, samples) and "paper" (Sec. 2 / App. E.2 sizes).
-SPA_PRESET_FOR = {"tiny": "tiny", "small": "tiny", "vit-b": "paper", "vit-l": "paper"}
+PRESETS = SIZES  # the `preset` argument of run(): the encoder size of the `<method>-<size>` tree
 
 
-# ----------------------------------------------------------------------------- configs
-def config_classes(method: str) -> dict[str, type]:
-    """The config dataclasses ``method`` uses, by section name."""
-    check_choice("method", method, METHODS)
-    out: dict[str, type] = {"encoder": EncoderConfig}
-    if method == "mae":
-        out["model"] = MAEConfig
-    elif method == "spa":
-        out["model"] = spa.SPAConfig
-    out["train"] = TrainConfig
-    return out
-
-
-def _all_fields() -> dict[str, set[str]]:
-    """Field name → the methods whose configs have it."""
-    owners: dict[str, set[str]] = {}
-    for m in METHODS:
-        for cls in config_classes(m).values():
-            for f in dataclasses.fields(cls):
-                owners.setdefault(f.name, set()).add(m)
-    return owners
-
-
-def resolve_configs(method: str, preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
-    """Preset configs for ``method`` merged with ``overrides`` (routed by field name).
-
-    Returns ``{"encoder": EncoderConfig, "model": MAEConfig | SPAConfig | None, "train": TrainConfig}``.
-    A key no config of ``method`` has raises (naming the methods it belongs to, if any). ``random``
-    does not train: its ``steps`` may be any integer >= 0 (0 leaves the preset's in the config).
-    """
-    check_choice("method", method, METHODS)
-    check_choice("preset", preset, PRESETS)
-    if method == "random" and "steps" in overrides:  # it does not train: any step count >= 0 is accepted
-        check_range("steps", overrides["steps"], 0, integer=True)
-        if overrides["steps"] == 0:  # the train config keeps the preset's (a TrainConfig needs >= 1)
-            overrides = {k: v for k, v in overrides.items() if k != "steps"}
-    classes = config_classes(method)
-    routed: dict[str, dict[str, Any]] = {k: {} for k in classes}
-    owners = _all_fields()
-    for key, value in overrides.items():
-        hit = False
-        for section, cls in classes.items():
-            if key in {f.name for f in dataclasses.fields(cls)}:
-                routed[section][key] = value
-                hit = True
-        if not hit:
-            if key in owners:
-                raise ValueError(f"{key}={value!r} applies to method {sorted(owners[key])}, not {method!r}")
-            raise ValueError(f"unknown config key {key!r}; allowed for method {method!r}: "
-                             f"{sorted(f.name for c in classes.values() for f in dataclasses.fields(c))}")
-    enc = encoder_config(preset, **routed["encoder"])
-    if method == "mae":
-        model_cfg = mae_config(preset, **routed["model"])
-    elif method == "spa":
-        spa_preset = preset if preset in spa.SPA_PRESETS else SPA_PRESET_FOR[preset]
-        model_cfg = spa.spa_config(spa_preset, **routed["model"])
-    else:
-        model_cfg = None
-    return {"encoder": enc, "model": model_cfg, "train": train_config(preset, **routed["train"])}
-
-
-def applicable(method: str, **fields: Any) -> dict[str, Any]:
-    """The subset of ``fields`` that ``method``'s configs have (for notebooks that expose, e.g., SPA's
-    loss switches for every method). Keys that no method knows are kept, so they still raise."""
-    classes = config_classes(method)
-    mine = {f.name for c in classes.values() for f in dataclasses.fields(c)}
-    known = set(_all_fields())
-    return {k: v for k, v in fields.items() if k in mine or k not in known}
-
-
-def build_model(method: str, cfgs: dict[str, Any]) -> torch.nn.Module:
+# ----------------------------------------------------------------------------- model
+def build_model(cfg: PretrainConfig) -> torch.nn.Module:
     """The method's model at step 0, seeded by ``train.seed``: a freshly initialised encoder, or the
     EMA encoder of ``train.init_from`` (paper App. E.2: SPA starts from MAE weights)."""
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(cfgs["train"].seed)
-        encoder = ViTEncoder(cfgs["encoder"])
-        if method == "mae":
-            model = MAEModel(encoder, cfgs["model"])
-        elif method == "spa":
-            model = spa.SPAModel(encoder, cfgs["model"])
-        else:
-            model = encoder
-    if cfgs["train"].init_from is not None:
-        init_encoder(encoder, cfgs["train"].init_from)
+        torch.manual_seed(cfg.train.seed)
+        encoder = ViTEncoder(cfg.encoder)
+        model = {"mae": MAEModel, "spa": SPAModel}[cfg.method](encoder, cfg.model) if cfg.model else encoder
+    if cfg.train.init_from is not None:
+        init_encoder(encoder, cfg.train.init_from)
     return model
 
 
@@ -149,17 +71,13 @@ def init_encoder(encoder: ViTEncoder, init_from: str) -> str:
     if dataclasses.asdict(src.config) != dataclasses.asdict(encoder.config):
         diff = {k: (v, getattr(encoder.config, k)) for k, v in dataclasses.asdict(src.config).items()
                 if getattr(encoder.config, k) != v}
-        # masking and drop-path do not change the weights' shapes; anything else must match
-        shape_keys = {k for k in diff if k not in ("mask_ratio", "drop_path")}
+        # drop-path does not change the weights' shapes; anything else must match
+        shape_keys = {k for k in diff if k != "drop_path"}
         if shape_keys:
             raise ValueError(f"init_from={init_from!r} holds an encoder with another config "
                              f"({ {k: diff[k] for k in shape_keys} } as (source, this run)); allowed: the same preset")
     encoder.load_state_dict(src.state_dict())
     return encoder_fingerprint(src)
-
-
-def _asdict(cfg) -> dict | None:
-    return None if cfg is None else json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
 
 
 # ----------------------------------------------------------------------------- data
@@ -203,48 +121,60 @@ IF_CHANGED = ("raise", "restart")
 def run(method: str = "spa", preset: str = "tiny", data: Any = None, out: str | Path | None = None,
         steps: int | None = None, stop_after: int | None = None, progress: bool = True,
         if_changed: str = "raise", **overrides: Any) -> Path:
-    """Pre-train (or resume) and return the run folder. ``overrides`` are config fields by name.
+    """Pre-train (or resume) preset tree ``<method>-<preset>`` with ``overrides`` (dotted paths such as
+    ``"model.loss.depth_loss"`` or a leaf's unique bare name such as ``depth_loss``) and return the run
+    folder. See :func:`run_config` for the rest."""
+    if steps is not None:
+        overrides["train.steps"] = steps
+    cfg = make_config(method, preset, overrides)
+    return run_config(cfg, data=data, out=out, stop_after=stop_after, progress=progress, if_changed=if_changed,
+                      preset=preset)
+
+
+def run_config(cfg: PretrainConfig, data: Any = None, out: str | Path | None = None, stop_after: int | None = None,
+               progress: bool = True, if_changed: str = "raise", preset: str | None = None) -> Path:
+    """Pre-train (or resume) the config tree ``cfg`` on ``data`` into run folder ``out``.
 
     ``if_changed``: what to do when ``out`` holds a checkpoint of another config (e.g. after a code
     change added a field): ``"raise"`` (default), or ``"restart"`` — move the old folder aside to
-    ``<out>.stale-<n>`` and start afresh (single process only).
+    ``<out>.stale-<n>`` and start afresh (single process only). ``preset`` is recorded in
+    ``config.json`` (the encoder size the tree came from).
     """
     from spa_lite.train.loop import train  # late: keeps `--help` fast
 
     check_choice("if_changed", if_changed, IF_CHANGED)
-    if steps is not None:
-        overrides["steps"] = steps
     if stop_after is not None:
         check_range("stop_after", stop_after, 1, integer=True)
-    cfgs = resolve_configs(method, preset, **overrides)
-    tcfg: TrainConfig = cfgs["train"]
-    out = Path(out) if out is not None else Path("runs") / f"{method}_{preset}_seed{tcfg.seed}"
+    method = cfg.method
+    out = Path(out) if out is not None else Path("runs") / f"{method}_{preset or 'custom'}_seed{cfg.train.seed}"
     if method == "random":
-        return _write_random(cfgs, preset, out)
-    dataset, data_desc = open_dataset(data, tcfg.split)
-    check_image_size(cfgs["encoder"].img_size, getattr(dataset, "size", None), data_desc)
-    mcfg = cfgs["model"]
-    if method == "spa" and mcfg.bounds_mode == "cameras" and mcfg.depth_stats is None:
+        return _write_random(cfg, preset, out)
+    dataset, data_desc = open_dataset(data, cfg.train.split)
+    check_image_size(cfg.encoder.img_size, getattr(dataset, "size", None), data_desc)
+    if method == "spa" and cfg.model.bounds_mode == "cameras" and cfg.model.depth_stats is None:
         from spa_lite.model.volume import depth_statistics
 
         # leak-free box: per-family near / far / mean depth of the split trained on, saved in config.json
-        cfgs["model"] = dataclasses.replace(mcfg, depth_stats=depth_statistics(dataset, mcfg.bounds_percentile))
-    run_config = {"method": method, "preset": preset, "data": data_desc, "encoder": _asdict(cfgs["encoder"]),
-                  "model": _asdict(cfgs["model"]), "train": _asdict(tcfg)}
-    if tcfg.init_from is not None:
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(
+            cfg.model, depth_stats=depth_statistics(dataset, cfg.model.bounds_percentile)))
+    tree = to_dict(cfg)
+    run_cfg = {"method": method, "preset": preset, "data": data_desc,
+               **{k: tree[k] for k in ("encoder", "model", "train")}}
+    if cfg.train.init_from is not None:
         from spa_lite.model.encoder import load_encoder
         from spa_lite.probe.features import encoder_fingerprint
 
-        run_config["init_from_sha256"] = encoder_fingerprint(load_encoder(tcfg.init_from))
-    model = build_model(method, cfgs)
+        run_cfg["init_from_sha256"] = encoder_fingerprint(load_encoder(cfg.train.init_from))
+    model = build_model(cfg)
     from spa_lite.train.ddp import process_rank
 
     if if_changed == "restart":
-        _move_stale(out, run_config)
+        _move_stale(out, run_cfg)
     if process_rank() == 0:  # only rank 0 writes
-        atomic_write_json(out / "config.json", run_config)
+        atomic_write_json(out / "config.json", run_cfg)
         atomic_write_json(out / "environment.json", environment_info())
-    train(model, dataset, tcfg, out, run_config=run_config, method=method, stop_after=stop_after, progress=progress)
+    train(model, dataset, cfg.train, out, run_config=run_cfg, method=method, stop_after=stop_after,
+          progress=progress)
     return out
 
 
@@ -273,14 +203,15 @@ def _move_stale(out: Path, run_config: dict) -> None:
     print(f"out={str(out)!r} held a run with another config (keys {diff}); moved it to {stale}", file=sys.stderr)
 
 
-def _write_random(cfgs: dict[str, Any], preset: str, out: Path) -> Path:
+def _write_random(cfg: PretrainConfig, preset: str | None, out: Path) -> Path:
     """A run folder whose checkpoint holds the seeded, untrained encoder (the 'random' baseline)."""
     from spa_lite.train.checkpoint import save_checkpoint
     from spa_lite.train.loop import write_metrics
 
-    enc = freeze(build_model("random", cfgs))
-    run_config = {"method": "random", "preset": preset, "data": None, "encoder": _asdict(cfgs["encoder"]),
-                  "model": None, "train": _asdict(cfgs["train"])}
+    enc = freeze(build_model(cfg))
+    tree = to_dict(cfg)
+    run_config = {"method": "random", "preset": preset, "data": None, "encoder": tree["encoder"],
+                  "model": None, "train": tree["train"]}
     atomic_write_json(out / "config.json", run_config)
     atomic_write_json(out / "environment.json", environment_info())
     holder = torch.nn.Module()
@@ -292,92 +223,68 @@ def _write_random(cfgs: dict[str, Any], preset: str, out: Path) -> Path:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _field_comments(cls: type) -> dict[str, str]:
-    """The one-line ``# comment`` after each field in the dataclass source (for --help)."""
-    try:
-        src = inspect.getsource(cls)
-    except (OSError, TypeError):
-        return {}
-    return {m.group(1): m.group(2).strip() for m in re.finditer(r"^\s+(\w+)\s*:[^#\n]*#\s*(.*)$", src, re.M)}
+def _flat_flag_hint(argv: list[str]) -> str | None:
+    """The flags of the flat CLI of older versions (``--method``, ``--preset``, ``--steps``, …) → a line
+    naming what replaces them, or None."""
+    if any(a in ("--method", "--preset") or a.startswith(("--method=", "--preset=")) for a in argv):
+        return ("--method / --preset are gone: name the preset tree first, e.g. `python -m spa_lite.pretrain "
+                f"spa-tiny --data DIR ...`; trees: {sorted(CONFIG_PRESETS)}")
+    return None
 
 
-def _parse_optional(inner):
-    def parse(s: str):
-        return None if s.lower() in ("none", "null") else inner(s)
-    parse.__name__ = getattr(inner, "__name__", "value")
-    return parse
-
-
-def _add_field(parser: argparse._ArgumentGroup, name: str, tp: Any, help_: str, seen: set[str]) -> None:
-    flag = "--" + name.replace("_", "-")
-    if name in seen:
-        return
-    seen.add(name)
-    optional = False
-    origin = get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in get_args(tp) if a is not type(None)]
-        optional = len(args) < len(get_args(tp))
-        tp = args[0] if len(args) == 1 else str
-        origin = get_origin(tp)
-    kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS, "help": help_}
-    if tp is bool:
-        parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
-        return
-    if origin is Literal:
-        choices = list(get_args(tp))
-        kw["type"] = type(choices[0])
-        kw["choices"] = choices + ([None] if optional else [])
-        if optional:
-            kw["type"] = _parse_optional(type(choices[0]))
-    elif origin in (tuple, list):
-        elem = [a for a in get_args(tp) if a is not Ellipsis]
-        kw["type"] = elem[0] if elem else str
-        kw["nargs"] = "+"
-    elif tp in (int, float, str):
-        kw["type"] = _parse_optional(tp) if optional else tp
-    else:
-        kw["type"] = json.loads
-    if optional:
-        kw["help"] = f"{help_} ('none' for None)"
-    parser.add_argument(flag, **kw)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.pretrain", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--method", default="spa", choices=METHODS, help="pre-training objective (default spa)")
-    ap.add_argument("--preset", default="tiny", choices=PRESETS, help="encoder/model/train preset (default tiny)")
-    ap.add_argument("--data", default=None, help="dataset folder (spa_lite.data.build_dataset); not for random")
-    ap.add_argument("--out", default=None, help="run folder (default runs/<method>_<preset>_seed<seed>)")
-    ap.add_argument("--stop-after", type=int, default=None,
-                    help="stop this invocation after N steps (checkpointed); rerun to resume")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    ap.add_argument("--if-changed", default="raise", choices=IF_CHANGED,
-                    help="when --out holds a run of another config: raise (default) or restart (old folder "
-                         "moved to <out>.stale-<n>)")
-    seen: set[str] = set(_FIXED)
-    sections = [("encoder", EncoderConfig), ("mae", MAEConfig), ("spa", spa.SPAConfig), ("train", TrainConfig)]
-    for title, cls in sections:
-        group = ap.add_argument_group(f"{title} config ({cls.__name__})")
-        hints = typing.get_type_hints(cls)
-        comments = _field_comments(cls)
-        for f in dataclasses.fields(cls):
-            _add_field(group, f.name, hints[f.name], comments.get(f.name, ""), seen)
-    return ap
+def _one_line(boxed: str) -> str:
+    """tyro's framed error message as one line (frame and the closing help pointer dropped)."""
+    text = re.sub(r"[│╭╮╰╯─]+", " ", boxed)
+    text = re.split(r"For full helptext", text)[0]
+    return re.sub(r"\s+", " ", text).strip()
 
 
 def main(argv: list[str] | None = None) -> int:
+    import tyro
+
+    from spa_lite.configs import PRESET_DESCRIPTIONS
     from spa_lite.train.loop import NonFiniteLossError
 
-    args = vars(build_parser().parse_args(argv))
-    fixed = {k: args.pop(k) for k in _FIXED}
-    quiet = args.pop("quiet")
-    if_changed = args.pop("if_changed")
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items()}
+    argv = list(sys.argv[1:] if argv is None else argv)
+    hint = _flat_flag_hint(argv)
+    if hint:
+        print(f"error: {hint}", file=sys.stderr)
+        return 2
+    tree_type = Union[tuple(Annotated[PretrainConfig, tyro.conf.subcommand(
+        name=name, default=cfg, description=PRESET_DESCRIPTIONS[name], prefix_name=False)]
+        for name, cfg in CONFIG_PRESETS.items())]
+
+    def command(config, data=None, out=None, stop_after=None, quiet=False, if_changed="raise", print_config=False):
+        """Pre-train an encoder (spa_lite.pretrain): name a preset tree, then override its leaves by path."""
+        return config, data, out, stop_after, quiet, if_changed, print_config
+
+    command.__annotations__ = {
+        "config": Annotated[tree_type, tyro.conf.arg(name="")],
+        "data": Annotated[str | None, tyro.conf.arg(help="dataset folder (spa_lite.data.build_dataset); not for random")],
+        "out": Annotated[str | None, tyro.conf.arg(help="run folder (default runs/<method>_<size>_seed<seed>)")],
+        "stop_after": Annotated[int | None, tyro.conf.arg(help="stop this invocation after N steps (checkpointed); rerun to resume")],
+        "quiet": Annotated[bool, tyro.conf.arg(help="no progress bar")],
+        "if_changed": Annotated[Literal[IF_CHANGED], tyro.conf.arg(
+            help="when --out holds a run of another config: raise, or restart (old folder moved to <out>.stale-<n>)")],
+        "print_config": Annotated[bool, tyro.conf.arg(help="print the resolved config tree as JSON and exit")],
+    }
+    err = io.StringIO()
     try:
-        out = run(method=fixed["method"], preset=fixed["preset"], data=fixed["data"], out=fixed["out"],
-                  stop_after=fixed["stop_after"], progress=not quiet, if_changed=if_changed, **overrides)
+        with contextlib.redirect_stderr(err):
+            cfg, data, out, stop_after, quiet, if_changed, print_config = tyro.cli(
+                command, args=argv, prog="python -m spa_lite.pretrain",
+                config=(tyro.conf.AvoidSubcommands, tyro.conf.CascadeSubcommandArgs))
+    except SystemExit as e:  # a usage error: tyro's boxed message, as one line
+        if err.getvalue().strip():
+            print(f"error: {_one_line(err.getvalue())}", file=sys.stderr)
+        return e.code if isinstance(e.code, int) else 2
+    if print_config:
+        print(json.dumps(to_dict(cfg), indent=2))
+        return 0
+    size = next((a.split("-", 1)[1] for a in argv if a in CONFIG_PRESETS), None)  # the tree named
+    try:
+        out = run_config(cfg, data=data, out=out, stop_after=stop_after, progress=not quiet, if_changed=if_changed,
+                         preset=size)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -391,8 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["run", "resolve_configs", "applicable", "build_model", "init_encoder", "config_classes", "open_dataset",
-           "check_image_size", "build_parser", "main",
+__all__ = ["run", "run_config", "build_model", "init_encoder", "open_dataset", "check_image_size", "main",
            "METHODS", "PRESETS"]
 
 if __name__ == "__main__":

@@ -119,14 +119,14 @@ _DEFAULT: dict[str, dict[str, Any]] = {
                              tasks=["vc1"], size=64, workers=2, probe_results=["{out}/02_camera_pose_probe"]),
     "05_paper_figures": dict(),
 }
-# paper: the ViT-B SPA at the paper's sizes (App. E: 224 px; the vit-b preset takes SPA's "paper" model preset,
-# 128×128×32 volume, 8 heads × 5 points, 512 rays per view, 72 + 24 samples; batch 2 × 8 accumulation steps)
-# on one CUDA GPU with bf16 autocast (`options` reach the TrainConfig). 4 views per sample (the paper samples
+# paper: the ViT-B SPA at the paper's sizes (App. E: 224 px; the spa-vit-b tree of spa_lite.configs: 128×128×32
+# volume, 8 heads × 5 points, 512 rays per view, 72 + 24 samples; batch 2 × 8 accumulation steps) on one CUDA
+# GPU with bf16 autocast (`options`: dotted keys of the config tree). 4 views per sample (the paper samples
 # 1-8 frames). Pre-training, the probe (02) and the embodied evaluation (04: demo features, rollouts, BC) run on
 # the GPU; the feature maps (03, 32 samples) run their frozen ViT-B on the CPU.
 _PAPER_DATA = dict(mix="rooms:0.25,tabletop:0.25,objects:0.25,metaworld:0.25", scenes=1000, views=4, size=224)
 _PAPER_PRE = dict(preset="vit-b", steps=20000, batch_size=2, lr=1e-4, **_PAPER_DATA, heldout_scenes=64,
-                  heldout_seed=1, heldout_samples=32, options={"device": "cuda", "bf16": True})
+                  heldout_seed=1, heldout_samples=32, options={"train.device": "cuda", "train.bf16": True})
 _PAPER: dict[str, dict[str, Any]] = {
     "00_data_tour": dict(scenes=4, views=4, size=224),
     **_pretrain_arms(_PAPER_PRE),
@@ -275,15 +275,14 @@ def run_study(budget: str = "default", out: str | Path | None = None, only: list
 
 def pretrain_points(budget: str) -> dict[str, dict[str, Any]]:
     """The budget's pre-training runs (one per stage and seed): method, steps, batch, accumulation."""
-    from spa_lite.pretrain import resolve_configs
+    from spa_lite.configs import make_config
 
     points = {}
     for s in STAGES:
         if s.notebook != "01_pretrain.ipynb" or not in_budget(s, budget):
             continue
         p = effective_parameters(s, budget, Path("/study"))
-        train = resolve_configs(p["method"], p["preset"])["train"]
-        accum = int(p["options"].get("grad_accum", train.grad_accum))
+        accum = make_config(p["method"], p["preset"], p["options"]).train.grad_accum
         for seed in p["seeds"]:
             points[f"{s.name} seed {seed}"] = {"method": p["method"], "preset": p["preset"], "views": int(p["views"]),
                                                "size": int(p["size"]), "steps": int(p["steps"]),

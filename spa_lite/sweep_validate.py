@@ -265,6 +265,7 @@ def _data_tour(p: dict[str, Any]) -> None:
 @register("01_pretrain")
 def _pretrain(p: dict[str, Any]) -> None:
     from spa_lite import pretrain
+    from spa_lite.configs import make_config, notebook_overrides
     from spa_lite.data import resolve_params
     from spa_lite.utils.validate import check_choice, check_range
 
@@ -285,17 +286,14 @@ def _pretrain(p: dict[str, Any]) -> None:
     data = dict(mix=p["mix"], views=p["views"], size=p["size"])
     resolve_params(scenes=p["scenes"], seed=p["seed"], **data)
     resolve_params(scenes=p["heldout_scenes"], seed=p["heldout_seed"], **data)
-    overrides = dict(mask_ratio=p["mask_ratio"], color_loss=p["color_loss"], depth_loss=p["depth_loss"],
-                     semantic_loss=p["semantic_loss"], bounds_mode=p["bounds_mode"], **p["options"])
-    overrides = pretrain.applicable(method, batch_size=p["batch_size"], lr=p["lr"], **overrides)
-    if p["init_from"]:
-        overrides["init_from"] = str(p["init_from"])  # its existence is the notebook's to check
-    if p["layer_decay"]:
-        overrides["layer_decay"] = p["layer_decay"]
+    overrides = notebook_overrides(method, mask_ratio=p["mask_ratio"], color_loss=p["color_loss"],
+                                   depth_loss=p["depth_loss"], semantic_loss=p["semantic_loss"],
+                                   bounds_mode=p["bounds_mode"], batch_size=p["batch_size"], lr=p["lr"],
+                                   init_from=p["init_from"], layer_decay=p["layer_decay"], options=p["options"])
     for s in seeds:  # what pretrain.run resolves before any work
-        cfgs = pretrain.resolve_configs(method, p["preset"], steps=p["steps"], seed=s, **overrides)
+        cfg = make_config(method, p["preset"], {**overrides, "train.steps": p["steps"], "train.seed": s})
         if method != "random":  # the encoder's input side is the data's (pretrain.run checks it on the dataset)
-            pretrain.check_image_size(cfgs["encoder"].img_size, p["size"], f"size={p['size']}")
+            pretrain.check_image_size(cfg.encoder.img_size, p["size"], f"size={p['size']}")
 
 
 @register("02_camera_pose_probe")

@@ -59,18 +59,21 @@ def test_equal_budgets_across_points(name):
     assert [p["point"].name for p in plans][-2:] == ["MAE", "random"]
     trains = [dataclasses.asdict(p["configs"]["train"]) for p in plans]
     assert all(t == trains[0] for t in trains) and trains[0]["steps"] == 7 and trains[0]["seed"] == 3
-    encs = [{k: v for k, v in dataclasses.asdict(p["configs"]["encoder"]).items() if k != "mask_ratio"} for p in plans]
+    encs = [dataclasses.asdict(p["configs"]["encoder"]) for p in plans]
     assert all(e == encs[0] for e in encs)
     data = [p["data"] for p in plans if p["data"] is not None]
     for d in data:
         assert (d["scenes"], d["views"], d["size"], d["seed"]) == (6, 3, 64, 3)
-    spa = [dataclasses.asdict(p["configs"]["model"]) for p in plans if p["point"].method == "spa"]
-    varied = {"mask_ratio", "color_loss", "depth_loss", "semantic_loss"}
+    from spa_lite.utils.config import get_leaf, leaf_paths
+
+    spa = [{k: get_leaf(p["configs"]["model"], k) for k in leaf_paths(p["configs"]["model"])}
+           for p in plans if p["point"].method == "spa"]  # leaf path -> value
+    varied = {"mask_ratio", "loss.color_loss", "loss.depth_loss", "loss.semantic_loss"}
     for m in spa:  # SPA points differ only in the ablated fields
         assert {k: v for k, v in m.items() if k not in varied} == {k: v for k, v in spa[0].items() if k not in varied}
     if name == "mask_ratio":
         assert [m["mask_ratio"] for m in spa] == [0.0, 0.25, 0.5, 0.75, 0.95]
-        assert [p["configs"]["encoder"].mask_ratio for p in plans[:5]] == [0.0, 0.25, 0.5, 0.75, 0.95]
+        assert [p["configs"]["model"].mask_ratio for p in plans[:5]] == [0.0, 0.25, 0.5, 0.75, 0.95]
     if name == "dataset":
         assert len({json.dumps(p["data"], sort_keys=True) for p in plans if p["data"]}) == 6  # MAE reuses the rooms data
     assert len({p["key"] for p in plans}) == len(plans)

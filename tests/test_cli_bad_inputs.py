@@ -115,11 +115,14 @@ CASES = [
     ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "nope=1", "--out", "{out}"],
      "parameters ['nope'] are not declared by 02_camera_pose_probe.ipynb"),
     # pre-training: the encoder's input side against the data's
-    ("pretrain", ["--method", "mae", "--img-size", "128", "--data", "{rooms}", "--out", "{out}", "--quiet"],
+    ("pretrain", ["mae-tiny", "--encoder.img-size", "128", "--data", "{rooms}", "--out", "{out}", "--quiet"],
      "img_size=128 does not match the dataset's image size 64 px"),
-    ("pretrain", ["--method", "mae", "--steps", "0", "--data", "{rooms}", "--out", "{out}", "--quiet"],
+    ("pretrain", ["mae-tiny", "--train.steps", "0", "--data", "{rooms}", "--out", "{out}", "--quiet"],
      "steps=0 is out of range; allowed: [1, inf]"),
-    ("pretrain", ["--method", "random", "--steps", "-1", "--out", "{out}"], "steps=-1 is out of range; allowed: [0, inf]"),
+    ("pretrain", ["random-tiny", "--train.steps", "-1", "--out", "{out}"], "steps=-1 is out of range"),
+    ("pretrain", ["spa-tiny", "--depth-loss", "--data", "{rooms}", "--out", "{out}"],
+     "Perhaps you meant: --model.loss.depth-loss"),  # an old flat flag: the tree's path suggested
+    ("pretrain", ["--method", "mae", "--data", "{rooms}", "--out", "{out}"], "name the preset tree first"),
 ]
 
 
@@ -147,9 +150,9 @@ def test_accepted_inputs_the_checks_must_not_refuse(data, tmp_path, capsys):
     rc, err = _run("data", ["build", "--family", "objects", "--scenes", "2", "--views", "2", "--out", data["objects"]],
                    capsys)
     assert rc == 0, err
-    # `random` does not train: --steps 0 is accepted (the preset's steps stay in its config)
+    # `random` does not train: no data, no steps needed
     out = tmp_path / "rand"
-    rc, err = _run("pretrain", ["--method", "random", "--steps", "0", "--out", str(out)], capsys)
+    rc, err = _run("pretrain", ["random-tiny", "--out", str(out)], capsys)
     assert rc == 0, err
     assert (out / "checkpoint.pt").is_file() and json.loads((out / "config.json").read_text())["method"] == "random"
     # the protocol's own checks accept the notebook's defaults (family objects) and a matching img_size

@@ -76,12 +76,12 @@ def test_sincos_embeddings_are_distinct_and_bounded():
 def test_presets_and_config_validation():
     assert encoder_config("vit-b").embed_dim == 768 and encoder_config("vit-b").depth == 12
     assert encoder_config("vit-b").num_heads == 12 and encoder_config("vit-b").patch_size == 16
-    assert encoder_config("tiny", mask_ratio=0.75).mask_ratio == 0.75
+    assert encoder_config("tiny", depth=3).depth == 3
     with pytest.raises(ValueError, match="preset='vit-x' does not exist"):
         encoder_config("vit-x")
-    with pytest.raises(ValueError, match="mask_ratio=1.0"):
-        encoder_config("tiny", mask_ratio=1.0)
-    with pytest.raises(ValueError, match="unknown encoder config keys"):
+    with pytest.raises(ValueError, match="unknown encoder config key 'mask_ratio'"):
+        encoder_config("tiny", mask_ratio=0.5)  # the method's, not the encoder's (spa_lite.configs)
+    with pytest.raises(ValueError, match="unknown encoder config key"):
         encoder_config("tiny", embed=3)
     with pytest.raises(ValueError, match="multiple of patch_size"):
         EncoderConfig(img_size=60, patch_size=8)

@@ -261,12 +261,13 @@ def spa_step(fast: bool, key: bool, monkeypatch):
 
     from spa_lite.model import upsample
     from spa_lite.model.encoder import build_encoder
-    from spa_lite.model.spa import SPAModel, spa_config
+    from spa_lite.model.spa import SPAConfig, SPAModel
+    from spa_lite.utils.config import with_overrides
     from spa_lite.train.synthetic import SyntheticRooms
 
     torch.manual_seed(0)
-    cfg = spa_config("tiny", grid_x=12, grid_y=12, grid_z=6, rays_per_view=48, n_samples=16, n_importance=8,
-                     key_from_values=key, sdf_gradient="analytic" if fast else "autograd")
+    cfg = with_overrides(SPAConfig(), dict(grid_x=12, grid_y=12, grid_z=6, rays_per_view=48, n_samples=16, n_importance=8,
+                                           key_from_values=key, sdf_gradient="analytic" if fast else "autograd"))
     model = SPAModel(build_encoder("tiny", seed=0, img_size=32), cfg)
     rooms = SyntheticRooms(scenes=2, views=2, size=32, seed=0)
     batch = default_collate([rooms[0], rooms[1]])

@@ -3,12 +3,13 @@ import pytest
 import torch
 
 from spa_lite.model.encoder import build_encoder
-from spa_lite.model.mae import MAEConfig, MAEModel, mae_config, patchify, unpatchify
+from spa_lite.model.mae import MAEConfig, MAEModel, patchify, unpatchify
+from spa_lite.utils.config import with_overrides
 
 
 def _model(mask_ratio=0.75, **kw):
-    enc = build_encoder("tiny", seed=0, img_size=32, mask_ratio=mask_ratio)
-    return MAEModel(enc, mae_config("tiny", **kw))
+    enc = build_encoder("tiny", seed=0, img_size=32)
+    return MAEModel(enc, with_overrides(MAEConfig(), {"mask_ratio": mask_ratio, **kw}, "MAE config"))
 
 
 def test_patchify_layout_and_inverse():
@@ -32,8 +33,8 @@ def test_realised_mask_ratio_is_exact(ratio):
     assert out["metric/mask_ratio"].item() == pytest.approx(n_masked / 16, abs=0)
 
 
-def test_mae_config_mask_ratio_overrides_encoder():
-    enc = build_encoder("tiny", seed=0, img_size=32, mask_ratio=0.5)
+def test_the_mask_ratio_is_the_mae_configs():
+    enc = build_encoder("tiny", seed=0, img_size=32)
     m = MAEModel(enc, MAEConfig(mask_ratio=0.75))
     out = m({"rgb": torch.rand(1, 2, 3, 32, 32)})
     assert out["metric/mask_ratio"].item() == 0.75
@@ -65,12 +66,10 @@ def test_bad_configs_raise():
         MAEConfig(mask_ratio=1.0)
     with pytest.raises(ValueError, match="decoder_embed_dim"):
         MAEConfig(decoder_embed_dim=130, decoder_num_heads=4)
-    with pytest.raises(ValueError, match="preset"):
-        mae_config("huge")
-    with pytest.raises(ValueError, match="unknown MAE config keys"):
-        mae_config("tiny", decoder_width=3)
+    with pytest.raises(ValueError, match="unknown MAE config key 'decoder_width'.*did you mean"):
+        with_overrides(MAEConfig(), {"decoder_width": 3}, "MAE config")
     with pytest.raises(ValueError, match="mask_ratio"):
-        MAEModel(build_encoder("tiny", seed=0, mask_ratio=0.0))
+        MAEConfig(mask_ratio=0.0)  # nothing masked: no loss
 
 
 def test_reconstruct_pastes_visible_patches():

@@ -7,11 +7,19 @@ import torch
 
 from spa_lite.data.cameras import intrinsics, look_at
 from spa_lite.model.encoder import build_encoder
-from spa_lite.model.spa import SPA_PRESETS, SPAConfig, SPAModel, spa_config
-from spa_lite.render.neus import render_rays
+from spa_lite.configs import PRESETS
+from spa_lite.losses import LossConfig
+from spa_lite.model.spa import SPAConfig, SPAModel
+from spa_lite.render.neus import RenderConfig, render_rays
+from spa_lite.utils.config import with_overrides
 from spa_lite.render.rays import Rays
 
 SMALL = dict(grid_x=16, grid_y=16, grid_z=8, rays_per_view=64, n_samples=16, n_importance=8, num_classes=4)
+
+
+def spa_config(**over):
+    """The CPU-sized SPAConfig with leaves replaced by path or unique name (spa_lite.utils.config)."""
+    return with_overrides(SPAConfig(), over, "SPA config")
 
 
 def sphere_batch(b=2, v=2, size=32, radius=0.4, seed=0):
@@ -44,7 +52,7 @@ def sphere_batch(b=2, v=2, size=32, radius=0.4, seed=0):
 
 def small_model(seed=0, **over):
     torch.manual_seed(seed)
-    return SPAModel(build_encoder("tiny", seed=seed, img_size=32), spa_config("tiny", **{**SMALL, **over}))
+    return SPAModel(build_encoder("tiny", seed=seed, img_size=32), spa_config(**{**SMALL, **over}))
 
 
 def test_forward_returns_the_contract_and_is_deterministic():
@@ -92,16 +100,16 @@ def test_switches_and_bad_input_fail_clearly():
     assert "loss/depth" not in out and "loss/semantic" not in out and "loss/color" in out
     with pytest.raises(ValueError, match="at least one rendering loss"):
         spa_config(color_loss=False, depth_loss=False, semantic_loss=False)
-    with pytest.raises(ValueError, match="preset"):
-        spa_config("huge")
-    with pytest.raises(ValueError, match="unknown SPA config keys"):
+    with pytest.raises(ValueError, match="unknown SPA config key 'grid'"):
         spa_config(grid=32)
+    with pytest.raises(ValueError, match="loss=.*must be a LossConfig"):
+        SPAConfig(loss={"depth_loss": False})
     with pytest.raises(ValueError, match="mask_ratio"):
         SPAConfig(mask_ratio=1.0)
     with pytest.raises(ValueError, match="lambda_free"):
-        SPAConfig(lambda_free=-0.5)
+        SPAConfig(loss=LossConfig(lambda_free=-0.5))
     with pytest.raises(ValueError, match="color_mode"):
-        SPAConfig(color_mode="rgb")
+        SPAConfig(render=RenderConfig(color_mode="rgb"))
     with pytest.raises(ValueError, match="batch lacks"):
         small_model()({"rgb": batch["rgb"]})
 
@@ -133,9 +141,9 @@ def test_real_dataset_batch(tmp_path):
 def test_paper_preset_with_vit_b_has_the_paper_shapes():
     """Encoder + upsampler run for real at 224 px (one view); volume, heads and rendering run on the
     meta device (shapes only: a real 128×128×32 forward takes minutes and GBs on a 2-core CPU)."""
-    cfg = spa_config("paper")
+    cfg = PRESETS["spa-vit-b"].model
     assert (cfg.grid_x, cfg.grid_y, cfg.grid_z, cfg.attn_heads, cfg.attn_points) == (128, 128, 32, 8, 5)
-    assert (cfg.rays_per_view, cfg.n_samples, cfg.n_importance, cfg.volume_dim, cfg.l_max) == (512, 72, 24, 64, 2)
+    assert (cfg.rays_per_view, cfg.render.n_samples, cfg.render.n_importance, cfg.volume_dim, cfg.render.l_max) == (512, 72, 24, 64, 2)
     enc = build_encoder("vit-b", seed=0)
     model = SPAModel(enc, cfg)
     with torch.no_grad():
@@ -154,7 +162,6 @@ def test_paper_preset_with_vit_b_has_the_paper_shapes():
     assert vol.shape == (1, 64, 128, 128, 32) and info["seen"].shape == (1, 128 * 128 * 32)
     assert heads["sdf"].shape[1] == 1 and heads["sh"].shape[1] == 27 and heads["semantic"].shape[1] == 1280
     assert out["t"].shape == (1, 512, 96) and out["rgb"].shape == (1, 512, 3) and out["semantic"].shape == (1, 512, 1280)
-    assert set(SPA_PRESETS) == {"tiny", "paper"}
 
 
 def test_teachers_are_frozen_seeded_and_sampled_at_the_ray_pixels():
@@ -248,7 +255,7 @@ def test_camera_box_mode_uses_no_depth_of_the_sample():
         small_model(bounds_mode="cameras", depth_stats={"objects": [0.5, 2.0, 1.0]}).build_volume(
             dict(batch, family=["rooms"]), 0.0)
     with pytest.raises(ValueError, match="depth_stats"):
-        spa_config("tiny", bounds_mode="cameras", depth_stats={"a": [2.0, 1.0, 1.5]})
+        spa_config(bounds_mode="cameras", depth_stats={"a": [2.0, 1.0, 1.5]})
 
 
 def test_mean_feature_ablation_sees_no_image_layout_and_rgb_control_sees_pixels():

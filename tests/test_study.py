@@ -52,16 +52,16 @@ def test_bad_budget_and_stage_fail_clearly(tmp_path):
 
 
 def test_the_paper_budget_is_the_vit_b_spa_at_the_papers_sizes_on_cuda_with_bf16(tmp_path):
-    from spa_lite.pretrain import resolve_configs
+    from spa_lite.configs import make_config
     from spa_lite.study import effective_parameters
 
     spa = next(s for s in STAGES if s.name == "01_pretrain_spa")
     p = effective_parameters(spa, "paper", tmp_path)
-    assert p["preset"] == "vit-b" and p["size"] == 224 and p["options"] == {"device": "cuda", "bf16": True}
-    c = resolve_configs("spa", p["preset"], **p["options"])
-    assert (c["encoder"].img_size, c["encoder"].embed_dim, c["encoder"].depth) == (224, 768, 12)
-    assert c["model"].grid == (128, 128, 32) and (c["model"].n_samples, c["model"].n_importance) == (72, 24)
-    assert c["train"].device == "cuda" and c["train"].bf16 and c["train"].grad_accum == 8
+    assert p["preset"] == "vit-b" and p["size"] == 224 and p["options"] == {"train.device": "cuda", "train.bf16": True}
+    c = make_config("spa", p["preset"], p["options"])
+    assert (c.encoder.img_size, c.encoder.embed_dim, c.encoder.depth) == (224, 768, 12)
+    assert c.model.grid == (128, 128, 32) and (c.model.render.n_samples, c.model.render.n_importance) == (72, 24)
+    assert c.train.device == "cuda" and c.train.bf16 and c.train.grad_accum == 8
 
 
 def test_counted_flops_are_linear_in_the_batch_and_grow_with_the_volume():

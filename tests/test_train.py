@@ -6,16 +6,17 @@ import torch
 import torch.nn as nn
 
 from spa_lite.model.encoder import build_encoder
-from spa_lite.model.mae import MAEModel, mae_config
+from spa_lite.model.mae import MAEConfig, MAEModel
 from spa_lite.train.augment import augment_batch, color_jitter
-from spa_lite.train.config import TrainConfig, train_config
+from spa_lite.configs import PRESETS
+from spa_lite.train.config import TrainConfig
 from spa_lite.train.ema import ModelEMA
 from spa_lite.train.optim import build_optimizer, layer_id, onecycle_lr, param_groups
 from spa_lite.train.sampler import ResumableBatchSampler
 
 
 def _mae():
-    return MAEModel(build_encoder("tiny", seed=0, img_size=32), mae_config("tiny"))
+    return MAEModel(build_encoder("tiny", seed=0, img_size=32), MAEConfig())
 
 
 def test_onecycle_values_at_known_steps():
@@ -146,6 +147,4 @@ def test_train_config_validation():
                        ({"device": "tpu"}, "device"), ({"grad_accum": 0}, "grad_accum")]:
         with pytest.raises(ValueError, match=match):
             TrainConfig(**bad)
-    with pytest.raises(ValueError, match="unknown train config keys"):
-        train_config("tiny", stepz=3)
-    assert train_config("vit-b").grad_accum == 8 and math.isclose(train_config("tiny", lr=0.1).lr, 0.1)
+    assert PRESETS["mae-vit-b"].train.grad_accum == 8 and PRESETS["spa-tiny"].train == TrainConfig()

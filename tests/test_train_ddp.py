@@ -9,7 +9,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from spa_lite.model.encoder import build_encoder
-from spa_lite.model.mae import MAEModel, mae_config
+from spa_lite.model.mae import MAEConfig, MAEModel
 from spa_lite.train.config import TrainConfig
 from spa_lite.train.loop import train
 from spa_lite.train.synthetic import SyntheticRooms
@@ -27,7 +27,7 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
     dist.init_process_group("gloo", rank=rank, world_size=world)
     try:
         torch.manual_seed(0)
-        model = MAEModel(build_encoder("tiny", seed=0, img_size=32, mask_ratio=0.75), mae_config("tiny"))
+        model = MAEModel(build_encoder("tiny", seed=0, img_size=32), MAEConfig(mask_ratio=0.75))
         init = {k: v.clone() for k, v in model.state_dict().items()}
         seen = []
 

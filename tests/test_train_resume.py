@@ -5,7 +5,7 @@ import torch
 
 import spa_lite
 from spa_lite.model.encoder import build_encoder
-from spa_lite.model.mae import MAEModel, mae_config
+from spa_lite.model.mae import MAEConfig, MAEModel
 from spa_lite.pretrain import run
 from spa_lite.train.checkpoint import load_checkpoint
 from spa_lite.train.config import TrainConfig
@@ -44,7 +44,7 @@ class Faulty(MAEModel):
 def _loop(out, fail_at=None, mode="nan", stop_after=None):
     cfg = TrainConfig(steps=6, batch_size=2, ckpt_every=2, lr=2e-3, augment="color_jitter")
     torch.manual_seed(0)
-    m = Faulty(build_encoder("tiny", seed=0, img_size=32, drop_path=0.1, mask_ratio=0.75), mae_config("tiny"),
+    m = Faulty(build_encoder("tiny", seed=0, img_size=32, drop_path=0.1), MAEConfig(mask_ratio=0.75),
                fail_at=fail_at, mode=mode)
     return train(m, DATA, cfg, out, run_config={"test": 1}, method="mae", stop_after=stop_after, progress=False)
 
@@ -115,7 +115,7 @@ def test_run_folder_and_load_encoder_returns_frozen_ema(uninterrupted):
     for name in ("checkpoint.pt", "metrics.csv", "config.json", "environment.json"):
         assert (uninterrupted / name).is_file()
     cfg = spa_lite.utils.io.read_json(uninterrupted / "config.json")
-    assert cfg["method"] == "mae" and cfg["encoder"]["mask_ratio"] == 0.75 and cfg["train"]["steps"] == 6
+    assert cfg["method"] == "mae" and cfg["model"]["mask_ratio"] == 0.75 and cfg["train"]["steps"] == 6
     assert "packages" in spa_lite.utils.io.read_json(uninterrupted / "environment.json")
     df = pd.read_csv(uninterrupted / "metrics.csv")
     assert list(df["step"]) == [1, 2, 3, 4, 5, 6]

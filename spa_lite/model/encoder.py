@@ -44,7 +44,6 @@ class EncoderConfig:
     depth: int = 6  # number of transformer blocks
     num_heads: int = 3  # attention heads per block
     mlp_ratio: float = 4.0  # hidden width of the block MLP / embed_dim
-    mask_ratio: float = 0.5  # share of patches masked during pre-training (paper: 0.5)
     drop_path: float = 0.0  # stochastic depth rate (linearly increasing over blocks)
 
     def __post_init__(self) -> None:
@@ -58,7 +57,6 @@ class EncoderConfig:
         if self.embed_dim % self.num_heads or self.embed_dim % 4:
             raise ValueError(f"embed_dim={self.embed_dim} must be divisible by num_heads={self.num_heads} and by 4")
         check_range("mlp_ratio", self.mlp_ratio, 0, lo_inclusive=False)
-        check_range("mask_ratio", self.mask_ratio, 0.0, 1.0, hi_inclusive=False)
         check_range("drop_path", self.drop_path, 0.0, 1.0, hi_inclusive=False)
 
     @property
@@ -78,7 +76,17 @@ ENCODER_PRESETS: dict[str, dict[str, Any]] = {
 
 def encoder_config(preset: str = "tiny", **overrides: Any) -> EncoderConfig:
     """A preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    return from_preset(EncoderConfig, ENCODER_PRESETS, preset, overrides, "encoder")
+    return from_preset(EncoderConfig, ENCODER_PRESETS, preset, overrides, "encoder config")
+
+
+# Fields older checkpoints and cards carry that the config no longer has (the mask ratio now lives
+# only in the pre-training method's config: SPAConfig / MAEConfig).
+LEGACY_ENCODER_KEYS = ("mask_ratio",)
+
+
+def encoder_config_from_dict(data: dict[str, Any]) -> EncoderConfig:
+    """An :class:`EncoderConfig` from a saved dict (checkpoint, config.json, card), legacy keys dropped."""
+    return EncoderConfig(**{k: v for k, v in data.items() if k not in LEGACY_ENCODER_KEYS})
 
 
 class DropPath(nn.Module):
@@ -304,7 +312,7 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
     if not isinstance(ckpt, dict) or "encoder_config" not in ckpt or not ({"encoder_ema", "encoder"} & set(ckpt)):
         raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint (needs 'encoder_config' and "
                          f"'encoder_ema' or 'encoder')")
-    enc = ViTEncoder(EncoderConfig(**ckpt["encoder_config"]))
+    enc = ViTEncoder(encoder_config_from_dict(ckpt["encoder_config"]))
     enc.load_state_dict(ckpt.get("encoder_ema") or ckpt["encoder"])
     return freeze(enc)
 

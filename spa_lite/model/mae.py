@@ -26,7 +26,6 @@ import torch.nn as nn
 from spa_lite.model.encoder import Block, ViTEncoder
 from spa_lite.model.pos_embed import sincos_2d
 from spa_lite.utils.validate import check_range
-from spa_lite.utils.config import from_preset
 
 
 @dataclass
@@ -38,7 +37,7 @@ class MAEConfig:
     decoder_num_heads: int = 4  # decoder attention heads (MAE: 16)
     decoder_mlp_ratio: float = 4.0  # decoder MLP hidden width / decoder_embed_dim
     norm_pix_loss: bool = True  # target = per-patch normalised pixels (MAE's default)
-    mask_ratio: float | None = None  # share of patches masked; None = the encoder config's mask_ratio
+    mask_ratio: float = 0.5  # share of patches masked (MAE paper 0.75; 0.5 here = SPA's, so the two differ in objective only)
 
     def __post_init__(self) -> None:
         check_range("decoder_embed_dim", self.decoder_embed_dim, 4, integer=True)
@@ -48,23 +47,8 @@ class MAEConfig:
             raise ValueError(f"decoder_embed_dim={self.decoder_embed_dim} must be divisible by "
                              f"decoder_num_heads={self.decoder_num_heads} and by 4")
         check_range("decoder_mlp_ratio", self.decoder_mlp_ratio, 0, lo_inclusive=False)
-        if self.mask_ratio is not None:
-            # MAE reconstructs masked patches: with nothing masked there is no loss.
-            check_range("mask_ratio", self.mask_ratio, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
-
-
-# Decoder presets per encoder preset (MAE's ViT-B/L decoder is 512 wide, 8 deep, 16 heads).
-MAE_PRESETS: dict[str, dict[str, Any]] = {
-    "tiny": dict(decoder_embed_dim=128, decoder_depth=2, decoder_num_heads=4),
-    "small": dict(decoder_embed_dim=256, decoder_depth=4, decoder_num_heads=8),
-    "vit-b": dict(decoder_embed_dim=512, decoder_depth=8, decoder_num_heads=16),
-    "vit-l": dict(decoder_embed_dim=512, decoder_depth=8, decoder_num_heads=16),
-}
-
-
-def mae_config(preset: str = "tiny", **overrides: Any) -> MAEConfig:
-    """The preset's decoder merged with the caller's overrides (the caller wins); unknown keys raise."""
-    return from_preset(MAEConfig, MAE_PRESETS, preset, overrides, "MAE")
+        # MAE reconstructs masked patches: with nothing masked there is no loss.
+        check_range("mask_ratio", self.mask_ratio, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
 
 
 def patchify(images: torch.Tensor, p: int) -> torch.Tensor:
@@ -107,7 +91,7 @@ class MAEModel(nn.Module):
 
     @property
     def mask_ratio(self) -> float:
-        return self.cfg.mask_ratio if self.cfg.mask_ratio is not None else self.encoder.config.mask_ratio
+        return self.cfg.mask_ratio
 
     def forward_decoder(self, cls: torch.Tensor, tokens: torch.Tensor, gh: int, gw: int) -> torch.Tensor:
         """[B, D] [CLS] and [B, N, D] tokens (masked = mask token) → [B, N, P·P·3] predictions."""
@@ -161,4 +145,4 @@ class MAEModel(nn.Module):
         return {"pred": unpatchify(pasted, p, gh, gw), "mask": mask_img}
 
 
-__all__ = ["MAEConfig", "MAE_PRESETS", "mae_config", "MAEModel", "patchify", "unpatchify"]
+__all__ = ["MAEConfig", "MAEModel", "patchify", "unpatchify"]

@@ -49,12 +49,12 @@ from spa_lite.render.neus import RenderConfig, Sharpness, render_in_chunks, rend
 from spa_lite.render.rays import all_pixel_index, gather_pixels, rays_from_pixels, sample_pixels
 from spa_lite.render.sh import C0, ColorMode
 from spa_lite.utils.validate import check_choice, check_range
-from spa_lite.utils.config import from_preset
 
 
 @dataclass
 class SPAConfig:
-    """SPA pre-training model (defaults = the ``tiny`` CPU preset; see ``SPA_PRESETS``)."""
+    """SPA pre-training model (defaults = the ``tiny`` CPU sizes; ``spa_lite.configs.PRESETS`` holds the
+    paper's). Rendering and the losses are sub-configs (``render``, ``loss``), each field declared once."""
 
     mask_ratio: float = 0.5  # MAE-style share of masked patches in training (paper 0.5)
     feature_source: Literal["encoder", "rgb"] = "encoder"  # "rgb": raw pixels as the feature maps (a control)
@@ -76,46 +76,23 @@ class SPAConfig:
     sdf_init_bias: float = 0.0  # initial SDF output bias
     sh_scale: float = 1.0 / C0  # DC SH coefficient = sh_scale × head output (1/C0: unit DC gain; 1 = raw)
     sh_scale_terms: ShScaleTerms = "dc"  # "dc": gain on DC only, l>=1 start at 0; "all": every term (old)
-    l_max: int = 2  # SH degree (paper 2 → 27 colour channels)
-    color_mode: ColorMode = "sh"  # "sh" (paper: basis evaluated) or "view_independent" (reference code)
     semantic_dim: int = 16  # C of the semantic volume = teacher channels (RADIO: 1280)
     teacher: TeacherKind = "class_embedding"  # "class_embedding" (labels; offline default) or "random_conv"
     teacher_seed: int = 0  # seed of the frozen teacher
     num_classes: int = 0  # classes of the class-embedding teacher; 0 = len(spa_lite.data.CLASS_NAMES)
     rays_per_view: int = 256  # rays sampled per view and step (paper 512)
-    n_samples: int = 48  # uniform samples per ray (paper 72)
-    n_importance: int = 16  # NeuS importance samples per ray (paper 24)
-    importance_steps: int = 2  # NeuS up-sampling rounds
-    base_inv_s: float = 64.0  # sharpness of the first up-sampling round
     init_inv_s: float = 20.0  # initial learnable NeuS sharpness s (NeuS: exp(10·0.3))
     near_min: float = 0.1  # smallest ray near distance, working-frame units
     rescale_rays: bool = True  # work in lengths / mean valid depth (reference) instead of metres
-    sdf_gradient: Literal["analytic", "autograd"] = "analytic"  # ∇s for the eikonal term (render/grid.py)
     render_chunk: int = 4096  # rays per chunk in render_images
-    color_loss: bool = True  # RGB rendering loss on
-    depth_loss: bool = True  # depth rendering loss on
-    semantic_loss: bool = True  # semantic rendering loss on
-    lambda_color: float = 10.0  # paper 10
-    lambda_depth: float = 1.0  # paper 1
-    lambda_semantic: float = 1.0  # paper 1
-    lambda_eikonal: float = 0.01  # paper 0.01
-    lambda_sdf: float = 10.0  # paper 10
-    lambda_free: float = 1.0  # paper 1
-    sdf_band: SdfBand = "paper"  # "paper" (t, α) or "reference" (0.25 truncation, hinge)
-    free_space_reading: FreeSpaceReading = "band"  # "band" (iSDF/GO-Surf), "literal" or "rest" (losses.py)
-    sdf_threshold: float = 0.05  # near-surface threshold t (paper 0.05)
-    sdf_truncation: float = 0.25  # truncation of sdf_band="reference"
-    free_alpha: float = 5.0  # α of the free-space loss (paper 5)
-    free_space_loss: FreeSpaceLoss = "bound"  # "bound" (paper: 0 for any 0<=s<=b) or "truncated" (|s - min(b, τ)|)
-    free_truncation: float = 0.25  # τ of free_space_loss="truncated", working-frame units
-    sdf_threshold_voxels: float | None = None  # band half-width t in voxels (overrides sdf_threshold); None = off
-    semantic_loss_kind: SemanticLossKind = "l1"  # "l1", "l2" or "cosine" (reference)
+    render: RenderConfig = dataclasses.field(default_factory=RenderConfig)  # ray sampling and shading
+    loss: LossConfig = dataclasses.field(default_factory=LossConfig)  # which losses, their weights and bands
 
     def __post_init__(self) -> None:
         check_range("mask_ratio", self.mask_ratio, 0.0, 1.0, hi_inclusive=False)
         for name in ("feature_dim", "upsample_hidden", "grid_x", "grid_y", "grid_z", "volume_dim", "attn_heads",
-                     "attn_points", "head_hidden", "semantic_dim", "rays_per_view", "n_samples", "render_chunk"):
-            check_range(name, getattr(self, name), 2 if name == "n_samples" else 1, integer=True)
+                     "attn_points", "head_hidden", "semantic_dim", "rays_per_view", "render_chunk"):
+            check_range(name, getattr(self, name), 1, integer=True)
         check_range("num_classes", self.num_classes, 0, integer=True)
         check_range("near_min", self.near_min, 0.0)
         check_range("teacher_seed", self.teacher_seed, 0, integer=True)
@@ -124,8 +101,9 @@ class SPAConfig:
         check_choice("teacher", self.teacher, ["class_embedding", "random_conv"])
         check_range("init_inv_s", self.init_inv_s, 0.0, lo_inclusive=False)
         check_range("sh_scale", self.sh_scale, 0.0, lo_inclusive=False)
-        self.render_config()  # validates the rendering fields
-        self.loss_config()  # validates the loss fields (incl. "all rendering losses off")
+        for name, cls in (("render", RenderConfig), ("loss", LossConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a {cls.__name__}")
         check_range("bounds_percentile", self.bounds_percentile, 0.0, 50.0, hi_inclusive=False)
         check_range("bounds_margin", self.bounds_margin, 0.0)
         check_choice("bounds_mode", self.bounds_mode, ["depth", "cameras"])
@@ -144,28 +122,6 @@ class SPAConfig:
     def grid(self) -> tuple[int, int, int]:
         return self.grid_x, self.grid_y, self.grid_z
 
-    def loss_config(self) -> LossConfig:
-        names = {f.name for f in dataclasses.fields(LossConfig)}
-        return LossConfig(**{k: getattr(self, k) for k in names})
-
-    def render_config(self) -> RenderConfig:
-        names = {f.name for f in dataclasses.fields(RenderConfig)}
-        return RenderConfig(**{k: getattr(self, k) for k in names})
-
-
-# `tiny`: the CPU default (benchmarks/bench_pretrain.py measures its step); `paper`: Sec. 2 / App. E.2 sizes.
-SPA_PRESETS: dict[str, dict[str, Any]] = {
-    "tiny": {},
-    "paper": dict(grid_x=128, grid_y=128, grid_z=32, volume_dim=64, feature_dim=64, upsample_hidden=128,
-                  attn_heads=8, attn_points=5, head_hidden=64, semantic_dim=1280, rays_per_view=512,
-                  n_samples=72, n_importance=24),
-}
-
-
-def spa_config(preset: str = "tiny", **overrides: Any) -> SPAConfig:
-    """A preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    return from_preset(SPAConfig, SPA_PRESETS, preset, overrides, "SPA")
-
 
 BATCH_KEYS = ("rgb", "depth", "K", "cam2world")
 
@@ -180,19 +136,19 @@ class SPAModel(nn.Module):
         value_dim = 3 if cfg.feature_source == "rgb" else cfg.feature_dim  # the rgb control skips the encoder
         self.volume = FeatureVolume(cfg.grid, cfg.volume_dim, value_dim, cfg.attn_heads, cfg.attn_points,
                                     cfg.key_from_values, cfg.view_variance)
-        sem_dim = cfg.semantic_dim if cfg.semantic_loss else 0
-        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale,
+        sem_dim = cfg.semantic_dim if cfg.loss.semantic_loss else 0
+        self.heads = VolumeHeads(cfg.volume_dim, cfg.head_hidden, cfg.render.l_max, sem_dim, cfg.sdf_init_bias, cfg.sh_scale,
                                  cfg.sh_scale_terms)
         self.sharpness = Sharpness(cfg.init_inv_s)
         self.teacher = None
-        if cfg.semantic_loss:
+        if cfg.loss.semantic_loss:
             n_cls = cfg.num_classes
             if n_cls == 0:
                 from spa_lite.data.classes import NUM_CLASSES
 
                 n_cls = NUM_CLASSES
             self.teacher = build_teacher(cfg.teacher, cfg.semantic_dim, n_cls, cfg.teacher_seed)
-        self.loss_cfg, self.render_cfg = cfg.loss_config(), cfg.render_config()
+        self.loss_cfg, self.render_cfg = cfg.loss, cfg.render
 
     def train(self, mode: bool = True) -> "SPAModel":
         super().train(mode)
@@ -290,9 +246,9 @@ class SPAModel(nn.Module):
         out = spa_losses(render, target, self.loss_cfg)
         out.update(self._metrics(render, target, rays, scale, inv_s, vol["seen"]))
         out.update(geometry_diagnostics(render, rays.depth, rays.valid, band_threshold(self.loss_cfg, voxel), voxel))
-        if cfg.color_mode == "sh":
+        if cfg.render.color_mode == "sh":
             out.update(view_dependence(vol["sh"].detach(), box, rays.origins, rays.directions,
-                                       render["depth"].detach(), rays.hit, cfg.l_max))
+                                       render["depth"].detach(), rays.hit, cfg.render.l_max))
         return out
 
     @torch.no_grad()
@@ -375,4 +331,4 @@ class SPAModel(nn.Module):
             self.train(was_training)
 
 
-__all__ = ["SPAConfig", "SPA_PRESETS", "spa_config", "SPAModel"]
+__all__ = ["SPAConfig", "SPAModel"]

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from spa_lite.utils.validate import check_choice, check_range
-from spa_lite.utils.config import from_preset
 
 AUGMENTS = ("none", "color_jitter")
 DEVICES = ("auto", "cpu", "cuda")
@@ -20,7 +19,7 @@ SPLITS = ("train", "all")
 
 @dataclass
 class TrainConfig:
-    """One pre-training run; every field is a CLI flag (``--grad-accum 2``)."""
+    """One pre-training run's optimisation (defaults = the ``tiny`` preset); a CLI flag each (``--train.grad-accum 2``)."""
 
     steps: int = 2000  # optimizer steps (the OneCycle schedule spans exactly these)
     batch_size: int = 2  # samples per micro-batch per process (each sample has V views)
@@ -78,19 +77,4 @@ class TrainConfig:
         check_choice("device", self.device, DEVICES)
 
 
-# Per encoder preset: tiny fits minutes on 2 CPU cores; vit-b follows the paper per GPU
-# (batch 2, 8 accumulation steps; lr scaled down from 8e-4 for a single GPU's batch of 16).
-TRAIN_PRESETS: dict[str, dict[str, Any]] = {
-    "tiny": dict(steps=2000, batch_size=2, grad_accum=1, lr=1e-3, ckpt_every=100),
-    "small": dict(steps=5000, batch_size=2, grad_accum=2, lr=5e-4, ckpt_every=250),
-    "vit-b": dict(steps=20000, batch_size=2, grad_accum=8, lr=1e-4, ckpt_every=500),
-    "vit-l": dict(steps=20000, batch_size=2, grad_accum=8, lr=1e-4, ckpt_every=500),
-}
-
-
-def train_config(preset: str = "tiny", **overrides: Any) -> TrainConfig:
-    """The preset merged with the caller's overrides (the caller wins); unknown keys raise."""
-    return from_preset(TrainConfig, TRAIN_PRESETS, preset, overrides, "train")
-
-
-__all__ = ["TrainConfig", "TRAIN_PRESETS", "train_config", "AUGMENTS", "DEVICES", "SPLITS"]
+__all__ = ["TrainConfig", "AUGMENTS", "DEVICES", "SPLITS"]

@@ -139,21 +139,13 @@ def mae_records(model, dataset, variant: str, max_samples: int | None = None, se
 
 def untrained_model(run_dir: str | Path) -> torch.nn.Module:
     """The run's model at step 0: same configs and seed (and ``init_from`` weights), no training."""
-    from spa_lite.model.encoder import EncoderConfig
+    from spa_lite.configs import from_run_config
     from spa_lite.pretrain import build_model
-    from spa_lite.train.config import TrainConfig
 
-    cfg = read_json(Path(run_dir) / "config.json")
-    method = cfg["method"]
-    if method == "spa":
-        from spa_lite.model.spa import SPAConfig as ModelConfig
-    elif method == "mae":
-        from spa_lite.model.mae import MAEConfig as ModelConfig
-    else:
-        raise ValueError(f"run {run_dir} has method={method!r}; only 'spa' and 'mae' runs have a full model")
-    cfgs = {"encoder": EncoderConfig(**cfg["encoder"]), "model": ModelConfig(**cfg["model"]),
-            "train": TrainConfig(**cfg["train"])}
-    return build_model(method, cfgs).eval()
+    cfg = from_run_config(read_json(Path(run_dir) / "config.json"))
+    if cfg.method not in ("spa", "mae"):
+        raise ValueError(f"run {run_dir} has method={cfg.method!r}; only 'spa' and 'mae' runs have a full model")
+    return build_model(cfg).eval()
 
 
 def evaluate_run(run_dir: str | Path, dataset, max_samples: int | None = None, novel_view: bool = True,

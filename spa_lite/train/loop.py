@@ -240,13 +240,14 @@ def config_differences(old: dict, new: dict) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
-def _comparable(run_config: dict) -> dict:
+def _comparable(run_config: dict, prefix: str = "") -> dict:
+    """Leaf path (``model.loss.depth_loss``) → value, without the operational train fields."""
     flat = {}
     for k, v in run_config.items():
-        if isinstance(v, dict):
-            flat.update({f"{k}.{kk}": vv for kk, vv in v.items() if not (k == "train" and kk in _OPERATIONAL)})
-        else:
-            flat[k] = v
+        if isinstance(v, dict) and k != "depth_stats":
+            flat.update(_comparable(v, f"{prefix}{k}."))
+        elif not (prefix == "train." and k in _OPERATIONAL):
+            flat[f"{prefix}{k}"] = v
     return flat
 
 

@@ -18,6 +18,7 @@ here is the older pooled score kept for the ablation runner.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ import pandas as pd
 import torch
 from torch.utils.data import DataLoader
 
-from spa_lite.model.encoder import EncoderConfig, ViTEncoder
+from spa_lite.configs import from_run_config
 from spa_lite.train.checkpoint import load_weights
 from spa_lite.train.loop import METRICS_NAME
 from spa_lite.utils.io import read_json
@@ -40,17 +41,12 @@ def load_run_model(run_dir: str | Path, ema: bool = True) -> tuple[torch.nn.Modu
     cfg = read_json(run_dir / "config.json")
     method = cfg["method"]
     ck = load_weights(run_dir / "checkpoint.pt") if method != "random" else None
-    encoder = ViTEncoder(EncoderConfig(**cfg["encoder"]))
-    if method == "mae":
-        from spa_lite.model.mae import MAEConfig, MAEModel
+    from spa_lite.pretrain import build_model
 
-        model = MAEModel(encoder, MAEConfig(**cfg["model"]))
-    elif method == "spa":
-        from spa_lite.model.spa import SPAConfig, SPAModel
-
-        model = SPAModel(encoder, SPAConfig(**cfg["model"]))
-    else:
+    tree = from_run_config(cfg)
+    if tree.method not in ("spa", "mae"):
         raise ValueError(f"run {run_dir} has method={method!r}; only 'spa' and 'mae' runs have a full model")
+    model = build_model(dataclasses.replace(tree, train=dataclasses.replace(tree.train, init_from=None)))
     if ema and ck.get("model_ema") is not None:
         state = {k[len("module."):]: v for k, v in ck["model_ema"].items() if k.startswith("module.")}
     elif ck.get("model") is not None:
