@@ -16,7 +16,8 @@ Encoders (``encoders()``): random init at three seeds (a random ViT is the floor
 encoders must clear, and its seed spread says how much a point moves by chance), the raw-pixel
 control, and every shipped encoder in ``data/encoders/`` (``spa_lite.zoo``); the privileged-state
 policy is the ceiling. The probe side is the controlled protocol on the 1000-scene ``objects`` set
-(the study's), [CLS] pooling as the paper, one probe seed, in ``results/zoo/probe``.
+(the study's), [CLS] pooling as the paper, one probe seed. Both caches live in ``data/fig6/`` (committed:
+small JSON files, so a later sitting on another machine resumes where this one stopped).
 
 ``--report`` compares the encoders on the tasks every one of them has finished
 (``results/zoo/fig6/report/``: results.csv, result.json with intervals and paired verdicts) and
@@ -30,9 +31,12 @@ import os
 import sys
 from pathlib import Path
 
-ROOT = Path("results/zoo")
-EMBODIED = ROOT / "fig6" / "embodied"
-PROBE = ROOT / "probe"
+# The per-(encoder, task, seed) results and the probe results are small JSON files, committed under
+# data/fig6 so that the accumulation survives from one sitting (and one machine) to the next.
+CACHE = Path("data/fig6")
+EMBODIED = CACHE / "embodied"
+PROBE = CACHE / "probe"
+OUT = Path("results/zoo/fig6")  # the report and the figure
 PROBE_DATA = dict(family="objects", scenes=1000, views=6, size=64, seed=0, view_sampling="window", window=9)
 PROBE_SETTINGS = dict(seeds=1, cfg=dict(epochs=100, batch_size=256), protocol="controlled", n_boot=2000)
 BUDGET = "default"
@@ -89,7 +93,7 @@ def report(specs: list[str]) -> int:
     if not tasks:
         print(f"no task is finished by every encoder yet: {done}", file=sys.stderr)
         return 1
-    out = ROOT / "fig6" / "report"
+    out = OUT / "report"
     # every (encoder, task, seed) is cached: this re-summarises, it trains nothing
     cmp = run_comparison(specs, EMBODIED, budget=BUDGET, ceiling=True, tasks=tasks, progress=False)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,7 +103,7 @@ def report(specs: list[str]) -> int:
     print(f"tasks: {tasks}")
     print(points.to_string(index=False))
     print(stats)
-    print(save_figure(fig, ROOT / "fig6" / "figures" / "fig6_zoo"))
+    print(save_figure(fig, OUT / "figures" / "fig6_zoo"))
     return 0
 
 

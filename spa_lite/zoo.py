@@ -41,6 +41,11 @@ RECIPES: dict[str, dict[str, Any]] = {
     # the paper's setup at lite scale: SPA started from our MAE (App. E.2: layer decay 0.8)
     "spa-tiny-maeinit": dict(method="spa", preset="tiny", steps=2000, releases=(1000, 2000),
                              overrides={"init_from": "zoo-run:mae-tiny@2000", "layer_decay": 0.8}),
+    # the same with the leak-free box (issue 9): cameras + per-family depth range, so depth can only
+    # come from the images; starts from the mae-tiny-2k release (the float16 copy of mae-tiny@2000)
+    "spa-tiny-maeinit-leakfree": dict(method="spa", preset="tiny", steps=2000, releases=(1000, 2000),
+                                      overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8,
+                                                 "bounds_mode": "cameras"}),
 }
 
 
