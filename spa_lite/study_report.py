@@ -41,6 +41,9 @@ SPA, MAE = "01_pretrain_spa", "01_pretrain_mae"
 # in the paper's setup (SPA initialised from MAE: mae-tiny@2000 + 2000 SPA steps, 0.88 CPU-h in all) against
 # MAE's longest shipped run (5000 steps, 0.34 CPU-h; spa_lite.zoo cards).
 PAIRS = ((SPA, MAE), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-5k"))
+# Shipped SPA encoders whose release-card controls every report with an SPA stage carries (the study need not run them):
+# the leak-free box arm, where a rendered-depth gain over the mean-feature ablation can only come from images.
+CARD_CONTROLS = ("zoo:spa-tiny-maeinit-leakfree-2k",)
 PROBE, EMBODIED = "02_camera_pose_probe", "04_embodied_eval"
 STATUSES = ("replicated", "not replicated", "inconclusive at this budget", "not run")
 MIN_UNITS = 5  # fewer independent units (scenes, episodes, encoders) than this: inconclusive whatever the interval
@@ -151,6 +154,12 @@ def heldout_difference(out: Path, control: str, metric: str) -> tuple[Interval, 
     return _interval(d), [f]
 
 
+def _card_present(name: str) -> bool:
+    from spa_lite.zoo import CARD_FILE, zoo_dir
+
+    return (zoo_dir() / name[len("zoo:"):] / CARD_FILE).is_file()
+
+
 def shipped_heldout_difference(name: str, control: str, metric: str) -> tuple[Interval, list[Path]] | str:
     """The same paired difference for a shipped encoder, from its release card's held-out report
     (``spa_lite.zoo``: 16 unseen scenes, computed with the run's full model at release)."""
@@ -202,7 +211,9 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
         if f.key.startswith("probe_") or f.key == "embodied":
             todo += [(f, pair) for pair in (PAIRS[0], *shipped)]
         elif f.key.startswith("controls_"):  # the study's own SPA run, then each shipped SPA encoder's card
-            todo += [(f, None)] + [(f, (p[0], None)) for p in shipped]
+            cards = [n for n in CARD_CONTROLS if (out / SPA).is_dir() and n not in {p[0] for p in shipped}
+                     and _card_present(n)]  # beside the study's own SPA run
+            todo += [(f, None)] + [(f, (p[0], None)) for p in shipped] + [(f, (n, None)) for n in cards]
         else:
             todo.append((f, None))
     for f, pair in todo:

@@ -88,7 +88,7 @@ def synthetic_study(out: Path, case: str) -> Path:
 @pytest.mark.parametrize("case", ["better", "worse", "none"])
 def test_every_verdict_follows_the_synthetic_numbers(tmp_path, case):
     out = synthetic_study(tmp_path / case, case)
-    vs = {v["key"]: v for v in verdicts(out, n_boot=500)}
+    vs = {v["key"]: v for v in verdicts(out, n_boot=500) if "shipped" not in v["finding"]}
     for f in FINDINGS:
         assert vs[f.key]["status"] == EXPECTED[case], (f.key, vs[f.key])
         if case != "none":  # the effect has the sign of the case times the claimed direction
@@ -126,8 +126,14 @@ def test_report_lines_links_and_html(tmp_path):
     out = synthetic_study(tmp_path / "s", "better")
     paths = write_report(out, n_boot=500)
     md = paths["md"].read_text()
-    lines = [ln for ln in md.splitlines() if ln.startswith("- **")]
+    lines = [ln for ln in md.splitlines() if ln.startswith("- **") and "shipped" not in ln]
     assert sum("**replicated**" in ln for ln in lines) == len(FINDINGS)
+    # beside the study's SPA run, the leak-free arm's card lines: colour from the images, depth not resolved
+    free = {x["key"]: x for x in verdicts(out, n_boot=500) if "zoo:spa-tiny-maeinit-leakfree-2k" in x["finding"]}
+    assert set(free) == {"controls_mean_features_psnr", "controls_mean_features_depth", "controls_baseline_psnr",
+                         "controls_baseline_depth"}
+    assert free["controls_mean_features_psnr"]["status"] == "replicated"  # +1.76 [1.40, 2.18] dB
+    assert free["controls_mean_features_depth"]["status"] == "inconclusive at this budget"  # +0.054 [-0.024, 0.142]
     assert sum("**not run**" in ln for ln in lines) == 3  # the ablation findings: not stages of the study
     for target in re.findall(r"\]\(([^)]+)\)", md):  # every link resolves, relative to the report
         assert (out / target).exists(), target
@@ -161,7 +167,7 @@ def test_report_from_stage_folders_written_by_the_real_writers(tmp_path):
                    demo_root=tmp_path / "demos", progress=False, n_boot=200, tasks="reach", demos=1, episodes=1,
                    seeds=[100, 200], epochs=1, horizon=60, workers=1, size=32)
     paths = write_report(out, n_boot=200)
-    vs = {v["key"]: v for v in verdicts(out, n_boot=200)}
+    vs = {v["key"]: v for v in verdicts(out, n_boot=200) if "shipped" not in v["finding"]}
     for key in ("probe_translation", "probe_rotation", "embodied", "controls_mean_features_psnr",
                 "controls_baseline_depth"):  # 2-3 held-out scenes / 2 episodes: too few units for any claim
         assert vs[key]["status"] == "inconclusive at this budget" and vs[key]["n_units"] < 5, vs[key]
@@ -180,7 +186,7 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
     rng = np.random.default_rng(0)
     out = tmp_path / "s"
     _probe(out, -1.0, rng)  # the study's own runs: SPA worse
-    assert not any("shipped" in v["finding"] for v in verdicts(out, n_boot=300))
+    assert not any("shipped" in v["finding"] and "leakfree" not in v["finding"] for v in verdicts(out, n_boot=300))
     pairs = [(f"s{s}", a, b) for s in range(12) for a in range(3) for b in range(3) if a != b]
     t = rng.uniform(0.3, 0.6, len(pairs))
     for name, err in (("zoo:mae-tiny-5k", t), ("zoo:spa-tiny-maeinit-2k", t - 0.1)):
@@ -190,7 +196,8 @@ def test_the_shipped_pair_gets_its_own_verdict_lines_only_where_the_study_measur
             "view_b": [p[2] for p in pairs], "translation_error": err, "rotation_error_deg": 20 + 100 * err,
             "pooling": "cls"}))
         atomic_write_json(d / "result.json", {"encoder": name, "params": {"pooling": "cls", "control": None}})
-    v = {(x["key"], "shipped" in x["finding"]): x for x in verdicts(out, n_boot=300)}
+    rows = verdicts(out, n_boot=300)
+    v = {(x["key"], "shipped" in x["finding"]): x for x in rows if "leakfree" not in x["finding"]}
     assert v[("probe_translation", False)]["status"] == "not replicated"
     assert v[("probe_translation", True)]["status"] == "replicated"
     assert "zoo:spa-tiny-maeinit-2k − zoo:mae-tiny-5k" in v[("probe_translation", True)]["effect"]
