@@ -1,0 +1,1062 @@
+"""Meta-World with a Diffusion Policy on frozen [CLS] features (SPA paper Sec. 4 / Appendix, "Meta-World").
+
+The paper evaluates 48 Meta-World tasks with a Diffusion Policy (Chi et al. 2023) on the frozen
+encoder's [CLS] feature, "adhering to the setup of" 3D Diffusion Policy (DP3, Ze et al. 2024):
+10 demonstrations per task (single-task training), 20 evaluation rollouts, seeds 100, 200, 300.
+Everything else is unstated; this module follows Diffusion Policy's / DP3's Meta-World settings
+and says so field by field (:class:`DiffusionPolicyConfig`, :class:`DPEvalConfig`).
+
+Policy (from Diffusion Policy, CNN variant, ``obs_as_global_cond``): a 1-D temporal convolutional
+U-Net over the action sequence [pred_horizon, 4] predicts the noise (``prediction_type="epsilon"``,
+DP's default; DP3's Meta-World config predicts the sample, ``"sample"`` is allowed). Each residual
+block is FiLM-conditioned on ``[sinusoidal timestep embedding → MLP, flattened observations]``;
+the observations are the last ``obs_horizon`` frames' frozen [CLS] features followed by the 4
+proprioceptive dims ``obs[:4]`` (hand xyz + gripper, the kit's VC-1 pipeline's proprio; DP3 uses a
+9-D agent_pos of end-effector and finger positions). Channel sizes are small for the CPU
+(``down_dims=(64, 128, 256)`` instead of DP3's 512/1024/2048). ``network="mlp"`` is a conditional MLP
+over the flattened action sequence, the sinusoidal step embedding and the observations (ours, not DP's):
+on one shared CPU core a U-Net training step (batch 128) took ~260 ms and a 10-step DDIM plan ~75 ms,
+the MLP's ~10 ms and ~4 ms, so the CPU budgets (``smoke``, ``default``) use the MLP and ``paper`` the U-Net.
+
+Horizons and schedules (DP3's Meta-World config): observation horizon 2, prediction horizon 4,
+3 action steps executed per plan (receding horizon); 100 training timesteps, ``squaredcos_cap_v2``
+betas, ``clip_sample=True``; DDPM noise for training (``diffusers.DDPMScheduler.add_noise``), DDIM
+with 10 inference steps and eta 0 for sampling (``diffusers.DDIMScheduler``; ``set_alpha_to_one``,
+``steps_offset=0``). Optimiser AdamW lr 1e-4, betas (0.95, 0.999), weight decay 1e-6, cosine
+schedule after 500 warm-up steps, batch 128, EMA of the weights (power 0.75, max decay 0.9999) used
+for evaluation. Only the noise schedulers come from ``diffusers`` (imported lazily: ~2–3 s, no
+network access, no weights).
+
+Data (Diffusion Policy's sequence sampler): every window of ``pred_horizon`` consecutive steps of a
+demonstration, starting from ``-(obs_horizon - 1)`` to ``T - pred_horizon + action_horizon - 1``; steps
+before the start / after the end repeat the first / last step (edge padding). A window's conditioning
+is its first ``obs_horizon`` observations, its target all ``pred_horizon`` actions; at execution the
+actions ``[obs_horizon - 1, obs_horizon - 1 + action_horizon)`` are run. Actions are scaled to [-1, 1]
+per dimension from the training set's min/max (DP's "limits" normaliser); observations are z-scored
+(our choice for high-dimensional frozen features; ``obs_norm="limits"`` is DP's).
+
+Evaluation (DP3's MetaworldRunner): episodes of 200 steps (DP3's ``episode_length``); an episode
+succeeds when ``info['success']`` holds at **any** step (DP3: ``is_success = is_success or
+info['success']``), unlike the kit's VC-1 protocol, which scores the final step of a 500-step episode
+(:mod:`spa_lite.embodied.rollout`). Since nothing after the first success changes the score, an episode
+stops there (``stop_on_success``). Demonstrations: the kit's scripted experts
+(:mod:`spa_lite.embodied.demos`), 200 steps, kept when they succeed at any step (DP3 also requires
+>= 5 successful steps; not enforced here). Episode seeds ``seed + e`` and training seeds 100, 200, 300
+(the kit's VC-1 convention); the DDIM noise of episode ``e`` is drawn from ``torch.Generator`` seeded
+with its episode seed, so results do not depend on the number of workers.
+
+Output of :func:`run_dp_metaworld` (the layout of :func:`spa_lite.embodied.runner.run_embodied`):
+``pairs/<task>__seed<seed>.json`` per finished (task, seed), written atomically (a rerun skips them;
+different parameters raise), ``results.csv`` (long format, suite ``metaworld-dp``), ``episodes.csv``
+and ``result.json``. Budgets (:data:`DP_BUDGETS`): ``smoke`` (reach, 2 demos, 2 rollouts, 3 epochs),
+``default`` (:data:`DP_DEFAULT_TASKS`: 8 tasks spanning Seo et al.'s easy / medium / hard / very-hard groups;
+10 demos, 10 rollouts, seeds 100/200/300, MLP, 100 epochs; ~25–50 min on the shared 2-core machine) and
+``paper`` (the 48 tasks, 10 demos, 20 rollouts, seeds 100/200/300, U-Net, 3000 epochs; GPU-sized).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from spa_lite.embodied.bc import check_image_size, demo_embeddings, encoder_fingerprint
+from spa_lite.embodied.budgets import budget_power, check_seed_spacing
+from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
+from spa_lite.embodied.envs import CAMERAS, PixelRenderer, check_gl, frames_to_tensor, make_env, reset_env
+from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
+from spa_lite.embodied.rollout import make_pool
+from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, method_name, parse_seeds
+from spa_lite.embodied.stats import method_intervals
+from spa_lite.embodied.tasks import parse_tasks
+from spa_lite.utils.device import module_device, resolve_device
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
+from spa_lite.utils.progress import progress as tqdm
+from spa_lite.utils.validate import check_choice, check_range
+
+# ---------------------------------------------------------------------------------------------------------- tasks
+
+# The paper's 48 Meta-World tasks (Appendix, "Meta-World"), in the paper's order.
+DP_METAWORLD_TASKS: tuple[str, ...] = (
+    "button-press-wall", "door-close", "door-unlock", "drawer-close", "drawer-open", "faucet-close", "plate-slide",
+    "plate-slide-back", "plate-slide-side", "window-close", "basketball", "bin-picking", "box-close", "coffee-push",
+    "assembly", "disassemble", "push-wall", "shelf-place", "door-open", "button-press", "sweep-into", "door-lock",
+    "reach-wall", "hammer", "stick-push", "button-press-topdown", "handle-press-side", "plate-slide-back-side",
+    "sweep", "button-press-topdown-wall", "handle-press", "push", "coffee-pull", "dial-turn", "reach",
+    "coffee-button", "pick-place-wall", "stick-pull", "hand-insert", "peg-insert-side", "pick-place",
+    "faucet-open", "push-back", "lever-pull", "handle-pull", "soccer", "window-open", "pick-out-of-hole",
+)
+
+# Difficulty groups of Seo et al. 2022 (Masked World Models), as DP3 reports Meta-World (easy 28, medium 11,
+# hard 6, very hard 5 of the 50 tasks); the paper's 48 leave out handle-pull-side and peg-unplug-side (easy).
+_GROUPS = {
+    "easy": ("button-press", "button-press-topdown", "button-press-topdown-wall", "button-press-wall",
+             "coffee-button", "dial-turn", "door-close", "door-lock", "door-open", "door-unlock", "drawer-close",
+             "drawer-open", "faucet-close", "faucet-open", "handle-press", "handle-press-side", "handle-pull",
+             "handle-pull-side", "lever-pull", "plate-slide", "plate-slide-back", "plate-slide-back-side",
+             "plate-slide-side", "reach", "reach-wall", "window-close", "window-open", "peg-unplug-side"),
+    "medium": ("basketball", "bin-picking", "box-close", "coffee-pull", "coffee-push", "hammer", "peg-insert-side",
+               "push-wall", "soccer", "sweep", "sweep-into"),
+    "hard": ("assembly", "hand-insert", "pick-out-of-hole", "pick-place", "push", "push-back"),
+    "very-hard": ("shelf-place", "disassemble", "stick-pull", "stick-push", "pick-place-wall"),
+}
+DIFFICULTY: dict[str, str] = {t: g for g, ts in _GROUPS.items() for t in ts}
+
+# The default budget's subset: the paper's VC-1 five (button-press-topdown, drawer-open, bin-picking, hammer,
+# assembly) plus reach, push and stick-push, so that every difficulty group has at least one task.
+DP_DEFAULT_TASKS: tuple[str, ...] = ("button-press-topdown", "drawer-open", "reach", "bin-picking", "hammer",
+                                     "assembly", "push", "stick-push")
+TASK_ALIASES = {"dp48": DP_METAWORLD_TASKS, "dp-default": DP_DEFAULT_TASKS}
+
+SUITE = "metaworld-dp"  # the results' suite column (the VC-1 MLP evaluation is "metaworld-lite")
+DP_HORIZON = 200  # DP3's MetaWorldEnv episode_length
+
+
+def parse_dp_tasks(tasks) -> list[str]:
+    """:func:`spa_lite.embodied.tasks.parse_tasks` plus the aliases ``"dp48"`` (the paper's 48) and
+    ``"dp-default"`` (the default budget's 8); unknown names fail at once, listing the valid ones."""
+    items = [t.strip() for t in tasks.split(",") if t.strip()] if isinstance(tasks, str) else tasks
+    if isinstance(items, (list, tuple)):
+        expanded: list = []
+        for t in items:
+            expanded += list(TASK_ALIASES[t]) if isinstance(t, str) and t in TASK_ALIASES else [t]
+        items = expanded
+    return parse_tasks(items)
+
+
+# ---------------------------------------------------------------------------------------------------------- config
+
+BETA_SCHEDULES = ("linear", "scaled_linear", "squaredcos_cap_v2")
+NETWORKS = ("unet", "mlp")
+
+
+def _int_tuple(name: str, value) -> tuple[int, ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) or not value:
+        raise ValueError(f"{name}={value!r} must be a non-empty list of positive integers, e.g. [64, 128, 256]")
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name}={value!r} must be a non-empty list of positive integers, e.g. [64, 128, 256]")
+    return tuple(value)
+
+
+def _check_bool(name: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}={value!r} must be True or False")
+    return value
+
+
+@dataclass
+class DiffusionPolicyConfig:
+    """A Diffusion Policy on frozen features: shape, noise schedule, optimisation (DP3 Meta-World defaults)."""
+
+    obs_horizon: int = 2  # observations the policy conditions on (DP3 n_obs_steps: 2)
+    pred_horizon: int = 4  # actions predicted per plan (DP3 horizon: 4; DP image: 16)
+    action_horizon: int = 3  # actions executed per plan before re-planning (DP3 n_action_steps: 3; DP: 8)
+    network: str = "unet"  # "unet": DP's 1-D temporal conv U-Net with FiLM; "mlp": conditional MLP (ours)
+    down_dims: tuple[int, ...] = (64, 128, 256)  # U-Net channels per level (DP3: 512, 1024, 2048; small for CPU)
+    kernel_size: int = 5  # U-Net temporal kernel (DP/DP3: 5)
+    n_groups: int = 8  # GroupNorm groups (DP/DP3: 8)
+    step_embed_dim: int = 64  # diffusion-step embedding width (DP3: 128)
+    mlp_hidden: tuple[int, ...] = (256, 256, 256)  # hidden widths of network="mlp"
+    num_train_timesteps: int = 100  # diffusion steps in training (DP/DP3: 100)
+    num_inference_steps: int = 10  # DDIM steps at sampling (DP3: 10)
+    beta_schedule: str = "squaredcos_cap_v2"  # noise schedule (DP/DP3: squaredcos_cap_v2)
+    prediction_type: str = "epsilon"  # network target: "epsilon" (DP) or "sample" (DP3's Meta-World config)
+    clip_sample: bool = True  # clip the predicted clean sample to [-1, 1] (DP/DP3: True)
+    epochs: int = 3000  # passes over the training windows (DP3: 3000)
+    batch_size: int = 128  # windows per batch (DP3: 128)
+    lr: float = 1e-4  # AdamW learning rate (DP/DP3: 1e-4)
+    weight_decay: float = 1e-6  # AdamW weight decay (DP/DP3: 1e-6)
+    lr_warmup_steps: int = 500  # linear warm-up steps before the cosine decay (DP/DP3: 500)
+    lr_schedule: str = "cosine"  # "cosine" (DP/DP3) or "constant" (after the warm-up)
+    ema: bool = True  # evaluate an exponential moving average of the weights (DP/DP3: on)
+    ema_power: float = 0.75  # EMA warm-up power: decay = 1 - (1 + step)^-power (DP/DP3: 0.75)
+    ema_max_decay: float = 0.9999  # EMA decay cap (DP/DP3: 0.9999)
+    obs_norm: str = "zscore"  # observations: "zscore" (ours, for frozen features) or "limits" ([-1, 1], DP)
+    seed: int = 0  # training seed: initialisation, batch order, noise and timesteps
+
+    def __post_init__(self) -> None:
+        for k in ("obs_horizon", "pred_horizon", "action_horizon"):
+            check_range(k, getattr(self, k), 1, integer=True)
+        need = self.obs_horizon - 1 + self.action_horizon
+        if self.pred_horizon < need:
+            raise ValueError(f"pred_horizon={self.pred_horizon} is too short: the executed actions run from step "
+                             f"obs_horizon-1={self.obs_horizon - 1} for action_horizon={self.action_horizon} steps; "
+                             f"allowed: pred_horizon >= obs_horizon - 1 + action_horizon = {need}")
+        check_choice("network", self.network, NETWORKS)
+        self.down_dims = _int_tuple("down_dims", self.down_dims)
+        self.mlp_hidden = _int_tuple("mlp_hidden", self.mlp_hidden)
+        check_range("kernel_size", self.kernel_size, 1, integer=True)
+        if self.kernel_size % 2 == 0:
+            raise ValueError(f"kernel_size={self.kernel_size} must be odd (the convolutions keep the length)")
+        check_range("n_groups", self.n_groups, 1, integer=True)
+        check_range("step_embed_dim", self.step_embed_dim, 2, integer=True)
+        if self.step_embed_dim % 2:
+            raise ValueError(f"step_embed_dim={self.step_embed_dim} must be even (sin and cos halves)")
+        if self.network == "unet":
+            bad = [d for d in self.down_dims if d % self.n_groups]
+            if bad:
+                raise ValueError(f"down_dims={list(self.down_dims)}: every width must be a multiple of "
+                                 f"n_groups={self.n_groups} (GroupNorm); {bad} are not")
+            step = 2 ** (len(self.down_dims) - 1)
+            if self.pred_horizon % step:
+                raise ValueError(f"pred_horizon={self.pred_horizon} must be a multiple of {step}: the U-Net with "
+                                 f"down_dims={list(self.down_dims)} halves the sequence {len(self.down_dims) - 1} "
+                                 f"times; allowed: a multiple of {step}, or fewer down_dims")
+        check_range("num_train_timesteps", self.num_train_timesteps, 2, integer=True)
+        check_range("num_inference_steps", self.num_inference_steps, 1, self.num_train_timesteps, integer=True)
+        check_choice("beta_schedule", self.beta_schedule, BETA_SCHEDULES)
+        check_choice("prediction_type", self.prediction_type, ("epsilon", "sample"))
+        _check_bool("clip_sample", self.clip_sample)
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("batch_size", self.batch_size, 1, integer=True)
+        check_range("lr", self.lr, 0, lo_inclusive=False)
+        check_range("weight_decay", self.weight_decay, 0)
+        check_range("lr_warmup_steps", self.lr_warmup_steps, 0, integer=True)
+        check_choice("lr_schedule", self.lr_schedule, ("cosine", "constant"))
+        _check_bool("ema", self.ema)
+        check_range("ema_power", self.ema_power, 0, lo_inclusive=False)
+        check_range("ema_max_decay", self.ema_max_decay, 0, 1, hi_inclusive=False)
+        check_choice("obs_norm", self.obs_norm, ("zscore", "limits"))
+        check_range("seed", self.seed, 0, integer=True)
+
+    @property
+    def exec_start(self) -> int:
+        """Index in the predicted sequence of the first executed action (the current step)."""
+        return self.obs_horizon - 1
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["down_dims"], d["mlp_hidden"] = list(self.down_dims), list(self.mlp_hidden)
+        return d
+
+
+# ---------------------------------------------------------------------------------------------------------- data
+
+def window_indices(length: int, pred_horizon: int, obs_horizon: int, action_horizon: int) -> np.ndarray:
+    """Step indices [N, pred_horizon] of every training window of an episode of ``length`` steps.
+
+    Diffusion Policy's sampler: windows start at ``-(obs_horizon - 1)`` (``pad_before``) up to
+    ``length - pred_horizon + action_horizon - 1`` (``pad_after = action_horizon - 1``), both capped at
+    ``pred_horizon - 1``; indices outside the episode are clamped to its first / last step.
+    """
+    check_range("length", length, 1, integer=True)
+    pad_before = min(obs_horizon - 1, pred_horizon - 1)
+    pad_after = min(action_horizon - 1, pred_horizon - 1)
+    starts = np.arange(-pad_before, length - pred_horizon + pad_after + 1)
+    if starts.size == 0:
+        starts = np.array([-pad_before])
+    idx = starts[:, None] + np.arange(pred_horizon)[None, :]
+    return np.clip(idx, 0, length - 1)
+
+
+def cut_windows(obs: torch.Tensor, actions: torch.Tensor, cfg: DiffusionPolicyConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """One episode's per-step observations [T, F] and actions [T, A] → conditioning windows
+    [N, obs_horizon, F] and action windows [N, pred_horizon, A] (see :func:`window_indices`)."""
+    if obs.ndim != 2 or actions.ndim != 2 or obs.shape[0] != actions.shape[0]:
+        raise ValueError(f"obs [T, F] and actions [T, A] must have the same T; got {tuple(obs.shape)} and "
+                         f"{tuple(actions.shape)}")
+    idx = torch.from_numpy(window_indices(obs.shape[0], cfg.pred_horizon, cfg.obs_horizon, cfg.action_horizon))
+    return obs[idx[:, :cfg.obs_horizon]], actions[idx]
+
+
+def episode_observations(emb: torch.Tensor | None, obs: np.ndarray, proprio: bool = True) -> torch.Tensor:
+    """Per-step policy observations [T, D (+4)]: the frame's [CLS] feature, then ``obs[:4]`` when ``proprio``.
+    ``emb=None`` uses the 39-D privileged state instead of image features (a sanity check)."""
+    o = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+    if emb is None:
+        return o
+    parts = [emb.float()] + ([o[:, :4]] if proprio else [])
+    return torch.cat(parts, dim=1)
+
+
+def dp_dataset(demos: list[dict], embeddings: list[torch.Tensor] | None, cfg: DiffusionPolicyConfig,
+               proprio: bool = True) -> dict[str, torch.Tensor]:
+    """Training data of a task: ``obs_windows`` [N, To, F], ``action_windows`` [N, H, A] and the per-step
+    ``obs`` [ΣT, F] / ``actions`` [ΣT, A] the normalisers are fitted on."""
+    if not demos:
+        raise ValueError("demos is empty: the diffusion policy needs at least one demonstration")
+    ow, aw, os_, as_ = [], [], [], []
+    for i, d in enumerate(demos):
+        o = episode_observations(None if embeddings is None else embeddings[i], d["obs"], proprio)
+        a = torch.as_tensor(np.asarray(d["actions"]), dtype=torch.float32)
+        w_o, w_a = cut_windows(o, a, cfg)
+        ow.append(w_o), aw.append(w_a), os_.append(o), as_.append(a)
+    return {"obs_windows": torch.cat(ow), "action_windows": torch.cat(aw), "obs": torch.cat(os_),
+            "actions": torch.cat(as_)}
+
+
+class Normalizer(nn.Module):
+    """Per-dimension affine map ``(x - center) * scale``: "limits" sends [min, max] to [-1, 1] (Diffusion
+    Policy's), "zscore" gives zero mean and unit variance. Constant dimensions map to 0 (scale 1)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("center", torch.zeros(dim))
+        self.register_buffer("scale", torch.ones(dim))
+
+    @torch.no_grad()
+    def fit(self, x: torch.Tensor, mode: str) -> "Normalizer":
+        check_choice("mode", mode, ("limits", "zscore"))
+        x = x.reshape(-1, x.shape[-1]).double()
+        if mode == "limits":
+            lo, hi = x.min(0).values, x.max(0).values
+            center, spread = (hi + lo) / 2, (hi - lo) / 2
+        else:
+            center, spread = x.mean(0), x.std(0, unbiased=False)
+        scale = torch.where(spread > 1e-6, 1.0 / spread.clamp_min(1e-12), torch.ones_like(spread))
+        self.center.copy_(center.float())
+        self.scale.copy_(scale.float())
+        return self
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.center) * self.scale
+
+    def inverse(self, x: torch.Tensor) -> torch.Tensor:
+        return x / self.scale + self.center
+
+
+# ---------------------------------------------------------------------------------------------------------- networks
+
+class StepEmbedding(nn.Module):
+    """Diffusion step t [B] → sinusoidal features [B, dim] → MLP (Mish) → [B, dim], as in Diffusion Policy."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.dim = dim
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.Mish(), nn.Linear(4 * dim, dim))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        half = self.dim // 2
+        freq = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / max(half - 1, 1))
+        ang = t.float()[:, None] * freq[None, :]
+        return self.mlp(torch.cat([ang.sin(), ang.cos()], dim=-1))
+
+
+class ConvNormMish(nn.Sequential):
+    """Conv1d (same length) → GroupNorm → Mish."""
+
+    def __init__(self, cin: int, cout: int, kernel: int, groups: int) -> None:
+        super().__init__(nn.Conv1d(cin, cout, kernel, padding=kernel // 2), nn.GroupNorm(groups, cout), nn.Mish())
+
+
+class FiLMResidualBlock(nn.Module):
+    """Two conv blocks; the first one's output is modulated per channel, ``scale * h + shift``, with
+    (scale, shift) a linear map of the conditioning vector (FiLM); 1×1 conv on the skip when widths differ."""
+
+    def __init__(self, cin: int, cout: int, cond_dim: int, kernel: int, groups: int) -> None:
+        super().__init__()
+        self.conv1 = ConvNormMish(cin, cout, kernel, groups)
+        self.conv2 = ConvNormMish(cout, cout, kernel, groups)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
+        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        h = self.conv1(x)
+        scale, shift = self.film(cond)[:, :, None].chunk(2, dim=1)
+        return self.conv2(scale * h + shift) + self.skip(x)
+
+
+class ConditionalUnet1D(nn.Module):
+    """Diffusion Policy's temporal U-Net: noisy actions [B, H, A], step [B], conditioning [B, C] → [B, H, A].
+
+    Down path: per level two FiLM residual blocks, then a stride-2 conv (except at the last level); two
+    blocks in the middle; up path: concatenate the matching down level's output, two blocks, a stride-2
+    transposed conv; a conv block and a 1×1 conv back to the action width.
+    """
+
+    def __init__(self, act_dim: int, cond_dim: int, cfg: DiffusionPolicyConfig) -> None:
+        super().__init__()
+        k, g, dims = cfg.kernel_size, cfg.n_groups, list(cfg.down_dims)
+        c = cfg.step_embed_dim + cond_dim
+        self.step = StepEmbedding(cfg.step_embed_dim)
+        widths = [act_dim] + dims
+        self.down = nn.ModuleList()
+        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
+            last = i == len(dims) - 1
+            self.down.append(nn.ModuleList([FiLMResidualBlock(a, b, c, k, g), FiLMResidualBlock(b, b, c, k, g),
+                                            nn.Identity() if last else nn.Conv1d(b, b, 3, stride=2, padding=1)]))
+        self.mid = nn.ModuleList([FiLMResidualBlock(dims[-1], dims[-1], c, k, g) for _ in range(2)])
+        self.up = nn.ModuleList()
+        for b, a in reversed(list(zip(dims[:-1], dims[1:]))):  # (narrower, wider) pairs from the bottom up
+            self.up.append(nn.ModuleList([FiLMResidualBlock(2 * a, b, c, k, g), FiLMResidualBlock(b, b, c, k, g),
+                                          nn.ConvTranspose1d(b, b, 4, stride=2, padding=1)]))
+        self.head = nn.Sequential(ConvNormMish(dims[0], dims[0], k, g), nn.Conv1d(dims[0], act_dim, 1))
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        c = torch.cat([self.step(t), cond], dim=-1)
+        h = x.transpose(1, 2)  # [B, A, H]
+        skips = []
+        for r1, r2, down in self.down:
+            h = r2(r1(h, c), c)
+            skips.append(h)
+            h = down(h)
+        for r in self.mid:
+            h = r(h, c)
+        skips.pop(0)  # the top level's output has no partner (as in Diffusion Policy)
+        for r1, r2, up in self.up:
+            h = torch.cat([h, skips.pop()], dim=1)
+            h = up(r2(r1(h, c), c))
+        return self.head(h).transpose(1, 2)
+
+
+class ConditionalMLP(nn.Module):
+    """[flattened noisy actions, step embedding, conditioning] → Mish MLP → noise (or sample) [B, H, A]."""
+
+    def __init__(self, act_dim: int, cond_dim: int, cfg: DiffusionPolicyConfig) -> None:
+        super().__init__()
+        self.shape = (cfg.pred_horizon, act_dim)
+        self.step = StepEmbedding(cfg.step_embed_dim)
+        dims = [cfg.pred_horizon * act_dim + cfg.step_embed_dim + cond_dim] + list(cfg.mlp_hidden)
+        layers: list[nn.Module] = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            layers += [nn.Linear(a, b), nn.Mish()]
+        self.body = nn.Sequential(*layers, nn.Linear(dims[-1], cfg.pred_horizon * act_dim))
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        z = torch.cat([x.flatten(1), self.step(t), cond], dim=-1)
+        return self.body(z).view(x.shape[0], *self.shape)
+
+
+def _schedulers(cfg: DiffusionPolicyConfig):
+    """(DDPMScheduler for training noise, DDIMScheduler for sampling), both on the same betas."""
+    from diffusers.schedulers.scheduling_ddim import DDIMScheduler
+    from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
+
+    common = dict(num_train_timesteps=cfg.num_train_timesteps, beta_start=1e-4, beta_end=0.02,
+                  beta_schedule=cfg.beta_schedule, clip_sample=cfg.clip_sample, prediction_type=cfg.prediction_type)
+    ddpm = DDPMScheduler(**common, variance_type="fixed_small")
+    ddim = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0)
+    ddim.set_timesteps(cfg.num_inference_steps)
+    return ddpm, ddim
+
+
+class DiffusionPolicy(nn.Module):
+    """Normalisers + noise-prediction network + schedulers. ``act(obs_history, generator)`` plans by DDIM."""
+
+    def __init__(self, cfg: DiffusionPolicyConfig, obs_dim: int, act_dim: int = 4) -> None:
+        super().__init__()
+        check_range("obs_dim", obs_dim, 1, integer=True)
+        check_range("act_dim", act_dim, 1, integer=True)
+        self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
+        cond_dim = cfg.obs_horizon * obs_dim
+        net = ConditionalUnet1D if cfg.network == "unet" else ConditionalMLP
+        self.net = net(act_dim, cond_dim, cfg)
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.action_normalizer = Normalizer(act_dim)
+        self.train_scheduler, self.sample_scheduler = _schedulers(cfg)
+
+    def fit_normalizers(self, obs: torch.Tensor, actions: torch.Tensor) -> None:
+        self.obs_normalizer.fit(obs, self.cfg.obs_norm)
+        self.action_normalizer.fit(actions, "limits")
+
+    def _cond(self, obs_windows: torch.Tensor) -> torch.Tensor:
+        if obs_windows.ndim != 3 or obs_windows.shape[1:] != (self.cfg.obs_horizon, self.obs_dim):
+            raise ValueError(f"observations must be [B, obs_horizon={self.cfg.obs_horizon}, {self.obs_dim}], got "
+                             f"{tuple(obs_windows.shape)}")
+        return self.obs_normalizer(obs_windows).flatten(1)
+
+    def loss(self, obs_windows: torch.Tensor, action_windows: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Denoising loss of a batch: MSE between the network output and the noise (or the clean actions)."""
+        x0 = self.action_normalizer(action_windows)
+        b = x0.shape[0]
+        t = torch.randint(0, self.cfg.num_train_timesteps, (b,), generator=generator).to(x0.device)
+        noise = torch.randn(x0.shape, generator=generator).to(x0.device)
+        xt = self.train_scheduler.add_noise(x0, noise, t)
+        out = self.net(xt, t, self._cond(obs_windows))
+        return F.mse_loss(out, noise if self.cfg.prediction_type == "epsilon" else x0)
+
+    @torch.no_grad()
+    def sample(self, obs_history: torch.Tensor, generator: torch.Generator | None = None,
+               scheduler=None) -> torch.Tensor:
+        """Predicted action sequence(s) [B, pred_horizon, A] (unnormalised) for observations [B, To, F]
+        (or [To, F] → [pred_horizon, A]) by DDIM (eta 0) from noise drawn with ``generator``."""
+        single = obs_history.ndim == 2
+        obs = obs_history[None] if single else obs_history
+        dev = self.action_normalizer.center.device
+        cond = self._cond(obs.to(dev, torch.float32))
+        sched = scheduler or self.sample_scheduler
+        x = torch.randn((obs.shape[0], self.cfg.pred_horizon, self.act_dim), generator=generator).to(dev)
+        for t in sched.timesteps:
+            out = self.net(x, t.expand(x.shape[0]).to(dev), cond)
+            x = sched.step(out, t, x, eta=0.0).prev_sample
+        a = self.action_normalizer.inverse(x)
+        return a[0] if single else a
+
+    @torch.no_grad()
+    def act(self, obs_history: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The ``action_horizon`` actions to execute [Ta, A] (or [B, Ta, A]): steps ``obs_horizon - 1`` on of
+        the planned sequence (the first one belongs to the latest observation)."""
+        s = self.cfg.exec_start
+        return self.sample(obs_history, generator)[..., s:s + self.cfg.action_horizon, :]
+
+
+# ---------------------------------------------------------------------------------------------------------- training
+
+def _lr_factor(cfg: DiffusionPolicyConfig, total: int) -> Callable[[int], float]:
+    w = cfg.lr_warmup_steps
+
+    def f(step: int) -> float:
+        if step < w:
+            return (step + 1) / (w + 1)
+        if cfg.lr_schedule == "constant":
+            return 1.0
+        prog = (step - w) / max(1, total - w)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, prog)))
+
+    return f
+
+
+def ema_decay(updates: int, power: float, max_decay: float) -> float:
+    """EMA decay after ``updates`` earlier updates: 0 at the first, then ``1 - (1 + updates)^-power``, capped."""
+    if updates <= 0:
+        return 0.0
+    return min(max_decay, 1.0 - (1.0 + updates) ** -power)
+
+
+def train_diffusion_policy(data: dict[str, torch.Tensor], cfg: DiffusionPolicyConfig, progress: bool = False,
+                           device: str | torch.device = "cpu",
+                           callback: Callable[[int, "DiffusionPolicy"], None] | None = None
+                           ) -> tuple[DiffusionPolicy, list[float]]:
+    """Train on :func:`dp_dataset` output with ``cfg.seed``; returns the policy to evaluate (the EMA weights
+    when ``cfg.ema``; eval mode, on the CPU) and the mean training loss per epoch.
+
+    Deterministic on the CPU for a seed: the initialisation comes from ``torch.manual_seed(cfg.seed)`` inside a
+    forked RNG, batch order, timesteps and noise from one ``torch.Generator`` seeded with it, all drawn on the
+    CPU; one torch thread while training (as :func:`spa_lite.embodied.bc.train_snapshots`).
+    """
+    ow, aw = data["obs_windows"], data["action_windows"]
+    if ow.shape[0] != aw.shape[0] or ow.shape[0] == 0:
+        raise ValueError(f"obs_windows {tuple(ow.shape)} and action_windows {tuple(aw.shape)} must hold the same, "
+                         f"non-zero number of windows")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        policy = DiffusionPolicy(cfg, obs_dim=ow.shape[-1], act_dim=aw.shape[-1])
+    policy.fit_normalizers(data["obs"], data["actions"])
+    policy.to(device).train()
+    ow, aw = ow.to(device), aw.to(device)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    n = ow.shape[0]
+    steps_per_epoch = math.ceil(n / cfg.batch_size)
+    opt = torch.optim.AdamW(policy.net.parameters(), lr=cfg.lr, betas=(0.95, 0.999), eps=1e-8,
+                            weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_factor(cfg, cfg.epochs * steps_per_epoch))
+    ema = copy.deepcopy(policy).requires_grad_(False) if cfg.ema else None
+    updates = 0
+    losses: list[float] = []
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for epoch in tqdm(range(1, cfg.epochs + 1), desc="dp epochs", disable=not progress, leave=False):
+            perm = torch.randperm(n, generator=gen).to(device)
+            tot = 0.0
+            for i in range(0, n, cfg.batch_size):
+                idx = perm[i:i + cfg.batch_size]
+                loss = policy.loss(ow[idx], aw[idx], gen)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                if ema is not None:
+                    d = ema_decay(updates, cfg.ema_power, cfg.ema_max_decay)
+                    with torch.no_grad():
+                        for pe, p in zip(ema.net.parameters(), policy.net.parameters()):
+                            pe.mul_(d).add_(p.detach(), alpha=1.0 - d)
+                    updates += 1
+                tot += loss.item() * len(idx)
+            losses.append(tot / n)
+            if callback is not None:
+                callback(epoch, ema if ema is not None else policy)
+    finally:
+        torch.set_num_threads(threads)
+    out = ema if ema is not None else policy
+    return out.cpu().eval(), losses
+
+
+def policy_state(policy: DiffusionPolicy) -> dict:
+    """Everything to rebuild a policy elsewhere (a worker): config, dims and CPU weights."""
+    return {"config": policy.cfg.as_dict(), "obs_dim": policy.obs_dim, "act_dim": policy.act_dim,
+            "state": {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}}
+
+
+def policy_from_state(s: dict) -> DiffusionPolicy:
+    p = DiffusionPolicy(DiffusionPolicyConfig(**s["config"]), s["obs_dim"], s["act_dim"])
+    p.load_state_dict(s["state"])
+    return p.eval()
+
+
+# ---------------------------------------------------------------------------------------------------------- rollouts
+
+def rollout_dp_episode(policy: DiffusionPolicy, env, renderer: PixelRenderer | None, encoder, episode_seed: int,
+                       horizon: int = DP_HORIZON, proprio: bool = True, stop_on_success: bool = True,
+                       generator: torch.Generator | None = None) -> dict[str, Any]:
+    """One receding-horizon episode: plan ``pred_horizon`` actions from the last ``obs_horizon`` observations,
+    execute ``action_horizon`` of them, re-plan. Observations before the episode start repeat the first
+    (Diffusion Policy's MultiStepWrapper). ``renderer``/``encoder`` None → the 39-D state is the observation.
+
+    Success: ``info['success']`` at any step (DP3). With ``stop_on_success`` the episode ends at its first
+    success (the any-step score cannot change after it); ``success_final`` is then None.
+    """
+    cfg = policy.cfg
+    gen = generator if generator is not None else torch.Generator().manual_seed(int(episode_seed))
+    obs = reset_env(env, episode_seed)
+
+    @torch.no_grad()
+    def observe(o: np.ndarray) -> torch.Tensor:
+        if encoder is None:
+            return torch.as_tensor(o, dtype=torch.float32)
+        img = frames_to_tensor(renderer.render(env.data)[None]).to(module_device(encoder))
+        e = encoder.forward_features(img)["cls"][0].float().cpu()
+        return episode_observations(e[None], o[None], proprio)[0]
+
+    first = observe(obs)
+    hist = [first] * cfg.obs_horizon
+    succ: list[bool] = []
+    plans = 0
+    t0 = time.time()
+    while len(succ) < horizon and not (stop_on_success and any(succ)):
+        actions = policy.act(torch.stack(hist), gen).numpy()  # [Ta, A]
+        plans += 1
+        ta = len(actions)
+        for k, a in enumerate(actions):
+            obs, _, _, _, info = env.step(np.clip(a, -1.0, 1.0).astype(np.float32))
+            succ.append(bool(info["success"]))
+            if len(succ) >= horizon or (stop_on_success and succ[-1]):
+                break
+            if ta - 1 - k < cfg.obs_horizon:  # only the last obs_horizon observations of a chunk are needed
+                hist = hist[1:] + [observe(obs)]
+    return {"episode_seed": int(episode_seed), "success_any": any(succ),
+            "success_final": None if len(succ) < horizon else succ[-1],
+            "first_success_step": int(np.argmax(succ)) if any(succ) else -1, "steps": len(succ), "plans": plans,
+            "wall_s": round(time.time() - t0, 3)}
+
+
+@dataclass
+class DPRolloutSpec:
+    """What a worker needs to roll out one trained policy (picklable)."""
+
+    task: str
+    policy: dict  # policy_state(...)
+    encoder: str | None  # spec for load_feature_encoder; None → 39-D state observations
+    size: int = 64
+    camera: str = "top_cap2"
+    horizon: int = DP_HORIZON
+    proprio: bool = True
+    stop_on_success: bool = True
+    fast_render: bool = True
+    device: str = "cpu"  # where the frozen encoder runs
+
+
+_DP_ENVS: dict[tuple, tuple] = {}
+_DP_ENCODERS: dict[tuple, Any] = {}
+_DP_POLICIES: dict[int, tuple] = {}
+
+
+def _dp_env(spec: DPRolloutSpec):
+    key = (spec.task, spec.camera, spec.size, spec.fast_render, spec.encoder is None)
+    if key not in _DP_ENVS:
+        env = make_env(spec.task, seed=0)
+        ren = None if spec.encoder is None else PixelRenderer(env, spec.size, spec.camera, fast=spec.fast_render)
+        _DP_ENVS[key] = (env, ren)
+    return _DP_ENVS[key]
+
+
+def _dp_encoder(spec: DPRolloutSpec):
+    if spec.encoder is None:
+        return None
+    key = (spec.encoder, spec.device)
+    if key not in _DP_ENCODERS:
+        from spa_lite.embodied.controls import load_feature_encoder
+
+        _DP_ENCODERS[key] = load_feature_encoder(spec.encoder).to(spec.device)
+    enc = _DP_ENCODERS[key]
+    check_image_size(enc, spec.size)
+    return enc
+
+
+def run_dp_one(spec: DPRolloutSpec, episode_seed: int) -> dict[str, Any]:
+    """Roll out one episode of ``spec`` (in a worker or in-process; one torch thread either way)."""
+    env, ren = _dp_env(spec)
+    key = id(spec.policy)
+    if key not in _DP_POLICIES or _DP_POLICIES[key][0] is not spec.policy:
+        _DP_POLICIES.clear()
+        _DP_POLICIES[key] = (spec.policy, policy_from_state(spec.policy))
+    policy = _DP_POLICIES[key][1]
+    return rollout_dp_episode(policy, env, ren, _dp_encoder(spec), episode_seed, spec.horizon, spec.proprio,
+                              spec.stop_on_success)
+
+
+def _dp_job(job: tuple[DPRolloutSpec, int]) -> dict[str, Any]:
+    return run_dp_one(*job)
+
+
+def run_dp_episodes(spec: DPRolloutSpec, seeds: Sequence[int], pool=None, progress: bool = False,
+                    desc: str = "dp rollouts") -> list[dict[str, Any]]:
+    """Roll ``spec`` out from each episode seed (over ``pool``'s workers when given); results in seed order."""
+    jobs = [(spec, int(s)) for s in seeds]
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, leave=False)
+    out: list[dict[str, Any]] = []
+    try:
+        if pool is None:
+            n = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                for j in jobs:
+                    out.append(_dp_job(j))
+                    bar.update(1)
+            finally:
+                torch.set_num_threads(n)
+        else:
+            for r in pool.imap_unordered(_dp_job, jobs):
+                out.append(r)
+                bar.update(1)
+    finally:
+        bar.close()
+    return sorted(out, key=lambda r: r["episode_seed"])
+
+
+def close_dp_cached() -> None:
+    """Close the envs/renderers cached in this process."""
+    for env, ren in _DP_ENVS.values():
+        if ren is not None:
+            ren.close()
+        env.close()
+    _DP_ENVS.clear()
+    _DP_POLICIES.clear()
+
+
+# ---------------------------------------------------------------------------------------------------------- budgets
+
+@dataclass(frozen=True)
+class DPBudget:
+    """How much a Diffusion-Policy Meta-World evaluation gets."""
+
+    name: str
+    tasks: tuple[str, ...]
+    demos: int  # demonstrations per task
+    episodes: int  # evaluation rollouts per (task, seed)
+    seeds: tuple[int, ...]  # training seeds
+    epochs: int  # DP training epochs
+    horizon: int  # steps per demo and per evaluation episode
+    network: str = "unet"  # the policy network ("unet": Diffusion Policy's; "mlp": the CPU-sized one)
+    purpose: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.tasks or not all(isinstance(t, str) and t for t in self.tasks):
+            raise ValueError(f"tasks={self.tasks!r} must be a non-empty tuple of Meta-World task names")
+        check_range("demos", self.demos, 1, integer=True)
+        check_range("episodes", self.episodes, 1, integer=True)
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("horizon", self.horizon, 1, MAX_PATH_LENGTH, integer=True)
+        check_choice("network", self.network, NETWORKS)
+        check_seed_spacing(self.seeds, self.episodes)
+
+    def config(self) -> dict:
+        return {"tasks": list(self.tasks), "demos": self.demos, "episodes": self.episodes, "seeds": list(self.seeds),
+                "epochs": self.epochs, "horizon": self.horizon, "network": self.network}
+
+
+DP_BUDGETS: dict[str, DPBudget] = {
+    "smoke": DPBudget("smoke", tasks=("reach",), demos=2, episodes=2, seeds=(100,), epochs=3, horizon=80,
+                      network="mlp", purpose="checks that the pipeline runs (well under a minute); resolves nothing"),
+    "default": DPBudget("default", tasks=DP_DEFAULT_TASKS, demos=10, episodes=10, seeds=PAPER_SEEDS, epochs=100,
+                        horizon=DP_HORIZON, network="mlp",
+                        purpose="8 tasks across the easy/medium/hard/very-hard groups with the paper's 10 demos and "
+                                "seeds, 10 rollouts, the conditional MLP and 100 epochs: measured 50-95 s per (task, "
+                                "seed) + 40-80 s of demos per task on the shared 2-core machine, so ~25-50 min"),
+    "paper": DPBudget("paper", tasks=DP_METAWORLD_TASKS, demos=10, episodes=20, seeds=PAPER_SEEDS, epochs=3000,
+                      horizon=DP_HORIZON, network="unet",
+                      purpose="the paper's 48 tasks, 10 demos, 20 rollouts, seeds 100/200/300 with Diffusion Policy's "
+                              "U-Net and DP3's 3000 epochs (GPU-sized: days on a CPU core)"),
+}
+
+
+def get_dp_budget(budget: str | DPBudget) -> DPBudget:
+    if isinstance(budget, DPBudget):
+        return budget
+    check_choice("budget", budget, list(DP_BUDGETS))
+    return DP_BUDGETS[budget]
+
+
+# ---------------------------------------------------------------------------------------------------------- evaluation
+
+@dataclass
+class DPEvalConfig:
+    """A Diffusion-Policy Meta-World evaluation of one frozen encoder (the paper's 48-task benchmark)."""
+
+    encoder: str = "random:tiny"  # run folder, checkpoint, "random:<preset>[:<seed>]", "control:pixels8"
+    method: str | None = None  # name in the results (default: from the encoder spec)
+    tasks: list[str] = field(default_factory=lambda: list(DP_DEFAULT_TASKS))  # names, "dp48" or "dp-default"
+    demos: int = 10  # successful expert demonstrations per task (paper / DP3: 10)
+    episodes: int = 20  # evaluation rollouts per (task, seed) (paper / DP3: 20)
+    seeds: list[int] = field(default_factory=lambda: list(PAPER_SEEDS))  # training seeds (paper: 100, 200, 300)
+    horizon: int = DP_HORIZON  # steps per demo and per evaluation episode (DP3: 200)
+    size: int | None = None  # rendered side in px (None: the encoder's img_size)
+    camera: str = "top_cap2"  # the kit's VC-1 camera (DP3 renders corner2; the paper does not say)
+    proprio: bool = True  # append obs[:4] to the [CLS] feature (the kit's VC-1 pipeline; DP3: 9-D agent_pos)
+    policy: DiffusionPolicyConfig = field(default_factory=DiffusionPolicyConfig)  # its seed is set per training seed
+    stop_on_success: bool = True  # end an episode at its first success (the any-step score cannot change)
+    demo_seed: int = 0  # demonstration seed family (spa_lite.embodied.demos)
+    workers: int = 1  # rollout processes (spawn; 1 = in-process)
+    fast_render: bool = True  # no shadows/reflections/multisampling (demos and rollouts alike)
+    budget: str = "custom"  # label only: the named budget the sizes came from
+    device: str = "cpu"  # where the encoder runs and the policy trains; not part of a result's identity
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.encoder, str) or not self.encoder:
+            raise ValueError(f"encoder={self.encoder!r} must be an encoder spec string (run folder, checkpoint, "
+                             f"'random:<preset>[:<seed>]' or 'control:pixels8')")
+        self.tasks = parse_dp_tasks(self.tasks)
+        self.seeds = parse_seeds(self.seeds)
+        check_range("demos", self.demos, 1, integer=True)
+        check_range("episodes", self.episodes, 1, integer=True)
+        check_range("horizon", self.horizon, 1, MAX_PATH_LENGTH, integer=True)
+        if self.size is not None:
+            check_range("size", self.size, 8, 1024, integer=True)
+        check_choice("camera", self.camera, CAMERAS)
+        _check_bool("proprio", self.proprio)
+        _check_bool("stop_on_success", self.stop_on_success)
+        if isinstance(self.policy, dict):
+            self.policy = DiffusionPolicyConfig(**self.policy)
+        if not isinstance(self.policy, DiffusionPolicyConfig):
+            raise ValueError(f"policy={self.policy!r} must be a DiffusionPolicyConfig or a dict of its fields")
+        check_range("demo_seed", self.demo_seed, 0, 99, integer=True)
+        check_range("workers", self.workers, 1, 64, integer=True)
+        self.device = str(resolve_device(self.device))
+        if self.method is None:
+            self.method = "dp-" + method_name(self.encoder)
+        check_seed_spacing(self.seeds, self.episodes)
+        if max(self.seeds) + self.episodes > 1_000_000:
+            raise ValueError(f"seeds + episodes must stay below the demo seeds (1e6); got seeds={self.seeds}")
+
+    def pair_params(self) -> dict:
+        """What defines every (task, seed) result: all but tasks, seeds, workers, budget, device and the
+        policy's seed (set per training seed)."""
+        d = dataclasses.asdict(self)
+        for k in ("tasks", "seeds", "workers", "budget", "device"):
+            d.pop(k)
+        d["policy"] = {k: v for k, v in self.policy.as_dict().items() if k != "seed"}
+        return d
+
+    def note(self) -> str:
+        return (f"success at any step; diffusion policy (DDIM {self.policy.num_inference_steps} steps, EMA "
+                f"{'on' if self.policy.ema else 'off'}), last epoch ({self.policy.epochs}); {self.episodes} episodes; "
+                f"{self.demos} demos; horizon {self.horizon}")
+
+
+def _pair_path(out: Path, task: str, seed: int) -> Path:
+    return out / "pairs" / f"{task}__seed{seed}.json"
+
+
+def _demo_config(cfg: DPEvalConfig, task: str, size: int, pixels: bool) -> DemoConfig:
+    return DemoConfig(task=task, n_demos=cfg.demos, size=size, camera=cfg.camera, horizon=cfg.horizon,
+                      seed=cfg.demo_seed, success="any", pixels=pixels, fast_render=cfg.fast_render)
+
+
+def _check_dp_demos(cfg: DPEvalConfig, tasks, size: int, demo_root) -> None:
+    """Can the expert give ``cfg.demos`` demos of every task at ``cfg.horizon``? Answered from state-only
+    episodes (no rendering; the same episodes, so the same successes) before anything is rendered."""
+    from spa_lite.embodied.runner import _demos_failed
+
+    for task in tasks:
+        dcfg = _demo_config(cfg, task, size, pixels=False)
+        try:
+            collect_demos(dcfg, root=demo_root, progress=False)
+        except RuntimeError:
+            raise ValueError(_demos_failed(dcfg, demo_root)) from None
+
+
+def run_dp(cfg: DPEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,
+           progress: bool = True) -> pd.DataFrame:
+    """Evaluate ``cfg`` into ``out_dir`` (resumable per (task, seed)); returns the long-format results."""
+    from spa_lite.embodied.controls import load_feature_encoder
+
+    out = Path(out_dir)
+    check_gl()
+    encoder = load_feature_encoder(cfg.encoder).to(cfg.device)
+    size = cfg.size or encoder.config.img_size
+    check_image_size(encoder, size)
+    fp_before = encoder_fingerprint(encoder)
+    params = {**cfg.pair_params(), "size": size}
+    phash = hashlib.sha1(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    pairs: dict[tuple[str, int], dict] = {}
+    todo_tasks: dict[str, list[int]] = {}
+    for task in cfg.tasks:
+        for seed in cfg.seeds:
+            p = _pair_path(out, task, seed)
+            if p.exists():
+                done = read_json(p)
+                if done.get("params_hash") != phash:
+                    raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
+                                     f"({done.get('params')}); use a new out_dir")
+                pairs[(task, seed)] = done
+            else:
+                todo_tasks.setdefault(task, []).append(seed)
+    _check_dp_demos(cfg, list(todo_tasks), size, demo_root)
+    out.mkdir(parents=True, exist_ok=True)
+    pool = None
+    timings: dict[str, float] = {}
+    try:
+        for task in tqdm(list(todo_tasks), desc=f"dp tasks [{cfg.method}]", disable=not progress):
+            t0 = time.time()
+            dcfg = _demo_config(cfg, task, size, pixels=True)
+            demos = load_demos(dcfg, root=demo_root, progress=progress)
+            cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
+            emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
+            data = dp_dataset(demos, emb, cfg.policy, proprio=cfg.proprio)
+            timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
+            if pool is None and cfg.workers > 1:
+                pool = make_pool(cfg.workers)
+            for seed in todo_tasks[task]:
+                t1 = time.time()
+                pcfg = dataclasses.replace(cfg.policy, seed=int(seed))
+                policy, losses = train_diffusion_policy(data, pcfg, progress=progress, device=cfg.device)
+                train_s = time.time() - t1
+                t2 = time.time()
+                spec = DPRolloutSpec(task=task, policy=policy_state(policy), encoder=cfg.encoder, size=size,
+                                     camera=cfg.camera, horizon=cfg.horizon, proprio=cfg.proprio,
+                                     stop_on_success=cfg.stop_on_success, fast_render=cfg.fast_render,
+                                     device=cfg.device if pool is None else "cpu")
+                eps = run_dp_episodes(spec, episode_seeds(seed, cfg.episodes), pool=pool, progress=progress,
+                                      desc=f"{task} s{seed}")
+                successes = sum(r["success_any"] for r in eps)
+                row = result_row(task, cfg.method, seed, successes, cfg.episodes, note=cfg.note())
+                row["suite"] = SUITE
+                record = {"row": row, "params": params, "params_hash": phash, "difficulty": DIFFICULTY.get(task),
+                          "train_loss": losses, "episodes": eps, "train_s": round(train_s, 2),
+                          "rollout_s": round(time.time() - t2, 2), "windows": int(data["obs_windows"].shape[0]),
+                          "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
+                atomic_write_json(_pair_path(out, task, seed), record)
+                pairs[(task, seed)] = record
+                timings[f"{task}/seed{seed}_train_s"] = record["train_s"]
+                timings[f"{task}/seed{seed}_rollout_s"] = record["rollout_s"]
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        close_dp_cached()
+    unchanged = encoder_fingerprint(encoder) == fp_before
+    if not unchanged:
+        raise RuntimeError("the encoder's weights changed during the evaluation (it must stay frozen)")
+    order = [(t, s) for t in cfg.tasks for s in cfg.seeds]
+    df = to_frame([pairs[k]["row"] for k in order])
+    eps = episode_frame(cfg.method, {k: pairs[k]["episodes"] for k in order}, success_key="success_any")
+    atomic_write_csv(out / "results.csv", df)
+    atomic_write_csv(out / "episodes.csv", eps)
+    means = task_means(df)
+    iv = method_intervals(eps)[cfg.method]
+    groups = {g: float(df[df["task"].map(DIFFICULTY) == g]["value"].mean())
+              for g in _GROUPS if (df["task"].map(DIFFICULTY) == g).any()}
+    atomic_write_json(out / "result.json", {
+        "method": cfg.method, "suite": SUITE, "budget": cfg.budget, "score_rule": "success at any step; last epoch",
+        "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers, "device": cfg.device},
+        "per_task_mean": {r.task: {"mean": r.mean, "std": r.std, "seeds": int(r.seeds)}
+                          for r in means.itertuples() if r.method == cfg.method},
+        "per_group_mean": groups,
+        "interval": {"tasks": {t: v.as_dict() for t, v in iv["tasks"].items()}, "mean": iv["mean"].as_dict(),
+                     "method": "two-level bootstrap: training seeds, then episodes within a seed; tasks "
+                               "resampled separately (spa_lite.embodied.stats)"},
+        "power": budget_power(episodes=cfg.episodes, seeds=len(cfg.seeds), tasks=len(cfg.tasks)),
+        "episode_seeds": {str(s): episode_seeds(s, cfg.episodes) for s in cfg.seeds},
+        "encoder_fingerprint": fp_before, "encoder_unchanged": unchanged, "timings": timings,
+        "environment": environment_info()})
+    return df
+
+
+def run_dp_metaworld(encoder: str = "random:tiny", tasks=None, out: str | Path = "results/dp_metaworld",
+                     budget: str | DPBudget = "default", demo_root: str | Path = DEMO_ROOT, progress: bool = True,
+                     **overrides) -> pd.DataFrame:
+    """The paper's Meta-World Diffusion-Policy benchmark for one frozen ``encoder`` into ``out``.
+
+    ``budget`` (``smoke``, ``default``, ``paper``; :data:`DP_BUDGETS`) sets tasks, demos, episodes, seeds,
+    horizon and the policy's network and epochs; ``tasks`` and any :class:`DPEvalConfig` field in ``overrides``
+    win. ``policy``: a dict of :class:`DiffusionPolicyConfig` fields (merged over the budget's network and
+    epochs) or a :class:`DiffusionPolicyConfig` (used as it is); ``epochs=`` wins over both.
+    Resumable: finished (task, seed) files in ``out/pairs`` are kept.
+    """
+    b = get_dp_budget(budget)
+    sizes = b.config()
+    epochs = overrides.pop("epochs", None)
+    pol = overrides.pop("policy", None)
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(DPEvalConfig)}
+    if unknown:
+        raise ValueError(f"unknown option(s) {sorted(unknown)}; allowed: epochs and "
+                         f"{sorted(f.name for f in dataclasses.fields(DPEvalConfig) if f.name != 'budget')}")
+    base = {"network": b.network, "epochs": b.epochs}
+    if pol is None:
+        pcfg = DiffusionPolicyConfig(**base)
+    elif isinstance(pol, dict):
+        pcfg = DiffusionPolicyConfig(**{**base, **pol})
+    elif isinstance(pol, DiffusionPolicyConfig):
+        pcfg = pol  # taken as it is: the budget's network and epochs do not apply
+    else:
+        raise ValueError(f"policy={pol!r} must be a DiffusionPolicyConfig or a dict of its fields")
+    if epochs is not None:
+        pcfg = dataclasses.replace(pcfg, epochs=epochs)
+    given = {k for k in sizes if k in overrides} | ({"epochs"} if epochs is not None else set()) | \
+        ({"tasks"} if tasks is not None else set()) | ({"policy"} if pol is not None else set())
+    label = b.name if not given else f"{b.name}+" + ",".join(sorted(given))
+    kw = {**{k: v for k, v in sizes.items() if k not in ("epochs", "network")}, **overrides, "budget": label,
+          "policy": pcfg, "encoder": encoder}
+    if tasks is not None:
+        kw["tasks"] = tasks
+    return run_dp(DPEvalConfig(**kw), out, demo_root=demo_root, progress=progress)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m spa_lite.embodied.diffusion --encoder random:tiny --budget default --out OUT``."""
+    import argparse
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.diffusion",
+                                 description="Meta-World with a Diffusion Policy on frozen [CLS] features")
+    ap.add_argument("--encoder", default="random:tiny")
+    ap.add_argument("--budget", default="default", help=f"one of {list(DP_BUDGETS)}")
+    ap.add_argument("--tasks", default=None, help="comma-separated tasks, 'dp48' or 'dp-default' (budget's)")
+    ap.add_argument("--out", default="results/dp_metaworld")
+    ap.add_argument("--demos", type=int)
+    ap.add_argument("--episodes", type=int)
+    ap.add_argument("--seeds")
+    ap.add_argument("--epochs", type=int)
+    ap.add_argument("--horizon", type=int)
+    ap.add_argument("--size", type=int)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--demo-root", default=str(DEMO_ROOT))
+    a = ap.parse_args(argv)
+    kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
+          if getattr(a, k) is not None}
+    try:
+        df = run_dp_metaworld(a.encoder, a.tasks, a.out, a.budget, demo_root=a.demo_root, workers=a.workers,
+                              device=a.device, **kw)
+    except ValueError as e:
+        print(f"error: {e}", flush=True)
+        return 2
+    print(task_means(df).to_string(index=False))
+    return 0
+
+
+__all__ = ["DP_METAWORLD_TASKS", "DP_DEFAULT_TASKS", "DIFFICULTY", "DP_BUDGETS", "DPBudget", "get_dp_budget",
+           "parse_dp_tasks", "DiffusionPolicyConfig", "DiffusionPolicy", "ConditionalUnet1D", "ConditionalMLP",
+           "Normalizer", "window_indices", "cut_windows", "episode_observations", "dp_dataset",
+           "train_diffusion_policy", "ema_decay", "policy_state", "policy_from_state", "rollout_dp_episode",
+           "DPRolloutSpec", "run_dp_one", "run_dp_episodes", "close_dp_cached", "DPEvalConfig", "run_dp",
+           "run_dp_metaworld", "SUITE", "DP_HORIZON", "main"]
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
