@@ -19,9 +19,9 @@ policy is the ceiling. The probe side is the controlled protocol on the 1000-sce
 (the study's), [CLS] pooling as the paper, one probe seed. Both caches live in ``data/fig6/`` (committed:
 small JSON files, so a later sitting on another machine resumes where this one stopped).
 
-``--report`` compares the encoders on the tasks every one of them has finished
+``--report`` compares the encoders that finished the first task on the tasks every one of them has finished
 (``results/zoo/fig6/report/``: results.csv, result.json with intervals and paired verdicts) and
-draws Fig. 6 for them (``results/zoo/fig6/figures/fig6_zoo.png``), with the correlation's bootstrap
+draws Fig. 6 for them (``figures/fig6_zoo.png``), with the correlation's bootstrap
 interval; it refuses with fewer than three matched points.
 """
 from __future__ import annotations
@@ -89,10 +89,15 @@ def report(specs: list[str]) -> int:
 
     done = _done_tasks(specs)
     methods = {method_name(s): s for s in specs}
-    tasks = [t for t, m in done.items() if set(methods) <= set(m)]
-    if not tasks:
-        print(f"no task is finished by every encoder yet: {done}", file=sys.stderr)
+    first = next(iter(done.values()), [])  # task-major: the first task has the most encoders finished
+    specs = [s for s in specs if method_name(s) in first]
+    if len(specs) < 3:
+        print(f"fewer than three encoders have finished the first task yet: {done}", file=sys.stderr)
         return 1
+    skipped = sorted(set(methods) - {method_name(s) for s in specs})
+    if skipped:
+        print(f"not yet on the first task, left out: {skipped}")
+    tasks = [t for t, m in done.items() if {method_name(s) for s in specs} <= set(m)]
     out = OUT / "report"
     # every (encoder, task, seed) is cached: this re-summarises, it trains nothing
     cmp = run_comparison(specs, EMBODIED, budget=BUDGET, ceiling=True, tasks=tasks, progress=False)
@@ -103,7 +108,7 @@ def report(specs: list[str]) -> int:
     print(f"tasks: {tasks}")
     print(points.to_string(index=False))
     print(stats)
-    print(save_figure(fig, OUT / "figures" / "fig6_zoo"))
+    print(save_figure(fig, Path("figures") / "fig6_zoo"))  # committed beside the paper's figures
     return 0
 
 

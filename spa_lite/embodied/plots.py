@@ -199,7 +199,9 @@ def pose_vs_success(embodied: pd.DataFrame, probe_results, ax=None, metric: str 
     fig, stats = correlation_plot(pts["x"], pts["y"], pts["method"], xlabel=POSE_METRICS[metric],
                                   ylabel="Meta-World mean success rate (%)", ax=ax, xerr=xerr, yerr=yerr,
                                   n_boot=n_boot, title=f"Success vs camera-pose error (n={len(pts)})\n{src}")
-    fig.axes[0].title.set_fontsize(8)
+    axis = fig.axes[0] if ax is None else ax
+    axis.title.set_fontsize(8)
+    axis.set_ylim(-5, 105)  # a success rate is a percentage: the fit's band beyond [0, 100] is not data
     return fig, stats, pts
 
 
