@@ -154,18 +154,17 @@ def heldout_difference(out: Path, control: str, metric: str) -> tuple[Interval, 
     return _interval(d), [f]
 
 
-def _card_present(name: str) -> bool:
+def _card_path(name: str) -> Path:
+    """The release card of shipped encoder ``zoo:<name>``."""
     from spa_lite.zoo import CARD_FILE, zoo_dir
 
-    return (zoo_dir() / name[len("zoo:"):] / CARD_FILE).is_file()
+    return zoo_dir() / name[len("zoo:"):] / CARD_FILE
 
 
 def shipped_heldout_difference(name: str, control: str, metric: str) -> tuple[Interval, list[Path]] | str:
     """The same paired difference for a shipped encoder, from its release card's held-out report
     (``spa_lite.zoo``: 16 unseen scenes, computed with the run's full model at release)."""
-    from spa_lite.zoo import CARD_FILE, zoo_dir
-
-    f = zoo_dir() / name[len("zoo:"):] / CARD_FILE
+    f = _card_path(name)
     if not f.is_file():
         return f"no release card {f}"
     diffs = read_json(f).get("heldout", {}).get("summary", {}).get("differences", {})
@@ -212,7 +211,7 @@ def verdicts(out: str | os.PathLike, n_boot: int = 2000) -> list[dict[str, Any]]
             todo += [(f, pair) for pair in (PAIRS[0], *shipped)]
         elif f.key.startswith("controls_"):  # the study's own SPA run, then each shipped SPA encoder's card
             cards = [n for n in CARD_CONTROLS if (out / SPA).is_dir() and n not in {p[0] for p in shipped}
-                     and _card_present(n)]  # beside the study's own SPA run
+                     and _card_path(n).is_file()]  # beside the study's own SPA run
             todo += [(f, None)] + [(f, (p[0], None)) for p in shipped] + [(f, (n, None)) for n in cards]
         else:
             todo.append((f, None))

@@ -75,9 +75,9 @@ import torch.nn.functional as F
 from spa_lite.embodied.bc import check_image_size, demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import budget_power, check_seed_spacing
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
-from spa_lite.embodied.envs import CAMERAS, PixelRenderer, check_gl, frames_to_tensor, make_env, reset_env
+from spa_lite.embodied.envs import CAMERAS, PixelRenderer, check_gl, frames_to_tensor, reset_env
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
-from spa_lite.embodied.rollout import make_pool
+from spa_lite.embodied.rollout import cached_encoder, cached_env, close_cached, make_pool, map_episodes
 from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, method_name, parse_seeds
 from spa_lite.embodied.stats import method_intervals
 from spa_lite.embodied.tasks import parse_tasks
@@ -660,42 +660,19 @@ class DPRolloutSpec:
     device: str = "cpu"  # where the frozen encoder runs
 
 
-_DP_ENVS: dict[tuple, tuple] = {}
-_DP_ENCODERS: dict[tuple, Any] = {}
 _DP_POLICIES: dict[int, tuple] = {}
-
-
-def _dp_env(spec: DPRolloutSpec):
-    key = (spec.task, spec.camera, spec.size, spec.fast_render, spec.encoder is None)
-    if key not in _DP_ENVS:
-        env = make_env(spec.task, seed=0)
-        ren = None if spec.encoder is None else PixelRenderer(env, spec.size, spec.camera, fast=spec.fast_render)
-        _DP_ENVS[key] = (env, ren)
-    return _DP_ENVS[key]
-
-
-def _dp_encoder(spec: DPRolloutSpec):
-    if spec.encoder is None:
-        return None
-    key = (spec.encoder, spec.device)
-    if key not in _DP_ENCODERS:
-        from spa_lite.embodied.controls import load_feature_encoder
-
-        _DP_ENCODERS[key] = load_feature_encoder(spec.encoder).to(spec.device)
-    enc = _DP_ENCODERS[key]
-    check_image_size(enc, spec.size)
-    return enc
 
 
 def run_dp_one(spec: DPRolloutSpec, episode_seed: int) -> dict[str, Any]:
     """Roll out one episode of ``spec`` (in a worker or in-process; one torch thread either way)."""
-    env, ren = _dp_env(spec)
+    env, ren = cached_env(spec.task, spec.camera, spec.size, spec.fast_render, spec.encoder is not None)
+    encoder = None if spec.encoder is None else cached_encoder(spec.encoder, spec.device, spec.size)
     key = id(spec.policy)
     if key not in _DP_POLICIES or _DP_POLICIES[key][0] is not spec.policy:
         _DP_POLICIES.clear()
         _DP_POLICIES[key] = (spec.policy, policy_from_state(spec.policy))
     policy = _DP_POLICIES[key][1]
-    return rollout_dp_episode(policy, env, ren, _dp_encoder(spec), episode_seed, spec.horizon, spec.proprio,
+    return rollout_dp_episode(policy, env, ren, encoder, episode_seed, spec.horizon, spec.proprio,
                               spec.stop_on_success)
 
 
@@ -706,35 +683,12 @@ def _dp_job(job: tuple[DPRolloutSpec, int]) -> dict[str, Any]:
 def run_dp_episodes(spec: DPRolloutSpec, seeds: Sequence[int], pool=None, progress: bool = False,
                     desc: str = "dp rollouts") -> list[dict[str, Any]]:
     """Roll ``spec`` out from each episode seed (over ``pool``'s workers when given); results in seed order."""
-    jobs = [(spec, int(s)) for s in seeds]
-    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, leave=False)
-    out: list[dict[str, Any]] = []
-    try:
-        if pool is None:
-            n = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
-                for j in jobs:
-                    out.append(_dp_job(j))
-                    bar.update(1)
-            finally:
-                torch.set_num_threads(n)
-        else:
-            for r in pool.imap_unordered(_dp_job, jobs):
-                out.append(r)
-                bar.update(1)
-    finally:
-        bar.close()
-    return sorted(out, key=lambda r: r["episode_seed"])
+    return map_episodes(_dp_job, spec, seeds, pool, progress, desc)
 
 
 def close_dp_cached() -> None:
-    """Close the envs/renderers cached in this process."""
-    for env, ren in _DP_ENVS.values():
-        if ren is not None:
-            ren.close()
-        env.close()
-    _DP_ENVS.clear()
+    """Close the envs/renderers cached in this process (shared with the VC-1 rollouts) and drop the policies."""
+    close_cached()
     _DP_POLICIES.clear()
 
 
@@ -869,14 +823,9 @@ def _demo_config(cfg: DPEvalConfig, task: str, size: int, pixels: bool) -> DemoC
 def _check_dp_demos(cfg: DPEvalConfig, tasks, size: int, demo_root) -> None:
     """Can the expert give ``cfg.demos`` demos of every task at ``cfg.horizon``? Answered from state-only
     episodes (no rendering; the same episodes, so the same successes) before anything is rendered."""
-    from spa_lite.embodied.runner import _demos_failed
+    from spa_lite.embodied.runner import check_expert_demos
 
-    for task in tasks:
-        dcfg = _demo_config(cfg, task, size, pixels=False)
-        try:
-            collect_demos(dcfg, root=demo_root, progress=False)
-        except RuntimeError:
-            raise ValueError(_demos_failed(dcfg, demo_root)) from None
+    check_expert_demos([_demo_config(cfg, task, size, pixels=False) for task in tasks], demo_root)
 
 
 def run_dp(cfg: DPEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,

@@ -16,7 +16,7 @@ import dataclasses
 import multiprocessing as mp
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -110,26 +110,33 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _get_env(spec: RolloutSpec):
-    key = (spec.task, spec.camera, spec.size, spec.fast_render, spec.features.obs_mode)
+def cached_env(task: str, camera: str, size: int, fast_render: bool, pixels: bool) -> tuple:
+    """This process's ``(env, renderer or None)`` for a task and view (made once; :func:`close_cached`)."""
+    key = (task, camera, size, fast_render, pixels)
     if key not in _ENVS:
-        env = make_env(spec.task, seed=0)
-        ren = PixelRenderer(env, spec.size, spec.camera, fast=spec.fast_render) if spec.features.obs_mode == "pixels" else None
-        _ENVS[key] = (env, ren)
+        env = make_env(task, seed=0)
+        _ENVS[key] = (env, PixelRenderer(env, size, camera, fast=fast_render) if pixels else None)
     return _ENVS[key]
 
 
-def _get_encoder(spec: RolloutSpec):
-    if spec.features.obs_mode == "state":
-        return None
-    key = (spec.encoder, spec.device)
+def cached_encoder(encoder: str, device: str, size: int):
+    """This process's frozen feature encoder ``encoder`` on ``device`` (loaded once), checked against ``size``."""
+    key = (encoder, device)
     if key not in _ENCODERS:
         from spa_lite.embodied.controls import load_feature_encoder
 
-        _ENCODERS[key] = load_feature_encoder(spec.encoder).to(spec.device)
+        _ENCODERS[key] = load_feature_encoder(encoder).to(device)
     enc = _ENCODERS[key]
-    check_image_size(enc, spec.size)
+    check_image_size(enc, size)
     return enc
+
+
+def _get_env(spec: RolloutSpec):
+    return cached_env(spec.task, spec.camera, spec.size, spec.fast_render, spec.features.obs_mode == "pixels")
+
+
+def _get_encoder(spec: RolloutSpec):
+    return None if spec.features.obs_mode == "state" else cached_encoder(spec.encoder, spec.device, spec.size)
 
 
 def run_one(spec: RolloutSpec, episode_seed: int) -> dict[str, Any]:
@@ -156,6 +163,13 @@ def make_pool(workers: int):
 def run_episodes(spec: RolloutSpec, episode_seeds: list[int], pool=None, progress: bool = True,
                  desc: str = "rollouts") -> list[dict[str, Any]]:
     """Roll out ``spec`` from each episode seed; results in seed order."""
+    return map_episodes(_run_job, spec, episode_seeds, pool, progress, desc)
+
+
+def map_episodes(job: Callable[[tuple[Any, int]], dict[str, Any]], spec: Any, episode_seeds, pool=None,
+                 progress: bool = True, desc: str = "rollouts") -> list[dict[str, Any]]:
+    """``job((spec, seed))`` for each episode seed, over ``pool``'s workers when given (``job`` must be a
+    module-level function) or in-process with one torch thread (the workers' arithmetic); results in seed order."""
     jobs = [(spec, int(s)) for s in episode_seeds]
     bar = tqdm(total=len(jobs), desc=desc, disable=not progress, leave=False)
     results: list[dict[str, Any]] = []
@@ -165,12 +179,12 @@ def run_episodes(spec: RolloutSpec, episode_seeds: list[int], pool=None, progres
             torch.set_num_threads(1)  # the same arithmetic as in a worker
             try:
                 for j in jobs:
-                    results.append(_run_job(j))
+                    results.append(job(j))
                     bar.update(1)
             finally:
                 torch.set_num_threads(n)
         else:
-            for r in pool.imap_unordered(_run_job, jobs):
+            for r in pool.imap_unordered(job, jobs):
                 results.append(r)
                 bar.update(1)
     finally:
@@ -193,5 +207,5 @@ def close_cached() -> None:
     _ENVS.clear()
 
 
-__all__ = ["RolloutSpec", "Agent", "rollout_episode", "run_one", "run_episodes", "make_pool", "policy_spec",
-           "close_cached", "THREAD_VARS"]
+__all__ = ["RolloutSpec", "Agent", "rollout_episode", "run_one", "run_episodes", "map_episodes", "make_pool",
+           "policy_spec", "cached_env", "cached_encoder", "close_cached", "THREAD_VARS"]

@@ -194,9 +194,14 @@ def check_demos(cfg: EmbodiedConfig, tasks, demo_root: str | Path = DEMO_ROOT, p
     """Can the expert give ``cfg.demos`` demonstrations of every task at ``cfg.horizon``? Answered before any
     frame is rendered, by collecting the state-only demos (no rendering; the same episodes, so the same
     successes, and exactly the demos the state ceiling trains on, so they are reused). Raises ValueError."""
-    for task in tasks:
-        size = (cfg.size or 64) if cfg.obs_mode == "state" else 64  # the ceiling's size: its demo cache key
-        dcfg = _demo_config(cfg, task, size, pixels=False)
+    size = (cfg.size or 64) if cfg.obs_mode == "state" else 64  # the ceiling's size: its demo cache key
+    check_expert_demos([_demo_config(cfg, task, size, pixels=False) for task in tasks], demo_root, progress)
+
+
+def check_expert_demos(dcfgs: list[DemoConfig], demo_root: str | Path = DEMO_ROOT, progress: bool = False) -> None:
+    """Collect each (state-only) demo config; one whose expert keeps too few successful episodes raises
+    ValueError saying so and what is allowed instead (:func:`_demos_failed`)."""
+    for dcfg in dcfgs:
         try:
             collect_demos(dcfg, root=demo_root, progress=progress)
         except RuntimeError:
@@ -341,5 +346,5 @@ def load_episodes(out_dir: str | Path) -> pd.DataFrame:
     return pd.read_csv(p)
 
 
-__all__ = ["EmbodiedConfig", "run_embodied", "check_demos", "parse_seeds", "method_name", "episode_seeds",
+__all__ = ["EmbodiedConfig", "run_embodied", "check_demos", "check_expert_demos", "parse_seeds", "method_name", "episode_seeds",
            "load_episodes", "PAPER_SEEDS"]
