@@ -134,9 +134,18 @@ def phase_step(model, batch, optimizer, gen, clip: float = 1.0) -> dict:
             watch_all(out, f"g:{name}")
         return hook
 
-    hooks = [model.upsampler.register_forward_pre_hook(pre("upsampler", "g:encoder")),
-             model.upsampler.register_forward_hook(post("upsampler")),
-             model.volume.register_forward_hook(post("volume")),
+    # SPAModel calls the upsampler's forward_split (the [CLS]-constant half once per image), which
+    # module hooks do not see: time it through a wrapper on the instance
+    split = model.upsampler.forward_split
+
+    def timed_split(x, cls):
+        pre("upsampler", "g:encoder")(None, (x,))
+        out = split(x, cls)
+        post("upsampler")(None, (x,), out)
+        return out
+
+    model.upsampler.forward_split = timed_split
+    hooks = [model.volume.register_forward_hook(post("volume")),
              model.heads.register_forward_pre_hook(pre("heads")),
              model.heads.register_forward_hook(post("heads"))]
     render = spa.render_rays
@@ -163,6 +172,7 @@ def phase_step(model, batch, optimizer, gen, clip: float = 1.0) -> dict:
         t4 = now()
     finally:
         spa.render_rays = render
+        del model.upsampler.forward_split
         for h in hooks:
             h.remove()
     fwd = {"encoder": t["upsampler:in"] - t0, "upsampler": t["upsampler:out"] - t["upsampler:in"],
@@ -189,6 +199,7 @@ def run_phases(spec: str, steps: int) -> dict:
     preset, method, batch, views, _, *rest = spec.split(":")
     overrides = {k: json.loads(v) for k, _, v in (kv.partition("=") for kv in (rest[0].split(",") if rest and rest[0] else []))}
     cfg = make_config(method, preset, {"steps": 1000, **overrides})
+    torch.set_flush_denormal(True)  # as the training loop does on CPU (utils.device.flush_denormals)
     model = build_model(cfg)
     size = ENCODER_PRESETS[preset]["img_size"]
     rooms = SyntheticRooms(scenes=int(batch), views=int(views), size=size, seed=0)

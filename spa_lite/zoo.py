@@ -46,6 +46,10 @@ RECIPES: dict[str, dict[str, Any]] = {
     "spa-tiny-maeinit-leakfree": dict(method="spa", preset="tiny", steps=2000, releases=(1000, 2000),
                                       overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8,
                                                  "bounds_mode": "cameras"}),
+    # a second seed of the MAE-initialised arm (the SPA stage's seed: sampling, masks, rays, init of the
+    # volume and heads; the same MAE start, the mae-tiny-2k release): does the largest effect replicate?
+    "spa-tiny-maeinit-seed1": dict(method="spa", preset="tiny", steps=2000, releases=(2000,),
+                                   overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8, "seed": 1}),
 }
 
 
