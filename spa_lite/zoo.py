@@ -50,6 +50,9 @@ RECIPES: dict[str, dict[str, Any]] = {
     # volume and heads; the same MAE start, the mae-tiny-2k release): does the largest effect replicate?
     "spa-tiny-maeinit-seed1": dict(method="spa", preset="tiny", steps=2000, releases=(2000,),
                                    overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8, "seed": 1}),
+    "spa-tiny-maeinit-leakfree-seed1": dict(method="spa", preset="tiny", steps=2000, releases=(2000,),
+                                            overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8,
+                                                       "bounds_mode": "cameras", "seed": 1}),
 }
 
 
