@@ -1,0 +1,412 @@
+"""State-based RL experts, trained once and shipped: stable-baselines3 SAC on DMControl.
+
+    python -m spa_lite.embodied.experts train    --suite dmc --task reacher-easy [--steps 60000]
+    python -m spa_lite.embodied.experts ship     --suite dmc --task reacher-easy   # a (partial) run → data/
+    python -m spa_lite.embodied.experts evaluate --suite dmc --task reacher-easy [--episodes 20]
+    python -m spa_lite.embodied.experts list
+
+CortexBench's DMC demonstrations came from DDPG experts (URLB) that cannot be downloaded, so the kit
+trains its own on the flat state (:class:`spa_lite.embodied.dmc.DMCEnv`, action repeat 2, 500 policy
+steps, return on dm_control's 0–1000 scale). ``train`` runs SAC (stable-baselines3 defaults, actor and
+critics [256, 256], except ``train_freq=2`` — one gradient step every 2 env steps: on this 2-core
+machine the gradient step is the whole cost and env steps are nearly free — and an initial entropy
+temperature of 0.1; :data:`SAC_PARAMS`) with a fixed seed, one
+torch thread, a progress bar, and every ``--eval-every`` steps: a 5-episode deterministic evaluation
+(the learning curve, ``curve.csv``) and an atomic checkpoint (model + replay buffer + counters) under
+``results/experts/dmc/<task>/``, so a killed run resumes where its last checkpoint was (a resumed
+run is not bit-identical to an uninterrupted one: the interrupted episode is cut).
+
+Shipped per task under ``data/experts/dmc/<task>/`` (``ship``, also done at the end of ``train``):
+``actor.pt`` (the deterministic actor's weights only — the mean head of SB3's squashed-Gaussian actor —
+loaded by :func:`load_expert` without SB3), ``card.json`` (training parameters, steps, CPU seconds,
+the evaluation return over ``--episodes`` (≥ 20) seeded episodes with its std, environment versions),
+``curve.csv`` and ``curve.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from spa_lite.utils.validate import check_choice, check_range
+
+SUITES = ("dmc",)
+DEFAULT_OUT = Path("data/experts")
+DEFAULT_WORK = Path("results/experts")
+EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
+CURVE_SEED_BASE = 2_500_000  # the learning curve's evaluations: the same 5 episodes each time
+TRAIN_SEED_BASE = 3_000_000  # training episodes: 3e6 + 10_000 · seed + i
+CURVE_EPISODES = 5
+MIN_SHIP_EPISODES = 20
+
+# stable-baselines3 SAC settings: its defaults except
+#   train_freq=2 (one gradient step per 2 env steps: the gradient step is the whole cost here),
+#   ent_coef="auto_0.1" (the entropy temperature is still learned, from 0.1 instead of SB3's 1.0: pytorch_sac's
+#     init_temperature for DMC, whose per-step rewards are at most 1 — at 1.0 the entropy term swamps them early),
+#   buffer_size 300k (never full in our budgets, so the same as the 1M default, at a third of the checkpoint size);
+# net_arch stated explicitly. (reacher-easy's expert was trained with ent_coef="auto", SB3's default: its card says so.)
+SAC_PARAMS = dict(learning_rate=3e-4, buffer_size=300_000, learning_starts=5_000, batch_size=256, tau=0.005,
+                  gamma=0.99, train_freq=2, gradient_steps=1, ent_coef="auto_0.1")
+NET_ARCH = [256, 256]
+
+# policy steps (= 2 dm_control steps each) each task is trained to by default: the shipped experts' budgets
+# (trained here in resumed segments, e.g. 30k → 55k → 80k; each card says how many resumes)
+DEFAULT_STEPS = {"reacher-easy": 80_000, "walker-stand": 80_000, "finger-spin": 120_000,
+                 "cheetah-run": 200_000, "walker-walk": 150_000}
+
+
+def _tasks(suite: str):
+    check_choice("suite", suite, SUITES)
+    from spa_lite.embodied.dmc import DMC_TASKS
+
+    return DMC_TASKS
+
+
+def _resolve(suite: str, task: str):
+    _tasks(suite)
+    from spa_lite.embodied.dmc import resolve_dmc_task
+
+    return resolve_dmc_task(task)
+
+
+def work_dir(suite: str, task: str, work=DEFAULT_WORK) -> Path:
+    return Path(work) / suite / _resolve(suite, task).name
+
+
+def expert_dir(suite: str, task: str, out=DEFAULT_OUT) -> Path:
+    return Path(out) / suite / _resolve(suite, task).name
+
+
+# ----------------------------------------------------------------------------- the shipped policy
+
+class ExpertActor:
+    """The deterministic SAC actor, ``tanh(mu(latent_pi(s)))``, from ``actor.pt`` (no SB3 needed)."""
+
+    def __init__(self, state: dict, meta: dict) -> None:
+        import torch
+
+        self.meta = meta
+        sizes = [meta["state_dim"], *meta["net_arch"]]
+        layers: list = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+        self.latent = torch.nn.Sequential(*layers)
+        self.mu = torch.nn.Linear(sizes[-1], meta["action_dim"])
+        self.latent.load_state_dict({k[len("latent_pi."):]: v for k, v in state.items() if k.startswith("latent_pi.")})
+        self.mu.load_state_dict({k[len("mu."):]: v for k, v in state.items() if k.startswith("mu.")})
+        self.latent.eval()
+        self.mu.eval()
+
+    def __call__(self, s) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(s, dtype=np.float32)).reshape(-1, self.meta["state_dim"])
+            a = torch.tanh(self.mu(self.latent(x)))
+        return a.numpy().reshape(-1, self.meta["action_dim"]).squeeze(0).astype(np.float32)
+
+
+def load_expert(suite: str, task: str, out=DEFAULT_OUT) -> ExpertActor:
+    """The shipped expert of ``task`` (``data/experts/<suite>/<task>/actor.pt``)."""
+    import torch
+
+    d = expert_dir(suite, task, out)
+    path = d / "actor.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"no shipped expert for suite={suite!r} task={task!r}: {path} is missing "
+                                f"(train one: python -m spa_lite.embodied.experts train --suite {suite} --task {task})")
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    return ExpertActor(blob["state_dict"], blob["meta"])
+
+
+def read_card(suite: str, task: str, out=DEFAULT_OUT) -> dict:
+    from spa_lite.utils.io import read_json
+
+    return read_json(expert_dir(suite, task, out) / "card.json")
+
+
+def evaluate_policy(policy, task, episodes: int = 20, seed_base: int = EVAL_SEED_BASE, horizon: int | None = None,
+                    progress: bool = True) -> np.ndarray:
+    """Returns of ``policy`` (state → action) over ``episodes`` episodes seeded ``seed_base + k``."""
+    from spa_lite.embodied.dmc import HORIZON, DMCEnv
+    from spa_lite.utils.progress import progress as tqdm
+
+    check_range("episodes", episodes, 1, integer=True)
+    rets = []
+    with DMCEnv(task, horizon=horizon or HORIZON) as env:
+        for k in tqdm(range(episodes), desc=f"evaluate {env.task.name}", disable=not progress, leave=False):
+            s, done, ret = env.reset(seed_base + k), False, 0.0
+            while not done:
+                s, r, done, _ = env.step(policy(s))
+                ret += r
+            rets.append(ret)
+    return np.array(rets)
+
+
+# ----------------------------------------------------------------------------- training
+
+def _atomic_save(save_fn, path: Path) -> None:
+    """``save_fn(tmp)`` then rename onto ``path`` (SB3's savers take a path)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        save_fn(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _sb3_actor(model, suite: str, task, steps: int) -> tuple[dict, dict]:
+    pol = model.policy.actor
+    state = {k: v.detach().clone() for k, v in pol.state_dict().items() if k.startswith(("latent_pi.", "mu."))}
+    meta = {"suite": suite, "task": task.name, "state_dim": int(model.observation_space.shape[0]),
+            "action_dim": int(model.action_space.shape[0]), "net_arch": list(NET_ARCH), "steps": int(steps),
+            "squash": "tanh"}
+    return state, meta
+
+
+def _curve_figure(curve, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    x, m, s = curve["step"].to_numpy(), curve["return_mean"].to_numpy(), curve["return_std"].to_numpy()
+    ax.plot(x, m, marker="o", ms=3)
+    ax.fill_between(x, m - s, m + s, alpha=0.25)
+    ax.set_xlabel("policy steps (action repeat 2: ×2 dm_control steps)")
+    ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, 0–1000)")
+    ax.set_ylim(0, 1000)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    from spa_lite.utils.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_every: int = 10_000,
+          work=DEFAULT_WORK, out=DEFAULT_OUT, ship_episodes: int = MIN_SHIP_EPISODES, progress: bool = True) -> dict:
+    """Train (or resume) the SAC expert of ``task`` up to ``steps`` policy steps; then :func:`ship` it."""
+    import pandas as pd
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from spa_lite.embodied.dmc import make_gym_env
+    from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
+    from spa_lite.utils.progress import progress as tqdm
+
+    t = _resolve(suite, task)
+    steps = DEFAULT_STEPS[t.name] if steps is None else steps
+    check_range("steps", steps, 1, integer=True)
+    check_range("seed", seed, 0, integer=True)
+    check_range("eval_every", eval_every, 1, integer=True)
+    check_range("ship_episodes", ship_episodes, MIN_SHIP_EPISODES, integer=True)
+    torch.set_num_threads(1)
+    wd = work_dir(suite, t.name, work)
+    wd.mkdir(parents=True, exist_ok=True)
+    model_p, buf_p, meta_p, curve_p = wd / "model.zip", wd / "replay.pkl", wd / "meta.json", wd / "curve.csv"
+    env = make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * seed)
+    if model_p.exists() and meta_p.exists():
+        meta = read_json(meta_p)
+        if meta["seed"] != seed:
+            raise ValueError(f"seed={seed} differs from the checkpoint's seed={meta['seed']} in {wd}; "
+                             f"allowed: {meta['seed']} (or move {wd} away to start afresh)")
+        model = SAC.load(model_p, env=env, device="cpu")
+        if buf_p.exists():
+            model.load_replay_buffer(buf_p)
+        env._next_seed = meta["next_episode_seed"]
+        curve = pd.read_csv(curve_p) if curve_p.exists() else pd.DataFrame()
+        resumed = True
+    else:
+        model = SAC("MlpPolicy", env, policy_kwargs=dict(net_arch=list(NET_ARCH)), seed=seed, device="cpu",
+                    verbose=0, **SAC_PARAMS)
+        meta = {"suite": suite, "task": t.name, "seed": seed, "steps": 0, "cpu_s": 0.0, "wall_s": 0.0,
+                "next_episode_seed": env._next_seed, "sac": dict(SAC_PARAMS), "net_arch": list(NET_ARCH),
+                "resumes": 0}
+        curve = pd.DataFrame()
+        resumed = False
+    done = int(model.num_timesteps)
+    if resumed:
+        meta["resumes"] += 1
+    cpu0, wall0, base_cpu, base_wall = time.process_time(), time.time(), meta["cpu_s"], meta["wall_s"]
+
+    def checkpoint(model) -> None:
+        nonlocal curve
+        rets = evaluate_policy(lambda s: model.predict(s, deterministic=True)[0], t.name, CURVE_EPISODES,
+                               CURVE_SEED_BASE, progress=False)
+        n = int(model.num_timesteps)
+        meta.update(steps=n, cpu_s=base_cpu + time.process_time() - cpu0, wall_s=base_wall + time.time() - wall0,
+                    next_episode_seed=env._next_seed)
+        row = {"step": n, "return_mean": float(rets.mean()), "return_std": float(rets.std()),
+               "cpu_s": round(meta["cpu_s"], 1), "wall_s": round(meta["wall_s"], 1)}
+        curve = pd.concat([curve, pd.DataFrame([row])], ignore_index=True)
+        curve = curve.drop_duplicates("step", keep="last").sort_values("step").reset_index(drop=True)
+        _atomic_save(model.save, model_p)
+        _atomic_save(model.save_replay_buffer, buf_p)
+        atomic_write_csv(curve_p, curve)
+        atomic_write_json(meta_p, meta)  # last: the counters never run ahead of the model they describe
+        _curve_figure(curve, wd / "curve.png", f"SAC expert, dmc {t.name}")
+        print(f"[experts] {t.name} step {n}: return {rets.mean():.1f} ± {rets.std():.1f} "
+              f"(cpu {meta['cpu_s']:.0f} s)", flush=True)
+
+    class Callback(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.bar = tqdm(total=steps, initial=done, desc=f"SAC {t.name}", disable=not progress, unit="step")
+
+        def _on_step(self) -> bool:
+            self.bar.update(1)
+            if self.num_timesteps % eval_every == 0:
+                checkpoint(self.model)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    if done < steps:
+        model.learn(total_timesteps=steps - done, callback=Callback(), reset_num_timesteps=False, progress_bar=False)
+        if int(model.num_timesteps) % eval_every:
+            checkpoint(model)
+    env.close()
+    return ship(suite, t.name, work=work, out=out, episodes=ship_episodes, progress=progress)
+
+
+def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: int = MIN_SHIP_EPISODES,
+         progress: bool = True) -> dict:
+    """Copy the last checkpoint's actor to ``data/experts/<suite>/<task>/`` with its evaluation card."""
+    import pandas as pd
+    import torch
+    from stable_baselines3 import SAC
+
+    from spa_lite.embodied.dmc import ACTION_REPEAT, CAMERA_ID, HORIZON
+    from spa_lite.utils.env import environment_info
+    from spa_lite.utils.io import atomic_torch_save, atomic_write_json, read_json
+
+    t = _resolve(suite, task)
+    check_range("episodes", episodes, MIN_SHIP_EPISODES, integer=True)
+    wd, od = work_dir(suite, t.name, work), expert_dir(suite, t.name, out)
+    if not (wd / "model.zip").exists():
+        raise FileNotFoundError(f"no checkpoint for task={t.name!r} in {wd} (train it first)")
+    torch.set_num_threads(1)
+    meta = read_json(wd / "meta.json")
+    model = SAC.load(wd / "model.zip", device="cpu")  # loaded at the last checkpoint, as meta.json counts
+    state, ameta = _sb3_actor(model, suite, t, meta["steps"])
+    od.mkdir(parents=True, exist_ok=True)
+    atomic_torch_save({"state_dict": state, "meta": ameta}, od / "actor.pt")
+    actor = load_expert(suite, t.name, out)
+    t0 = time.process_time()
+    rets = evaluate_policy(actor, t.name, episodes, EVAL_SEED_BASE, progress=progress)
+    env = environment_info()
+    from importlib import metadata
+
+    versions = {p: _version(metadata, p) for p in ("dm-control", "mujoco", "stable-baselines3", "torch", "numpy",
+                                                   "gymnasium")}
+    card = {
+        "suite": suite, "task": t.name, "cortexbench_env": t.cortexbench, "algorithm": "SAC (stable-baselines3)",
+        "state": "dm_control observation dict, flattened in its order (spa_lite.embodied.dmc.flat_observation)",
+        "action_repeat": ACTION_REPEAT, "horizon": HORIZON, "camera_id": CAMERA_ID,
+        "steps": int(meta["steps"]), "env_steps_dm_control": int(meta["steps"]) * ACTION_REPEAT,
+        "seed": meta["seed"], "sac": meta["sac"], "net_arch": meta["net_arch"], "resumes": meta["resumes"],
+        "cpu_s": round(float(meta["cpu_s"]), 1), "wall_s": round(float(meta["wall_s"]), 1),
+        "evaluation": {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "deterministic": True,
+                       "return_mean": round(float(rets.mean()), 2), "return_std": round(float(rets.std()), 2),
+                       "return_min": round(float(rets.min()), 2), "return_max": round(float(rets.max()), 2),
+                       "returns": [round(float(r), 2) for r in rets], "cpu_s": round(time.process_time() - t0, 1)},
+        "versions": versions, "python": env.get("python"), "platform": env.get("platform"),
+        "time_utc": env.get("time_utc"), "git_commit": env.get("git_commit"),
+    }
+    atomic_write_json(od / "card.json", card)
+    if (wd / "curve.csv").exists():
+        curve = pd.read_csv(wd / "curve.csv")
+        curve = curve[curve["step"] <= meta["steps"]]
+        from spa_lite.utils.io import atomic_write_csv
+
+        atomic_write_csv(od / "curve.csv", curve)
+        _curve_figure(curve, od / "curve.png", f"SAC expert, dmc {t.name}: {meta['steps']} steps\n"
+                                               f"shipped: {rets.mean():.0f} ± {rets.std():.0f} over {episodes} episodes")
+    print(f"[experts] shipped {t.name} at step {meta['steps']}: return {rets.mean():.1f} ± {rets.std():.1f} "
+          f"over {episodes} episodes → {od}", flush=True)
+    return card
+
+
+def _version(metadata, p: str):
+    try:
+        return metadata.version(p)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+# ----------------------------------------------------------------------------- CLI
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m spa_lite.embodied.experts", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    for name in ("train", "ship", "evaluate"):
+        s = sub.add_parser(name)
+        s.add_argument("--suite", default="dmc", help=f"one of {list(SUITES)}")
+        s.add_argument("--task", required=True, help="a task of the suite (e.g. walker-walk)")
+        s.add_argument("--out", default=str(DEFAULT_OUT), help="where shipped experts live (default data/experts)")
+        s.add_argument("--no-progress", action="store_true")
+        if name in ("train", "ship"):
+            s.add_argument("--work", default=str(DEFAULT_WORK), help="checkpoints and replay buffers (results/experts)")
+        if name == "train":
+            s.add_argument("--steps", type=int, default=None, help=f"policy steps in all (default per task: {DEFAULT_STEPS})")
+            s.add_argument("--seed", type=int, default=0)
+            s.add_argument("--eval-every", type=int, default=10_000)
+        s.add_argument("--episodes", type=int, default=MIN_SHIP_EPISODES,
+                       help=f"evaluation episodes (>= {MIN_SHIP_EPISODES} for a card)")
+    sub.add_parser("list")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        if args.command == "list":
+            for t in _tasks("dmc"):
+                d = expert_dir("dmc", t)
+                if (d / "card.json").exists():
+                    c = read_card("dmc", t)
+                    e = c["evaluation"]
+                    print(f"dmc {t:<13} steps {c['steps']:>7}  return {e['return_mean']:7.1f} ± {e['return_std']:5.1f} "
+                          f"({e['episodes']} ep.)  cpu {c['cpu_s'] / 3600:.2f} h")
+                else:
+                    print(f"dmc {t:<13} (not trained)")
+            return 0
+        check_choice("suite", args.suite, SUITES)
+        _resolve(args.suite, args.task)
+        check_range("episodes", args.episodes, MIN_SHIP_EPISODES if args.command != "evaluate" else 1, integer=True)
+        if args.command == "train":
+            if args.steps is not None:
+                check_range("steps", args.steps, 1, integer=True)
+            check_range("eval_every", args.eval_every, 1, integer=True)
+            card = train(args.suite, args.task, args.steps, args.seed, args.eval_every, args.work, args.out,
+                         args.episodes, progress=not args.no_progress)
+        elif args.command == "ship":
+            card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
+        else:
+            actor = load_expert(args.suite, args.task, args.out)
+            rets = evaluate_policy(actor, args.task, args.episodes, EVAL_SEED_BASE, progress=not args.no_progress)
+            card = {"task": args.task, "episodes": args.episodes, "return_mean": float(rets.mean()),
+                    "return_std": float(rets.std())}
+        print(json.dumps(card.get("evaluation", card), indent=1, default=str))
+    except (ValueError, FileNotFoundError) as e:
+        print(f"experts: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
