@@ -213,6 +213,11 @@ def test_run_dmc_long_format_resumable_and_read_by_paper_metrics(tmp_path):
                          demo_root=tmp_path / "demos", progress=False)
     bm = benchmark_means(df)
     assert bm.iloc[0]["mean"] == pytest.approx(row.value)
+    # a second task added to the finished run: the first task's record is kept, not refused or recomputed
+    other = _shipped()[1]
+    more = dmc_eval.run_dmc(dmc_eval.DMCEvalConfig(obs_mode="state", **{**kw, "tasks": [task, other]}), out,
+                            demo_root=tmp_path / "demos", progress=False)
+    assert list(more.task) == [task, other] and more.iloc[0].equals(df.iloc[0])
 
 
 def test_run_dmc_pixels_with_a_frozen_feature_source(tmp_path):
@@ -224,7 +229,7 @@ def test_run_dmc_pixels_with_a_frozen_feature_source(tmp_path):
     df = dmc_eval.run_dmc(cfg, tmp_path / "run", demo_root=tmp_path / "demos", progress=False)
     rec = __import__("json").loads((tmp_path / "run" / "pairs" / f"{task}__seed100.json").read_text())
     assert df.iloc[0].method == "control-pixels8" and rec["bc"]["in_dim"] == 3 * 192  # 3 fused frames of 8x8x3
-    assert rec["bc"]["samples"] == 2 * HORIZON and rec["params"]["experts"][task]
+    assert rec["bc"]["samples"] == 2 * HORIZON and rec["params"]["expert"]
 
 
 def test_demo_return_filter_keeps_only_high_return_episodes(tmp_path):

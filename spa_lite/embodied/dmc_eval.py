@@ -285,8 +285,9 @@ def run_dmc(cfg: DMCEvalConfig, out_dir: str | Path, demo_root: str | Path = DEM
     encoder, size, fp = frozen_encoder(cfg.encoder if cfg.obs_mode == "pixels" else None, cfg.device, cfg.size)
     for t in cfg.tasks:  # every expert must be shipped before anything is rendered
         expert_id(t, experts)
-    params = {**cfg.pair_params(), "size": size, "experts": {t: expert_id(t, experts) for t in cfg.tasks}}
-    phash = params_hash(params)
+    params = {**cfg.pair_params(), "size": size}
+    # a (task, seed) record depends on its own task's expert only, so adding a task to a finished run resumes it
+    task_params = {t: {**params, "expert": expert_id(t, experts)} for t in cfg.tasks}
     pairs: dict[tuple[str, int], dict] = {}
     timings: dict[str, float] = {}
     pool = None
@@ -298,7 +299,7 @@ def run_dmc(cfg: DMCEvalConfig, out_dir: str | Path, demo_root: str | Path = DEM
                 p = _pair_path(out, task, seed)
                 if p.exists():
                     done = read_json(p)
-                    if done["params_hash"] != phash:
+                    if done["params_hash"] != params_hash(task_params[task]):
                         raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
                                          f"({done['params']}); use a new out_dir")
                     pairs[(task, seed)] = done
@@ -336,7 +337,8 @@ def run_dmc(cfg: DMCEvalConfig, out_dir: str | Path, demo_root: str | Path = DEM
                     curve.append({"epoch": epoch, "mean_return": float(np.mean([r["return"] for r in res])),
                                   "episodes": res})
                 best = max(curve, key=lambda c: c["mean_return"]) if cfg.score == "max" else curve[-1]
-                record = {"row": _row(cfg, task, seed, best["mean_return"]), "params": params, "params_hash": phash,
+                record = {"row": _row(cfg, task, seed, best["mean_return"]), "params": task_params[task],
+                          "params_hash": params_hash(task_params[task]),
                           "bc": {"epochs": bcc.epochs, "samples": int(len(x)), "in_dim": int(x.shape[1]),
                                  "loss": tr["losses"]},
                           "curve": [{"epoch": c["epoch"], "mean_return": c["mean_return"]} for c in curve],
@@ -361,7 +363,8 @@ def run_dmc(cfg: DMCEvalConfig, out_dir: str | Path, demo_root: str | Path = DEM
     atomic_write_json(out / "result.json", {
         "method": cfg.method, "obs_mode": cfg.obs_mode, "budget": cfg.budget, "score_rule": cfg.score_rule(),
         "score": "mean episode return / 10 (0-100)",
-        "params": {**params, "tasks": cfg.tasks, "seeds": cfg.seeds},
+        "params": {**params, "experts": {t: task_params[t]["expert"] for t in cfg.tasks}, "tasks": cfg.tasks,
+                   "seeds": cfg.seeds},
         "per_task_mean": {t: {"mean": float(df[df.task == t].value.mean()), "std": float(df[df.task == t].value.std(ddof=1))
                               if len(cfg.seeds) > 1 else 0.0, "seeds": len(cfg.seeds)} for t in cfg.tasks},
         "mean": float(df["value"].mean()),
