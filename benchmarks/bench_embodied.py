@@ -10,7 +10,7 @@ training step at batch 128 and one DDIM plan, for the CPU-sized MLP and Diffusio
 the projected minutes of each DP budget.
 
     MUJOCO_GL=egl OMP_NUM_THREADS=1 python benchmarks/bench_embodied.py [--steps 100] [--encoders 3] [--workers 2]
-        [--suites metaworld,kitchen,dp]
+        [--suites metaworld,kitchen,dp,dmc]
 
 The projection assumes an otherwise idle machine: rollouts and BC trainings spread over the
 workers (the runner trains a task's seeds in parallel and rolls episodes out in parallel), demo
@@ -207,35 +207,86 @@ def dp_projection(budget, r: dict, dp: dict, encoders: int, workers: int) -> dic
             "note": "rollouts stop at the first success (DP3); this assumes full-length episodes (an upper bound)"}
 
 
+def dmc_step_times(size: int | None, steps: int, encoder, task: str = "walker-walk") -> dict:
+    """ms per DMControl policy step (action repeat 2): render camera 0 + encode + policy + physics
+    (``size``), or the state ceiling's (``size=None``: no render, no encoder)."""
+    from spa_lite.embodied.dmc import DMCEnv
+
+    env = DMCEnv(task)
+    state = env.reset(100)
+    act_dim = env.action_dim
+    in_dim = 3 * encoder.embed_dim if size else len(state)
+    pol = BCPolicy(PolicyConfig(in_dim=in_dim, act_dim=act_dim)).eval()
+    wall = dict.fromkeys(PARTS, 0.0)
+    if size:
+        env.render(size)  # warm-up
+    with torch.no_grad():
+        for _ in range(steps):
+            t = [time.perf_counter()]
+            f = env.render(size) if size else None
+            t.append(time.perf_counter())
+            e = encoder.forward_features(frames_to_tensor(f[None]))["cls"] if f is not None else None
+            t.append(time.perf_counter())
+            x = e.repeat(1, 3) if e is not None else torch.as_tensor(state, dtype=torch.float32)[None]
+            a = pol(x)[0].numpy()
+            t.append(time.perf_counter())
+            state = env.step(a)[0]
+            t.append(time.perf_counter())
+            for k, a0, a1 in zip(PARTS, t[:-1], t[1:]):
+                wall[k] += a1 - a0
+    env.close()
+    out = {f"{k}_ms": round(1e3 * v / steps, 3) for k, v in wall.items()}
+    out["total_ms"] = round(sum(out.values()), 3)
+    return out
+
+
+def dmc_projection(budget, pix: dict, state: dict, encoders: int, workers: int, in_dim: int) -> dict:
+    """Minutes of a DMControl budget for ``encoders`` pixel encoders + the state ceiling (demos already cached)."""
+    from spa_lite.embodied.dmc import HORIZON
+
+    tasks, seeds = len(budget.tasks), len(budget.seeds)
+    demo_s = tasks * budget.demos * HORIZON * (pix["render_ms"] + pix["physics_ms"] + pix["policy_ms"]) / 1e3
+    evals = (budget.epochs // budget.eval_every) if budget.eval_every else 1
+    trials = tasks * seeds * budget.episodes * HORIZON * evals
+    roll_s = (encoders * trials * pix["total_ms"] + trials * state["total_ms"]) / 1e3 / workers
+    bc_one = bc_seconds(budget.demos, HORIZON, in_dim, budget.epochs)
+    bc_s = tasks * (encoders + 1) * np.ceil(seeds / workers) * bc_one
+    return {"budget": budget.name, "tasks": tasks, "demos": budget.demos, "seeds": seeds, "episodes": budget.episodes,
+            "evaluations": evals, "horizon": HORIZON, "encoders": encoders, "ceiling": True, "workers": workers,
+            "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
+            "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--sizes", default="64,96,112,128", help="render sizes to time")
     ap.add_argument("--encoders", type=int, default=3, help="pixel encoders in the projection (+ the state ceiling)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--suites", default="metaworld,kitchen,dp", help="which benchmarks to time")
+    ap.add_argument("--suites", default="metaworld,kitchen,dp,dmc", help="which benchmarks to time")
     a = ap.parse_args()
     suites = set(a.suites.split(","))
     torch.set_num_threads(1)
     enc = load_encoder("random:tiny")
     sizes = [int(s) for s in a.sizes.split(",")]
     out = {"steps": a.steps, "encoder": "random:tiny", "per_step": {}, "projection": {}}
-    out["per_step"]["state"] = state = step_times(None, a.steps, enc)
-    print("state", state)
-    for size in sizes:
-        out["per_step"][f"{size}px"] = step_times(size, a.steps, enc)
-        print(size, "px", out["per_step"][f"{size}px"])
-    out["bc_s"] = {}
-    for b in BUDGETS.values():
-        if b.name == "smoke":
-            continue
-        bc_pix = bc_seconds(b.demos, b.horizon, 3 * enc.embed_dim + 4, b.epochs)
-        bc_state = bc_seconds(b.demos, b.horizon, 39, b.epochs)
-        out["bc_s"][b.name] = {"pixels": round(bc_pix, 1), "state": round(bc_state, 1)}
-        for size in sizes[:1]:
-            p = projection(b, out["per_step"][f"{size}px"], state, a.encoders, a.workers, bc_pix, bc_state)
-            out["projection"][f"{b.name}@{size}px"] = p
-            print(p)
+    if "metaworld" in suites:
+        out["per_step"]["state"] = state = step_times(None, a.steps, enc)
+        print("state", state)
+        for size in sizes:
+            out["per_step"][f"{size}px"] = step_times(size, a.steps, enc)
+            print(size, "px", out["per_step"][f"{size}px"])
+        out["bc_s"] = {}
+        for b in BUDGETS.values():
+            if b.name == "smoke":
+                continue
+            bc_pix = bc_seconds(b.demos, b.horizon, 3 * enc.embed_dim + 4, b.epochs)
+            bc_state = bc_seconds(b.demos, b.horizon, 39, b.epochs)
+            out["bc_s"][b.name] = {"pixels": round(bc_pix, 1), "state": round(bc_state, 1)}
+            for size in sizes[:1]:
+                p = projection(b, out["per_step"][f"{size}px"], state, a.encoders, a.workers, bc_pix, bc_state)
+                out["projection"][f"{b.name}@{size}px"] = p
+                print(p)
     if "kitchen" in suites:
         from spa_lite.embodied.kitchen_eval import KITCHEN_BUDGETS
 
@@ -247,6 +298,17 @@ def main() -> None:
         for b in KITCHEN_BUDGETS.values():
             k["projection"][f"{b.name}@64px"] = p = kitchen_projection(b, kpix, kstate, a.encoders, a.workers,
                                                                               enc.embed_dim + 9)
+            print(p)
+    if "dmc" in suites:
+        from spa_lite.embodied.dmc_eval import DMC_BUDGETS
+
+        m = out["dmc"] = {"per_step": {}, "projection": {}}
+        m["per_step"]["64px"] = mpix = dmc_step_times(64, a.steps, enc)
+        m["per_step"]["state"] = mstate = dmc_step_times(None, a.steps, enc)
+        print("dmc", m["per_step"])
+        for b in DMC_BUDGETS.values():
+            m["projection"][f"{b.name}@64px"] = p = dmc_projection(b, mpix, mstate, a.encoders, a.workers,
+                                                                  3 * enc.embed_dim)
             print(p)
     if "dp" in suites:
         from spa_lite.embodied.diffusion import DP_BUDGETS
