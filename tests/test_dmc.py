@@ -244,3 +244,25 @@ def test_demo_return_filter_keeps_only_high_return_episodes(tmp_path):
     assert "-min" in next(tmp_path.iterdir()).name
     with pytest.raises(RuntimeError, match="min_return=1000"):
         collect_demos(task, n=2, size=None, min_return=1000, max_attempts_factor=1, progress=False)
+
+
+def test_score_intervals_pair_episodes_and_resolve_only_a_real_gap():
+    import pandas as pd
+
+    rows = []
+    rng = np.random.default_rng(0)
+    for seed in (100, 200, 300):
+        for e in range(10):
+            base = rng.normal(50, 10)  # the episode's difficulty, shared by both methods (the paired design)
+            rows += [{"task": "walker-stand", "method": "a", "seed": seed, "episode_seed": seed + e, "score": base + 5},
+                     {"task": "walker-stand", "method": "b", "seed": seed, "episode_seed": seed + e, "score": base},
+                     {"task": "walker-stand", "method": "c", "seed": seed, "episode_seed": seed + e,
+                      "score": base + rng.normal(0, 0.01)}]
+    iv = dmc_eval.score_intervals(pd.DataFrame(rows), n_boot=500)
+    means = pd.DataFrame(rows).groupby("method")["score"].mean()
+    assert iv["methods"]["a"]["estimate"] == pytest.approx(means["a"])
+    d = {(x["a"], x["b"]): x for x in iv["differences"]}
+    # a − b is exactly 5 in every pair: the paired interval is [5, 5] although each method's own spread is ~10
+    assert d[("a", "b")]["difference"]["lo"] == pytest.approx(5) and d[("a", "b")]["difference"]["hi"] == pytest.approx(5)
+    assert "a better than b" in d[("a", "b")]["verdict"]
+    assert "no difference resolved" in d[("b", "c")]["verdict"]

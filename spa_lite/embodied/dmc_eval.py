@@ -404,6 +404,34 @@ def dmc_configs(encoders, budget: str = "default", ceiling: bool = True, **overr
     return cfgs
 
 
+def score_intervals(episodes: pd.DataFrame, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> dict:
+    """Per method: the mean score over tasks with a two-level bootstrap interval (training seeds, then episodes
+    within a seed; :func:`spa_lite.embodied.stats.hierarchical_bootstrap`); per pair of methods: the **paired**
+    difference (same task, training seed and episode seed — the design pairs them) with its interval and verdict.
+    Scores are returns ÷ 10, so the bootstrap is that of a mean of continuous values."""
+    from spa_lite.embodied.stats import hierarchical_bootstrap
+    from spa_lite.stats import verdict
+
+    units = ["task", "seed", "episode_seed"]
+    wide = episodes.pivot_table(index=units, columns="method", values="score", sort=False)
+    methods = list(dict.fromkeys(episodes["method"]))
+    strata, clusters = (wide.index.get_level_values(k).to_numpy() for k in ("task", "seed"))
+    out: dict[str, Any] = {"methods": {}, "differences": []}
+    for m in methods:
+        out["methods"][m] = hierarchical_bootstrap(wide[m].to_numpy(), strata, clusters, n_boot, level, seed).as_dict()
+    for i, a in enumerate(methods):
+        for b in methods[i + 1:]:
+            both = wide[[a, b]].dropna()
+            if both.empty:
+                continue
+            d = hierarchical_bootstrap((both[a] - both[b]).to_numpy(), both.index.get_level_values("task").to_numpy(),
+                                       both.index.get_level_values("seed").to_numpy(), n_boot, level, seed)
+            out["differences"].append({"a": a, "b": b, "difference": d.as_dict(),
+                                       "verdict": verdict(d, a, b, lower_is_better=False),
+                                       "unit": "points of the mean score (return / 10) over tasks"})
+    return out
+
+
 def run_dmc_comparison(encoders, out_dir: str | Path, budget: str = "default", ceiling: bool = True,
                        demo_root: str | Path = DEMO_ROOT, progress: bool = True, experts=None, **overrides) -> dict:
     """Evaluate ``encoders`` (+ the state ceiling) on a DMC budget into ``out_dir/<method>/`` (resumable);
@@ -414,8 +442,9 @@ def run_dmc_comparison(encoders, out_dir: str | Path, budget: str = "default", c
     cfgs = dmc_configs(encoders, budget, ceiling, **overrides)
     out = Path(out_dir)
     t0 = time.time()
-    df, _, walls = run_methods([(c.method, lambda d, c=c: run_dmc(c, d, demo_root=demo_root, progress=progress,
-                                                                   experts=experts)) for c in cfgs], out)
+    df, episodes, walls = run_methods([(c.method, lambda d, c=c: run_dmc(c, d, demo_root=demo_root,
+                                                                          progress=progress, experts=experts))
+                                       for c in cfgs], out)
     tm = df.groupby(["method", "task"], sort=False)["value"].agg(["mean", "std"]).reset_index()
     means = df.groupby("method", sort=False)["value"].mean()
     summary = {"benchmark": BENCHMARK, "suite": SUITE, "score": "mean episode return / 10 (0-100)",
@@ -424,6 +453,8 @@ def run_dmc_comparison(encoders, out_dir: str | Path, budget: str = "default", c
                "mean": {m: float(v) for m, v in means.items()},
                "gap_to_ceiling": ({m: float(means[CEILING] - v) for m, v in means.items() if m != CEILING}
                                   if ceiling else None),
+               "intervals": score_intervals(episodes),
+               "interval_method": "two-level bootstrap (training seeds, then episodes), paired for differences",
                "wall_s": {**walls, "total": round(time.time() - t0, 1)}, "environment": environment_info()}
     atomic_write_json(out / "result.json", summary)
     return summary
@@ -468,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
 
 __all__ = ["BENCHMARK", "SUITE", "CEILING", "DMC_BUDGETS", "DMCBudget", "get_dmc_budget", "DMCEvalConfig",
            "parse_dmc_tasks", "dmc_dataset", "DMCRolloutSpec", "run_dmc_one", "run_dmc", "dmc_episode_frame",
-           "dmc_configs", "run_dmc_comparison", "close_dmc_cached", "main"]
+           "dmc_configs", "run_dmc_comparison", "score_intervals", "close_dmc_cached", "main"]
 
 if __name__ == "__main__":
     import sys
