@@ -7,6 +7,13 @@ differences with verdicts, the budget's power; :mod:`spa_lite.embodied.compare`)
 the tables. ``--budget`` (smoke | default | paper) sets demos, episodes, seeds, epochs and
 horizon; any of those flags given explicitly wins. ``--power`` prints what each budget can
 resolve and exits. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset.
+
+``--suite`` picks the VC-1 suite(s): ``metaworld`` (default, the flags above), ``dmc``
+(:mod:`spa_lite.embodied.dmc_eval` with its own budgets of the same names), or ``vc1-all`` (also
+``--tasks vc1-all``): every runnable suite into ``OUT/<suite>/``, then ``OUT/vc1.json`` and a table
+with the paper's 14-task Mean S.R. (each task 1) and CortexBench's suite mean
+(:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial. Adroit and
+TriFinger are named and refused with the reason (no experts / no installable task definitions).
 """
 from __future__ import annotations
 
@@ -22,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     from spa_lite.embodied.budgets import BUDGETS, budget_power, power_line
     from spa_lite.embodied.compare import comparison_configs, comparison_table, difference_table, run_comparison
     from spa_lite.embodied.runner import check_demos, parse_seeds
+    from spa_lite.embodied.vc1 import parse_suites
 
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -31,7 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", default="default", help=f"named budget: {list(BUDGETS)} (default: default)")
     ap.add_argument("--power", action="store_true", help="print what every budget (or the given sizes) resolves, exit")
     ap.add_argument("--no-ceiling", action="store_true", help="skip the privileged-state policy (the ceiling)")
-    ap.add_argument("--tasks", default="vc1", help="comma-separated Meta-World tasks; 'vc1' = the paper's five")
+    ap.add_argument("--suite", default="metaworld",
+                    help="metaworld | dmc | adroit | trifinger | vc1-all (comma-separated; default metaworld)")
+    ap.add_argument("--tasks", default=None, help="comma-separated tasks of the suite ('vc1' = Meta-World's five; "
+                                                 "'vc1-all' = --suite vc1-all); default: the budget's")
     ap.add_argument("--demos", type=int, default=None, help="expert demonstrations per task (default: budget's)")
     ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per (task, seed) (budget's)")
     ap.add_argument("--seeds", default=None, help="training seeds, comma-separated (budget's)")
@@ -63,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if a.out is None:
             raise ValueError("out=None: give --out OUT (the output folder)")
+        if a.tasks == "vc1-all":
+            a.suite, a.tasks = "vc1-all", None
+        suites = parse_suites(a.suite)
+        if suites != ["metaworld"]:
+            return _suites_main(a, suites)
+        a.tasks = a.tasks or "vc1"
         sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
                  if getattr(a, k) is not None}
         encoders = a.encoder or ["random:tiny"]
@@ -84,6 +101,54 @@ def main(argv: list[str] | None = None) -> int:
         if cmp.summary["differences"]:
             print(difference_table(cmp.summary).to_string(index=False))
     print(cmp.summary["power"]["line"])
+    return 0
+
+
+def _suites_main(a, suites: list[str]) -> int:
+    """``--suite`` other than metaworld alone: each runnable suite into OUT/<suite>, then the VC-1 summary."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from spa_lite.embodied.compare import run_comparison
+    from spa_lite.embodied.dmc_eval import run_dmc_comparison
+    from spa_lite.embodied.vc1 import SUITES, check_runnable, load_suite_episodes, summary_table, vc1_summary
+    from spa_lite.utils.io import atomic_write_json
+
+    full = a.suite in ("vc1-all", "all")
+    runnable = [s for s in suites if SUITES[s].runnable] if full else suites
+    check_runnable(runnable)
+    if a.tasks is not None and len(runnable) > 1:
+        raise ValueError(f"tasks={a.tasks!r} with several suites {runnable}: give --tasks with one suite only")
+    encoders = a.encoder or ["random:tiny"]
+    out = Path(a.out)
+    common = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
+              if getattr(a, k) is not None}
+    if a.eval_every:
+        common["eval_every"] = a.eval_every
+    if a.score != "last":
+        common["score"] = a.score
+    folders = {}
+    for s in runnable:
+        kw = dict(common, **({"tasks": a.tasks} if a.tasks else {}))
+        if s == "metaworld":
+            run_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+                           n_boot=a.n_boot, camera=a.camera, history=a.history, proprio=not a.no_proprio,
+                           success=a.success, workers=a.workers, device=a.device, **kw)
+        elif s == "dmc":
+            run_dmc_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+                               workers=a.workers, device="cpu" if a.device == "auto" else a.device,
+                               history=a.history, **kw)
+        folders[s] = out / s
+    summary = vc1_summary(load_suite_episodes(folders), n_boot=a.n_boot)
+    summary["suites_run"] = runnable
+    summary["suites_not_runnable"] = {s: SUITES[s].why for s in suites if s not in runnable}
+    atomic_write_json(out / "vc1.json", summary)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print("VC-1 scores (0-100; MW success, DMC return/10); mean (tasks) = the paper's weighting, 95 % interval")
+        print(summary_table(summary).to_string())
+    for s, why in summary["suites_not_runnable"].items():
+        print(f"not run: {s}: {why}")
     return 0
 
 

@@ -1,0 +1,220 @@
+"""VC-1's CortexBench as the SPA paper uses it: four suites, 14 tasks, one Mean S.R. over them.
+
+The paper's VC-1 table (``data/paper/appx_vc1.csv``) has Adroit (AD: Relocate, Pen), Meta-World (MW:
+the five of :data:`spa_lite.embodied.tasks.VC1_METAWORLD_TASKS`), DMControl (DMC: the five of
+:data:`spa_lite.embodied.dmc.DMC_TASKS`) and TriFinger (TF: Reach Cube, Move Cube), and its Mean S.R.
+is "the average success rate across all tasks": every one of the 14 tasks weighs 1, so the suites
+weigh 2 / 5 / 5 / 2 (:func:`spa_lite.paper.metrics.mean_success_rate` with ``weighting="tasks"``).
+CortexBench's own model card averages the *suites* instead (each suite once; see
+``docs/notes/cortexbench_issue14.md`` §4). Both are computed here, labelled, never mixed.
+
+A suite's score per episode is on 0–100: Meta-World and Adroit success (0 or 100 per episode), DMC
+return ÷ 10. :func:`episode_scores` turns each suite's ``episodes.csv`` into that one column;
+:func:`vc1_summary` gives per method the tasks it has, the missing ones, the paper-weighted mean
+with a two-level bootstrap interval (training seeds, then episodes, inside each task; tasks are the
+strata, so each task weighs 1 exactly as the paper's mean), the per-suite means, CortexBench's
+equal-suite mean, and every pair's **paired** difference on the tasks both have. A mean over fewer
+than the 14 tasks is reported as *partial*, with the tasks it covers: it is not the paper's number.
+
+Suites the kit cannot run yet (:data:`SUITES` ``runnable=False``) say why; asking to run one fails at
+once, naming it, rather than silently leaving it out.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spa_lite.utils.validate import check_range
+
+
+@dataclass(frozen=True)
+class VC1Suite:
+    """One CortexBench suite as the paper's VC-1 table has it."""
+
+    name: str  # the kit's name
+    code: str  # the paper's suite column in appx_vc1.csv
+    tasks: tuple[str, ...]  # the kit's task names, in the paper's order
+    paper_names: tuple[str, ...]  # the same tasks as appx_vc1.csv names them
+    runnable: bool
+    why: str = ""  # for a suite that is not runnable: what is missing
+
+
+def _suites() -> dict[str, VC1Suite]:
+    from spa_lite.embodied.dmc import DMC_TASKS, PAPER_TASK_NAMES
+    from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS
+
+    mw_names = tuple(t.replace("-", " ").title() for t in VC1_METAWORLD_TASKS)
+    return {s.name: s for s in (
+        VC1Suite("adroit", "AD", ("relocate", "pen"), ("Relocate", "Pen"), False,
+                 "no Adroit experts yet: CortexBench's DAPG demonstrations cannot be downloaded, and neither a "
+                 "scripted grasp nor sampling MPC with the simulator reached the success rule here "
+                 "(issue 14's notes)"),
+        VC1Suite("metaworld", "MW", VC1_METAWORLD_TASKS, mw_names, True),
+        VC1Suite("dmc", "DMC", tuple(DMC_TASKS), tuple(PAPER_TASK_NAMES[t] for t in DMC_TASKS), True),
+        VC1Suite("trifinger", "TF", ("reach-cube", "move-cube"), ("Reach Cube", "Move Cube"), False,
+                 "trifinger-simulation 2.0.0 (the installable release) lacks CortexBench's reach/move-cube tasks "
+                 "and its trifinger_meta platform (docs/notes/cortexbench_issue14.md §2)"),
+    )}
+
+
+SUITES: dict[str, VC1Suite] = _suites()
+SUITE_ORDER = ("adroit", "metaworld", "dmc", "trifinger")  # the paper's column order
+N_TASKS = sum(len(s.tasks) for s in SUITES.values())  # 14
+ALL = ("vc1-all", "all")
+SCORE_COLUMNS = ["suite", "task", "method", "seed", "episode_seed", "score"]
+
+
+def parse_suites(suites) -> list[str]:
+    """``"vc1-all"`` / ``"all"`` → the four suites; else comma-separated names, each checked."""
+    if isinstance(suites, str):
+        items = [s.strip() for s in suites.split(",") if s.strip()]
+    elif isinstance(suites, (list, tuple)):
+        items = list(suites)
+    else:
+        raise ValueError(f"suite={suites!r} must be a comma-separated string or a list of suite names")
+    if not items:
+        raise ValueError(f"suite={suites!r} is empty; allowed: {list(SUITE_ORDER)} or 'vc1-all'")
+    out: list[str] = []
+    for s in items:
+        names = SUITE_ORDER if s in ALL else (s,)
+        for n in names:
+            if n not in SUITES:
+                raise ValueError(f"suite={s!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)} or 'vc1-all'")
+            if n not in out:
+                out.append(n)
+    return out
+
+
+def check_runnable(suites: list[str]) -> None:
+    """Refuse, naming it, a suite the kit cannot evaluate yet."""
+    bad = [s for s in suites if not SUITES[s].runnable]
+    if bad:
+        why = "; ".join(f"{s}: {SUITES[s].why}" for s in bad)
+        ok = [s for s in SUITE_ORDER if SUITES[s].runnable]
+        raise ValueError(f"suite(s) {bad} cannot be evaluated by this kit yet ({why}); runnable: {ok}")
+
+
+def paper_task_name(suite: str, task: str) -> str:
+    s = SUITES[suite]
+    if task not in s.tasks:
+        raise ValueError(f"task={task!r} is not a VC-1 {suite} task; allowed: {list(s.tasks)}")
+    return s.paper_names[s.tasks.index(task)]
+
+
+def episode_scores(suite: str, episodes: pd.DataFrame) -> pd.DataFrame:
+    """One suite's ``episodes.csv`` → columns :data:`SCORE_COLUMNS`, ``score`` on 0–100 (success × 100, or a
+    DMC return ÷ 10); tasks outside the paper's VC-1 set are dropped (they are not part of its mean)."""
+    if suite not in SUITES:
+        raise ValueError(f"suite={suite!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)}")
+    need = ["task", "method", "seed", "episode_seed"]
+    if suite == "dmc":
+        need.append("score")
+    elif "success" not in episodes.columns:
+        need.append("success")
+    miss = [c for c in need if c not in episodes.columns]
+    if miss:
+        raise ValueError(f"episodes of suite={suite!r} lack columns {miss}")
+    e = episodes[episodes["task"].isin(SUITES[suite].tasks)].copy()
+    if suite != "dmc":
+        e["score"] = 100.0 * e["success"].astype(str).str.lower().isin(("true", "1", "1.0")).astype(float)
+    e["suite"] = suite
+    return e[SCORE_COLUMNS].reset_index(drop=True)
+
+
+def to_paper_frame(scores: pd.DataFrame) -> pd.DataFrame:
+    """Per (suite, task, method, seed) mean score in the paper's long format (benchmark ``VC-1``, the paper's
+    suite codes and task names), for :mod:`spa_lite.paper.metrics` and for tables beside the paper's rows."""
+    g = scores.groupby(["suite", "task", "method", "seed"], sort=False)["score"].mean().reset_index()
+    return pd.DataFrame({"benchmark": "VC-1", "suite": [SUITES[s].code for s in g.suite],
+                         "task": [paper_task_name(s, t) for s, t in zip(g.suite, g.task)], "method": g.method,
+                         "seed": g.seed.astype(int), "view": "", "value": g.score, "value_raw": "", "scale": "0-100",
+                         "note": "ours"})
+
+
+def load_suite_episodes(folders: dict[str, str | Path]) -> pd.DataFrame:
+    """``{suite: comparison folder}`` (each with an ``episodes.csv``, as :func:`run_comparison` /
+    :func:`spa_lite.embodied.dmc_eval.run_dmc_comparison` write) → one scores frame over the suites."""
+    frames = []
+    for suite, folder in folders.items():
+        if suite not in SUITES:
+            raise ValueError(f"suite={suite!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)}")
+        p = Path(folder) / "episodes.csv"
+        if not p.is_file():
+            raise ValueError(f"{suite}={str(folder)!r} holds no episodes.csv (a finished comparison folder is needed)")
+        frames.append(episode_scores(suite, pd.read_csv(p)))
+    if not frames:
+        raise ValueError("folders is empty: give at least one suite's comparison folder")
+    return pd.concat(frames, ignore_index=True)
+
+
+def vc1_summary(scores: pd.DataFrame, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> dict:
+    """Per method: tasks covered / missing, the paper-weighted mean (each task 1) with its interval, the
+    per-suite means, CortexBench's equal-suite mean; per pair: the paired difference on shared tasks."""
+    from spa_lite.embodied.stats import hierarchical_bootstrap
+    from spa_lite.stats import verdict
+
+    check_range("n_boot", n_boot, 100, integer=True)
+    if scores.empty:
+        raise ValueError("scores is empty: no VC-1 episodes to summarise")
+    s = scores.copy()
+    s["unit"] = s["suite"] + "/" + s["task"]
+    s["cluster"] = s["unit"] + "/" + s["seed"].astype(str)
+    every = [f"{n}/{t}" for n in SUITE_ORDER for t in SUITES[n].tasks]
+    methods = list(dict.fromkeys(s["method"]))
+    out: dict = {"n_tasks_vc1": N_TASKS, "weighting": {
+        "paper": "mean over tasks, each task 1 (AD 2, MW 5, DMC 5, TF 2) - the SPA paper's Mean S.R.",
+        "cortexbench": "mean over suites, each suite 1 - CortexBench's model card"},
+        "interval_method": "two-level bootstrap inside each task (training seeds, then episodes); tasks are strata",
+        "methods": {}, "differences": []}
+    for m in methods:
+        sm = s[s.method == m]
+        have = [u for u in every if u in set(sm.unit)]
+        iv = hierarchical_bootstrap(sm["score"].to_numpy(), sm["unit"].to_numpy(), sm["cluster"].to_numpy(),
+                                    n_boot, level, seed)
+        per_suite = {}
+        for n in SUITE_ORDER:
+            ss = sm[sm.suite == n]
+            if len(ss):
+                per_suite[n] = {"mean": float(ss.groupby("task")["score"].mean().mean()),
+                                "tasks": int(ss["task"].nunique()), "of": len(SUITES[n].tasks)}
+        out["methods"][m] = {
+            "tasks": have, "missing": [u for u in every if u not in have], "complete": len(have) == N_TASKS,
+            "paper_mean": iv.as_dict(), "per_suite": per_suite,
+            "cortexbench_mean": float(np.mean([v["mean"] for v in per_suite.values()])),
+            "label": ("VC-1 Mean S.R. (14 tasks)" if len(have) == N_TASKS
+                      else f"partial: {len(have)} of {N_TASKS} tasks - not the paper's Mean S.R.")}
+    wide = s.pivot_table(index=["unit", "cluster", "episode_seed"], columns="method", values="score", sort=False)
+    for i, a in enumerate(methods):
+        for b in methods[i + 1:]:
+            both = wide[[a, b]].dropna()
+            if both.empty:
+                continue
+            d = hierarchical_bootstrap((both[a] - both[b]).to_numpy(), both.index.get_level_values("unit").to_numpy(),
+                                       both.index.get_level_values("cluster").to_numpy(), n_boot, level, seed)
+            out["differences"].append({"a": a, "b": b, "tasks": sorted(set(both.index.get_level_values("unit"))),
+                                       "difference": d.as_dict(), "verdict": verdict(d, a, b, lower_is_better=False),
+                                       "unit": "points of the task-weighted mean score (0-100)"})
+    return out
+
+
+def summary_table(summary: dict) -> pd.DataFrame:
+    """One row per method: the per-suite means, the paper-weighted mean [interval], coverage."""
+    rows = []
+    for m, v in summary["methods"].items():
+        r = {"method": m}
+        for n in SUITE_ORDER:
+            ps = v["per_suite"].get(n)
+            r[SUITES[n].code] = f"{ps['mean']:.1f} ({ps['tasks']}/{ps['of']})" if ps else "-"
+        pm = v["paper_mean"]
+        r["mean (tasks)"] = f"{pm['estimate']:.1f} [{pm['lo']:.1f}, {pm['hi']:.1f}]"
+        r["mean (suites)"] = f"{v['cortexbench_mean']:.1f}"
+        r["tasks"] = f"{len(v['tasks'])}/{summary['n_tasks_vc1']}"
+        rows.append(r)
+    return pd.DataFrame(rows).set_index("method")
+
+
+__all__ = ["VC1Suite", "SUITES", "SUITE_ORDER", "N_TASKS", "parse_suites", "check_runnable", "paper_task_name",
+           "episode_scores", "to_paper_frame", "load_suite_episodes", "vc1_summary", "summary_table"]
