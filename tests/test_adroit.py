@@ -1,0 +1,110 @@
+"""Adroit (CortexBench's pen / relocate on gymnasium-robotics v1): camera, determinism, horizons, end and success rules."""
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+pytest.importorskip("gymnasium_robotics")
+
+from spa_lite.embodied.adroit import (ADROIT_TASKS, CAMERA, PEN_DROP_Z, AdroitEnv, episode_success,  # noqa: E402
+                                      resolve_adroit_task)
+from spa_lite.embodied.vc1 import SUITES  # noqa: E402
+
+
+def test_tasks_match_the_protocol_and_the_vc1_suite():
+    assert tuple(ADROIT_TASKS) == SUITES["adroit"].tasks
+    pen, rel = ADROIT_TASKS["pen"], ADROIT_TASKS["relocate"]
+    assert (pen.horizon, pen.success_steps, pen.proprio_dim, pen.drop_ends) == (100, 20, 24, True)
+    assert (rel.horizon, rel.success_steps, rel.proprio_dim, rel.drop_ends) == (200, 25, 30, False)
+    for t in ADROIT_TASKS.values():
+        assert resolve_adroit_task(t.cortexbench) is t and resolve_adroit_task(t.gym_id) is t
+
+
+def test_unknown_task_fails_listing_the_valid_ones():
+    for call in (lambda: AdroitEnv("door"), lambda: resolve_adroit_task("door"), lambda: episode_success(3, "door")):
+        with pytest.raises(ValueError) as e:
+            call()
+        assert "task='door'" in str(e.value) and "pen" in str(e.value) and "relocate" in str(e.value)
+
+
+def test_success_rule_is_more_than_the_threshold():
+    assert not episode_success(20, "pen") and episode_success(21, "pen")
+    assert not episode_success(25, "relocate") and episode_success(26, "relocate")
+    with pytest.raises(ValueError, match="goal_steps"):
+        episode_success(101, "pen")
+
+
+@pytest.mark.parametrize("task", ["pen", "relocate"])
+def test_same_seed_same_rollout_and_the_camera_renders(task):
+    def rollout(seed):
+        rng = np.random.default_rng(7)
+        with AdroitEnv(task, horizon=15) as env:
+            obs = [env.reset(seed)]
+            frames = [env.render(64)]
+            done = False
+            while not done:
+                s, _, done, info = env.step(rng.uniform(-1, 1, env.action_dim))
+                obs.append(s)
+            frames.append(env.render(64))
+            assert env.t == 15 and info["t"] == 15 and env.proprio().shape == (ADROIT_TASKS[task].proprio_dim,)
+            np.testing.assert_array_equal(env.proprio(), s[: ADROIT_TASKS[task].proprio_dim])
+            with pytest.raises(RuntimeError, match="episode is over"):
+                env.step(np.zeros(env.action_dim))
+        return np.stack(obs), np.stack(frames)
+
+    a, fa = rollout(3)
+    b, fb = rollout(3)
+    c, _ = rollout(4)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(fa, fb)
+    assert not np.array_equal(a, c)  # another seed: another goal / object placement
+    assert fa.shape == (2, 64, 64, 3) and fa.dtype == np.uint8
+    assert fa[0].std() > 10  # a scene, not a blank frame
+    assert not np.array_equal(fa[0], fa[1])  # the hand moved in view
+
+
+def test_vil_camera_is_upright_and_sees_the_table():
+    with AdroitEnv("relocate") as env:
+        env.reset(0)
+        img = env.render(96).astype(float)
+        cam = env.model.camera(CAMERA)
+        np.testing.assert_allclose(cam.pos, [0, -1.2, 1.2], atol=1e-6)  # CortexBench's vil_camera pose
+    # the (bright) table fills the lower part of the frame and the sky/background the top rows
+    assert img[:10].mean() < img[60:].mean()
+
+
+def _lower_object(env, dz: float) -> None:
+    """Move the object down by ``dz`` m through whichever of its slide joints points along world z."""
+    import mujoco
+
+    body = env._env.obj_body_id
+    for name in ("OBJTx", "OBJTy", "OBJTz"):
+        adr = env.model.joint(name).qposadr[0]
+        z0 = env.data.xpos[body][2]
+        env.data.qpos[adr] += 0.01
+        mujoco.mj_forward(env.model, env.data)
+        slope = (env.data.xpos[body][2] - z0) / 0.01
+        env.data.qpos[adr] -= 0.01
+        if abs(slope) > 0.5:
+            env.data.qpos[adr] -= dz / slope
+            env.data.qvel[:] = 0
+            mujoco.mj_forward(env.model, env.data)
+            return
+    raise AssertionError("no slide joint of the object moves it along z")
+
+
+def test_pen_drop_ends_the_episode_as_v0_and_relocate_runs_its_horizon():
+    with AdroitEnv("pen") as env:
+        env.reset(0)
+        assert env.horizon == 100
+        _, _, done, info = env.step(np.zeros(env.action_dim))
+        assert not done and not info["dropped"]
+        _lower_object(env, env.data.xpos[env._env.obj_body_id][2] - PEN_DROP_Z + 0.02)  # just below the drop line
+        _, _, done, info = env.step(np.zeros(env.action_dim))
+        assert info["dropped"] and done
+    with AdroitEnv("relocate") as env:
+        env.reset(0)
+        _lower_object(env, 0.5)  # a fallen ball does not end relocate
+        _, _, done, info = env.step(np.zeros(env.action_dim))
+        assert not done and not info["dropped"] and env.horizon == 200
