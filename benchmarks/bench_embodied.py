@@ -7,10 +7,12 @@ Also (``--suites``): Franka Kitchen's step (R3M protocol, :mod:`spa_lite.embodie
 view + encode + policy + physics; the blind and state policies' steps) with the projected minutes of
 each kitchen budget, and the Diffusion-Policy Meta-World costs (:mod:`spa_lite.embodied.diffusion`: one
 training step at batch 128 and one DDIM plan, for the CPU-sized MLP and Diffusion Policy's U-Net) with
-the projected minutes of each DP budget.
+the projected minutes of each DP budget; DMControl's and Adroit's steps (camera 0 / ``vil_camera`` + encode +
+policy + physics, and the state ceiling's) with projections at each suite's sizes, and the sum over the suites
+of a VC-1 evaluation (12 of the 14 tasks: TriFinger has no env here).
 
     MUJOCO_GL=egl OMP_NUM_THREADS=1 python benchmarks/bench_embodied.py [--steps 100] [--encoders 3] [--workers 2]
-        [--suites metaworld,kitchen,dp,dmc]
+        [--suites metaworld,kitchen,dp,dmc,adroit]
 
 The projection assumes an otherwise idle machine: rollouts and BC trainings spread over the
 workers (the runner trains a task's seeds in parallel and rolls episodes out in parallel), demo
@@ -207,16 +209,13 @@ def dp_projection(budget, r: dict, dp: dict, encoders: int, workers: int) -> dic
             "note": "rollouts stop at the first success (DP3); this assumes full-length episodes (an upper bound)"}
 
 
-def dmc_step_times(size: int | None, steps: int, encoder, task: str = "walker-walk") -> dict:
-    """ms per DMControl policy step (action repeat 2): render camera 0 + encode + policy + physics
-    (``size``), or the state ceiling's (``size=None``: no render, no encoder)."""
-    from spa_lite.embodied.dmc import DMCEnv
-
-    env = DMCEnv(task)
+def env_step_times(env, size: int | None, steps: int, encoder, proprio_dim: int = 0) -> dict:
+    """ms per policy step of a suite env with ``reset(seed)`` / ``render(size)`` / ``step(a)`` (DMControl,
+    Adroit): render + encode + policy + physics at ``size``, or the state ceiling's (``size=None``: no render,
+    no encoder). ``proprio_dim`` entries of the state are appended to the fused features (Adroit's proprio)."""
     state = env.reset(100)
-    act_dim = env.action_dim
-    in_dim = 3 * encoder.embed_dim if size else len(state)
-    pol = BCPolicy(PolicyConfig(in_dim=in_dim, act_dim=act_dim)).eval()
+    in_dim = 3 * encoder.embed_dim + proprio_dim if size else len(state)
+    pol = BCPolicy(PolicyConfig(in_dim=in_dim, act_dim=env.action_dim)).eval()
     wall = dict.fromkeys(PARTS, 0.0)
     if size:
         env.render(size)  # warm-up
@@ -227,17 +226,60 @@ def dmc_step_times(size: int | None, steps: int, encoder, task: str = "walker-wa
             t.append(time.perf_counter())
             e = encoder.forward_features(frames_to_tensor(f[None]))["cls"] if f is not None else None
             t.append(time.perf_counter())
-            x = e.repeat(1, 3) if e is not None else torch.as_tensor(state, dtype=torch.float32)[None]
+            s_t = torch.as_tensor(state, dtype=torch.float32)[None]
+            x = torch.cat([e.repeat(1, 3), s_t[:, :proprio_dim]], 1) if e is not None else s_t
             a = pol(x)[0].numpy()
             t.append(time.perf_counter())
-            state = env.step(a)[0]
+            state, _, done, _ = env.step(a)
+            if done:
+                state = env.reset(101)
             t.append(time.perf_counter())
             for k, a0, a1 in zip(PARTS, t[:-1], t[1:]):
                 wall[k] += a1 - a0
-    env.close()
     out = {f"{k}_ms": round(1e3 * v / steps, 3) for k, v in wall.items()}
     out["total_ms"] = round(sum(out.values()), 3)
     return out
+
+
+def dmc_step_times(size: int | None, steps: int, encoder, task: str = "walker-walk") -> dict:
+    """ms per DMControl policy step (action repeat 2): camera 0 (:func:`env_step_times`)."""
+    from spa_lite.embodied.dmc import DMCEnv
+
+    with DMCEnv(task) as env:
+        return env_step_times(env, size, steps, encoder)
+
+
+def adroit_step_times(size: int | None, steps: int, encoder, task: str) -> dict:
+    """ms per Adroit step (frame skip 5): ``vil_camera`` + encoder + policy on features ⊕ proprio + physics."""
+    from spa_lite.embodied.adroit import ADROIT_TASKS, AdroitEnv
+
+    with AdroitEnv(task) as env:
+        return env_step_times(env, size, steps, encoder, ADROIT_TASKS[task].proprio_dim)
+
+
+# CortexBench's Adroit protocol (docs/notes/cortexbench_issue14.md §3) and a CPU-sized one like the other
+# suites' `default` (25 demos, 10 episodes): what a full evaluation would cost once experts exist.
+ADROIT_SIZES = {"default": dict(demos=25, episodes=10, seeds=3, epochs=100),
+                "paper": dict(demos=100, episodes=25, seeds=3, epochs=100)}
+
+
+def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in_dims: dict) -> dict:
+    """Minutes of an Adroit evaluation of ``encoders`` + the state ceiling, demos rendered from an expert whose
+    own cost is not counted (there is none yet), last-epoch scoring."""
+    from spa_lite.embodied.adroit import ADROIT_TASKS
+
+    z = ADROIT_SIZES[name]
+    demo_s = roll_s = bc_s = 0.0
+    for task, r in per_task.items():
+        h = ADROIT_TASKS[task].horizon
+        demo_s += z["demos"] * h * (r["pix"]["render_ms"] + r["pix"]["physics_ms"]) / 1e3
+        trials = z["seeds"] * z["episodes"] * h
+        roll_s += (encoders * trials * r["pix"]["total_ms"] + trials * r["state"]["total_ms"]) / 1e3 / workers
+        bc_s += (encoders + 1) * np.ceil(z["seeds"] / workers) * bc_seconds(z["demos"], h, in_dims[task], z["epochs"])
+    return {"budget": name, "tasks": len(per_task), **z, "encoders": encoders, "ceiling": True, "workers": workers,
+            "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
+            "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1),
+            "note": "expert cost not counted: no Adroit experts yet"}
 
 
 def dmc_projection(budget, pix: dict, state: dict, encoders: int, workers: int, in_dim: int) -> dict:
@@ -263,7 +305,9 @@ def main() -> None:
     ap.add_argument("--sizes", default="64,96,112,128", help="render sizes to time")
     ap.add_argument("--encoders", type=int, default=3, help="pixel encoders in the projection (+ the state ceiling)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--suites", default="metaworld,kitchen,dp,dmc", help="which benchmarks to time")
+    ap.add_argument("--suites", default="metaworld,kitchen,dp,dmc,adroit",
+                    help="which benchmarks to time (metaworld,kitchen,dp,dmc,adroit); with metaworld, dmc and adroit "
+                         "also the projected time of a VC-1 evaluation over the 12 tasks that have an env here")
     a = ap.parse_args()
     suites = set(a.suites.split(","))
     torch.set_num_threads(1)
@@ -310,6 +354,30 @@ def main() -> None:
             m["projection"][f"{b.name}@64px"] = p = dmc_projection(b, mpix, mstate, a.encoders, a.workers,
                                                                   3 * enc.embed_dim)
             print(p)
+    if "adroit" in suites:
+        from spa_lite.embodied.adroit import ADROIT_TASKS
+
+        ad = out["adroit"] = {"per_step": {}, "projection": {}}
+        per_task = {}
+        for task, t in ADROIT_TASKS.items():
+            per_task[task] = {"pix": adroit_step_times(64, a.steps, enc, task),
+                              "state": adroit_step_times(None, a.steps, enc, task)}
+            ad["per_step"][f"{task}@64px"], ad["per_step"][f"{task}@state"] = per_task[task]["pix"], per_task[task]["state"]
+        print("adroit", ad["per_step"])
+        dims = {task: 3 * enc.embed_dim + t.proprio_dim for task, t in ADROIT_TASKS.items()}
+        for name in ADROIT_SIZES:
+            ad["projection"][f"{name}@64px"] = p = adroit_projection(name, per_task, a.encoders, a.workers, dims)
+            print(p)
+    if {"metaworld", "dmc", "adroit"} <= suites:
+        vc = out["vc1"] = {}
+        for name in ("default", "paper"):
+            parts = {"metaworld": out["projection"][f"{name}@{sizes[0]}px"]["total_min"],
+                     "dmc": out["dmc"]["projection"][f"{name}@64px"]["total_min"],
+                     "adroit": out["adroit"]["projection"][f"{name}@64px"]["total_min"]}
+            vc[name] = {"minutes": parts, "total_min": round(sum(parts.values()), 1), "tasks": 12,
+                        "missing": "TriFinger (2 tasks): no installable env with CortexBench's tasks; "
+                                   "Adroit's expert cost not counted"}
+            print("vc1", name, vc[name])
     if "dp" in suites:
         from spa_lite.embodied.diffusion import DP_BUDGETS
 
