@@ -33,10 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from spa_lite.utils.paths import REPO_ROOT
 from spa_lite.utils.validate import check_choice, check_range
 
 SUITES = ("dmc",)
-DEFAULT_OUT = Path("data/experts")
+DEFAULT_OUT = REPO_ROOT / "data" / "experts"  # the shipped experts, wherever the process runs (notebooks: notebooks/)
 DEFAULT_WORK = Path("results/experts")
 EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
 CURVE_SEED_BASE = 2_500_000  # the learning curve's evaluations: the same 5 episodes each time
