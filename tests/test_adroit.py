@@ -108,3 +108,65 @@ def test_pen_drop_ends_the_episode_as_v0_and_relocate_runs_its_horizon():
         _lower_object(env, 0.5)  # a fallen ball does not end relocate
         _, _, done, info = env.step(np.zeros(env.action_dim))
         assert not done and not info["dropped"] and env.horizon == 200
+
+
+def test_relocate_expert_relocates_the_ball_and_pen_has_none():
+    from spa_lite.embodied.adroit import expert_id, make_expert, run_expert_episode
+
+    with AdroitEnv("relocate") as env:
+        expert = make_expert(env)
+        eps = [run_expert_episode(env, 1_000_000 + k, None, expert) for k in range(4)]
+        env.reset(1_000_000)
+        passive = 0
+        for _ in range(env.horizon):  # doing nothing never meets the rule
+            passive = env.step(np.zeros(env.action_dim))[3]["goal_steps"]
+    # measured: 72, 42, 41, 74 goal steps (the rule needs > 25); 43 of 50 demo seeds succeed (module docstring)
+    assert sum(e["success"] for e in eps) >= 3 and passive == 0
+    assert all(e["actions"].shape == (200, 30) and np.abs(e["actions"]).max() <= 1 for e in eps)
+    again = run_expert_episode(AdroitEnv("relocate"), 1_000_000, None)
+    np.testing.assert_array_equal(again["actions"], eps[0]["actions"])  # deterministic
+    assert len(expert_id("relocate")) == 12
+    with pytest.raises(ValueError, match="task='pen': no pen expert"):
+        expert_id("pen")
+
+
+def test_adroit_eval_long_format_resumable_with_proprio(tmp_path):
+    import json
+
+    import pandas as pd
+
+    from spa_lite.embodied import adroit_eval
+    from spa_lite.embodied.adroit import collect_demos
+
+    demos = collect_demos("relocate", n=2, size=None, root=tmp_path / "demos", progress=False)
+    assert all(d["success"] for d in demos) and "-success-" in next((tmp_path / "demos").iterdir()).name
+    kw = dict(demos=2, episodes=2, seeds=[100], epochs=2, horizon=20, workers=1)
+    out = tmp_path / "run"
+    df = adroit_eval.run_adroit(adroit_eval.AdroitEvalConfig(obs_mode="state", **kw), out,
+                                demo_root=tmp_path / "demos", progress=False)
+    row = df.iloc[0]
+    assert (row.benchmark, row.suite, row.task, row.method, row.scale) == ("adroit", "adroit-lite", "relocate",
+                                                                          "state-oracle", "0-100")
+    eps = pd.read_csv(out / "episodes.csv")
+    assert list(eps.columns) == ["task", "method", "seed", "episode", "episode_seed", "goal_steps", "success",
+                                 "return", "score"]
+    assert row.value == pytest.approx(eps.score.mean()) and set(eps.score) <= {0.0, 100.0}
+    again = adroit_eval.run_adroit(adroit_eval.AdroitEvalConfig(obs_mode="state", **kw), out,
+                                   demo_root=tmp_path / "demos", progress=False)
+    assert again.equals(df)
+    # pixels: 3 fused frames of the 8x8 pixel control + relocate's 30 proprio dims
+    cfg = adroit_eval.AdroitEvalConfig(encoder="control:pixels8", **{**kw, "episodes": 1, "horizon": 5})
+    adroit_eval.run_adroit(cfg, tmp_path / "pix", demo_root=tmp_path / "demos", progress=False)
+    rec = json.loads((tmp_path / "pix" / "pairs" / "relocate__seed100.json").read_text())
+    assert rec["bc"]["in_dim"] == 3 * 192 + 30 and rec["params"]["horizon"] == 5
+
+
+def test_adroit_eval_refuses_bad_input(capsys):
+    from spa_lite.embodied import adroit_eval
+
+    for argv, expected in [(["--tasks", "pen"], "task='pen': no pen expert"), (["--tasks", "door"], "task='door'"),
+                           (["--budget", "huge"], "budget='huge'"), (["--horizon", "300"], "horizon=300")]:
+        assert adroit_eval.main(argv + ["--out", "/nonexistent/never"]) == 2
+        assert expected in capsys.readouterr().err, argv
+    with pytest.raises(ValueError, match="demo_min_return"):
+        adroit_eval.AdroitEvalConfig(demo_min_return=10)

@@ -8,12 +8,12 @@ the tables. ``--budget`` (smoke | default | paper) sets demos, episodes, seeds, 
 horizon; any of those flags given explicitly wins. ``--power`` prints what each budget can
 resolve and exits. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset.
 
-``--suite`` picks the VC-1 suite(s): ``metaworld`` (default, the flags above), ``dmc``
-(:mod:`spa_lite.embodied.dmc_eval` with its own budgets of the same names), or ``vc1-all`` (also
+``--suite`` picks the VC-1 suite(s): ``metaworld`` (default, the flags above), ``dmc`` / ``adroit``
+(:mod:`spa_lite.embodied.dmc_eval` / ``adroit_eval``, with their own budgets of the same names), or ``vc1-all`` (also
 ``--tasks vc1-all``): every runnable suite into ``OUT/<suite>/``, then ``OUT/vc1.json`` and a table
 with the paper's 14-task Mean S.R. (each task 1) and CortexBench's suite mean
-(:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial. Adroit and
-TriFinger are named and refused with the reason (no experts / no installable task definitions).
+(:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial. Adroit's pen (no
+expert) and TriFinger (no installable task definitions) are named with the reason.
 """
 from __future__ import annotations
 
@@ -110,6 +110,7 @@ def _suites_main(a, suites: list[str]) -> int:
 
     import pandas as pd
 
+    from spa_lite.embodied.adroit_eval import run_adroit_comparison
     from spa_lite.embodied.compare import run_comparison
     from spa_lite.embodied.dmc_eval import run_dmc_comparison
     from spa_lite.embodied.vc1 import SUITES, check_runnable, load_suite_episodes, summary_table, vc1_summary
@@ -135,20 +136,23 @@ def _suites_main(a, suites: list[str]) -> int:
             run_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
                            n_boot=a.n_boot, camera=a.camera, history=a.history, proprio=not a.no_proprio,
                            success=a.success, workers=a.workers, device=a.device, **kw)
-        elif s == "dmc":
-            run_dmc_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
-                               workers=a.workers, device="cpu" if a.device == "auto" else a.device,
-                               history=a.history, **kw)
+        else:
+            run = run_dmc_comparison if s == "dmc" else run_adroit_comparison
+            run(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+                workers=a.workers, device="cpu" if a.device == "auto" else a.device, history=a.history, **kw)
         folders[s] = out / s
     summary = vc1_summary(load_suite_episodes(folders), n_boot=a.n_boot)
     summary["suites_run"] = runnable
     summary["suites_not_runnable"] = {s: SUITES[s].why for s in suites if s not in runnable}
+    summary["suites_partial"] = {s: SUITES[s].why for s in runnable if SUITES[s].why}
     atomic_write_json(out / "vc1.json", summary)
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print("VC-1 scores (0-100; MW success, DMC return/10); mean (tasks) = the paper's weighting, 95 % interval")
         print(summary_table(summary).to_string())
     for s, why in summary["suites_not_runnable"].items():
         print(f"not run: {s}: {why}")
+    for s, why in summary["suites_partial"].items():
+        print(f"partial: {s}: {why}")
     return 0
 
 

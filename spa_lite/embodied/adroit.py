@@ -19,16 +19,23 @@ This module is the environment side of that protocol on gymnasium-robotics 1.4.2
     goal position and orientation similarity > 0.95; relocate: ball within 0.1 of the target), counted
     per episode by :func:`episode_success`.
 
-Not here yet: **experts**. CortexBench's demonstrations (probably DAPG policies') cannot be downloaded.
-Measured on this machine (issue 14's notes): a scripted palm-down grasp for relocate (IK on the arm's
-slides and rotations with gravity feed-forward, finger closure) never lifted the ball in 24 episodes
-over 12 settings, and sampling MPC with the simulator as its model (MPPI, 32–64 samples, horizon 6–10)
-reached the pen goal on at most 20 of 100 steps in 8 episodes, dropping the pen in most. So the Adroit
-suite is refused by ``python -m spa_lite.embodied --suite adroit`` until experts exist.
+Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downloaded.
+  * **relocate**: a scripted, privileged expert (:class:`RelocateExpert`): the grasp site ``S_grasp`` is
+    driven onto the ball by damped-least-squares IK on the arm's 3 slides and 3 rotations, the fingers and
+    thumb close, the ball is lifted 10 cm and carried to the target; joint targets become controls through
+    the actuators' own gain / bias with gravity feed-forward. Measured over 50 episodes: success 44 / 50
+    (goal held 39–81 steps in the successes). Demos keep only successful episodes (stated in each set).
+  * **pen**: none yet. Sampling MPC with the simulator as its model (MPPI, 32–64 samples, horizon 6–10,
+    noise 0.1–0.5) reached the goal on more than 20 steps in 1 of 11 episodes (it drops the pen at high
+    noise and cannot turn it far at low noise); a scripted in-hand rotation was not attempted. Asking for
+    pen fails at once, saying so.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import inspect
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -180,5 +187,229 @@ class AdroitEnv:
             pass
 
 
+# ----------------------------------------------------------------------------- experts
+
+EXPERT_TASKS = ("relocate",)  # the tasks with an expert (pen: none yet, see the module docstring)
+NO_EXPERT = {"pen": "no pen expert yet: sampling MPC reached the goal in 1 of 11 episodes and no scripted in-hand "
+                    "rotation exists (spa_lite.embodied.adroit's docstring)"}
+
+
+@dataclass(frozen=True)
+class RelocateScript:
+    """The relocate expert's settings (part of its id: another setting is another expert)."""
+
+    close: float = 1.2  # flexion (rad) of the four fingers' J2, J1, J0
+    thumb: tuple = (0.6, 1.1, 0.1, 0.3, -0.6)  # THJ4 .. THJ0 when closed
+    approach: float = 0.07  # m above the ball before the descent
+    lift: float = 0.10  # m lifted before the carry
+    close_steps: int = 8  # steps over which the hand closes
+    hold_steps: int = 14  # steps from the start of the closure to the lift
+    lift_steps: int = 10  # steps of the lift before the carry
+    ik_iters: int = 40
+
+
+class RelocateExpert:
+    """Scripted relocate: approach above the ball, descend until ``S_grasp`` is at its centre, close, lift, carry.
+
+    Privileged (reads the simulator: ball, target, grasp site, bias forces); deterministic; one instance per
+    env, :meth:`reset` at each episode start. ``expert()`` → the normalised action in [-1, 1] for this step.
+    """
+
+    def __init__(self, env: AdroitEnv, script: RelocateScript = RelocateScript()) -> None:
+        import mujoco
+
+        if env.task.name != "relocate":
+            raise ValueError(f"RelocateExpert needs the relocate env, got task={env.task.name!r}")
+        self.env, self.s = env, script
+        m = env.model
+        self._mj = mujoco
+        self._scratch = mujoco.MjData(m)
+        self._site = env._env.S_grasp_site_id
+        self._lo, self._hi = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
+        self._gain, self._kb = m.actuator_gainprm[:, 0].copy(), -m.actuator_biasprm[:, 1].copy()
+        self._jlo, self._jhi = m.jnt_range[:6, 0].copy(), m.jnt_range[:6, 1].copy()
+        names = [m.joint(j).name for j in range(m.nu)]
+        self._closed = np.zeros(m.nu)
+        thumb = dict(zip(("THJ4", "THJ3", "THJ2", "THJ1", "THJ0"), script.thumb))
+        for i, n in enumerate(names):
+            if n[:2] in ("FF", "MF", "RF", "LF") and n[2:] in ("J2", "J1", "J0"):
+                self._closed[i] = script.close
+            elif n in thumb:
+                self._closed[i] = thumb[n]
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase, self._t_phase, self._q_arm = 0, 0, np.zeros(6)
+
+    def _ik(self, target: np.ndarray) -> np.ndarray:
+        mj, m, d, sd = self._mj, self.env.model, self.env.data, self._scratch
+        q = self._q_arm.copy()
+        jac = np.zeros((3, m.nv))
+        for _ in range(self.s.ik_iters):
+            sd.qpos[:] = d.qpos
+            sd.qpos[:6] = q
+            mj.mj_kinematics(m, sd)
+            mj.mj_comPos(m, sd)
+            err = target - sd.site_xpos[self._site]
+            if np.linalg.norm(err) < 5e-4:
+                break
+            mj.mj_jacSite(m, sd, jac, None, self._site)
+            j = jac[:, :6]
+            q = np.clip(q + j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), err), self._jlo, self._jhi)
+        self._q_arm = q
+        return q
+
+    def __call__(self) -> np.ndarray:
+        s, env, d = self.s, self.env, self.env.data
+        t = env.t
+        ball = d.xpos[env._env.obj_body_id].copy()
+        goal = d.site_xpos[env._env.target_obj_site_id].copy()
+        grasp = d.site_xpos[self._site]
+        fingers = np.zeros_like(self._closed)
+        if self.phase == 0:  # above the ball
+            target = ball + [0.0, 0.0, s.approach]
+            if np.linalg.norm(grasp - target) < 0.02 or t > 50:
+                self.phase = 1
+        if self.phase == 1:  # down onto it
+            target = ball
+            if np.linalg.norm(grasp - target) < 0.01 or t > 80:
+                self.phase, self._t_phase = 2, t
+        if self.phase == 2:  # close
+            target = ball
+            fingers = self._closed * min(1.0, (t - self._t_phase) / s.close_steps)
+            if t - self._t_phase > s.hold_steps:
+                self.phase, self._t_phase = 3, t
+        if self.phase == 3:  # lift
+            target, fingers = ball + [0.0, 0.0, s.lift], self._closed
+            if t - self._t_phase > s.lift_steps:
+                self.phase = 4
+        if self.phase == 4:  # carry to the target and hold it there
+            target, fingers = goal, self._closed
+        q = fingers.copy()
+        q[:6] = self._ik(target)
+        ctrl = np.clip((self._kb * q + d.qfrc_bias[: len(q)]) / self._gain, self._lo, self._hi)
+        return ((ctrl - env._env.act_mean) / env._env.act_rng).astype(np.float32)
+
+
+def expert_id(task) -> str:
+    """12 hex digits naming a task's expert (its source and settings): part of every demo cache key."""
+    t = resolve_adroit_task(task)
+    if t.name not in EXPERT_TASKS:
+        raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(EXPERT_TASKS)}")
+    src = inspect.getsource(RelocateExpert) + repr(asdict(RelocateScript()))
+    return hashlib.sha1(src.encode()).hexdigest()[:12]
+
+
+def make_expert(env: AdroitEnv):
+    expert_id(env.task)  # refuses a task without an expert
+    return RelocateExpert(env)
+
+
+DEMO_SEED_BASE = 1_000_000  # as the other suites: demo k of seed s uses episode seed 1e6 + 1e4·s + k
+PAPER_TASK_NAMES = {"relocate": "Relocate", "pen": "Pen"}  # data/paper/appx_vc1.csv (suite AD)
+
+
+def run_expert_episode(env: AdroitEnv, episode_seed: int, size: int | None = 64, expert=None) -> dict:
+    """One expert episode: ``actions`` [T, A], ``state`` [T, S] (the observation before each action), ``frames``
+    (uint8 [T, size, size, 3]) unless ``size`` is None, ``goal_steps``, ``success`` (the >N-steps rule),
+    ``return`` and ``episode_seed``. Rendering does not touch the physics."""
+    s = env.reset(int(episode_seed))
+    expert = make_expert(env) if expert is None else expert
+    expert.reset()
+    frames, acts, states, ret, done = [], [], [], 0.0, False
+    while not done:
+        if size is not None:
+            frames.append(env.render(size))
+        a = expert()
+        states.append(s)
+        acts.append(a)
+        s, r, done, _ = env.step(a)
+        ret += r
+    out = {"actions": np.stack(acts), "state": np.stack(states), "goal_steps": int(env.goal_steps),
+           "success": bool(env.success()), "return": float(ret), "episode_seed": int(episode_seed)}
+    if size is not None:
+        out["frames"] = np.stack(frames)
+    return out
+
+
+def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert: str, keep: str = "success") -> Path:
+    what = f"{CAMERA}-{size}px" if size is not None else "state"
+    return Path(root) / f"adroit-v1-{task}-{what}-h{ADROIT_TASKS[task].horizon}-n{n}-s{seed}-{keep}-x{expert}.npz"
+
+
+def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root=None, keep: str = "success",
+                  max_attempts_factor: int = 3, progress: bool = True) -> list[dict]:
+    """``n`` expert demonstrations of ``task`` rendered from ``vil_camera`` at ``size`` px (``None``: no frames, the
+    state ceiling's; the same episodes). ``keep="success"`` (default) keeps only episodes that meet the success
+    rule, trying up to ``max_attempts_factor · n`` episode seeds (demo k is episode seed 1e6 + 1e4·seed + k,
+    failed attempts included); ``keep="all"`` keeps every episode. Cached as one ``.npz`` under ``root``
+    (atomic), keyed by the task, size, count, seed, filter and the expert's id."""
+    from spa_lite.utils.progress import progress as tqdm
+    from spa_lite.utils.validate import check_choice
+
+    t = resolve_adroit_task(task)
+    xid = expert_id(t)
+    check_range("n", n, 1, integer=True)
+    if size is not None:
+        check_range("size", size, 8, 1024, integer=True)
+    check_range("seed", seed, 0, integer=True)
+    check_choice("keep", keep, ("success", "all"))
+    check_range("max_attempts_factor", max_attempts_factor, 1, integer=True)
+    path = demo_cache_path(root, t.name, size, n, seed, xid, keep) if root is not None else None
+    if path is not None and path.exists():
+        return _load_demos(path)
+    demos, attempts = [], n if keep == "all" else n * max_attempts_factor
+    with AdroitEnv(t) as env:
+        expert = make_expert(env)
+        bar = tqdm(total=n, desc=f"demos adroit {t.name} {f'{size}px' if size else 'state'}", disable=not progress,
+                   leave=False)
+        for k in range(attempts):
+            if len(demos) >= n:
+                break
+            ep = run_expert_episode(env, DEMO_SEED_BASE + 10_000 * seed + k, size, expert)
+            if keep == "all" or ep["success"]:
+                demos.append(ep)
+                bar.update(1)
+        bar.close()
+    if len(demos) < n:
+        raise RuntimeError(f"the {t.name} expert succeeded in only {len(demos)} of {attempts} episodes; n={n} "
+                           f"not reached")
+    if path is not None:
+        _save_demos(path, demos)
+    return demos
+
+
+def demo_stats(demos: list[dict]) -> dict:
+    g = np.array([d["goal_steps"] for d in demos])
+    return {"n": int(len(g)), "success": float(np.mean([d["success"] for d in demos])),
+            "goal_steps_mean": float(g.mean()), "goal_steps_min": int(g.min()),
+            "seeds": [int(d["episode_seed"]) for d in demos][:3] + ["..."]}
+
+
+def _save_demos(path: Path, demos: list[dict]) -> None:
+    import io
+
+    from spa_lite.utils.io import atomic_write_bytes
+
+    keys = [k for k in ("frames", "actions", "state") if k in demos[0]]
+    arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
+    for k in ("episode_seed", "return", "goal_steps", "success"):
+        arrays[k] = np.array([d[k] for d in demos])
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_demos(path: Path) -> list[dict]:
+    with np.load(path) as z:
+        a = {k: z[k] for k in z.files}
+    keys = [k for k in ("frames", "actions", "state") if k in a]
+    return [{**{k: a[k][i] for k in keys}, "return": float(a["return"][i]), "episode_seed": int(a["episode_seed"][i]),
+             "goal_steps": int(a["goal_steps"][i]), "success": bool(a["success"][i])}
+            for i in range(len(a["episode_seed"]))]
+
+
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
-           "PEN_DROP_Z"]
+           "PEN_DROP_Z", "EXPERT_TASKS", "RelocateScript", "RelocateExpert", "expert_id", "make_expert",
+           "run_expert_episode", "collect_demos", "demo_cache_path", "demo_stats", "DEMO_SEED_BASE", "PAPER_TASK_NAMES"]

@@ -9,7 +9,8 @@ CortexBench's own model card averages the *suites* instead (each suite once; see
 ``docs/notes/cortexbench_issue14.md`` §4). Both are computed here, labelled, never mixed.
 
 A suite's score per episode is on 0–100: Meta-World and Adroit success (0 or 100 per episode), DMC
-return ÷ 10. :func:`episode_scores` turns each suite's ``episodes.csv`` into that one column;
+return ÷ 10. A suite may be runnable for part of its tasks (Adroit: relocate; pen has no expert yet): the
+missing tasks are listed per method. :func:`episode_scores` turns each suite's ``episodes.csv`` into that one column;
 :func:`vc1_summary` gives per method the tasks it has, the missing ones, the paper-weighted mean
 with a two-level bootstrap interval (training seeds, then episodes, inside each task; tasks are the
 strata, so each task weighs 1 exactly as the paper's mean), the per-suite means, CortexBench's
@@ -48,10 +49,8 @@ def _suites() -> dict[str, VC1Suite]:
 
     mw_names = tuple(t.replace("-", " ").title() for t in VC1_METAWORLD_TASKS)
     return {s.name: s for s in (
-        VC1Suite("adroit", "AD", ("relocate", "pen"), ("Relocate", "Pen"), False,
-                 "no Adroit experts yet: CortexBench's DAPG demonstrations cannot be downloaded, and neither a "
-                 "scripted grasp nor sampling MPC with the simulator reached the success rule here "
-                 "(issue 14's notes)"),
+        VC1Suite("adroit", "AD", ("relocate", "pen"), ("Relocate", "Pen"), True,
+                 "relocate only: pen has no expert yet (spa_lite.embodied.adroit)"),
         VC1Suite("metaworld", "MW", VC1_METAWORLD_TASKS, mw_names, True),
         VC1Suite("dmc", "DMC", tuple(DMC_TASKS), tuple(PAPER_TASK_NAMES[t] for t in DMC_TASKS), True),
         VC1Suite("trifinger", "TF", ("reach-cube", "move-cube"), ("Reach Cube", "Move Cube"), False,
@@ -110,15 +109,13 @@ def episode_scores(suite: str, episodes: pd.DataFrame) -> pd.DataFrame:
     if suite not in SUITES:
         raise ValueError(f"suite={suite!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)}")
     need = ["task", "method", "seed", "episode_seed"]
-    if suite == "dmc":
-        need.append("score")
-    elif "success" not in episodes.columns:
-        need.append("success")
+    scored = suite in ("dmc", "adroit")  # CortexBench mujoco_vc suites write a 0-100 score per episode
+    need.append("score" if scored else "success")
     miss = [c for c in need if c not in episodes.columns]
     if miss:
         raise ValueError(f"episodes of suite={suite!r} lack columns {miss}")
     e = episodes[episodes["task"].isin(SUITES[suite].tasks)].copy()
-    if suite != "dmc":
+    if not scored:
         e["score"] = 100.0 * e["success"].astype(str).str.lower().isin(("true", "1", "1.0")).astype(float)
     e["suite"] = suite
     return e[SCORE_COLUMNS].reset_index(drop=True)

@@ -1,0 +1,586 @@
+"""CortexBench's ``mujoco_vc`` behaviour cloning on a frozen encoder, per (task, seed), for DMControl and Adroit.
+
+    python -m spa_lite.embodied.dmc_eval --encoders random:tiny zoo:mae-tiny-2k --budget default
+    python -m spa_lite.embodied.adroit_eval --encoders random:tiny --budget default
+
+VC-1's CortexBench runs DMControl and Adroit through the same ``mujoco_vc/visual_imitation`` code
+(``DMC_BC_config.yaml``, ``Adroit_BC_config.yaml``; sources in ``docs/notes/cortexbench_issue14.md``): the
+camera's frames → the frozen encoder's [CLS] → frame history 3 fused as for Meta-World
+(:func:`spa_lite.embodied.policy.fuse_history`), **with** the suite's proprioception appended (Adroit: the
+joint angles; DMControl: none); the VC-1 BatchNorm MLP (256, 256, 256) ReLU, MSE, Adam 1e-3, batch 256, 100
+epochs, embeddings precomputed once (:mod:`spa_lite.embodied.bc`); 10 (DMC) / 25 (Adroit) evaluation
+episodes per training seed (100, 200, 300), episode ``e`` of seed ``s`` seeded ``s + e``. VC-1 evaluates every
+5 epochs and logs the running maximum (``eval_every=5, score="max"``: the ``paper`` budgets); the default
+scores the last epoch only. The **state ceiling** (``obs_mode="state"``, method ``state-oracle``): the same
+policy and training on the suite's full state (no history), the same demos and episodes.
+
+A suite is a :class:`Suite` adapter: its tasks, env, demonstrations (cached, keyed by the expert's id), its
+proprioception and its per-episode score on 0-100 (DMC: return ÷ 10; Adroit: 100 × the success rule).
+
+Output of :func:`run_suite` (one method; resumable): ``pairs/<task>__seed<seed>.json`` per finished (task,
+seed) (atomic; a rerun skips them; other parameters raise), ``results.csv`` (long format; ``value`` the mean
+score 0-100; :mod:`spa_lite.paper.metrics` reads it as the paper's ``appx_vc1.csv``), ``episodes.csv`` (one
+row per episode: the unit of every interval) and ``result.json``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+import numpy as np
+import pandas as pd
+import torch
+
+from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
+from spa_lite.embodied.budgets import check_seed_spacing
+from spa_lite.embodied.demos import DEMO_ROOT
+from spa_lite.embodied.envs import frames_to_tensor
+from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
+from spa_lite.embodied.results import COLUMNS
+from spa_lite.embodied.rollout import cached_encoder, make_pool, map_episodes
+from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, frozen_encoder, method_name, params_hash, parse_seeds
+from spa_lite.utils.device import module_device, resolve_device
+from spa_lite.utils.env import environment_info
+from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
+from spa_lite.utils.progress import progress as tqdm
+from spa_lite.utils.validate import check_choice, check_range
+
+CEILING = "state-oracle"
+OBS_MODES = ("pixels", "state")
+
+
+# ----------------------------------------------------------------------------- suites
+
+@dataclass(frozen=True)
+class Suite:
+    """What :func:`run_suite` needs to know about one CortexBench suite."""
+
+    name: str  # "dmc" | "adroit"
+    benchmark: str  # results' benchmark column
+    label: str  # results' suite column
+    tasks: tuple[str, ...]  # every task of the suite
+    runnable: tuple[str, ...]  # the tasks with an expert
+    resolve: Callable[[str], str]  # a name → the short task name (raises listing the valid ones)
+    horizon: Callable[[str], int]  # the protocol's policy steps per episode
+    proprio_dim: Callable[[str], int]  # CortexBench's proprio: state[:k] appended to the features (0: none)
+    make_env: Callable[..., Any]  # (task, horizon) → env with reset(seed) / step(a) / render(size) / close()
+    expert_id: Callable[[str, Any], str]  # (task, experts folder) → the expert's id (raises without an expert)
+    demos: Callable[..., list]  # (cfg, task, size, demo_root, progress, experts) → demos
+    demo_path: Callable[..., Path]  # (cfg, task, size, demo_root, experts) → the demo cache file
+    demo_summary: Callable[[list], dict]
+    score_name: str  # what a score is, in words
+    episode_outcome: Callable[[Any, float], dict]  # (env at the episode's end, return) → {score, ...}
+    episode_columns: tuple[str, ...]  # the outcome's columns in episodes.csv, besides score
+    raw: Callable[[list], str]  # a (task, seed)'s episodes → the value_raw column
+
+
+def _dmc_suite() -> Suite:
+    from spa_lite.embodied import dmc
+
+    def demos(cfg, task, size, root, progress, experts):
+        try:
+            return dmc.collect_demos(task, n=cfg.demos, size=size, seed=cfg.demo_seed, root=root, experts=experts,
+                                     min_return=cfg.demo_min_return, progress=progress)
+        except RuntimeError as e:
+            raise ValueError(f"demo_min_return={cfg.demo_min_return}: {e}; allowed: a lower threshold, fewer demos "
+                             f"or None (keep all)") from None
+
+    return Suite(
+        name="dmc", benchmark="dmc", label="dmc-lite", tasks=tuple(dmc.DMC_TASKS), runnable=tuple(dmc.DMC_TASKS),
+        resolve=lambda t: dmc.resolve_dmc_task(t).name, horizon=lambda t: dmc.HORIZON, proprio_dim=lambda t: 0,
+        make_env=lambda task, horizon: dmc.DMCEnv(task, horizon=horizon),
+        expert_id=lambda task, experts: dmc.expert_id(task, experts), demos=demos,
+        demo_path=lambda cfg, task, size, root, experts: dmc.demo_cache_path(
+            root, task, size, cfg.demos, cfg.demo_seed, dmc.expert_id(task, experts), cfg.demo_min_return),
+        demo_summary=dmc.demo_returns, score_name="mean episode return / 10 (0-100)",
+        episode_outcome=lambda env, ret: {"return": float(ret), "score": float(ret) / 10.0},
+        episode_columns=("return",), raw=lambda eps: f"{np.mean([e['return'] for e in eps]):.2f}")
+
+
+def _adroit_suite() -> Suite:
+    from spa_lite.embodied import adroit
+
+    def demos(cfg, task, size, root, progress, experts):
+        try:
+            return adroit.collect_demos(task, n=cfg.demos, size=size, seed=cfg.demo_seed, root=root, progress=progress)
+        except RuntimeError as e:
+            raise ValueError(f"demos={cfg.demos}: {e}; allowed: fewer demos") from None
+
+    return Suite(
+        name="adroit", benchmark="adroit", label="adroit-lite", tasks=tuple(adroit.ADROIT_TASKS),
+        runnable=adroit.EXPERT_TASKS, resolve=lambda t: adroit.resolve_adroit_task(t).name,
+        horizon=lambda t: adroit.ADROIT_TASKS[t].horizon, proprio_dim=lambda t: adroit.ADROIT_TASKS[t].proprio_dim,
+        make_env=lambda task, horizon: adroit.AdroitEnv(task, horizon=horizon),
+        expert_id=lambda task, experts: adroit.expert_id(task), demos=demos,
+        demo_path=lambda cfg, task, size, root, experts: adroit.demo_cache_path(
+            root, task, size, cfg.demos, cfg.demo_seed, adroit.expert_id(task)),
+        demo_summary=adroit.demo_stats, score_name="success rate (%): goal held on more than 20 (pen) / 25 "
+                                                   "(relocate) steps",
+        episode_outcome=lambda env, ret: {"goal_steps": int(env.goal_steps), "success": bool(env.success()),
+                                          "return": float(ret), "score": 100.0 * bool(env.success())},
+        episode_columns=("goal_steps", "success", "return"),
+        raw=lambda eps: f"{100 * np.mean([e['success'] for e in eps]):.2f}")
+
+
+_SUITES: dict[str, Callable[[], Suite]] = {"dmc": _dmc_suite, "adroit": _adroit_suite}
+
+
+def get_suite(name: str) -> Suite:
+    check_choice("suite", name, tuple(_SUITES))
+    return _SUITES[name]()
+
+
+def parse_suite_tasks(suite: Suite, tasks) -> list[str]:
+    """``"all"`` / the suite's name → every task with an expert; else each name → its short name (a task without
+    an expert fails at once, saying why)."""
+    if tasks is None or tasks in ("all", suite.name) or tasks in (["all"], [suite.name]):
+        return list(suite.runnable)
+    items = [t.strip() for t in tasks.split(",") if t.strip()] if isinstance(tasks, str) else list(tasks)
+    if not items:
+        raise ValueError(f"tasks={tasks!r} must name at least one {suite.name} task; allowed: {list(suite.runnable)} "
+                         f"or 'all'")
+    out = [suite.resolve(t) for t in items]
+    if len(set(out)) != len(out):
+        raise ValueError(f"tasks={tasks!r} names a task twice")
+    for t in out:
+        if t not in suite.runnable:
+            suite.expert_id(t, None)  # raises with the reason
+    return out
+
+
+# ----------------------------------------------------------------------------- budgets and config
+
+@dataclass(frozen=True)
+class SuiteBudget:
+    name: str
+    tasks: tuple[str, ...]
+    demos: int
+    episodes: int
+    seeds: tuple[int, ...]
+    epochs: int
+    eval_every: int
+    score: str
+    description: str
+
+    def config(self) -> dict:
+        return dict(tasks=list(self.tasks), demos=self.demos, episodes=self.episodes, seeds=list(self.seeds),
+                    epochs=self.epochs, eval_every=self.eval_every, score=self.score)
+
+
+@dataclass
+class SuiteEvalConfig:
+    """An evaluation of one encoder on one CortexBench ``mujoco_vc`` suite (DMControl or Adroit)."""
+
+    suite: str = "dmc"
+    encoder: str = "random:tiny"  # run folder, checkpoint, "random:<preset>[:<seed>]", "zoo:<release>", "control:pixels8"
+    method: str | None = None  # name in the results (default: from the encoder; "state-oracle" in state mode)
+    tasks: list[str] | None = None  # None: the suite's tasks with an expert
+    demos: int = 100  # expert demonstrations per task (CortexBench: 100)
+    episodes: int = 10  # evaluation episodes per (task, seed) (CortexBench: DMC 10, Adroit 25)
+    seeds: list[int] = field(default_factory=lambda: list(PAPER_SEEDS))
+    epochs: int = 100  # BC epochs (VC-1: 100)
+    batch_size: int = 256
+    lr: float = 1e-3
+    history: int = 3  # frames fused flare-style (VC-1: 3); the state ceiling uses 1
+    eval_every: int = 0  # also evaluate every N epochs (VC-1: 5); 0 = after the last epoch only
+    score: Literal["last", "max"] = "last"
+    horizon: int | None = None  # policy steps per evaluation episode (None: the protocol's; shorter for quick checks)
+    size: int | None = None  # rendered side in px (None: the encoder's img_size)
+    obs_mode: Literal["pixels", "state"] = "pixels"
+    demo_seed: int = 0
+    demo_min_return: float | None = None  # DMC only: keep demos with at least this return (None: all, as CortexBench)
+    workers: int = 2
+    budget: str = "custom"
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        s = get_suite(self.suite)
+        self.tasks = parse_suite_tasks(s, self.tasks)
+        self.seeds = parse_seeds(self.seeds)
+        check_range("demos", self.demos, 1, integer=True)
+        check_range("episodes", self.episodes, 1, integer=True)
+        check_range("epochs", self.epochs, 1, integer=True)
+        check_range("batch_size", self.batch_size, 2, integer=True)
+        check_range("lr", self.lr, 0, lo_inclusive=False)
+        check_range("history", self.history, 1, integer=True)
+        check_range("eval_every", self.eval_every, 0, integer=True)
+        check_choice("score", self.score, ("last", "max"))
+        if self.score == "max" and self.eval_every == 0:
+            raise ValueError("score='max' needs eval_every > 0 (a running max over periodic evaluations)")
+        if self.horizon is not None:
+            check_range("horizon", self.horizon, 1, min(s.horizon(t) for t in self.tasks), integer=True)
+        if self.size is not None:
+            check_range("size", self.size, 8, 1024, integer=True)
+        check_choice("obs_mode", self.obs_mode, OBS_MODES)
+        check_range("demo_seed", self.demo_seed, 0, integer=True)
+        if self.demo_min_return is not None:
+            if self.suite != "dmc":
+                raise ValueError(f"demo_min_return={self.demo_min_return} is a DMControl option; suite={self.suite!r} "
+                                 f"keeps successful demos only")
+            check_range("demo_min_return", self.demo_min_return, 0, 1000)
+        check_range("workers", self.workers, 1, 64, integer=True)
+        self.device = str(resolve_device(self.device))
+        if self.method is None:
+            self.method = CEILING if self.obs_mode == "state" else method_name(self.encoder)
+        check_seed_spacing(self.seeds, self.episodes)
+        if max(self.seeds) + self.episodes > 1_000_000:
+            raise ValueError(f"seeds + episodes must stay below the demo seeds (1e6); got seeds={self.seeds}")
+
+    @property
+    def history_used(self) -> int:
+        return 1 if self.obs_mode == "state" else self.history
+
+    def horizon_for(self, task: str) -> int:
+        return self.horizon if self.horizon is not None else get_suite(self.suite).horizon(task)
+
+    def pair_params(self) -> dict:
+        d = dataclasses.asdict(self)
+        for k in ("tasks", "seeds", "workers", "budget", "device"):
+            d.pop(k)
+        return d
+
+    def score_rule(self) -> str:
+        return "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs (VC-1)"
+
+    def note(self) -> str:
+        what = "return / 10" if self.suite == "dmc" else "success %"
+        return f"{what}; {self.score_rule()}; {self.episodes} episodes; {self.demos} demos"
+
+
+def config_from_budget(cls, budgets: dict[str, SuiteBudget], budget: str, **overrides):
+    check_choice("budget", budget, tuple(budgets))
+    b = budgets[budget]
+    sized = sorted(k for k in b.config() if k in overrides)
+    label = b.name if not sized else f"{b.name}+" + ",".join(sized)
+    return cls(**{**b.config(), **overrides, "budget": label})
+
+
+# ----------------------------------------------------------------------------- demos → policy inputs
+
+def suite_dataset(demos: list[dict], embs: list[torch.Tensor] | None, history: int, obs_mode: str = "pixels",
+                  proprio_dim: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """All demonstration steps: inputs X [N, F] (fused features ⊕ ``state[:proprio_dim]``, or the state) and
+    actions Y [N, A]."""
+    if not demos:
+        raise ValueError("demos is empty: behaviour cloning needs at least one demonstration")
+    if obs_mode == "pixels" and embs is None:
+        raise ValueError("obs_mode='pixels' needs the demos' embeddings")
+    xs = []
+    for i, d in enumerate(demos):
+        st = torch.as_tensor(d["state"], dtype=torch.float32)
+        if obs_mode == "state":
+            xs.append(st)
+        else:
+            f = fuse_history(embs[i], history)
+            xs.append(torch.cat([f, st[:, :proprio_dim]], 1) if proprio_dim else f)
+    ys = [torch.as_tensor(d["actions"], dtype=torch.float32) for d in demos]
+    return torch.cat(xs), torch.cat(ys)
+
+
+# ----------------------------------------------------------------------------- rollouts
+
+@dataclass
+class SuiteRolloutSpec:
+    """Everything a worker needs to roll out one policy (picklable)."""
+
+    suite: str
+    task: str
+    size: int
+    horizon: int
+    policy_config: dict
+    policy_state: dict
+    encoder: str | None = None  # None: state mode
+    history: int = 3
+    proprio_dim: int = 0
+    device: str = "cpu"
+
+
+_ENVS: dict[str, Any] = {}
+
+
+def _env(suite: str, task: str, horizon: int):
+    key = f"{suite}/{task}/{horizon}"
+    if key not in _ENVS:
+        _ENVS[key] = get_suite(suite).make_env(task, horizon)
+    return _ENVS[key]
+
+
+def close_cached_envs() -> None:
+    for env in _ENVS.values():
+        env.close()
+    _ENVS.clear()
+
+
+@torch.no_grad()
+def run_suite_episode(spec: SuiteRolloutSpec, episode_seed: int) -> dict[str, Any]:
+    """One evaluation episode: its outcome (the suite's score and what it is made of)."""
+    env = _env(spec.suite, spec.task, spec.horizon)
+    enc = cached_encoder(spec.encoder, spec.device, spec.size) if spec.encoder is not None else None
+    policy = BCPolicy(PolicyConfig(**spec.policy_config))
+    policy.load_state_dict(spec.policy_state)
+    policy.eval()
+    buf = HistoryBuffer(spec.history)
+    s, done, ret = env.reset(int(episode_seed)), False, 0.0
+    while not done:
+        st = torch.as_tensor(s)[None]
+        if enc is None:
+            x = st
+        else:
+            img = frames_to_tensor(env.render(spec.size)[None]).to(module_device(enc))
+            x = buf.push(enc.forward_features(img)["cls"][0].cpu())[None]
+            if spec.proprio_dim:
+                x = torch.cat([x, st[:, :spec.proprio_dim]], 1)
+        a = np.clip(policy(x)[0].numpy(), -1.0, 1.0)
+        s, r, done, _ = env.step(a)
+        ret += r
+    return {"episode_seed": int(episode_seed), **get_suite(spec.suite).episode_outcome(env, ret)}
+
+
+def _suite_job(job: tuple[SuiteRolloutSpec, int]) -> dict[str, Any]:
+    return run_suite_episode(*job)
+
+
+# ----------------------------------------------------------------------------- one method
+
+def _pair_path(out: Path, task: str, seed: int) -> Path:
+    return out / "pairs" / f"{task}__seed{seed}.json"
+
+
+def _row(cfg: SuiteEvalConfig, s: Suite, task: str, seed: int, episodes: list[dict]) -> dict:
+    return {"benchmark": s.benchmark, "suite": s.label, "task": task, "method": cfg.method, "seed": int(seed),
+            "value": float(np.mean([e["score"] for e in episodes])), "value_raw": s.raw(episodes), "scale": "0-100",
+            "note": cfg.note()}
+
+
+def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT, progress: bool = True,
+              experts=None) -> pd.DataFrame:
+    """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results (one row per task, seed)."""
+    s = get_suite(cfg.suite)
+    out = Path(out_dir)
+    encoder, size, fp = frozen_encoder(cfg.encoder if cfg.obs_mode == "pixels" else None, cfg.device, cfg.size)
+    for t in cfg.tasks:  # every expert must exist before anything is rendered
+        s.expert_id(t, experts)
+    params = {**cfg.pair_params(), "size": size}
+    # a (task, seed) record depends on its own task's expert only, so adding a task to a finished run resumes it
+    task_params = {t: {**params, "expert": s.expert_id(t, experts), "horizon": cfg.horizon_for(t)} for t in cfg.tasks}
+    pairs: dict[tuple[str, int], dict] = {}
+    timings: dict[str, float] = {}
+    pool = None
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        for task in tqdm(cfg.tasks, desc=f"{s.name} [{cfg.method}]", disable=not progress):
+            todo = []
+            for seed in cfg.seeds:
+                p = _pair_path(out, task, seed)
+                if p.exists():
+                    done = read_json(p)
+                    if done["params_hash"] != params_hash(task_params[task]):
+                        raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
+                                         f"({done['params']}); use a new out_dir")
+                    pairs[(task, seed)] = done
+                else:
+                    todo.append(seed)
+            if not todo:
+                continue
+            t0 = time.time()
+            demos = s.demos(cfg, task, size if encoder is not None else None, demo_root, progress, experts)
+            embs = None
+            if encoder is not None:
+                cache = s.demo_path(cfg, task, size, demo_root, experts)
+                embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
+                                       progress=progress)
+            pdim = s.proprio_dim(task)
+            x, y = suite_dataset(demos, embs, cfg.history_used, cfg.obs_mode, pdim)
+            bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
+            keep = list(range(cfg.eval_every, cfg.epochs, cfg.eval_every)) if cfg.eval_every else []
+            if pool is None and cfg.workers > 1:
+                pool = make_pool(cfg.workers)
+            trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
+                                     desc=f"bc {task} {cfg.obs_mode}", device=cfg.device)
+            timings[f"{task}/demos_bc_s"] = round(time.time() - t0, 2)
+            for seed, tr in zip(todo, trained):
+                t1 = time.time()
+                eps = episode_seeds(seed, cfg.episodes)
+                curve = []
+                for epoch in sorted(tr["states"]):
+                    spec = SuiteRolloutSpec(suite=cfg.suite, task=task, size=size, horizon=cfg.horizon_for(task),
+                                            policy_config=dataclasses.asdict(tr["policy_config"]),
+                                            policy_state=tr["states"][epoch], encoder=cfg.encoder if encoder else None,
+                                            history=cfg.history_used, proprio_dim=pdim if encoder else 0,
+                                            device=cfg.device)
+                    res = map_episodes(_suite_job, spec, eps, pool=pool, progress=progress,
+                                       desc=f"{task} s{seed} ep{epoch}")
+                    curve.append({"epoch": epoch, "mean_score": float(np.mean([r["score"] for r in res])),
+                                  "episodes": res})
+                best = max(curve, key=lambda c: c["mean_score"]) if cfg.score == "max" else curve[-1]
+                record = {"row": _row(cfg, s, task, seed, best["episodes"]), "params": task_params[task],
+                          "params_hash": params_hash(task_params[task]),
+                          "bc": {"epochs": bcc.epochs, "samples": int(len(x)), "in_dim": int(x.shape[1]),
+                                 "loss": tr["losses"]},
+                          "curve": [{"epoch": c["epoch"], "mean_score": c["mean_score"]} for c in curve],
+                          "scored_epoch": best["epoch"], "episodes": best["episodes"],
+                          "wall_s": round(time.time() - t1, 2),
+                          "demo_seeds": [int(d["episode_seed"]) for d in demos], "demos": s.demo_summary(demos),
+                          "environment": environment_info()}
+                atomic_write_json(_pair_path(out, task, seed), record)
+                pairs[(task, seed)] = record
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        close_cached_envs()
+    if encoder is not None and encoder_fingerprint(encoder) != fp:
+        raise RuntimeError(f"the encoder's weights changed during the {s.name} evaluation (it must stay frozen)")
+    order = [(t, sd) for t in cfg.tasks for sd in cfg.seeds]
+    df = pd.DataFrame([pairs[k]["row"] for k in order], columns=COLUMNS)
+    eps = episode_frame(s, cfg.method, {k: pairs[k]["episodes"] for k in order})
+    atomic_write_csv(out / "results.csv", df)
+    atomic_write_csv(out / "episodes.csv", eps)
+    atomic_write_json(out / "result.json", {
+        "suite": s.name, "method": cfg.method, "obs_mode": cfg.obs_mode, "budget": cfg.budget,
+        "score_rule": cfg.score_rule(), "score": s.score_name,
+        "params": {**params, "experts": {t: task_params[t]["expert"] for t in cfg.tasks}, "tasks": cfg.tasks,
+                   "seeds": cfg.seeds, "horizons": {t: cfg.horizon_for(t) for t in cfg.tasks}},
+        "per_task_mean": {t: {"mean": float(df[df.task == t].value.mean()), "std": float(df[df.task == t].value.std(ddof=1))
+                              if len(cfg.seeds) > 1 else 0.0, "seeds": len(cfg.seeds)} for t in cfg.tasks},
+        "mean": float(df["value"].mean()),
+        "demo_seeds": {t: pairs[(t, cfg.seeds[0])]["demo_seeds"] for t in cfg.tasks},
+        "demos": {t: pairs[(t, cfg.seeds[0])]["demos"] for t in cfg.tasks},
+        "episode_seeds": {str(sd): episode_seeds(sd, cfg.episodes) for sd in cfg.seeds},
+        "encoder_fingerprint": fp, "timings": timings, "environment": environment_info()})
+    return df
+
+
+def episode_frame(s: Suite, method: str, episodes: dict[tuple[str, int], list[dict]]) -> pd.DataFrame:
+    cols = ["task", "method", "seed", "episode", "episode_seed", *s.episode_columns, "score"]
+    rows = [{"task": task, "method": method, "seed": int(seed), "episode": int(r["episode_seed"]) - int(seed),
+             **{k: r[k] for k in (*s.episode_columns, "score", "episode_seed")}}
+            for (task, seed), eps in episodes.items() for r in eps]
+    return pd.DataFrame(rows, columns=cols)
+
+
+# ----------------------------------------------------------------------------- several methods
+
+def suite_configs(cls, budgets, encoders, budget: str = "default", ceiling: bool = True, **overrides) -> list:
+    from spa_lite.embodied.compare import check_encoders
+
+    encoders = [encoders] if isinstance(encoders, str) else list(encoders)
+    for k in ("obs_mode", "encoder", "method"):
+        if k in overrides:
+            raise ValueError(f"{k}= is set per method by the comparison; remove it from the options")
+    cfgs = [config_from_budget(cls, budgets, budget, encoder=e, **overrides) for e in encoders]
+    names = [c.method for c in cfgs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"encoders={encoders!r} give duplicate method names {names}")
+    if encoders:
+        check_encoders(encoders, [overrides["size"]] if overrides.get("size") else ())
+    if ceiling:
+        cfgs.append(config_from_budget(cls, budgets, budget, obs_mode="state", **overrides))
+    if not cfgs:
+        raise ValueError("encoders=[] with ceiling=False: nothing to evaluate")
+    return cfgs
+
+
+def score_intervals(episodes: pd.DataFrame, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> dict:
+    """Per method: the mean score over tasks with a two-level bootstrap interval (training seeds, then episodes
+    within a seed; :func:`spa_lite.embodied.stats.hierarchical_bootstrap`); per pair of methods: the **paired**
+    difference (same task, training seed and episode seed — the design pairs them) with its interval and verdict."""
+    from spa_lite.embodied.stats import hierarchical_bootstrap
+    from spa_lite.stats import verdict
+
+    units = ["task", "seed", "episode_seed"]
+    wide = episodes.pivot_table(index=units, columns="method", values="score", sort=False)
+    methods = list(dict.fromkeys(episodes["method"]))
+    strata, clusters = (wide.index.get_level_values(k).to_numpy() for k in ("task", "seed"))
+    out: dict[str, Any] = {"methods": {}, "differences": []}
+    for m in methods:
+        out["methods"][m] = hierarchical_bootstrap(wide[m].to_numpy(), strata, clusters, n_boot, level, seed).as_dict()
+    for i, a in enumerate(methods):
+        for b in methods[i + 1:]:
+            both = wide[[a, b]].dropna()
+            if both.empty:
+                continue
+            d = hierarchical_bootstrap((both[a] - both[b]).to_numpy(), both.index.get_level_values("task").to_numpy(),
+                                       both.index.get_level_values("seed").to_numpy(), n_boot, level, seed)
+            out["differences"].append({"a": a, "b": b, "difference": d.as_dict(),
+                                       "verdict": verdict(d, a, b, lower_is_better=False),
+                                       "unit": "points of the mean score (0-100) over tasks"})
+    return out
+
+
+def run_suite_comparison(cls, budgets, encoders, out_dir: str | Path, budget: str = "default", ceiling: bool = True,
+                         demo_root: str | Path = DEMO_ROOT, progress: bool = True, experts=None, **overrides) -> dict:
+    """Evaluate ``encoders`` (+ the state ceiling) on a suite's budget into ``out_dir/<method>/`` (resumable);
+    ``out_dir`` gets every method's ``results.csv`` / ``episodes.csv`` and a ``result.json`` with the per-task
+    mean ± std over seeds, each method's gap to the ceiling and the paired intervals."""
+    from spa_lite.embodied.compare import run_methods
+
+    cfgs = suite_configs(cls, budgets, encoders, budget, ceiling, **overrides)
+    s = get_suite(cfgs[0].suite)
+    out = Path(out_dir)
+    t0 = time.time()
+    df, episodes, walls = run_methods([(c.method, lambda d, c=c: run_suite(c, d, demo_root=demo_root,
+                                                                            progress=progress, experts=experts))
+                                       for c in cfgs], out)
+    tm = df.groupby(["method", "task"], sort=False)["value"].agg(["mean", "std"]).reset_index()
+    means = df.groupby("method", sort=False)["value"].mean()
+    summary = {"benchmark": s.benchmark, "suite": s.label, "score": s.score_name,
+               "budget": cfgs[0].budget, "per_task": {m: {r.task: {"mean": float(r.mean), "std": float(r.std)}
+                                                          for r in tm[tm.method == m].itertuples()} for m in means.index},
+               "mean": {m: float(v) for m, v in means.items()},
+               "gap_to_ceiling": ({m: float(means[CEILING] - v) for m, v in means.items() if m != CEILING}
+                                  if ceiling else None),
+               "intervals": score_intervals(episodes),
+               "interval_method": "two-level bootstrap (training seeds, then episodes), paired for differences",
+               "wall_s": {**walls, "total": round(time.time() - t0, 1)}, "environment": environment_info()}
+    atomic_write_json(out / "result.json", summary)
+    return summary
+
+
+def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison: Callable, tasks_help: str,
+               default_out: str, extra=None) -> int:
+    """The shared CLI of :mod:`spa_lite.embodied.dmc_eval` and :mod:`spa_lite.embodied.adroit_eval`."""
+    import argparse
+    import os
+    import sys
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--encoders", nargs="*", default=["random:tiny"])
+    ap.add_argument("--budget", default="default", help=f"one of {list(budgets)}")
+    ap.add_argument("--out", default=default_out)
+    ap.add_argument("--tasks", help=tasks_help)
+    for k in ("demos", "episodes", "epochs", "eval_every", "horizon", "size"):
+        ap.add_argument(f"--{k.replace('_', '-')}", type=int)
+    ap.add_argument("--seeds")
+    ap.add_argument("--score")
+    if extra is not None:
+        extra(ap)
+    ap.add_argument("--no-ceiling", action="store_true")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--demo-root", default=str(DEMO_ROOT))
+    ap.add_argument("--experts", default=None, help="shipped experts folder (default data/experts)")
+    a = ap.parse_args(argv)
+    kw = {k: getattr(a, k) for k in ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "size",
+                                     "seeds", "score", "demo_min_return") if getattr(a, k, None) is not None}
+    try:
+        s = run_comparison(a.encoders, a.out, a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+                           experts=a.experts, workers=a.workers, device=a.device, **kw)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
+    rows = {m: {**{t: f"{v['mean']:.1f}" for t, v in per.items()}, "mean": f"{s['mean'][m]:.1f}"}
+            for m, per in s["per_task"].items()}
+    print(pd.DataFrame(rows).T.to_string())
+    for d in s["intervals"]["differences"]:
+        print(d["verdict"])
+    return 0
+
+
+__all__ = ["Suite", "get_suite", "parse_suite_tasks", "SuiteBudget", "SuiteEvalConfig", "config_from_budget",
+           "suite_dataset", "SuiteRolloutSpec", "run_suite_episode", "run_suite", "episode_frame", "suite_configs",
+           "score_intervals", "run_suite_comparison", "close_cached_envs", "suite_main", "CEILING", "OBS_MODES"]
