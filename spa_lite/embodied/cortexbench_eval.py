@@ -237,8 +237,10 @@ class SuiteEvalConfig:
         return self.horizon if self.horizon is not None else get_suite(self.suite).horizon(task)
 
     def pair_params(self) -> dict:
+        """What a (task, seed) record depends on. Not the suite: a task names its suite (the suites' task names
+        are disjoint), which also keeps DMControl's records from before the suites shared this code valid."""
         d = dataclasses.asdict(self)
-        for k in ("tasks", "seeds", "workers", "budget", "device"):
+        for k in ("suite", "tasks", "seeds", "workers", "budget", "device"):
             d.pop(k)
         return d
 
@@ -349,6 +351,17 @@ def _pair_path(out: Path, task: str, seed: int) -> Path:
     return out / "pairs" / f"{task}__seed{seed}.json"
 
 
+def _upgrade(record: dict, suite: str) -> dict:
+    """A DMControl record written before the suites shared this code: its episodes lack ``score`` (return / 10)
+    and its demo summary is ``demo_returns``; the numbers are the same."""
+    if suite == "dmc":
+        for e in record["episodes"]:
+            e.setdefault("score", float(e["return"]) / 10.0)
+        if "demos" not in record and "demo_returns" in record:
+            record["demos"] = record["demo_returns"]
+    return record
+
+
 def _row(cfg: SuiteEvalConfig, s: Suite, task: str, seed: int, episodes: list[dict]) -> dict:
     return {"benchmark": s.benchmark, "suite": s.label, "task": task, "method": cfg.method, "seed": int(seed),
             "value": float(np.mean([e["score"] for e in episodes])), "value_raw": s.raw(episodes), "scale": "0-100",
@@ -380,7 +393,7 @@ def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path =
                     if done["params_hash"] != params_hash(task_params[task]):
                         raise ValueError(f"out_dir={str(out)!r} holds {p.name} from different parameters "
                                          f"({done['params']}); use a new out_dir")
-                    pairs[(task, seed)] = done
+                    pairs[(task, seed)] = _upgrade(done, s.name)
                 else:
                     todo.append(seed)
             if not todo:
