@@ -107,3 +107,15 @@ def test_cli_dmc_suite_writes_the_vc1_summary(tmp_path, capsys):
     assert s["methods"]["random-tiny"]["tasks"] == ["dmc/reacher-easy"]
     assert (out / "dmc" / "episodes.csv").is_file()
     assert "mean (tasks)" in capsys.readouterr().out
+
+
+def test_vc1_cli_summarises_folders_and_draws(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    mw = tmp_path / "mw"
+    mw.mkdir()
+    _episodes(rng, "mw", vc1.SUITES["metaworld"].tasks[:2], "a", 0.5).to_csv(mw / "episodes.csv", index=False)
+    assert vc1.main(["--metaworld", str(mw), "--out", str(tmp_path / "o"), "--n-boot", "200"]) == 0
+    assert (tmp_path / "o" / "vc1.json").is_file() and (tmp_path / "o" / "vc1.png").is_file()
+    assert vc1.main(["--metaworld", str(mw), "--methods", "b", "--out", str(tmp_path / "o2")]) == 2
+    assert "methods=['b']" in capsys.readouterr().err
+    assert vc1.main(["--dmc", str(tmp_path / "none"), "--out", str(tmp_path / "o3")]) == 2

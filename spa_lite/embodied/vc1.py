@@ -213,5 +213,79 @@ def summary_table(summary: dict) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index("method")
 
 
+def vc1_chart(summary: dict, title: str | None = None):
+    """Per method: each suite's mean (markers) and the paper-weighted mean over the tasks it has (bar, 95 %
+    interval); the x label says how many of the 14 tasks the means cover."""
+    import matplotlib.pyplot as plt
+
+    methods = list(summary["methods"])
+    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(methods), 3.6))
+    x = np.arange(len(methods))
+    est = np.array([summary["methods"][m]["paper_mean"]["estimate"] for m in methods])
+    lo = np.array([summary["methods"][m]["paper_mean"]["lo"] for m in methods])
+    hi = np.array([summary["methods"][m]["paper_mean"]["hi"] for m in methods])
+    ax.bar(x, est, color="#c8d6e5", edgecolor="#34495e", label="mean over tasks (paper's weighting)")
+    ax.errorbar(x, est, yerr=[est - lo, hi - est], fmt="none", ecolor="#34495e", capsize=3, lw=1)
+    marks = {"adroit": "^", "metaworld": "o", "dmc": "s", "trifinger": "D"}
+    for k, n in enumerate(SUITE_ORDER):
+        ys = [summary["methods"][m]["per_suite"].get(n, {}).get("mean", np.nan) for m in methods]
+        if not np.all(np.isnan(ys)):
+            ax.scatter(x + (k - 1.5) * 0.12, ys, marker=marks[n], s=22, zorder=3, label=f"{SUITES[n].code} suite mean")
+    cover = sorted({len(v["tasks"]) for v in summary["methods"].values()})
+    ax.set_xticks(x, methods, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("score (0-100)")
+    ax.set_xlabel(f"method (tasks covered: {'/'.join(map(str, cover))} of {summary['n_tasks_vc1']})")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=7, loc="upper right", frameon=False)
+    ax.set_title(title or "VC-1 suites run here: MW success %, DMC return / 10, AD success %", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m spa_lite.embodied.vc1 --metaworld DIR --dmc DIR [--adroit DIR] --out OUT``: the VC-1 summary of
+    finished comparison folders (each with an ``episodes.csv``), written to ``OUT/vc1.json`` + the chart."""
+    import argparse
+    import sys
+
+    from spa_lite.plots import save_figure
+    from spa_lite.utils.io import atomic_write_json
+
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.vc1", description=main.__doc__)
+    for n in SUITE_ORDER:
+        ap.add_argument(f"--{n}", default=None, help=f"a finished {n} comparison folder")
+    ap.add_argument("--methods", default=None, help="comma-separated methods to keep (default: all)")
+    ap.add_argument("--n-boot", type=int, default=2000)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--figure", default=None, help="figure path without suffix (default: OUT/vc1)")
+    a = ap.parse_args(argv)
+    try:
+        folders = {n: getattr(a, n) for n in SUITE_ORDER if getattr(a, n)}
+        scores = load_suite_episodes(folders)
+        if a.methods:
+            keep = [m.strip() for m in a.methods.split(",") if m.strip()]
+            missing = [m for m in keep if m not in set(scores.method)]
+            if missing:
+                raise ValueError(f"methods={missing} are not in the folders; present: {sorted(set(scores.method))}")
+            scores = scores[scores.method.isin(keep)]
+        summary = vc1_summary(scores, n_boot=a.n_boot)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    summary["folders"] = {k: str(v) for k, v in folders.items()}
+    out = Path(a.out)
+    atomic_write_json(out / "vc1.json", summary)
+    save_figure(vc1_chart(summary), a.figure or out / "vc1", pdf=True)
+    print(summary_table(summary).to_string())
+    for d in summary["differences"]:
+        print(d["verdict"])
+    return 0
+
+
 __all__ = ["VC1Suite", "SUITES", "SUITE_ORDER", "N_TASKS", "parse_suites", "check_runnable", "paper_task_name",
-           "episode_scores", "to_paper_frame", "load_suite_episodes", "vc1_summary", "summary_table"]
+           "episode_scores", "to_paper_frame", "load_suite_episodes", "vc1_summary", "summary_table", "vc1_chart", "main"]
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
