@@ -279,7 +279,7 @@ def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in
     return {"budget": name, "tasks": len(per_task), **z, "encoders": encoders, "ceiling": True, "workers": workers,
             "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
             "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1),
-            "note": "expert cost not counted: no Adroit experts yet"}
+            "note": "the experts' own compute is not counted (relocate: scripted IK; pen: no expert yet)"}
 
 
 def dmc_projection(budget, pix: dict, state: dict, encoders: int, workers: int, in_dim: int) -> dict:
@@ -375,8 +375,8 @@ def main() -> None:
                      "dmc": out["dmc"]["projection"][f"{name}@64px"]["total_min"],
                      "adroit": out["adroit"]["projection"][f"{name}@64px"]["total_min"]}
             vc[name] = {"minutes": parts, "total_min": round(sum(parts.values()), 1), "tasks": 12,
-                        "missing": "TriFinger (2 tasks): no installable env with CortexBench's tasks; "
-                                   "Adroit's expert cost not counted"}
+                        "missing": "TriFinger (2 tasks): no installable env with CortexBench's tasks; Adroit's "
+                                   "experts' own compute not counted; pen has no expert yet"}
             print("vc1", name, vc[name])
     if "dp" in suites:
         from spa_lite.embodied.diffusion import DP_BUDGETS
