@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.envs import check_gl
+from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
 CAMERA = "vil_camera"  # CortexBench's camera for both tasks
@@ -83,7 +83,7 @@ def episode_success(goal_steps: int, task) -> bool:
     return int(goal_steps) > t.success_steps
 
 
-class AdroitEnv:
+class AdroitEnv(FastFrames):
     """One Adroit task: seeded reset, the protocol's horizon and end rule, ``vil_camera`` frames, proprio.
 
     ``reset(seed)`` → the full state observation (float32: 45 for pen, 39 for relocate; the experts' and
@@ -150,41 +150,9 @@ class AdroitEnv:
         """The episode so far by CortexBench's rule (:func:`episode_success`)."""
         return self.goal_steps > self.task.success_steps
 
-    def _renderer(self, size: int):
-        import mujoco
-
-        if size not in self._renderers:
-            check_gl()
-            self.model.vis.quality.offsamples = 0  # before the Renderer: no multisample buffer
-            r = mujoco.Renderer(self.model, size, size)
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[size] = r
-        return self._renderers[size]
-
     def render(self, size: int = 64) -> np.ndarray:
         """``vil_camera`` of the current state as uint8 [size, size, 3], row 0 = top."""
-        check_range("size", size, 8, 1024, integer=True)
-        r = self._renderer(size)
-        r.update_scene(self.data, camera=CAMERA)
-        return np.ascontiguousarray(r.render())
-
-    def close(self) -> None:
-        for r in self._renderers.values():
-            r.close()
-        self._renderers.clear()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # avoid EGL tracebacks at exit
-        try:
-            self.close()
-        except Exception:
-            pass
+        return self._frame(self.model, self.data, CAMERA, size)
 
 
 # ----------------------------------------------------------------------------- experts

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.envs import check_gl
+from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
 ACTION_REPEAT = 2  # physics-control steps per policy step (see the module docstring)
@@ -80,7 +80,7 @@ def flat_observation(obs) -> np.ndarray:
     return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in obs.values()]).astype(np.float32)
 
 
-class DMCEnv:
+class DMCEnv(FastFrames):
     """One dm_control suite task: seeded reset, action repeat 2, 500 policy steps, camera-0 frames.
 
     ``reset(seed)`` re-seeds the task's random state (the start pose / target) and returns the flat
@@ -135,42 +135,9 @@ class DMCEnv:
         """The current flat state vector (as returned by ``reset`` / ``step``)."""
         return flat_observation(self._ts.observation)
 
-    def _renderer(self, size: int):
-        import mujoco
-
-        if size not in self._renderers:
-            check_gl()
-            m = self.physics.model.ptr
-            m.vis.quality.offsamples = 0  # before the Renderer: no multisample buffer
-            r = mujoco.Renderer(m, size, size)
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[size] = r
-        return self._renderers[size]
-
     def render(self, size: int = 64) -> np.ndarray:
         """Camera id 0 of the current state as uint8 [size, size, 3], row 0 = top."""
-        check_range("size", size, 8, 1024, integer=True)
-        r = self._renderer(size)
-        r.update_scene(self.physics.data.ptr, camera=CAMERA_ID)
-        return np.ascontiguousarray(r.render())
-
-    def close(self) -> None:
-        for r in self._renderers.values():
-            r.close()
-        self._renderers.clear()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # avoid EGL tracebacks at exit
-        try:
-            self.close()
-        except Exception:
-            pass
+        return self._frame(self.physics.model.ptr, self.physics.data.ptr, CAMERA_ID, size)
 
 
 def make_gym_env(task, seed: int = 0, action_repeat: int = ACTION_REPEAT, horizon: int = HORIZON):

@@ -196,5 +196,54 @@ def frames_to_tensor(frames: np.ndarray):
     return x.permute(0, 3, 1, 2).float().div_(255.0)
 
 
-__all__ = ["CAMERAS", "NAMED_CAMERAS", "FLIPPED_CAMERAS", "TOP_CAP2_POS", "check_gl", "make_env", "reset_env",
+class FastFrames:
+    """Rendering and lifetime shared by the suite envs (DMControl, Adroit, Franka Kitchen): one
+    ``mujoco.Renderer`` per square size with the kit's fast look (shadows, reflections and multisampling
+    off, as :class:`PixelRenderer`; demonstrations and evaluation share it), closed with the env, which is
+    also a context manager. A subclass sets ``self._renderers = {}`` and calls :meth:`_frame` with its model,
+    data and camera; :meth:`_close_more` closes anything else it holds."""
+
+    def _fast_renderer(self, model, size: int):
+        import mujoco
+
+        if size not in self._renderers:
+            check_gl()
+            model.vis.quality.offsamples = 0  # before the Renderer: no multisample buffer
+            r = mujoco.Renderer(model, size, size)
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderers[size] = r
+        return self._renderers[size]
+
+    def _frame(self, model, data, camera, size: int) -> np.ndarray:
+        """``camera`` (a name, an id or an ``MjvCamera``) as uint8 [size, size, 3], row 0 = top."""
+        check_range("size", size, 8, 1024, integer=True)
+        r = self._fast_renderer(model, size)
+        r.update_scene(data, camera=camera)
+        return np.ascontiguousarray(r.render())
+
+    def _close_more(self) -> None:
+        pass
+
+    def close(self) -> None:
+        for r in getattr(self, "_renderers", {}).values():
+            r.close()
+        if hasattr(self, "_renderers"):
+            self._renderers.clear()
+        self._close_more()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # avoid EGL tracebacks at exit
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+__all__ = ["FastFrames", "CAMERAS", "NAMED_CAMERAS", "FLIPPED_CAMERAS", "TOP_CAP2_POS", "check_gl", "make_env", "reset_env",
            "PixelRenderer", "free_camera_pose", "project", "frames_to_tensor"]

@@ -45,7 +45,7 @@ from typing import Callable
 
 import numpy as np
 
-from spa_lite.embodied.envs import check_gl, free_camera_pose
+from spa_lite.embodied.envs import FastFrames, free_camera_pose
 from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_choice, check_range
 
@@ -122,7 +122,7 @@ ROBOT_JITTER = 0.05  # R3M: robot joints + 0.05 · (U(0, 1) - 0.5) · joint rang
 N_ROBOT = 9  # 7 arm joints + 2 fingers: the action and proprio dimension
 
 
-class KitchenEnv:
+class KitchenEnv(FastFrames):
     """``FrankaKitchen-v1`` for one task: seeded reset, 9-D joint-velocity steps, success, two views.
 
     ``reset(seed)`` draws the start (R3M's; ``randomize=False``: v1's fixed start) from ``seed`` and
@@ -217,19 +217,7 @@ class KitchenEnv:
         return np.concatenate([self.data.qpos, self.data.qvel[:N_ROBOT],
                                self.model.body_pos[self._desk]]).astype(np.float32)
 
-    # -- rendering: fast settings as spa_lite.embodied.envs.PixelRenderer (demos and evaluation share them)
-    def _renderer(self, size: int):
-        import mujoco
-
-        if size not in self._renderers:
-            check_gl()
-            self.model.vis.quality.offsamples = 0  # before the Renderer: no multisample buffer
-            r = mujoco.Renderer(self.model, size, size)
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[size] = r
-        return self._renderers[size]
-
+    # -- rendering: the kit's fast look (spa_lite.embodied.envs.FastFrames), demos and evaluation alike
     def camera(self, view: str):
         """``view``'s free camera: R3M's camera position, looking at its target body (which moves with the desk)."""
         import mujoco
@@ -247,30 +235,12 @@ class KitchenEnv:
     def render(self, view: str = "left_cap2", size: int = 64) -> np.ndarray:
         """The current state from ``view`` as uint8 [size, size, 3], row 0 = top."""
         check_choice("view", view, KITCHEN_VIEWS)
-        check_range("size", size, 8, 1024, integer=True)
-        r = self._renderer(size)
-        r.update_scene(self.data, camera=self.camera(view))
-        return np.ascontiguousarray(r.render())
+        return self._frame(self.model, self.data, self.camera(view), size)
 
-    def close(self) -> None:
-        for r in self._renderers.values():
-            r.close()
-        self._renderers.clear()
+    def _close_more(self) -> None:
         if getattr(self, "_env", None) is not None:
             self._env.close()
             self._env = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # avoid EGL tracebacks at exit
-        try:
-            self.close()
-        except Exception:
-            pass
 
 
 # ----------------------------------------------------------------------------- arm control
