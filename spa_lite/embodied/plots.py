@@ -183,12 +183,17 @@ def fig6_points(embodied: pd.DataFrame, probe_results, metric: str = "translatio
                                        "probe_result"])
 
 
+NUMBERED_ABOVE = 6  # more points than this: numbered markers and a key, so that a cluster stays readable
+
+
 def pose_vs_success(embodied: pd.DataFrame, probe_results, ax=None, metric: str = "translation_error",
-                    n_boot: int = 2000, pooling: str = "cls"):
+                    n_boot: int = 2000, pooling: str = "cls", numbered: bool | None = None):
     """Our Fig. 6: mean success (%) against a pose-probe error, one point per method with both
     intervals, Pearson and Spearman with p-values and bootstrap intervals (methods resampled).
 
-    Returns ``(fig, stats, points)``; ``stats`` from :func:`spa_lite.plots.correlation_plot`.
+    ``numbered`` (default: when more than :data:`NUMBERED_ABOVE` points) labels the points 1..n instead of by
+    name; ``points["key"]`` holds the numbers. Returns ``(fig, stats, points)``; ``stats`` from
+    :func:`spa_lite.plots.correlation_plot`.
     """
     from spa_lite.plots.correlation import correlation_plot
 
@@ -199,7 +204,9 @@ def pose_vs_success(embodied: pd.DataFrame, probe_results, ax=None, metric: str 
     xerr = np.stack([pts["x"] - pts["x_lo"], pts["x_hi"] - pts["x"]])
     yerr = np.stack([pts["y"] - pts["y_lo"], pts["y_hi"] - pts["y"]])
     src = f"x: {pts['x_source'].iloc[0]}; y: {pts['y_source'].iloc[0]}"
-    fig, stats = correlation_plot(pts["x"], pts["y"], pts["method"], xlabel=POSE_METRICS[metric],
+    numbered = len(pts) > NUMBERED_ABOVE if numbered is None else numbered
+    pts = pts.assign(key=[str(i + 1) for i in range(len(pts))] if numbered else list(pts["method"]))
+    fig, stats = correlation_plot(pts["x"], pts["y"], pts["key"], xlabel=POSE_METRICS[metric],
                                   ylabel="Meta-World mean success rate (%)", ax=ax, xerr=xerr, yerr=yerr,
                                   n_boot=n_boot, title=f"Success vs camera-pose error (n={len(pts)})\n{src}")
     axis = fig.axes[0] if ax is None else ax
@@ -210,12 +217,24 @@ def pose_vs_success(embodied: pd.DataFrame, probe_results, ax=None, metric: str 
 
 def pose_vs_success_figure(embodied: pd.DataFrame, probe_results, metrics=tuple(POSE_METRICS), n_boot: int = 2000,
                            pooling: str = "cls"):
-    """:func:`pose_vs_success` for each metric side by side; returns ``(fig, {metric: stats}, points)``."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5.6 * len(metrics), 4.4), squeeze=False)
+    """:func:`pose_vs_success` for each metric side by side (with a key panel when the points are numbered);
+    returns ``(fig, {metric: stats}, points)``."""
+    n = len(fig6_points(embodied, probe_results, metrics[0], n_boot=2, pooling=pooling))
+    numbered = n > NUMBERED_ABOVE
+    width = [1.0] * len(metrics) + ([0.45] if numbered else [])
+    fig, axes = plt.subplots(1, len(width), figsize=(5.6 * sum(width), 4.4), squeeze=False,
+                             gridspec_kw={"width_ratios": width})
     stats, points = {}, []
     for ax, m in zip(axes[0], metrics):
-        _, stats[m], pts = pose_vs_success(embodied, probe_results, ax=ax, metric=m, n_boot=n_boot, pooling=pooling)
+        _, stats[m], pts = pose_vs_success(embodied, probe_results, ax=ax, metric=m, n_boot=n_boot, pooling=pooling,
+                                           numbered=numbered)
         points.append(pts.assign(metric=m))
+    if numbered:
+        key = axes[0][-1]
+        key.axis("off")
+        key.text(0.0, 1.0, "\n".join(f"{k:>2}  {m}" for k, m in zip(pts["key"], pts["method"])), va="top",
+                 family="monospace", fontsize=7.5, transform=key.transAxes)
+        key.set_title("key", fontsize=8, loc="left")
     fig.tight_layout()
     return fig, stats, pd.concat(points, ignore_index=True)
 
