@@ -119,3 +119,16 @@ def test_vc1_cli_summarises_folders_and_draws(tmp_path, capsys):
     assert vc1.main(["--metaworld", str(mw), "--methods", "b", "--out", str(tmp_path / "o2")]) == 2
     assert "methods=['b']" in capsys.readouterr().err
     assert vc1.main(["--dmc", str(tmp_path / "none"), "--out", str(tmp_path / "o3")]) == 2
+
+
+def test_several_folders_of_a_suite_are_joined_and_repeats_refused(tmp_path):
+    rng = np.random.default_rng(3)
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    _episodes(rng, "mw", ["hammer"], "m", 0.5).to_csv(a / "episodes.csv", index=False)
+    _episodes(rng, "mw", ["assembly"], "m", 0.5).to_csv(b / "episodes.csv", index=False)
+    s = vc1.load_suite_episodes({"metaworld": [a, b]})
+    assert set(s.task) == {"hammer", "assembly"}
+    with pytest.raises(ValueError, match="episodes twice"):
+        vc1.load_suite_episodes({"metaworld": [a, a]})

@@ -131,20 +131,29 @@ def to_paper_frame(scores: pd.DataFrame) -> pd.DataFrame:
                          "note": "ours"})
 
 
-def load_suite_episodes(folders: dict[str, str | Path]) -> pd.DataFrame:
-    """``{suite: comparison folder}`` (each with an ``episodes.csv``, as :func:`run_comparison` /
-    :func:`spa_lite.embodied.dmc_eval.run_dmc_comparison` write) → one scores frame over the suites."""
+def load_suite_episodes(folders: dict) -> pd.DataFrame:
+    """``{suite: comparison folder or a list of them}`` (each with an ``episodes.csv``, as :func:`run_comparison` /
+    :func:`spa_lite.embodied.dmc_eval.run_dmc_comparison` write; several folders of one suite hold other tasks or
+    methods, e.g. runs made at different times) → one scores frame over the suites. An episode found twice
+    (method, task, seed, episode seed) is refused."""
     frames = []
-    for suite, folder in folders.items():
+    for suite, given in folders.items():
         if suite not in SUITES:
             raise ValueError(f"suite={suite!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)}")
-        p = Path(folder) / "episodes.csv"
-        if not p.is_file():
-            raise ValueError(f"{suite}={str(folder)!r} holds no episodes.csv (a finished comparison folder is needed)")
-        frames.append(episode_scores(suite, pd.read_csv(p)))
+        for folder in [given] if isinstance(given, (str, Path)) else list(given):
+            p = Path(folder) / "episodes.csv"
+            if not p.is_file():
+                raise ValueError(f"{suite}={str(folder)!r} holds no episodes.csv (a finished comparison folder is "
+                                 f"needed)")
+            frames.append(episode_scores(suite, pd.read_csv(p)))
     if not frames:
         raise ValueError("folders is empty: give at least one suite's comparison folder")
-    return pd.concat(frames, ignore_index=True)
+    out = pd.concat(frames, ignore_index=True)
+    dup = out.duplicated(["suite", "method", "task", "seed", "episode_seed"])
+    if dup.any():
+        raise ValueError(f"folders={folders!r} hold {int(dup.sum())} episodes twice, e.g. "
+                         f"{out.loc[dup, ['suite', 'method', 'task', 'seed', 'episode_seed']].iloc[0].to_dict()}")
+    return out
 
 
 def vc1_summary(scores: pd.DataFrame, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> dict:
@@ -253,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.vc1", description=main.__doc__)
     for n in SUITE_ORDER:
-        ap.add_argument(f"--{n}", default=None, help=f"a finished {n} comparison folder")
+        ap.add_argument(f"--{n}", nargs="+", default=None, help=f"finished {n} comparison folder(s)")
     ap.add_argument("--methods", default=None, help="comma-separated methods to keep (default: all)")
     ap.add_argument("--n-boot", type=int, default=2000)
     ap.add_argument("--out", required=True)
@@ -272,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    summary["folders"] = {k: str(v) for k, v in folders.items()}
+    summary["folders"] = {k: [str(x) for x in v] for k, v in folders.items()}
     out = Path(a.out)
     atomic_write_json(out / "vc1.json", summary)
     save_figure(vc1_chart(summary), a.figure or out / "vc1", pdf=True)
