@@ -289,12 +289,20 @@ def test_a_whole_spa_step_equals_the_plain_pytorch_step(key, monkeypatch):
     for k in fast:
         if k.startswith("loss"):
             a, b = float(fast[k].detach()), float(plain[k].detach())
-            assert abs(a - b) <= 1e-6 * max(1.0, abs(b)), (k, a, b)
+            # two float32 paths (analytic vs autograd SDF gradient, fused vs stock kernels): they differ by up to
+            # ~2e-6 on an AMD EPYC host (loss/eikonal 0.5905242 vs 0.5905225) and by less on Intel; a wrong
+            # kernel is off by orders of magnitude more
+            assert abs(a - b) <= 5e-6 * max(1.0, abs(b)), (k, a, b)
     for n in g_plain:
         if g_plain[n] is None:
             assert g_fast[n] is None, n
             continue
-        assert rel(g_fast[n], g_plain[n]) < 1e-4, n
+        # gradients accumulate the two paths' float32 differences through the whole model: on an Intel host
+        # they stayed below 1e-4 (max-relative); on an AMD EPYC host (2026-12-22) up to 1.0e-3 max-relative
+        # and 5e-4 in norm (volume.query, encoder.cls_token), with every single kernel matching its reference
+        # tightly (the tests above). A wrong kernel is off by O(1).
+        assert float((g_fast[n] - g_plain[n]).norm() / g_plain[n].norm().clamp(min=1e-30)) < 2e-3, n
+        assert rel(g_fast[n], g_plain[n]) < 5e-3, n
     again, g_again = spa_step(True, key, monkeypatch)  # same seed, same numbers
     assert torch.equal(again["loss"], fast["loss"]) and all(
         g_again[n] is None or torch.equal(g_again[n], g_fast[n]) for n in g_fast)
