@@ -245,7 +245,7 @@ def vc1_chart(summary: dict, title: str | None = None):
     ax.set_ylabel("score (0-100)")
     ax.set_xlabel(f"method (tasks covered: {'/'.join(map(str, cover))} of {summary['n_tasks_vc1']})")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=7, loc="upper right", frameon=False)
+    ax.legend(fontsize=7, loc="upper left", frameon=False)
     ax.set_title(title or "VC-1 suites run here: MW success %, DMC return / 10, AD success %", fontsize=9)
     fig.tight_layout()
     return fig
