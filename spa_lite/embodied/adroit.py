@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
 from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
@@ -354,28 +355,16 @@ def demo_stats(demos: list[dict]) -> dict:
             "seeds": [int(d["episode_seed"]) for d in demos][:3] + ["..."]}
 
 
+_DEMO_STEPS = ("frames", "actions", "state")  # per-step arrays of a cached demo set
+_DEMO_SCALARS = {"episode_seed": int, "return": float, "goal_steps": int, "success": bool}  # one value per episode
+
+
 def _save_demos(path: Path, demos: list[dict]) -> None:
-    import io
-
-    from spa_lite.utils.io import atomic_write_bytes
-
-    keys = [k for k in ("frames", "actions", "state") if k in demos[0]]
-    arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
-    for k in ("episode_seed", "return", "goal_steps", "success"):
-        arrays[k] = np.array([d[k] for d in demos])
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, buf.getvalue())
+    save_episode_arrays(path, demos, _DEMO_STEPS, _DEMO_SCALARS)
 
 
 def _load_demos(path: Path) -> list[dict]:
-    with np.load(path) as z:
-        a = {k: z[k] for k in z.files}
-    keys = [k for k in ("frames", "actions", "state") if k in a]
-    return [{**{k: a[k][i] for k in keys}, "return": float(a["return"][i]), "episode_seed": int(a["episode_seed"][i]),
-             "goal_steps": int(a["goal_steps"][i]), "success": bool(a["success"][i])}
-            for i in range(len(a["episode_seed"]))]
+    return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",

@@ -374,11 +374,10 @@ def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path =
     s = get_suite(cfg.suite)
     out = Path(out_dir)
     encoder, size, fp = frozen_encoder(cfg.encoder if cfg.obs_mode == "pixels" else None, cfg.device, cfg.size)
-    for t in cfg.tasks:  # every expert must exist before anything is rendered
-        s.expert_id(t, experts)
+    expert_ids = {t: s.expert_id(t, experts) for t in cfg.tasks}  # every expert exists before anything renders
     params = {**cfg.pair_params(), "size": size}
     # a (task, seed) record depends on its own task's expert only, so adding a task to a finished run resumes it
-    task_params = {t: {**params, "expert": s.expert_id(t, experts), "horizon": cfg.horizon_for(t)} for t in cfg.tasks}
+    task_params = {t: {**params, "expert": expert_ids[t], "horizon": cfg.horizon_for(t)} for t in cfg.tasks}
     pairs: dict[tuple[str, int], dict] = {}
     timings: dict[str, float] = {}
     pool = None

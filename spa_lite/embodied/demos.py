@@ -114,6 +114,27 @@ def _save_npz(path: Path, arrays: dict) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def save_episode_arrays(path, demos: list[dict], steps: tuple[str, ...], scalars) -> None:
+    """Demonstration episodes → one compressed ``.npz`` (atomic, its folder made): each of ``steps`` that the
+    first demo has, stacked [n, T, ...]; each of ``scalars`` (one value per episode) as [n]. The suites' demo
+    caches (DMControl, Adroit, Franka Kitchen) share it; :func:`load_episode_arrays` reads it back."""
+    arrays = {k: np.stack([d[k] for d in demos]) for k in steps if k in demos[0]}
+    arrays.update({k: np.array([d[k] for d in demos]) for k in scalars})
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _save_npz(path, arrays)
+
+
+def load_episode_arrays(path, steps: tuple[str, ...], scalars: dict) -> list[dict]:
+    """:func:`save_episode_arrays`' file → the episodes: the ``steps`` arrays it holds, and each of ``scalars``
+    converted by its type (``{"episode_seed": int, ...}``)."""
+    with np.load(path) as z:
+        a = {k: z[k] for k in z.files}
+    keys = [k for k in steps if k in a]
+    return [{**{k: a[k][i] for k in keys}, **{k: typ(a[k][i]) for k, typ in scalars.items()}}
+            for i in range(len(a["episode_seed"]))]
+
+
 def collect_demos(cfg: DemoConfig, root: str | Path = DEMO_ROOT, progress: bool = True) -> Path:
     """Collect (or reuse) ``cfg.n_demos`` successful demos; returns the cache folder."""
     folder = Path(root) / cfg.cache_key()

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
 from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
@@ -283,27 +284,16 @@ def demo_returns(demos: list[dict]) -> dict:
     return {"n": int(len(r)), "mean": float(r.mean()), "std": float(r.std()), "min": float(r.min()), "max": float(r.max())}
 
 
+_DEMO_STEPS = ("frames", "actions", "state", "rewards")  # per-step arrays of a cached demo set
+_DEMO_SCALARS = {"episode_seed": int, "return": float}  # one value per episode
+
+
 def _save_demos(path: Path, demos: list[dict]) -> None:
-    import io
-
-    from spa_lite.utils.io import atomic_write_bytes
-
-    keys = [k for k in ("frames", "actions", "state", "rewards") if k in demos[0]]
-    arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
-    arrays["episode_seed"] = np.array([d["episode_seed"] for d in demos])
-    arrays["return"] = np.array([d["return"] for d in demos])
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)  # rendered DMC frames compress 10-40x, at ~90 MB/s
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, buf.getvalue())
+    save_episode_arrays(path, demos, _DEMO_STEPS, _DEMO_SCALARS)
 
 
 def _load_demos(path: Path) -> list[dict]:
-    with np.load(path) as z:
-        a = {k: z[k] for k in z.files}
-    keys = [k for k in ("frames", "actions", "state", "rewards") if k in a]
-    return [{**{k: a[k][i] for k in keys}, "return": float(a["return"][i]), "episode_seed": int(a["episode_seed"][i])}
-            for i in range(len(a["episode_seed"]))]
+    return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
 
 __all__ = ["DMC_TASKS", "DMCTask", "resolve_dmc_task", "DMCEnv", "make_gym_env", "flat_observation",

@@ -45,6 +45,7 @@ from typing import Callable
 
 import numpy as np
 
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
 from spa_lite.embodied.envs import FastFrames, free_camera_pose
 from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_choice, check_range
@@ -557,23 +558,16 @@ def collect_demos(task: str, view: str | None = "left_cap2", n: int = 25, size: 
     return demos
 
 
-def _save_demos(path: Path, demos: list[dict]) -> None:
-    from spa_lite.utils.io import atomic_write_bytes
+_DEMO_STEPS = ("frames", "actions", "proprio", "state", "solved")  # per-step arrays of a cached demo set
+_DEMO_SCALARS = {"episode_seed": int}  # one value per episode
 
-    keys = ("frames", "actions", "proprio", "state", "solved") if "frames" in demos[0] else ("actions", "proprio", "state", "solved")
-    arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
-    arrays["episode_seed"] = np.array([d["episode_seed"] for d in demos])
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+
+def _save_demos(path: Path, demos: list[dict]) -> None:
+    save_episode_arrays(path, demos, _DEMO_STEPS, _DEMO_SCALARS)
 
 
 def _load_demos(path: Path) -> list[dict]:
-    with np.load(path) as z:
-        a = {k: z[k] for k in z.files}
-    keys = [k for k in ("frames", "actions", "proprio", "state", "solved") if k in a]
-    return [{**{k: a[k][i] for k in keys}, "success": True, "episode_seed": int(a["episode_seed"][i])}
-            for i in range(len(a["episode_seed"]))]
+    return [{**d, "success": True} for d in load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)]  # only successes are kept
 
 
 __all__ = ["KITCHEN_TASKS", "KITCHEN_VIEWS", "VIEW_CAMERAS", "KitchenTask", "resolve_kitchen_task", "KitchenEnv",
