@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "kitchen": ("spa_lite.embodied.kitchen_eval", "Franka Kitchen (R3M protocol, 5 tasks x 2 views) on frozen encoders"),
     "dmc": ("spa_lite.embodied.dmc_eval", "DMControl (CortexBench protocol, 5 tasks) on frozen encoders"),
     "adroit": ("spa_lite.embodied.adroit_eval", "Adroit (CortexBench protocol; relocate) on frozen encoders"),
+    "trifinger": ("spa_lite.embodied.trifinger_eval", "TriFinger (CortexBench protocol; reach-cube, move-cube) on frozen encoders"),
     "experts": ("spa_lite.embodied.experts", "train, ship or evaluate the state-based SAC experts of DMControl"),
     "resolution": ("spa_lite.embodied.resolution", "how many episodes resolve a given success-rate gap"),
     "paper-extract": ("spa_lite.paper.extract", "re-extract the paper's tables from its LaTeX into CSVs"),

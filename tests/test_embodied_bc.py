@@ -43,6 +43,20 @@ def test_policy_is_bn_mlp_with_small_last_layer():
         FeatureConfig(history=0)
 
 
+def test_trifinger_policy_shape_and_fused_adam_is_the_same_update():
+    from spa_lite.embodied.bc import train_bc
+
+    x, y = torch.randn(64, 12), torch.randn(64, 3)
+    cfg = dict(epochs=3, batch_size=32, lr=1e-4, hidden=64, layers=2, batchnorm=False, last_layer_scale=1.0)
+    plain, _ = train_bc(x, y, BCConfig(**cfg), seed=0, progress=False)
+    fused, _ = train_bc(x, y, BCConfig(**cfg, fused_adam=True), seed=0, progress=False)
+    lin = [m for m in plain.modules() if isinstance(m, torch.nn.Linear)]
+    assert isinstance(plain.norm, torch.nn.Identity) and [m.out_features for m in lin] == [64, 64, 3]
+    moved = max((a - b).abs().max().item() for a, b in zip(plain.state_dict().values(), fused.state_dict().values()))
+    assert moved < 1e-6  # the same Adam, another kernel
+    assert lin[-1].weight.abs().max() > 0.02  # PyTorch's init, not VC-1's 1e-2 scale
+
+
 @pytest.fixture(scope="module")
 def state_demos(tmp_path_factory):
     cfg = DemoConfig(task="button-press-topdown", n_demos=8, horizon=150, pixels=False)

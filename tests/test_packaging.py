@@ -25,6 +25,9 @@ NOT_IMPORTED = {"ipykernel": "the notebooks' kernel, which sweeps and the study 
                 "packaging": "tests/test_packaging.py"}
 # Imported inside try/except ImportError with a built-in fallback, so neither declared nor pinned.
 FALLBACK = {"markdown": "spa_lite.study_report.markdown_to_html has its own converter"}
+# Modules that importlib.metadata cannot map to their distribution: the `pin` wheel installs `pinocchio` under
+# cmeel.prefix (a .pth entry), outside the site-packages records packages_distributions reads.
+UNMAPPED = {"pinocchio": "pin"}
 
 
 def _norm(name: str) -> str:
@@ -68,7 +71,7 @@ def test_every_import_is_declared_and_every_declaration_is_used():
     used = set()
     assert not required & set(FALLBACK), "an import with a fallback must stay guarded"
     for mod in sorted(required | (optional - set(FALLBACK))):
-        owners = {_norm(d) for d in dists.get(mod, [])}
+        owners = {_norm(d) for d in dists.get(mod, [])} or ({UNMAPPED[mod]} if mod in UNMAPPED else set())
         assert owners, f"spa_lite imports {mod!r} but no installed distribution provides it"
         hit = owners & set(declared)
         assert hit, f"spa_lite imports {mod!r} (from {sorted(owners)}) but pyproject.toml does not declare it"

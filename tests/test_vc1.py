@@ -17,12 +17,20 @@ def test_fourteen_tasks_named_as_the_paper_table():
     assert [len(vc1.SUITES[n].tasks) for n in vc1.SUITE_ORDER] == [2, 5, 5, 2]  # AD, MW, DMC, TF
 
 
-def test_parse_suites_and_refusals():
+def _not_runnable(monkeypatch, name="trifinger"):
+    import dataclasses
+
+    monkeypatch.setitem(vc1.SUITES, name, dataclasses.replace(vc1.SUITES[name], runnable=False, why="a test's reason"))
+
+
+def test_parse_suites_and_refusals(monkeypatch):
     assert vc1.parse_suites("vc1-all") == list(vc1.SUITE_ORDER)
     assert vc1.parse_suites("dmc,metaworld,dmc") == ["dmc", "metaworld"]
     with pytest.raises(ValueError, match=r"suite='robosuite'.*allowed"):
         vc1.parse_suites("robosuite")
-    with pytest.raises(ValueError, match=r"\['trifinger'\].*runnable"):
+    vc1.check_runnable(list(vc1.SUITE_ORDER))  # every suite runs (Adroit on relocate only)
+    _not_runnable(monkeypatch)
+    with pytest.raises(ValueError, match=r"\['trifinger'\].*a test's reason.*runnable"):
         vc1.check_runnable(["metaworld", "trifinger"])
     with pytest.raises(ValueError, match="task='door'"):
         vc1.paper_task_name("adroit", "door")
@@ -86,9 +94,10 @@ def test_episode_scores_checks_columns_and_drops_non_vc1_tasks():
         vc1.episode_scores("dmc", df)
 
 
-def test_cli_names_a_suite_it_cannot_run(capsys, tmp_path):
+def test_cli_names_a_suite_it_cannot_run(capsys, tmp_path, monkeypatch):
     from spa_lite.embodied.__main__ import main
 
+    _not_runnable(monkeypatch)
     assert main(["--suite", "trifinger", "--out", str(tmp_path / "o")]) == 2
     assert "trifinger" in capsys.readouterr().err
     assert main(["--suite", "dmc,metaworld", "--tasks", "hammer", "--out", str(tmp_path / "o")]) == 2

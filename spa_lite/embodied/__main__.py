@@ -8,12 +8,13 @@ the tables. ``--budget`` (smoke | default | paper) sets demos, episodes, seeds, 
 horizon; any of those flags given explicitly wins. ``--power`` prints what each budget can
 resolve and exits. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset.
 
-``--suite`` picks the VC-1 suite(s): ``metaworld`` (default, the flags above), ``dmc`` / ``adroit``
-(:mod:`spa_lite.embodied.dmc_eval` / ``adroit_eval``, with their own budgets of the same names), or ``vc1-all`` (also
+``--suite`` picks the VC-1 suite(s): ``metaworld`` (default, the flags above), ``dmc`` / ``adroit`` / ``trifinger``
+(:mod:`spa_lite.embodied.dmc_eval` / ``adroit_eval`` / ``trifinger_eval``, with their own budgets of the same
+names), or ``vc1-all`` (also
 ``--tasks vc1-all``): every runnable suite into ``OUT/<suite>/``, then ``OUT/vc1.json`` and a table
 with the paper's 14-task Mean S.R. (each task 1) and CortexBench's suite mean
 (:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial. Adroit's pen (no
-expert) and TriFinger (no installable task definitions) are named with the reason.
+expert) is named with the reason.
 """
 from __future__ import annotations
 
@@ -50,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=int, default=None, help="steps per episode, <= 500 (budget's)")
     ap.add_argument("--size", type=int, default=None, help="render size in px (default: encoder's img_size)")
     ap.add_argument("--camera", default="top_cap2", help="camera name")
-    ap.add_argument("--history", type=int, default=3, help="frame history (flare fusion)")
+    ap.add_argument("--history", type=int, default=None,
+                    help="frame history (flare fusion; default 3, TriFinger's protocol 1)")
     ap.add_argument("--no-proprio", action="store_true", help="do not append obs[:4]")
     ap.add_argument("--success", default="final", help="final (VC-1) | any")
     ap.add_argument("--eval-every", type=int, default=0, help="also evaluate every N epochs (VC-1: 5)")
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
                  if getattr(a, k) is not None}
         encoders = a.encoder or ["random:tiny"]
-        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history, proprio=not a.no_proprio,
+        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history or 3, proprio=not a.no_proprio,
                     success=a.success, eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
                     **sized)
         # before anything is printed, rendered or written: every config and encoder (--size against each
@@ -113,6 +115,7 @@ def _suites_main(a, suites: list[str]) -> int:
     from spa_lite.embodied.adroit_eval import run_adroit_comparison
     from spa_lite.embodied.compare import run_comparison
     from spa_lite.embodied.dmc_eval import run_dmc_comparison
+    from spa_lite.embodied.trifinger_eval import run_trifinger_comparison
     from spa_lite.embodied.vc1 import SUITES, check_runnable, load_suite_episodes, summary_table, vc1_summary
     from spa_lite.utils.io import atomic_write_json
 
@@ -134,12 +137,17 @@ def _suites_main(a, suites: list[str]) -> int:
         kw = dict(common, **({"tasks": a.tasks} if a.tasks else {}))
         if s == "metaworld":
             run_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
-                           n_boot=a.n_boot, camera=a.camera, history=a.history, proprio=not a.no_proprio,
+                           n_boot=a.n_boot, camera=a.camera, history=a.history or 3, proprio=not a.no_proprio,
                            success=a.success, workers=a.workers, device=a.device, **kw)
         else:
-            run = run_dmc_comparison if s == "dmc" else run_adroit_comparison
+            run = {"dmc": run_dmc_comparison, "adroit": run_adroit_comparison,
+                   "trifinger": run_trifinger_comparison}[s]
+            if a.history is not None:
+                kw["history"] = a.history
+            elif s != "trifinger":
+                kw["history"] = 3
             run(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
-                workers=a.workers, device="cpu" if a.device == "auto" else a.device, history=a.history, **kw)
+                workers=a.workers, device="cpu" if a.device == "auto" else a.device, **kw)
         folders[s] = out / s
     summary = vc1_summary(load_suite_episodes(folders), n_boot=a.n_boot)
     summary["suites_run"] = runnable

@@ -51,9 +51,14 @@ class BCConfig:
     hidden: int = 256  # policy hidden width
     layers: int = 3  # policy hidden layers
     activation: str = "relu"  # policy nonlinearity: "relu" (VC-1) or "tanh" (R3M)
+    batchnorm: bool = True  # BatchNorm1d on the input (VC-1: on; CortexBench's TriFinger MLP: off)
+    last_layer_scale: float = 0.01  # output layer init × this (VC-1: 1e-2; TriFinger: 1, PyTorch's init)
+    fused_adam: bool = False  # torch's fused Adam kernel: the same update to ~1e-7 and, for a 2000-wide MLP at
+    # batch 32 (TriFinger's), 2.4x faster a step on one core; off elsewhere so earlier runs stay bit-identical
 
     def __post_init__(self) -> None:
         check_choice("activation", self.activation, ("relu", "tanh"))
+        check_range("last_layer_scale", self.last_layer_scale, 0, lo_inclusive=False)
         check_range("epochs", self.epochs, 1, integer=True)
         check_range("batch_size", self.batch_size, 1, integer=True)
         check_range("lr", self.lr, 0, lo_inclusive=False)
@@ -133,10 +138,11 @@ def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         policy = BCPolicy(PolicyConfig(in_dim=x.shape[1], act_dim=y.shape[1], hidden=cfg.hidden, layers=cfg.layers,
-                                       activation=cfg.activation))
+                                       activation=cfg.activation, batchnorm=cfg.batchnorm,
+                                       last_layer_scale=cfg.last_layer_scale))
     policy.to(device)
     x, y = x.to(device), y.to(device)
-    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr, **({"fused": True} if cfg.fused_adam else {}))
     losses: list[float] = []
     n = x.shape[0]
     for epoch in tqdm(range(1, cfg.epochs + 1), desc="bc epochs", disable=not progress, leave=False):
@@ -145,7 +151,7 @@ def train_bc(x: torch.Tensor, y: torch.Tensor, cfg: BCConfig, seed: int,
         tot = 0.0
         for i in range(0, n, cfg.batch_size):
             idx = perm[i:i + cfg.batch_size]
-            if len(idx) < 2 and n >= 2:  # BatchNorm needs 2 samples; fold a last singleton away
+            if cfg.batchnorm and len(idx) < 2 and n >= 2:  # BatchNorm needs 2 samples; fold a last singleton away
                 continue
             loss = F.mse_loss(policy(x[idx]), y[idx])
             opt.zero_grad(set_to_none=True)

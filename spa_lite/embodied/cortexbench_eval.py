@@ -75,6 +75,14 @@ class Suite:
     episode_outcome: Callable[[Any, float], dict]  # (env at the episode's end, return) → {score, ...}
     episode_columns: tuple[str, ...]  # the outcome's columns in episodes.csv, besides score
     raw: Callable[[list], str]  # a (task, seed)'s episodes → the value_raw column
+    # the suite's own protocol where it is not mujoco_vc's (TriFinger): the BC policy and optimiser (BCConfig fields),
+    # per-task epochs / evaluation period, and the goal-conditioned tasks with their goal frame:
+    # (env, episode seed, size) → uint8 [size, size, 3], the env left at the episode's start
+    bc: dict | None = None
+    epochs: Callable[[str], int] | None = None
+    eval_every: Callable[[str], int] | None = None
+    goal_tasks: tuple[str, ...] = ()
+    goal_frame: Callable[..., Any] | None = None
 
 
 def _dmc_suite() -> Suite:
@@ -125,7 +133,31 @@ def _adroit_suite() -> Suite:
         raw=lambda eps: f"{100 * np.mean([e['success'] for e in eps]):.2f}")
 
 
-_SUITES: dict[str, Callable[[], Suite]] = {"dmc": _dmc_suite, "adroit": _adroit_suite}
+def _trifinger_suite() -> Suite:
+    from spa_lite.embodied import trifinger as tf
+
+    tasks = tf.TRIFINGER_TASKS
+    return Suite(
+        name="trifinger", benchmark="trifinger", label="trifinger-lite", tasks=tuple(tasks), runnable=tuple(tasks),
+        resolve=lambda t: tf.resolve_trifinger_task(t).name, horizon=lambda t: tasks[t].horizon,
+        proprio_dim=lambda t: tf.PROPRIO_DIM, make_env=lambda task, horizon: tf.TriFingerEnv(task, horizon=horizon),
+        expert_id=lambda task, experts: tf.expert_id(task),
+        demos=lambda cfg, task, size, root, progress, experts: tf.collect_demos(task, n=cfg.demos, size=size,
+                                                                                  seed=cfg.demo_seed, root=root,
+                                                                                  progress=progress),
+        demo_path=lambda cfg, task, size, root, experts: tf.demo_cache_path(root, task, size, cfg.demos, cfg.demo_seed,
+                                                                            tf.expert_id(task)),
+        demo_summary=tf.demo_stats, score_name="100 x CortexBench's scaled success at the last step (0-100)",
+        episode_outcome=lambda env, ret: {"scaled_success": float(env.scaled_success()), "return": float(ret),
+                                          "score": 100.0 * float(env.scaled_success())},
+        episode_columns=("scaled_success", "return"),
+        raw=lambda eps: f"{np.mean([e['scaled_success'] for e in eps]):.4f}",
+        bc={"hidden": 2000, "layers": 2, "batchnorm": False, "last_layer_scale": 1.0, "fused_adam": True},
+        epochs=lambda t: tasks[t].bc_epochs, eval_every=lambda t: tasks[t].eval_every,
+        goal_tasks=tuple(t for t in tasks if tasks[t].goal_conditioned), goal_frame=tf.goal_frame)
+
+
+_SUITES: dict[str, Callable[[], Suite]] = {"dmc": _dmc_suite, "adroit": _adroit_suite, "trifinger": _trifinger_suite}
 
 
 def get_suite(name: str) -> Suite:
@@ -181,11 +213,12 @@ class SuiteEvalConfig:
     demos: int = 100  # expert demonstrations per task (CortexBench: 100)
     episodes: int = 10  # evaluation episodes per (task, seed) (CortexBench: DMC 10, Adroit 25)
     seeds: list[int] = field(default_factory=lambda: list(PAPER_SEEDS))
-    epochs: int = 100  # BC epochs (VC-1: 100)
+    epochs: int | None = 100  # BC epochs (VC-1: 100); None: the suite's protocol per task (TriFinger: 100 / 1000)
     batch_size: int = 256
     lr: float = 1e-3
     history: int = 3  # frames fused flare-style (VC-1: 3); the state ceiling uses 1
-    eval_every: int = 0  # also evaluate every N epochs (VC-1: 5); 0 = after the last epoch only
+    eval_every: int | None = 0  # also evaluate every N epochs (VC-1: 5); 0 = after the last epoch only; None: the
+    # suite's protocol per task (TriFinger: 5 / 25)
     score: Literal["last", "max"] = "last"
     horizon: int | None = None  # policy steps per evaluation episode (None: the protocol's; shorter for quick checks)
     size: int | None = None  # rendered side in px (None: the encoder's img_size)
@@ -202,13 +235,19 @@ class SuiteEvalConfig:
         self.seeds = parse_seeds(self.seeds)
         check_range("demos", self.demos, 1, integer=True)
         check_range("episodes", self.episodes, 1, integer=True)
-        check_range("epochs", self.epochs, 1, integer=True)
+        for k in ("epochs", "eval_every"):
+            if getattr(self, k) is None and getattr(s, k) is None:
+                raise ValueError(f"{k}=None means the suite's protocol value, which suite={self.suite!r} does not have; "
+                                 f"give a number")
+        if self.epochs is not None:
+            check_range("epochs", self.epochs, 1, integer=True)
         check_range("batch_size", self.batch_size, 2, integer=True)
         check_range("lr", self.lr, 0, lo_inclusive=False)
         check_range("history", self.history, 1, integer=True)
-        check_range("eval_every", self.eval_every, 0, integer=True)
+        if self.eval_every is not None:
+            check_range("eval_every", self.eval_every, 0, integer=True)
         check_choice("score", self.score, ("last", "max"))
-        if self.score == "max" and self.eval_every == 0:
+        if self.score == "max" and any(self.eval_every_for(t) == 0 for t in self.tasks):
             raise ValueError("score='max' needs eval_every > 0 (a running max over periodic evaluations)")
         if self.horizon is not None:
             check_range("horizon", self.horizon, 1, min(s.horizon(t) for t in self.tasks), integer=True)
@@ -236,6 +275,12 @@ class SuiteEvalConfig:
     def horizon_for(self, task: str) -> int:
         return self.horizon if self.horizon is not None else get_suite(self.suite).horizon(task)
 
+    def epochs_for(self, task: str) -> int:
+        return self.epochs if self.epochs is not None else get_suite(self.suite).epochs(task)
+
+    def eval_every_for(self, task: str) -> int:
+        return self.eval_every if self.eval_every is not None else get_suite(self.suite).eval_every(task)
+
     def pair_params(self) -> dict:
         """What a (task, seed) record depends on. Not the suite: a task names its suite (the suites' task names
         are disjoint), which also keeps DMControl's records from before the suites shared this code valid."""
@@ -245,10 +290,11 @@ class SuiteEvalConfig:
         return d
 
     def score_rule(self) -> str:
-        return "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs (VC-1)"
+        every = self.eval_every if self.eval_every is not None else "the protocol's N"
+        return "last epoch" if self.score == "last" else f"max over evals every {every} epochs (VC-1)"
 
     def note(self) -> str:
-        what = "return / 10" if self.suite == "dmc" else "success %"
+        what = {"dmc": "return / 10", "trifinger": "scaled success x 100"}.get(self.suite, "success %")
         return f"{what}; {self.score_rule()}; {self.episodes} episodes; {self.demos} demos"
 
 
@@ -263,21 +309,28 @@ def config_from_budget(cls, budgets: dict[str, SuiteBudget], budget: str, **over
 # ----------------------------------------------------------------------------- demos → policy inputs
 
 def suite_dataset(demos: list[dict], embs: list[torch.Tensor] | None, history: int, obs_mode: str = "pixels",
-                  proprio_dim: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """All demonstration steps: inputs X [N, F] (fused features ⊕ ``state[:proprio_dim]``, or the state) and
-    actions Y [N, A]."""
+                  proprio_dim: int = 0, goal: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """All demonstration steps: inputs X [N, F] (fused features ⊕ ``state[:proprio_dim]`` [⊕ the goal frame's
+    embedding], or the state) and actions Y [N, A]. A demo may hold one frame and state more than actions (its
+    final observation, TriFinger's): the inputs are its first T rows, and with ``goal`` its last frame is the goal
+    (CortexBench's move-cube ``goal_cond``: the demo's last frame)."""
     if not demos:
         raise ValueError("demos is empty: behaviour cloning needs at least one demonstration")
     if obs_mode == "pixels" and embs is None:
         raise ValueError("obs_mode='pixels' needs the demos' embeddings")
     xs = []
     for i, d in enumerate(demos):
-        st = torch.as_tensor(d["state"], dtype=torch.float32)
+        n = len(d["actions"])
+        st = torch.as_tensor(d["state"], dtype=torch.float32)[:n]
         if obs_mode == "state":
             xs.append(st)
         else:
-            f = fuse_history(embs[i], history)
-            xs.append(torch.cat([f, st[:, :proprio_dim]], 1) if proprio_dim else f)
+            parts = [fuse_history(embs[i], history)[:n]]
+            if proprio_dim:
+                parts.append(st[:, :proprio_dim])
+            if goal:
+                parts.append(embs[i][-1:].expand(n, -1))
+            xs.append(torch.cat(parts, 1))
     ys = [torch.as_tensor(d["actions"], dtype=torch.float32) for d in demos]
     return torch.cat(xs), torch.cat(ys)
 
@@ -326,6 +379,11 @@ def run_suite_episode(spec: SuiteRolloutSpec, episode_seed: int) -> dict[str, An
     policy.eval()
     buf = HistoryBuffer(spec.history)
     s, done, ret = env.reset(int(episode_seed)), False, 0.0
+    goal = None
+    suite = get_suite(spec.suite)
+    if enc is not None and spec.task in suite.goal_tasks:
+        img = suite.goal_frame(env, int(episode_seed), spec.size)  # leaves the env at the episode's start
+        goal = enc.forward_features(frames_to_tensor(img[None]).to(module_device(enc)))["cls"][0].cpu()[None]
     while not done:
         st = torch.as_tensor(s)[None]
         if enc is None:
@@ -335,10 +393,12 @@ def run_suite_episode(spec: SuiteRolloutSpec, episode_seed: int) -> dict[str, An
             x = buf.push(enc.forward_features(img)["cls"][0].cpu())[None]
             if spec.proprio_dim:
                 x = torch.cat([x, st[:, :spec.proprio_dim]], 1)
+            if goal is not None:
+                x = torch.cat([x, goal], 1)
         a = np.clip(policy(x)[0].numpy(), -1.0, 1.0)
         s, r, done, _ = env.step(a)
         ret += r
-    return {"episode_seed": int(episode_seed), **get_suite(spec.suite).episode_outcome(env, ret)}
+    return {"episode_seed": int(episode_seed), **suite.episode_outcome(env, ret)}
 
 
 def _suite_job(job: tuple[SuiteRolloutSpec, int]) -> dict[str, Any]:
@@ -378,6 +438,9 @@ def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path =
     params = {**cfg.pair_params(), "size": size}
     # a (task, seed) record depends on its own task's expert only, so adding a task to a finished run resumes it
     task_params = {t: {**params, "expert": expert_ids[t], "horizon": cfg.horizon_for(t)} for t in cfg.tasks}
+    if s.bc is not None:  # a suite with its own protocol records it (DMC / Adroit keep their old hashes)
+        for t in cfg.tasks:
+            task_params[t].update(bc=s.bc, epochs=cfg.epochs_for(t), eval_every=cfg.eval_every_for(t))
     pairs: dict[tuple[str, int], dict] = {}
     timings: dict[str, float] = {}
     pool = None
@@ -405,9 +468,11 @@ def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path =
                 embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
                                        progress=progress)
             pdim = s.proprio_dim(task)
-            x, y = suite_dataset(demos, embs, cfg.history_used, cfg.obs_mode, pdim)
-            bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
-            keep = list(range(cfg.eval_every, cfg.epochs, cfg.eval_every)) if cfg.eval_every else []
+            goal = encoder is not None and task in s.goal_tasks
+            x, y = suite_dataset(demos, embs, cfg.history_used, cfg.obs_mode, pdim, goal=goal)
+            epochs, every = cfg.epochs_for(task), cfg.eval_every_for(task)
+            bcc = BCConfig(epochs=epochs, batch_size=cfg.batch_size, lr=cfg.lr, **(s.bc or {}))
+            keep = list(range(every, epochs, every)) if every else []
             if pool is None and cfg.workers > 1:
                 pool = make_pool(cfg.workers)
             trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,

@@ -53,9 +53,7 @@ def _suites() -> dict[str, VC1Suite]:
                  "relocate only: pen has no expert yet (spa_lite.embodied.adroit)"),
         VC1Suite("metaworld", "MW", VC1_METAWORLD_TASKS, mw_names, True),
         VC1Suite("dmc", "DMC", tuple(DMC_TASKS), tuple(PAPER_TASK_NAMES[t] for t in DMC_TASKS), True),
-        VC1Suite("trifinger", "TF", ("reach-cube", "move-cube"), ("Reach Cube", "Move Cube"), False,
-                 "trifinger-simulation 2.0.0 (the installable release) lacks CortexBench's reach/move-cube tasks "
-                 "and its trifinger_meta platform (docs/notes/cortexbench_issue14.md §2)"),
+        VC1Suite("trifinger", "TF", ("reach-cube", "move-cube"), ("Reach Cube", "Move Cube"), True),
     )}
 
 
@@ -109,7 +107,7 @@ def episode_scores(suite: str, episodes: pd.DataFrame) -> pd.DataFrame:
     if suite not in SUITES:
         raise ValueError(f"suite={suite!r} is not a VC-1 suite; allowed: {list(SUITE_ORDER)}")
     need = ["task", "method", "seed", "episode_seed"]
-    scored = suite in ("dmc", "adroit")  # CortexBench mujoco_vc suites write a 0-100 score per episode
+    scored = suite in ("dmc", "adroit", "trifinger")  # the CortexBench suites write a 0-100 score per episode
     need.append("score" if scored else "success")
     miss = [c for c in need if c not in episodes.columns]
     if miss:
