@@ -8,11 +8,12 @@ view + encode + policy + physics; the blind and state policies' steps) with the 
 each kitchen budget, and the Diffusion-Policy Meta-World costs (:mod:`spa_lite.embodied.diffusion`: one
 training step at batch 128 and one DDIM plan, for the CPU-sized MLP and Diffusion Policy's U-Net) with
 the projected minutes of each DP budget; DMControl's and Adroit's steps (camera 0 / ``vil_camera`` + encode +
-policy + physics, and the state ceiling's) with projections at each suite's sizes, and the sum over the suites
-of a VC-1 evaluation (12 of the 14 tasks: TriFinger has no env here).
+policy + physics, and the state ceiling's) with projections at each suite's sizes; TriFinger's (camera60 +
+encode + CortexBench's 2000x2000 MLP + 100 simulation steps of the impedance controller, move's goal frame
+apart); and the sum over the suites of a VC-1 evaluation over its 14 tasks.
 
     MUJOCO_GL=egl OMP_NUM_THREADS=1 python benchmarks/bench_embodied.py [--steps 100] [--encoders 3] [--workers 2]
-        [--suites metaworld,kitchen,dp,dmc,adroit]
+        [--suites metaworld,kitchen,dp,dmc,adroit,trifinger]
 
 The projection assumes an otherwise idle machine: rollouts and BC trainings spread over the
 workers (the runner trains a task's seeds in parallel and rolls episodes out in parallel), demo
@@ -82,12 +83,13 @@ def step_times(size: int | None, steps: int, encoder) -> dict:
     return out
 
 
-def bc_seconds(demos: int, horizon: int, in_dim: int, epochs: int = 100) -> float:
-    """Seconds of one BC training (one thread, as the runner trains) on demos x horizon steps."""
-    x, y = torch.randn(demos * horizon, in_dim), torch.rand(demos * horizon, 4) * 2 - 1
-    train_snapshots(x[:512], y[:512], BCConfig(epochs=1), seed=0)  # warm-up (first Adam step imports)
+def bc_seconds(demos: int, horizon: int, in_dim: int, epochs: int = 100, act_dim: int = 4, **bc) -> float:
+    """Seconds of one BC training (one thread, as the runner trains) on demos x horizon steps; ``bc``: other
+    :class:`BCConfig` fields (TriFinger's policy and batch)."""
+    x, y = torch.randn(demos * horizon, in_dim), torch.rand(demos * horizon, act_dim) * 2 - 1
+    train_snapshots(x[:512], y[:512], BCConfig(epochs=1, **bc), seed=0)  # warm-up (first Adam step imports)
     t0 = time.perf_counter()
-    train_snapshots(x, y, BCConfig(epochs=2), seed=0)
+    train_snapshots(x, y, BCConfig(epochs=2, **bc), seed=0)
     return (time.perf_counter() - t0) / 2 * epochs
 
 
@@ -282,6 +284,82 @@ def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in
             "note": "the experts' own compute is not counted (relocate: scripted IK; pen: no expert yet)"}
 
 
+def trifinger_step_times(size: int | None, steps: int, encoder, task: str) -> dict:
+    """ms per TriFinger policy step (100 simulation steps of the impedance controller): camera60 + encoder +
+    CortexBench's 2000x2000 MLP on [CLS] ⊕ fingertips (⊕ the goal frame's [CLS]) + physics; ``size=None``: the
+    state ceiling's step. The move episode's goal frame (an expert run) is timed apart: ``goal_frame_ms``."""
+    from spa_lite.embodied.cortexbench_eval import get_suite
+    from spa_lite.embodied.trifinger import PROPRIO_DIM, TriFingerEnv, goal_frame
+
+    bc = get_suite("trifinger").bc
+    with TriFingerEnv(task) as env:
+        state = env.reset(100)
+        goal = env.task.goal_conditioned
+        in_dim = (encoder.embed_dim * (2 if goal else 1) + PROPRIO_DIM) if size else len(state)
+        pol = BCPolicy(PolicyConfig(in_dim=in_dim, act_dim=env.task.act_dim, hidden=bc["hidden"],
+                                    layers=bc["layers"], batchnorm=False, last_layer_scale=1.0)).eval()
+        wall = dict.fromkeys(PARTS, 0.0)
+        g_ms = 0.0
+        if size:
+            env.render(size)  # warm-up
+            if goal:
+                t0 = time.perf_counter()
+                goal_frame(env, 100, size)
+                g_ms = 1e3 * (time.perf_counter() - t0)
+        with torch.no_grad():
+            g = encoder.forward_features(frames_to_tensor(env.render(size)[None]))["cls"] if size and goal else None
+            for _ in range(steps):
+                t = [time.perf_counter()]
+                f = env.render(size) if size else None
+                t.append(time.perf_counter())
+                e = encoder.forward_features(frames_to_tensor(f[None]))["cls"] if f is not None else None
+                t.append(time.perf_counter())
+                s_t = torch.as_tensor(state, dtype=torch.float32)[None]
+                x = torch.cat([e, s_t[:, :PROPRIO_DIM]] + ([g] if g is not None else []), 1) if e is not None else s_t
+                a = np.clip(pol(x)[0].numpy(), -1, 1)
+                t.append(time.perf_counter())
+                state, _, done, _ = env.step(a)
+                if done:
+                    state = env.reset(101)
+                t.append(time.perf_counter())
+                for k, a0, a1 in zip(PARTS, t[:-1], t[1:]):
+                    wall[k] += a1 - a0
+    out = {f"{k}_ms": round(1e3 * v / steps, 3) for k, v in wall.items()}
+    out["total_ms"] = round(sum(out.values()), 3)
+    out["goal_frame_ms"] = round(g_ms, 1)
+    out["in_dim"] = in_dim
+    return out
+
+
+def trifinger_projection(budget, per_task: dict, encoders: int, workers: int) -> dict:
+    """Minutes of a TriFinger budget for ``encoders`` pixel encoders + the state ceiling (the scripted experts'
+    demos included: their steps cost a render + physics); the BC trainings measured with the suite's policy."""
+    from spa_lite.embodied.cortexbench_eval import get_suite
+    from spa_lite.embodied.trifinger import TRIFINGER_TASKS
+
+    suite = get_suite("trifinger")
+    seeds = len(budget.seeds)
+    demo_s = roll_s = bc_s = 0.0
+    bc = {k: v for k, v in suite.bc.items()}
+    for task in budget.tasks:
+        t, r = TRIFINGER_TASKS[task], per_task[task]
+        h = t.horizon
+        epochs = budget.epochs or t.bc_epochs
+        every = t.eval_every if budget.eval_every is None else budget.eval_every
+        evals = (epochs // every) if every else 1
+        demo_s += budget.demos * h * (r["pix"]["render_ms"] + r["pix"]["physics_ms"]) / 1e3
+        trials = seeds * budget.episodes * evals
+        per_ep_pix = h * r["pix"]["total_ms"] + r["pix"]["goal_frame_ms"]
+        roll_s += (encoders * trials * per_ep_pix + trials * h * r["state"]["total_ms"]) / 1e3 / workers
+        for in_dim in [r["pix"]["in_dim"]] * encoders + [r["state"]["in_dim"]]:
+            bc_s += np.ceil(seeds / workers) * bc_seconds(budget.demos, h, in_dim, epochs, t.act_dim, batch_size=32,
+                                                          lr=1e-4, **bc)
+    return {"budget": budget.name, "tasks": len(budget.tasks), "demos": budget.demos, "seeds": seeds,
+            "episodes": budget.episodes, "encoders": encoders, "ceiling": True, "workers": workers,
+            "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
+            "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1)}
+
+
 def dmc_projection(budget, pix: dict, state: dict, encoders: int, workers: int, in_dim: int) -> dict:
     """Minutes of a DMControl budget for ``encoders`` pixel encoders + the state ceiling (demos already cached)."""
     from spa_lite.embodied.dmc import HORIZON
@@ -305,9 +383,9 @@ def main() -> None:
     ap.add_argument("--sizes", default="64,96,112,128", help="render sizes to time")
     ap.add_argument("--encoders", type=int, default=3, help="pixel encoders in the projection (+ the state ceiling)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--suites", default="metaworld,kitchen,dp,dmc,adroit",
-                    help="which benchmarks to time (metaworld,kitchen,dp,dmc,adroit); with metaworld, dmc and adroit "
-                         "also the projected time of a VC-1 evaluation over the 12 tasks that have an env here")
+    ap.add_argument("--suites", default="metaworld,kitchen,dp,dmc,adroit,trifinger",
+                    help="which benchmarks to time (metaworld,kitchen,dp,dmc,adroit,trifinger); with metaworld, dmc, "
+                         "adroit and trifinger also the projected time of a VC-1 evaluation over its 14 tasks")
     a = ap.parse_args()
     suites = set(a.suites.split(","))
     torch.set_num_threads(1)
@@ -368,15 +446,31 @@ def main() -> None:
         for name in ADROIT_SIZES:
             ad["projection"][f"{name}@64px"] = p = adroit_projection(name, per_task, a.encoders, a.workers, dims)
             print(p)
-    if {"metaworld", "dmc", "adroit"} <= suites:
+    if "trifinger" in suites:
+        from spa_lite.embodied.trifinger import TRIFINGER_TASKS
+        from spa_lite.embodied.trifinger_eval import TRIFINGER_BUDGETS
+
+        tf = out["trifinger"] = {"per_step": {}, "projection": {}}
+        per_task = {}
+        for task in TRIFINGER_TASKS:
+            per_task[task] = {"pix": trifinger_step_times(64, a.steps, enc, task),
+                              "state": trifinger_step_times(None, a.steps, enc, task)}
+            tf["per_step"][f"{task}@64px"], tf["per_step"][f"{task}@state"] = per_task[task]["pix"], per_task[task]["state"]
+        print("trifinger", tf["per_step"])
+        for b in TRIFINGER_BUDGETS.values():
+            if b.name != "smoke":
+                tf["projection"][f"{b.name}@64px"] = p = trifinger_projection(b, per_task, a.encoders, a.workers)
+                print(p)
+    if {"metaworld", "dmc", "adroit", "trifinger"} <= suites:
         vc = out["vc1"] = {}
         for name in ("default", "paper"):
             parts = {"metaworld": out["projection"][f"{name}@{sizes[0]}px"]["total_min"],
                      "dmc": out["dmc"]["projection"][f"{name}@64px"]["total_min"],
-                     "adroit": out["adroit"]["projection"][f"{name}@64px"]["total_min"]}
-            vc[name] = {"minutes": parts, "total_min": round(sum(parts.values()), 1), "tasks": 12,
-                        "missing": "TriFinger (2 tasks): no installable env with CortexBench's tasks; Adroit's "
-                                   "experts' own compute not counted; pen has no expert yet"}
+                     "adroit": out["adroit"]["projection"][f"{name}@64px"]["total_min"],
+                     "trifinger": out["trifinger"]["projection"][f"{name}@64px"]["total_min"]}
+            vc[name] = {"minutes": parts, "total_min": round(sum(parts.values()), 1), "tasks": 14,
+                        "missing": "Adroit's experts' own compute not counted; pen has no expert yet (its env "
+                                   "is timed and projected)"}
             print("vc1", name, vc[name])
     if "dp" in suites:
         from spa_lite.embodied.diffusion import DP_BUDGETS
