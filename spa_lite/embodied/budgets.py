@@ -35,6 +35,24 @@ POWER = 0.8
 TARGET_DELTA = 0.10  # the difference (10 points) whose cost every budget states
 
 
+def record_params(cfg, drop: tuple[str, ...]) -> dict:
+    """What one (task, seed) record of an evaluation config depends on: its fields but ``drop`` (the task lists,
+    seeds, workers, budget label and device: where and how many, not what). The evaluators' ``pair_params``."""
+    d = asdict(cfg)
+    for k in drop:
+        d.pop(k)
+    return d
+
+
+def score_rule_text(score: str, eval_every, unit: str = "epochs", protocol: str = "VC-1") -> str:
+    """Which evaluation a number is: ``"last epoch"`` or ``"max over evals every N epochs (VC-1)"`` (the text
+    :func:`spa_lite.embodied.results.score_rule` reads back from a results frame's notes)."""
+    if score == "last":
+        return f"last {unit[:-1]}"
+    every = eval_every if eval_every is not None else "the protocol's N"
+    return f"max over evals every {every} {unit} ({protocol})"
+
+
 def check_seed_spacing(seeds, episodes: int) -> None:
     """Episode seeds are ``seed + e`` (VC-1): two training seeds closer than ``episodes`` would
     share episodes, and the seeds → episodes nesting the intervals assume would break."""
@@ -160,6 +178,6 @@ def power_table(tasks: int = 5, rates=None) -> list[dict]:
     return [budget_power(name, tasks=tasks, rates=rates) for name in BUDGETS]
 
 
-__all__ = ["Budget", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table",
+__all__ = ["Budget", "record_params", "score_rule_text", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table",
            "ALPHA", "POWER",
            "TARGET_DELTA"]

@@ -35,7 +35,7 @@ import pandas as pd
 import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
-from spa_lite.embodied.budgets import check_seed_spacing
+from spa_lite.embodied.budgets import check_seed_spacing, record_params, score_rule_text
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
@@ -284,14 +284,10 @@ class SuiteEvalConfig:
     def pair_params(self) -> dict:
         """What a (task, seed) record depends on. Not the suite: a task names its suite (the suites' task names
         are disjoint), which also keeps DMControl's records from before the suites shared this code valid."""
-        d = dataclasses.asdict(self)
-        for k in ("suite", "tasks", "seeds", "workers", "budget", "device"):
-            d.pop(k)
-        return d
+        return record_params(self, ("suite", "tasks", "seeds", "workers", "budget", "device"))
 
     def score_rule(self) -> str:
-        every = self.eval_every if self.eval_every is not None else "the protocol's N"
-        return "last epoch" if self.score == "last" else f"max over evals every {every} epochs (VC-1)"
+        return score_rule_text(self.score, self.eval_every)
 
     def note(self) -> str:
         what = {"dmc": "return / 10", "trifinger": "scaled success x 100"}.get(self.suite, "success %")

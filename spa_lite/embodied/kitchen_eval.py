@@ -58,7 +58,7 @@ import pandas as pd
 import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
-from spa_lite.embodied.budgets import budget_power, check_seed_spacing, power_line
+from spa_lite.embodied.budgets import budget_power, check_seed_spacing, power_line, record_params, score_rule_text
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON, KitchenEnv, check_horizon,
@@ -218,13 +218,10 @@ class KitchenEvalConfig:
         return check_horizon(self.horizon, resolve_kitchen_task(task))
 
     def pair_params(self) -> dict:
-        d = dataclasses.asdict(self)
-        for k in ("tasks", "views", "seeds", "workers", "budget", "device"):
-            d.pop(k)
-        return d
+        return record_params(self, ("tasks", "views", "seeds", "workers", "budget", "device"))
 
     def score_rule(self) -> str:
-        return "last step" if self.score == "last" else f"max over evals every {self.eval_every} steps (R3M)"
+        return score_rule_text(self.score, self.eval_every, unit="steps", protocol="R3M")
 
     def note(self) -> str:
         return f"success {self.success}; {self.score_rule()}; {self.episodes} episodes; {self.demos} demos"

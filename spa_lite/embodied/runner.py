@@ -29,7 +29,6 @@ intervals are optimistic.)
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import time
@@ -44,7 +43,7 @@ from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, check_ima
                                   encoder_fingerprint, policy_from, train_policies)
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
 from spa_lite.embodied.envs import CAMERAS, check_gl
-from spa_lite.embodied.budgets import check_seed_spacing, get_budget
+from spa_lite.embodied.budgets import check_seed_spacing, get_budget, record_params, score_rule_text
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
 from spa_lite.embodied.stats import method_intervals
 from spa_lite.embodied.rollout import close_cached, make_pool, policy_spec, run_episodes
@@ -156,14 +155,11 @@ class EmbodiedConfig:
 
     def pair_params(self) -> dict:
         """Parameters that define every (task, seed) result (all but tasks/seeds/workers)."""
-        d = dataclasses.asdict(self)
-        for k in ("tasks", "seeds", "workers", "budget", "device"):
-            d.pop(k)
-        return d
+        return record_params(self, ("tasks", "seeds", "workers", "budget", "device"))
 
     def score_rule(self) -> str:
         """Which evaluation a number is: the last epoch's, or VC-1's running maximum."""
-        return "last epoch" if self.score == "last" else f"max over evals every {self.eval_every} epochs (VC-1)"
+        return score_rule_text(self.score, self.eval_every)
 
     def note(self) -> str:
         when = "final step" if self.success == "final" else "any step"
