@@ -40,7 +40,7 @@ from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
 from spa_lite.embodied.results import COLUMNS
-from spa_lite.embodied.rollout import cached_encoder, make_pool, map_episodes
+from spa_lite.embodied.rollout import cached_encoder, close_process_cached, make_pool, map_episodes, process_cached
 from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, frozen_encoder, method_name, params_hash, parse_seeds
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
@@ -349,20 +349,13 @@ class SuiteRolloutSpec:
     device: str = "cpu"
 
 
-_ENVS: dict[str, Any] = {}
-
-
 def _env(suite: str, task: str, horizon: int):
-    key = f"{suite}/{task}/{horizon}"
-    if key not in _ENVS:
-        _ENVS[key] = get_suite(suite).make_env(task, horizon)
-    return _ENVS[key]
+    return process_cached((suite, task, horizon), lambda: get_suite(suite).make_env(task, horizon))
 
 
 def close_cached_envs() -> None:
-    for env in _ENVS.values():
-        env.close()
-    _ENVS.clear()
+    for s in _SUITES:
+        close_process_cached(s)
 
 
 @torch.no_grad()

@@ -65,7 +65,7 @@ from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON
                                        collect_demos, demo_cache_path, resolve_kitchen_task)
 from spa_lite.embodied.policy import BCPolicy, PolicyConfig
 from spa_lite.embodied.results import COLUMNS
-from spa_lite.embodied.rollout import cached_encoder, make_pool, map_episodes
+from spa_lite.embodied.rollout import cached_encoder, close_process_cached, make_pool, map_episodes, process_cached
 from spa_lite.embodied.runner import episode_seeds, frozen_encoder, method_name, params_hash, parse_seeds
 from spa_lite.embodied.stats import EPISODE_COLUMNS
 from spa_lite.utils.device import module_device, resolve_device
@@ -287,19 +287,12 @@ class KitchenRolloutSpec:
     device: str = "cpu"
 
 
-_KENVS: dict[str, KitchenEnv] = {}
-
-
 def _kitchen_env(task: str) -> KitchenEnv:
-    if task not in _KENVS:
-        _KENVS[task] = KitchenEnv(task)
-    return _KENVS[task]
+    return process_cached(("kitchen", task), lambda: KitchenEnv(task))
 
 
 def close_kitchen_cached() -> None:
-    for env in _KENVS.values():
-        env.close()
-    _KENVS.clear()
+    close_process_cached("kitchen")
 
 
 @torch.no_grad()

@@ -100,8 +100,25 @@ def rollout_episode(agent, env, renderer: PixelRenderer | None, episode_seed: in
 
 
 # -- worker side (module-level caches live once per process)
-_ENVS: dict[tuple, tuple] = {}
+_CACHE: dict[tuple, Any] = {}  # envs (and renderers) of every suite, keyed (suite, ...)
 _ENCODERS: dict[str, Any] = {}
+
+
+def process_cached(key: tuple, make: Callable[[], Any]):
+    """This process's object for ``key`` (``(suite, ...)``), made once by ``make()``: an env, or a tuple of things
+    to close (env, renderer); the evaluators of every suite keep their envs here (:func:`close_process_cached`)."""
+    if key not in _CACHE:
+        _CACHE[key] = make()
+    return _CACHE[key]
+
+
+def close_process_cached(suite: str | None = None) -> None:
+    """Close (last made first) and drop this process's cached objects of ``suite`` (None: all)."""
+    for k in [k for k in _CACHE if suite is None or k[0] == suite]:
+        obj = _CACHE.pop(k)
+        for o in reversed(obj if isinstance(obj, tuple) else (obj,)):
+            if o is not None:
+                o.close()
 
 
 def _worker_init() -> None:
@@ -112,11 +129,11 @@ def _worker_init() -> None:
 
 def cached_env(task: str, camera: str, size: int, fast_render: bool, pixels: bool) -> tuple:
     """This process's ``(env, renderer or None)`` for a task and view (made once; :func:`close_cached`)."""
-    key = (task, camera, size, fast_render, pixels)
-    if key not in _ENVS:
+    def make():
         env = make_env(task, seed=0)
-        _ENVS[key] = (env, PixelRenderer(env, size, camera, fast=fast_render) if pixels else None)
-    return _ENVS[key]
+        return env, PixelRenderer(env, size, camera, fast=fast_render) if pixels else None
+
+    return process_cached(("metaworld", task, camera, size, fast_render, pixels), make)
 
 
 def cached_encoder(encoder: str, device: str, size: int):
@@ -200,12 +217,9 @@ def policy_spec(policy: BCPolicy, **kw) -> RolloutSpec:
 
 def close_cached() -> None:
     """Close the renderers/envs cached in this process (avoids EGL noise at exit)."""
-    for env, ren in _ENVS.values():
-        if ren is not None:
-            ren.close()
-        env.close()
-    _ENVS.clear()
+    close_process_cached("metaworld")
 
 
 __all__ = ["RolloutSpec", "Agent", "rollout_episode", "run_one", "run_episodes", "map_episodes", "make_pool",
-           "policy_spec", "cached_env", "cached_encoder", "close_cached", "THREAD_VARS"]
+           "policy_spec", "cached_env", "cached_encoder", "close_cached", "process_cached", "close_process_cached",
+           "THREAD_VARS"]
