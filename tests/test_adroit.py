@@ -110,24 +110,86 @@ def test_pen_drop_ends_the_episode_as_v0_and_relocate_runs_its_horizon():
         assert not done and not info["dropped"] and env.horizon == 200
 
 
+def _clean_expert(env):
+    from dataclasses import replace
+
+    from spa_lite.embodied.adroit import RelocateExpert, RelocateScript
+
+    return RelocateExpert(env, replace(RelocateScript(), dart=0.0))
+
+
 def test_relocate_expert_relocates_the_ball_and_pen_has_none():
-    from spa_lite.embodied.adroit import expert_id, make_expert, run_expert_episode
+    from spa_lite.embodied.adroit import expert_id, run_expert_episode
 
     with AdroitEnv("relocate") as env:
-        expert = make_expert(env)
+        expert = _clean_expert(env)  # the expert itself, without the demos' DART noise
         eps = [run_expert_episode(env, 1_000_000 + k, None, expert) for k in range(4)]
         env.reset(1_000_000)
         passive = 0
         for _ in range(env.horizon):  # doing nothing never meets the rule
             passive = env.step(np.zeros(env.action_dim))[3]["goal_steps"]
-    # measured: 72, 42, 41, 74 goal steps (the rule needs > 25); 43 of 50 demo seeds succeed (module docstring)
+    # measured: 56, 42, 76, 52 goal steps (the rule needs > 25); 90 % of 30 seeds succeed (module docstring)
     assert sum(e["success"] for e in eps) >= 3 and passive == 0
-    assert all(e["actions"].shape == (200, 30) and np.abs(e["actions"]).max() <= 1 for e in eps)
-    again = run_expert_episode(AdroitEnv("relocate"), 1_000_000, None)
+    assert all(e["actions"].shape == (200, 30) and np.abs(e["actions"]).max() <= 1 and e["dart"] == 0 for e in eps)
+    with AdroitEnv("relocate") as env2:
+        again = run_expert_episode(env2, 1_000_000, None, _clean_expert(env2))
     np.testing.assert_array_equal(again["actions"], eps[0]["actions"])  # deterministic
     assert len(expert_id("relocate")) == 12
     with pytest.raises(ValueError, match="task='pen': no pen expert"):
         expert_id("pen")
+
+
+def test_relocate_expert_is_markov_in_the_observation():
+    """The action is a function of the 39-D observation only: no phase, timer or IK warm start carried over."""
+    from spa_lite.embodied.adroit import make_expert
+
+    with AdroitEnv("relocate") as a, AdroitEnv("relocate") as b, AdroitEnv("relocate") as c:
+        ea, eb, ec = make_expert(a), make_expert(b), make_expert(c)
+        a.reset(1_000_002)
+        for _ in range(70):  # well into the grasp: the fingers are closing
+            a.step(ea())
+        assert ea.info["grip"] > 0.5
+        obs, act_a = a.state().copy(), ea()
+        b.reset(1_000_002)  # the same episode at step 0 (open hand, no IK history): same observation, same action
+        np.testing.assert_array_equal(eb.act(obs), act_a)
+        c.reset(5)  # another episode (ball, target) altogether
+        np.testing.assert_array_equal(ec.act(obs), act_a)
+        # b brought to a's joint angles at rest (qvel = 0, another history): its own observation gives a's action
+        b._env.set_state(a.data.qpos.copy(), np.zeros_like(a.data.qvel))
+        obs_b = b._env._get_obs().astype(np.float32)  # (a's was computed before its last substep's integration)
+        np.testing.assert_allclose(obs_b, obs, atol=2e-3)
+        np.testing.assert_allclose(eb.act(obs_b), act_a, atol=0.05)
+        np.testing.assert_array_equal(ea.act(a.state()), act_a)  # and asking again changes nothing
+        # smooth, no hard switch: a 1e-4 nudge of the observation moves the action little
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            nudged = a.state() + 1e-4 * rng.standard_normal(a.state_dim).astype(np.float32)
+            assert np.abs(ea.act(nudged) - act_a).max() < 0.05
+
+
+def test_demos_carry_dart_noise_with_clean_labels(tmp_path):
+    """DART: the env executes label + N(0, σ²) (drawn from the episode seed); the recorded label is the clean
+    expert action of the recorded state; the σ is in the expert's id, the cache name and the demos' summary."""
+    from spa_lite.embodied import adroit
+    from spa_lite.embodied.adroit import (RelocateScript, demo_cache_path, demo_stats, expert_id, make_expert,
+                                          run_expert_episode)
+
+    sigma = RelocateScript().dart
+    assert 0 < sigma <= 0.1
+    with AdroitEnv("relocate", horizon=30) as env:
+        expert = make_expert(env)
+        ep = run_expert_episode(env, 1_000_003, None, expert)
+        again = run_expert_episode(env, 1_000_003, None, make_expert(env))
+        clean = run_expert_episode(env, 1_000_003, None, _clean_expert(env))
+        labels = np.stack([expert.act(s) for s in ep["state"]])
+    np.testing.assert_array_equal(labels, ep["actions"])  # the labels: the expert at the visited states
+    np.testing.assert_array_equal(again["state"], ep["state"])  # the noise is a function of the episode seed
+    assert ep["dart"] == sigma and not np.allclose(clean["state"][-1], ep["state"][-1], atol=1e-3)
+    path = demo_cache_path("/x", "relocate", None, 5, 0, expert_id("relocate"))
+    assert path.name.endswith(f"-dart{sigma:g}.npz")
+    stats = demo_stats([{**ep, "attempt": 3}, {**again, "attempt": 7}])
+    assert stats["dart"] == sigma and stats["attempts"] == 8 and stats["kept_fraction"] == 0.25
+    assert "dart" in adroit._DEMO_SCALARS
 
 
 def test_adroit_eval_long_format_resumable_with_proprio(tmp_path):
@@ -140,6 +202,8 @@ def test_adroit_eval_long_format_resumable_with_proprio(tmp_path):
 
     demos = collect_demos("relocate", n=2, size=None, root=tmp_path / "demos", progress=False)
     assert all(d["success"] for d in demos) and "-success-" in next((tmp_path / "demos").iterdir()).name
+    again = collect_demos("relocate", n=2, size=None, root=tmp_path / "demos", progress=False)  # from the cache
+    assert [d["attempt"] for d in again] == [d["attempt"] for d in demos] and again[0]["dart"] == demos[0]["dart"]
     kw = dict(demos=2, episodes=2, seeds=[100], epochs=2, horizon=20, workers=1)
     out = tmp_path / "run"
     df = adroit_eval.run_adroit(adroit_eval.AdroitEvalConfig(obs_mode="state", **kw), out,

@@ -20,11 +20,28 @@ This module is the environment side of that protocol on gymnasium-robotics 1.4.2
     per episode by :func:`episode_success`.
 
 Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downloaded.
-  * **relocate**: a scripted, privileged expert (:class:`RelocateExpert`): the grasp site ``S_grasp`` is
-    driven onto the ball by damped-least-squares IK on the arm's 3 slides and 3 rotations, the fingers and
-    thumb close, the ball is lifted 10 cm and carried to the target; joint targets become controls through
-    the actuators' own gain / bias with gravity feed-forward. Measured over 50 episodes: success 44 / 50
-    (goal held 39–81 steps in the successes). Demos keep only successful episodes (stated in each set).
+  * **relocate**: a scripted, privileged, **Markov** expert (:class:`RelocateExpert`): its action is a pure,
+    smooth function of the 39-D observation (the state ceiling's own input; no phase, timer or IK memory).
+    Forward kinematics of the observed joints gives the grasp site ``S_grasp`` and so the ball and the target;
+    the arm aims 7 cm above the ball and descends as it comes over it, the fingers and thumb close as the grasp
+    site reaches it (closing fingers go on closing: the latch is their own closure), and as the closure
+    completes the ball is lifted 10 cm and carried to the target; damped-least-squares IK on the arm's 3 slides
+    and 3 rotations warm-started at the current joints, gravity feed-forward through the actuators' own gain /
+    bias. Measured over demo seeds 1e6 + k, k < 50, without noise: success 44 / 50 (goal held 30–96 steps in
+    the successes). Demos are **DART** demos (:attr:`RelocateScript.dart`): the env executes the expert's action
+    plus Gaussian noise σ = 0.05 on the normalised action (seeded by the episode seed), the clean action of the
+    visited state is the label, and only successful episodes are kept (100 of 276 noisy episodes; the σ, the
+    attempts and the kept fraction are in each demo set's summary, the σ in the expert's id and the cache name).
+    BC state ceiling (``adroit_eval --encoders --budget default --demos 100``: VC-1 BC, 100 demos, 3 seeds x 10
+    episodes, last epoch): **36.7 %** (seeds 100 / 200 / 300: 20 / 20 / 70 %). History, same BC, quick checks
+    on 10 episodes of seed 100 unless said: the earlier *timed* script (phase switches on elapsed steps, IK
+    warm-started from its own last solution; 43–44 / 50 alone) gave 1 / 10 (25 demos) and 0 / 10 (100 demos;
+    both as reported before this rewrite);
+    this Markov script without noise 3 / 10 (25 demos), 0 / 10 (100 demos); with DART σ = 0.03 4 / 10 and
+    4 / 10 (100 demos, seeds 100, 200; 61 % of noisy episodes succeed); σ = 0.05 5 / 10 (100 demos);
+    σ = 0.1 4 / 10 (100 demos, but only 4 % of noisy episodes succeed). The ceiling is non-trivial but well
+    below the expert's 88 % and varies much with the training seed; the learner's failures were not diagnosed
+    (the noisy expert's own failures are mostly late grasps and balls dropped in the lift).
   * **pen**: none yet. Sampling MPC with the simulator as its model (MPPI, 32–64 samples, horizon 6–10,
     noise 0.1–0.5) reached the goal on more than 20 steps in 1 of 11 episodes (it drops the pen at high
     noise and cannot turn it far at low noise); a scripted in-hand rotation was not attempted. Asking for
@@ -165,23 +182,49 @@ NO_EXPERT = {"pen": "no pen expert yet: sampling MPC reached the goal in 1 of 11
 
 @dataclass(frozen=True)
 class RelocateScript:
-    """The relocate expert's settings (part of its id: another setting is another expert)."""
+    """The relocate expert's settings (part of its id: another setting is another expert).
 
-    close: float = 1.2  # flexion (rad) of the four fingers' J2, J1, J0
+    Every switch of the script is a smooth function of the observation (``_smooth`` ramps between the two
+    distances or closures named), so the expert is Markov in the learner's own 39-D input."""
+
+    close: float = 1.2  # flexion (rad) of the four fingers' J2, J1, J0 when closed
     thumb: tuple = (0.6, 1.1, 0.1, 0.3, -0.6)  # THJ4 .. THJ0 when closed
-    approach: float = 0.07  # m above the ball before the descent
-    lift: float = 0.10  # m lifted before the carry
-    close_steps: int = 8  # steps over which the hand closes
-    hold_steps: int = 14  # steps from the start of the closure to the lift
-    lift_steps: int = 10  # steps of the lift before the carry
+    approach: float = 0.07  # m above the ball while the hand is not over it
+    align: tuple = (0.01, 0.05)  # horizontal grasp-ball distance (m): descend fully below / not at all above
+    dip: float = 0.03  # m below the ball's centre the descent aims (pressing down past the fingertips' stall)
+    close_xy: tuple = (0.02, 0.035)  # the fingers close fully within / not beyond this horizontal distance (m)
+    close_z: tuple = (0.018, 0.03)  # ... and this height of the grasp site above the ball's centre (m)
+    latch: tuple = (0.1, 0.4, 0.07)  # closing fingers go on closing: closure ramp (0.1→0.4) while within 0.07 m
+    carry: tuple = (0.6, 0.85)  # closure (fraction of ``close``) over which the arm turns from the ball to the carry
+    lift: float = 0.10  # m: the carry aims straight up until the ball is this high, then at the target
+    ball_radius: float = 0.035  # the ball rests on the table at this height
     ik_iters: int = 40
+    dart: float = 0.05  # DART: Gaussian σ on the normalised action *executed* in a demo (the label stays clean)
+
+
+def _smooth(x):
+    """0 → 1 smoothstep on [0, 1] (clipped outside)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _ramp(x, lo, hi):
+    """1 at ``x <= lo``, 0 at ``x >= hi``, smooth between."""
+    return _smooth((hi - x) / (hi - lo))
 
 
 class RelocateExpert:
-    """Scripted relocate: approach above the ball, descend until ``S_grasp`` is at its centre, close, lift, carry.
+    """Scripted relocate, **Markov**: the action is a pure, smooth function of the 39-D observation.
 
-    Privileged (reads the simulator: ball, target, grasp site, bias forces); deterministic; one instance per
-    env, :meth:`reset` at each episode start. ``expert()`` → the normalised action in [-1, 1] for this step.
+    From the observation alone (arm + hand joints, grasp site − ball, grasp site − target): forward kinematics
+    of the joints gives the grasp site ``S_grasp``, hence the ball and the target. The arm aims above the ball,
+    descends as it comes over it (aiming ``dip`` below its centre), the fingers and thumb close as the grasp
+    site reaches it (closing fingers go on closing while the ball is near: the latch is the fingers' own
+    closure, no hidden phase), and as the closure completes the arm lifts the ball ``lift`` and carries it to
+    the target. The arm's joint targets come from damped-least-squares IK on its 6 joints warm-started at the
+    *current* joint angles; targets become controls through the actuators' gain / bias with gravity
+    feed-forward (``qvel = 0``). No timers, no memory: :meth:`act` of the same observation is the same action
+    in any env, whatever came before. ``expert()`` → :meth:`act` of the env's current observation.
     """
 
     def __init__(self, env: AdroitEnv, script: RelocateScript = RelocateScript()) -> None:
@@ -191,31 +234,31 @@ class RelocateExpert:
             raise ValueError(f"RelocateExpert needs the relocate env, got task={env.task.name!r}")
         self.env, self.s = env, script
         m = env.model
-        self._mj = mujoco
+        self._mj, self._m = mujoco, m
         self._scratch = mujoco.MjData(m)
         self._site = env._env.S_grasp_site_id
         self._lo, self._hi = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
         self._gain, self._kb = m.actuator_gainprm[:, 0].copy(), -m.actuator_biasprm[:, 1].copy()
         self._jlo, self._jhi = m.jnt_range[:6, 0].copy(), m.jnt_range[:6, 1].copy()
+        self._act_mean, self._act_rng = env._env.act_mean.copy(), env._env.act_rng.copy()
         names = [m.joint(j).name for j in range(m.nu)]
-        self._closed = np.zeros(m.nu)
+        self._closed, self._flex = np.zeros(m.nu), np.zeros(m.nu, bool)
         thumb = dict(zip(("THJ4", "THJ3", "THJ2", "THJ1", "THJ0"), script.thumb))
         for i, n in enumerate(names):
             if n[:2] in ("FF", "MF", "RF", "LF") and n[2:] in ("J2", "J1", "J0"):
-                self._closed[i] = script.close
+                self._closed[i], self._flex[i] = script.close, True
             elif n in thumb:
                 self._closed[i] = thumb[n]
-        self.reset()
+        self.info: dict = {}
 
     def reset(self) -> None:
-        self.phase, self._t_phase, self._q_arm = 0, 0, np.zeros(6)
+        """Nothing to reset (the expert has no state); kept for the episode loop."""
 
-    def _ik(self, target: np.ndarray) -> np.ndarray:
-        mj, m, d, sd = self._mj, self.env.model, self.env.data, self._scratch
-        q = self._q_arm.copy()
+    def _ik(self, q_arm: np.ndarray, target: np.ndarray) -> np.ndarray:
+        mj, m, sd = self._mj, self._m, self._scratch
+        q = q_arm.copy()
         jac = np.zeros((3, m.nv))
         for _ in range(self.s.ik_iters):
-            sd.qpos[:] = d.qpos
             sd.qpos[:6] = q
             mj.mj_kinematics(m, sd)
             mj.mj_comPos(m, sd)
@@ -225,39 +268,40 @@ class RelocateExpert:
             mj.mj_jacSite(m, sd, jac, None, self._site)
             j = jac[:, :6]
             q = np.clip(q + j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), err), self._jlo, self._jhi)
-        self._q_arm = q
         return q
 
+    def act(self, obs) -> np.ndarray:
+        """The normalised action in [-1, 1] for the 39-D observation ``obs`` (a pure function of it)."""
+        s, mj, m, sd = self.s, self._mj, self._m, self._scratch
+        obs = np.asarray(obs, dtype=np.float64)
+        q = obs[:30]
+        sd.qpos[:] = 0.0
+        sd.qpos[:30] = q
+        sd.qvel[:] = 0.0
+        mj.mj_forward(m, sd)  # the grasp site and the gravity bias at these joint angles
+        grasp = sd.site_xpos[self._site].copy()
+        bias = sd.qfrc_bias[: m.nu].copy()
+        ball, goal = grasp - obs[30:33], grasp - obs[33:36]
+        e = ball - grasp
+        dxy, dz, dist = float(np.linalg.norm(e[:2])), float(-e[2]), float(np.linalg.norm(e))
+        closure = float(np.mean(q[self._flex]) / s.close)
+        height = float(ball[2] - s.ball_radius)
+        grip = _ramp(dxy, *s.close_xy) * _ramp(dz, *s.close_z)
+        grip = max(grip, _smooth((closure - s.latch[0]) / (s.latch[1] - s.latch[0])) * _ramp(dist, s.latch[2] - 0.02,
+                                                                                           s.latch[2]))
+        above = ball + [0.0, 0.0, s.approach * (1.0 - _ramp(dxy, *s.align)) - s.dip]
+        up = _smooth(height / s.lift)
+        carry = (1.0 - up) * (ball + [0.0, 0.0, s.lift]) + up * goal
+        k = _smooth((closure - s.carry[0]) / (s.carry[1] - s.carry[0])) * grip
+        target = (1.0 - k) * above + k * carry
+        qt = self._closed * grip
+        qt[:6] = self._ik(q[:6], target)
+        ctrl = np.clip((self._kb * qt + bias) / self._gain, self._lo, self._hi)
+        self.info = {"closure": closure, "height": height, "dist": dist, "grip": float(grip), "carry": float(k)}
+        return ((ctrl - self._act_mean) / self._act_rng).astype(np.float32)
+
     def __call__(self) -> np.ndarray:
-        s, env, d = self.s, self.env, self.env.data
-        t = env.t
-        ball = d.xpos[env._env.obj_body_id].copy()
-        goal = d.site_xpos[env._env.target_obj_site_id].copy()
-        grasp = d.site_xpos[self._site]
-        fingers = np.zeros_like(self._closed)
-        if self.phase == 0:  # above the ball
-            target = ball + [0.0, 0.0, s.approach]
-            if np.linalg.norm(grasp - target) < 0.02 or t > 50:
-                self.phase = 1
-        if self.phase == 1:  # down onto it
-            target = ball
-            if np.linalg.norm(grasp - target) < 0.01 or t > 80:
-                self.phase, self._t_phase = 2, t
-        if self.phase == 2:  # close
-            target = ball
-            fingers = self._closed * min(1.0, (t - self._t_phase) / s.close_steps)
-            if t - self._t_phase > s.hold_steps:
-                self.phase, self._t_phase = 3, t
-        if self.phase == 3:  # lift
-            target, fingers = ball + [0.0, 0.0, s.lift], self._closed
-            if t - self._t_phase > s.lift_steps:
-                self.phase = 4
-        if self.phase == 4:  # carry to the target and hold it there
-            target, fingers = goal, self._closed
-        q = fingers.copy()
-        q[:6] = self._ik(target)
-        ctrl = np.clip((self._kb * q + d.qfrc_bias[: len(q)]) / self._gain, self._lo, self._hi)
-        return ((ctrl - env._env.act_mean) / env._env.act_rng).astype(np.float32)
+        return self.act(self.env.state())
 
 
 def expert_id(task) -> str:
@@ -265,7 +309,8 @@ def expert_id(task) -> str:
     t = resolve_adroit_task(task)
     if t.name not in EXPERT_TASKS:
         raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(EXPERT_TASKS)}")
-    src = inspect.getsource(RelocateExpert) + repr(asdict(RelocateScript()))
+    src = "".join(inspect.getsource(f) for f in (_smooth, _ramp, RelocateExpert, run_expert_episode))
+    src += repr(asdict(RelocateScript()))
     return hashlib.sha1(src.encode()).hexdigest()[:12]
 
 
@@ -279,12 +324,17 @@ PAPER_TASK_NAMES = {"relocate": "Relocate", "pen": "Pen"}  # data/paper/appx_vc1
 
 
 def run_expert_episode(env: AdroitEnv, episode_seed: int, size: int | None = 64, expert=None) -> dict:
-    """One expert episode: ``actions`` [T, A], ``state`` [T, S] (the observation before each action), ``frames``
-    (uint8 [T, size, size, 3]) unless ``size`` is None, ``goal_steps``, ``success`` (the >N-steps rule),
-    ``return`` and ``episode_seed``. Rendering does not touch the physics."""
+    """One expert episode: ``actions`` [T, A] (the expert's clean action at each step: the BC label),
+    ``state`` [T, S] (the observation before each action), ``frames`` (uint8 [T, size, size, 3]) unless ``size``
+    is None, ``goal_steps``, ``success`` (the >N-steps rule), ``return``, ``episode_seed`` and ``dart`` (σ).
+    With ``dart`` > 0 (:attr:`RelocateScript.dart`, DART) the env executes the label plus Gaussian noise of that
+    σ on the normalised action, drawn from the episode seed, so the demo visits (and labels) states off the
+    clean path; an episode is still a pure function of its seed. Rendering does not touch the physics."""
     s = env.reset(int(episode_seed))
     expert = make_expert(env) if expert is None else expert
     expert.reset()
+    sigma = float(expert.s.dart)
+    rng = np.random.default_rng([int(episode_seed), 0xDA27])
     frames, acts, states, ret, done = [], [], [], 0.0, False
     while not done:
         if size is not None:
@@ -292,27 +342,34 @@ def run_expert_episode(env: AdroitEnv, episode_seed: int, size: int | None = 64,
         a = expert()
         states.append(s)
         acts.append(a)
-        s, r, done, _ = env.step(a)
+        noise = rng.standard_normal(a.shape) * sigma if sigma > 0 else 0.0
+        s, r, done, _ = env.step(a + noise)
         ret += r
     out = {"actions": np.stack(acts), "state": np.stack(states), "goal_steps": int(env.goal_steps),
-           "success": bool(env.success()), "return": float(ret), "episode_seed": int(episode_seed)}
+           "success": bool(env.success()), "return": float(ret), "episode_seed": int(episode_seed), "dart": sigma}
     if size is not None:
         out["frames"] = np.stack(frames)
     return out
 
 
-def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert: str, keep: str = "success") -> Path:
+def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert: str, keep: str = "success",
+                    dart: float | None = None) -> Path:
+    """The demo cache file; ``dart`` (default: :attr:`RelocateScript.dart`, also inside ``expert``) is named."""
     what = f"{CAMERA}-{size}px" if size is not None else "state"
-    return Path(root) / f"adroit-v1-{task}-{what}-h{ADROIT_TASKS[task].horizon}-n{n}-s{seed}-{keep}-x{expert}.npz"
+    dart = RelocateScript().dart if dart is None else float(dart)
+    return Path(root) / (f"adroit-v1-{task}-{what}-h{ADROIT_TASKS[task].horizon}-n{n}-s{seed}-{keep}-x{expert}"
+                         f"-dart{dart:g}.npz")
 
 
 def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root=None, keep: str = "success",
-                  max_attempts_factor: int = 3, progress: bool = True) -> list[dict]:
+                  max_attempts_factor: int | None = None, progress: bool = True) -> list[dict]:
     """``n`` expert demonstrations of ``task`` rendered from ``vil_camera`` at ``size`` px (``None``: no frames, the
     state ceiling's; the same episodes). ``keep="success"`` (default) keeps only episodes that meet the success
     rule, trying up to ``max_attempts_factor · n`` episode seeds (demo k is episode seed 1e6 + 1e4·seed + k,
-    failed attempts included); ``keep="all"`` keeps every episode. Cached as one ``.npz`` under ``root``
-    (atomic), keyed by the task, size, count, seed, filter and the expert's id."""
+    failed attempts included; default factor 3, or 8 when the demos carry DART noise, which fails more
+    episodes); ``keep="all"`` keeps every episode. Each demo records its ``attempt`` (k) and ``dart`` σ, so
+    :func:`demo_stats` reports the kept fraction. Cached as one ``.npz`` under ``root`` (atomic), keyed by the
+    task, size, count, seed, filter, the expert's id and the DART σ."""
     from spa_lite.utils.progress import progress as tqdm
     from spa_lite.utils.validate import check_choice
 
@@ -323,8 +380,11 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
         check_range("size", size, 8, 1024, integer=True)
     check_range("seed", seed, 0, integer=True)
     check_choice("keep", keep, ("success", "all"))
+    dart = RelocateScript().dart
+    if max_attempts_factor is None:
+        max_attempts_factor = 8 if dart > 0 else 3
     check_range("max_attempts_factor", max_attempts_factor, 1, integer=True)
-    path = demo_cache_path(root, t.name, size, n, seed, xid, keep) if root is not None else None
+    path = demo_cache_path(root, t.name, size, n, seed, xid, keep, dart) if root is not None else None
     if path is not None and path.exists():
         return _load_demos(path)
     demos, attempts = [], n if keep == "all" else n * max_attempts_factor
@@ -336,6 +396,7 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
             if len(demos) >= n:
                 break
             ep = run_expert_episode(env, DEMO_SEED_BASE + 10_000 * seed + k, size, expert)
+            ep["attempt"] = k
             if keep == "all" or ep["success"]:
                 demos.append(ep)
                 bar.update(1)
@@ -349,14 +410,20 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
 
 
 def demo_stats(demos: list[dict]) -> dict:
+    """A demo set's summary: its size, success, goal steps, first seeds, the DART σ its episodes were run with
+    (``dart``; 0 = the clean expert) and how many episode seeds were tried to keep them (``attempts``)."""
     g = np.array([d["goal_steps"] for d in demos])
+    attempts = int(max(d.get("attempt", -1) for d in demos)) + 1
     return {"n": int(len(g)), "success": float(np.mean([d["success"] for d in demos])),
             "goal_steps_mean": float(g.mean()), "goal_steps_min": int(g.min()),
-            "seeds": [int(d["episode_seed"]) for d in demos][:3] + ["..."]}
+            "seeds": [int(d["episode_seed"]) for d in demos][:3] + ["..."],
+            "dart": float(demos[0].get("dart", 0.0)), "attempts": attempts or None,
+            "kept_fraction": (len(g) / attempts) if attempts else None}
 
 
 _DEMO_STEPS = ("frames", "actions", "state")  # per-step arrays of a cached demo set
-_DEMO_SCALARS = {"episode_seed": int, "return": float, "goal_steps": int, "success": bool}  # one value per episode
+_DEMO_SCALARS = {"episode_seed": int, "return": float, "goal_steps": int, "success": bool, "dart": float,
+                 "attempt": int}  # one value per episode
 
 
 def _save_demos(path: Path, demos: list[dict]) -> None:

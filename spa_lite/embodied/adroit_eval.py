@@ -11,8 +11,11 @@ demonstrations; 25 evaluation episodes per training seed (100, 200, 300); horizo
 ended when the pen drops); an episode succeeds when the goal held on more than 25 / 20 steps, and the score is
 the success rate (%). The state ceiling: the same BC on the full simulator observation (39-D relocate).
 
-Experts (:mod:`spa_lite.embodied.adroit`): relocate's is scripted (86–88 % success on its own starts); demos keep
-only successful episodes. Pen has no expert yet and is refused naming the reason. The evaluation itself is
+Experts (:mod:`spa_lite.embodied.adroit`): relocate's is scripted and Markov in the observation (44 / 50 on its
+own starts); its demos are DART demos (σ = 0.05 on the executed action, clean labels), successful episodes only
+(about 36 % of the noisy episodes). Its BC state ceiling at 100 demos is 36.7 % (20 / 20 / 70 % over the three
+seeds), so the ``default`` budget keeps CortexBench's 100 demos. Pen has no expert yet and is refused naming the
+reason. The evaluation itself is
 :mod:`spa_lite.embodied.cortexbench_eval`, shared with DMControl, as CortexBench shares it.
 """
 from __future__ import annotations
@@ -32,9 +35,9 @@ SUITE = "adroit-lite"
 ADROIT_BUDGETS: dict[str, SuiteBudget] = {b.name: b for b in (
     SuiteBudget("smoke", ("relocate",), 2, 1, (100,), 2, 0, "last",
                 "relocate, 2 demos, 1 episode, 2 epochs: seconds; resolves nothing"),
-    SuiteBudget("default", EXPERT_TASKS, 25, 10, PAPER_SEEDS, 100, 0, "last",
-                "the tasks with an expert x 3 seeds x 10 episodes, 25 demos (CortexBench: 100 demos, 25 episodes) "
-                "and the last epoch scored (CPU-sized)"),
+    SuiteBudget("default", EXPERT_TASKS, 100, 10, PAPER_SEEDS, 100, 0, "last",
+                "the tasks with an expert x 3 seeds x 10 episodes, CortexBench's 100 demos (its ceiling needs them), "
+                "10 episodes (CortexBench: 25) and the last epoch scored (CPU-sized)"),
     SuiteBudget("paper", EXPERT_TASKS, 100, 25, PAPER_SEEDS, 100, 5, "max",
                 "CortexBench's: 100 demos, 25 episodes every 5 epochs, the running maximum reported"),
 )}
