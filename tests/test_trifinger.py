@@ -182,3 +182,17 @@ def test_protocol_epochs_per_task_and_bad_input(capsys):
                            (["--horizon", "7"], "horizon=7")]:
         assert trifinger_eval.main(argv + ["--out", "/nonexistent/never"]) == 2
         assert expected in capsys.readouterr().err, argv
+
+
+def test_embodied_cli_runs_the_trifinger_suite_into_the_vc1_summary(tmp_path, capsys):
+    from spa_lite.embodied.__main__ import main
+    from spa_lite.utils.io import read_json
+
+    argv = ["--suite", "trifinger", "--encoder", "control:pixels8", "--budget", "smoke", "--no-ceiling",
+            "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "o"), "--demo-root", str(tmp_path / "d")]
+    assert main(argv) == 0
+    s = read_json(tmp_path / "o" / "vc1.json")
+    m = s["methods"]["control-pixels8"]
+    assert m["tasks"] == ["trifinger/reach-cube"] and not m["complete"] and "partial: 1 of 14" in m["label"]
+    assert (tmp_path / "o" / "trifinger" / "control-pixels8" / "pairs" / "reach-cube__seed100.json").exists()
+    assert "TF" in capsys.readouterr().out
