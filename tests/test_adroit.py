@@ -167,6 +167,42 @@ def test_relocate_expert_is_markov_in_the_observation():
             assert np.abs(ea.act(nudged) - act_a).max() < 0.05
 
 
+def test_privileged_state_bc_clearly_beats_a_random_policy():
+    """BC on the 39-D state from 20 DART demos of relocate (the suite's BC: BN MLP 256x3, 100 epochs) against
+    uniform random actions, 4 unseen starts each: BC keeps the palm at the ball (mean palm-ball distance under half
+    random's) and lifts the ball in the hand (> 4 cm up, palm within 10 cm) on some steps, which random never does
+    (measured: BC's mean distance 0.05-0.14 m and 51 / 103 held steps in 2 of 4 episodes, one a success; random
+    0.28-1.02 m, 0 held: it knocks the ball off the table)."""
+    import torch
+
+    from spa_lite.embodied.adroit import collect_demos
+    from spa_lite.embodied.bc import BCConfig, train_bc
+    from spa_lite.embodied.cortexbench_eval import get_suite, suite_dataset
+
+    demos = collect_demos("relocate", n=20, size=None, seed=0, root=None, progress=False)
+    x, y = suite_dataset(demos, None, history=1, obs_mode="state")
+    assert get_suite("adroit").bc is None  # mujoco_vc's BC: BCConfig's defaults
+    policy, _ = train_bc(x, y, BCConfig(epochs=100), seed=0, progress=False)
+    policy.eval()
+    rng = np.random.default_rng(0)
+
+    def episode(act, seed):
+        s, done, dist, held = env.reset(seed), False, [], 0
+        z0 = env.data.xpos[env._env.obj_body_id][2]
+        while not done:
+            s, _, done, _ = env.step(act(s))
+            dist.append(float(np.linalg.norm(s[30:33])))  # relocate's obs: palm - ball after the 30 joints
+            held += int(env.data.xpos[env._env.obj_body_id][2] - z0 > 0.04 and dist[-1] < 0.1)
+        return np.mean(dist), held
+
+    with AdroitEnv("relocate") as env, torch.no_grad():
+        bc = [episode(lambda s: policy(torch.as_tensor(s)[None])[0].numpy(), 100 + k) for k in range(4)]
+        rnd = [episode(lambda s: rng.uniform(-1, 1, y.shape[1]), 100 + k) for k in range(4)]
+    bc_dist, rnd_dist = np.mean([d for d, _ in bc]), np.mean([d for d, _ in rnd])
+    assert bc_dist < 0.5 * rnd_dist, (bc, rnd)
+    assert max(h for _, h in bc) > 10 and max(h for _, h in rnd) == 0, (bc, rnd)
+
+
 def test_demos_carry_dart_noise_with_clean_labels(tmp_path):
     """DART: the env executes label + N(0, σ²) (drawn from the episode seed); the recorded label is the clean
     expert action of the recorded state; the σ is in the expert's id, the cache name and the demos' summary."""

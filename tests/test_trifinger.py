@@ -117,6 +117,33 @@ def test_experts_are_deterministic_and_do_the_task(reach, move):
     assert len(expert_id("reach-cube")) == 12 and expert_id("reach-cube") != expert_id("move-cube")
 
 
+def test_privileged_state_bc_clearly_beats_a_random_policy(reach):
+    """BC on the privileged state (fingertips + cube) from 10 reach-cube expert demos, with the suite's TriFinger BC
+    (2000x2000 MLP, lr 1e-4, batch 32, 100 epochs), against uniform random actions on 4 unseen starts: BC's mean
+    scaled success is at least 0.6 and 0.4 above random's (measured: BC 0.83-0.92, random 0-0.15, zero action 0)."""
+    import torch
+
+    from spa_lite.embodied.bc import BCConfig, train_bc
+    from spa_lite.embodied.cortexbench_eval import get_suite, suite_dataset
+
+    demos = [run_expert_episode(reach, 1_000_000 + k, None) for k in range(10)]
+    x, y = suite_dataset(demos, None, history=1, obs_mode="state")
+    policy, _ = train_bc(x, y, BCConfig(epochs=100, batch_size=32, lr=1e-4, **get_suite("trifinger").bc), seed=0,
+                         progress=False)
+    rng = np.random.default_rng(0)
+
+    def episode(act, seed):
+        s, done = reach.reset(seed), False
+        while not done:
+            s, _, done, _ = reach.step(act(s))
+        return reach.scaled_success()
+
+    with torch.no_grad():
+        bc = np.mean([episode(lambda s: policy(torch.as_tensor(s)[None])[0].numpy(), 100 + k) for k in range(4)])
+    rnd = np.mean([episode(lambda s: rng.uniform(-1, 1, y.shape[1]), 100 + k) for k in range(4)])
+    assert bc >= 0.6 and bc >= rnd + 0.4, (bc, rnd)
+
+
 def test_dataset_uses_the_first_t_rows_and_the_last_frame_as_goal():
     import torch
 
