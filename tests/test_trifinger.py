@@ -201,7 +201,7 @@ def test_protocol_epochs_per_task_and_bad_input(capsys):
     assert [paper.epochs_for(t) for t in paper.tasks] == [100, 1000]
     assert [paper.eval_every_for(t) for t in paper.tasks] == [5, 25] and paper.score == "max"
     default = trifinger_eval.TriFingerEvalConfig.from_budget("default")
-    assert [default.epochs_for(t) for t in default.tasks] == [100, 1000] and default.score == "last"
+    assert [default.epochs_for(t) for t in default.tasks] == [100, 100] and default.score == "last"
     assert (default.demos, default.episodes, default.history) == (100, 25, 1)
     with pytest.raises(ValueError, match="epochs=None.*suite='dmc'"):
         SuiteEvalConfig(suite="dmc", epochs=None)

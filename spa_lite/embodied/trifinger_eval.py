@@ -13,9 +13,8 @@ logged. Score: 100 × the scaled success at the episode's last step (:mod:`spa_l
 ``linear_layer`` would train a layer on the encoder's output, which the kit's frozen-encoder comparison keeps out).
 
 Budgets: ``paper`` is CortexBench's (100 demos, 25 evaluation episodes, the per-task epochs and evaluation
-period, the running max); ``default`` trains each task its protocol epochs (reach 100, move 1000: move's BC is
-~200 s a seed on one core, a small part of the run, and at 100 epochs its loss was still falling and pixel policies
-scored ~9 %) and scores the last epoch only (the periodic evaluations are most of ``paper``'s cost); the evaluation episodes are fresh starts from the task's distribution
+period, the running max); ``default`` trains every task 100 epochs and scores the last (move's 1000 epochs cost
+about 10× the BC time on two cores); the evaluation episodes are fresh starts from the task's distribution
 (CortexBench replays its 25 held-out demos' starts). The state ceiling: the same BC on the privileged state
 (fingertips, cube, and for move the cube's orientation and the goal).
 """
@@ -37,9 +36,9 @@ TASKS = tuple(TRIFINGER_TASKS)
 TRIFINGER_BUDGETS: dict[str, SuiteBudget] = {b.name: b for b in (
     SuiteBudget("smoke", ("reach-cube",), 4, 2, (100,), 2, 0, "last",
                 "reach-cube, 4 demos, 2 episodes, 2 epochs: seconds; resolves nothing"),
-    SuiteBudget("default", TASKS, 100, 25, PAPER_SEEDS, None, 0, "last",
-                "both tasks x 3 seeds x 25 episodes, 100 demos (CortexBench's counts), CortexBench's epochs (reach "
-                "100, move 1000) and the last epoch scored (no periodic evaluations: CPU-sized)"),
+    SuiteBudget("default", TASKS, 100, 25, PAPER_SEEDS, 100, 0, "last",
+                "both tasks x 3 seeds x 25 episodes, 100 demos (CortexBench's counts), 100 epochs for both (move: "
+                "1000 in CortexBench) and the last epoch scored (CPU-sized)"),
     SuiteBudget("paper", TASKS, 100, 25, PAPER_SEEDS, None, None, "max",
                 "CortexBench's: 100 demos, 25 episodes, reach 100 epochs evaluated every 5, move 1000 every 25, "
                 "the running maximum reported"),
