@@ -192,8 +192,8 @@ class SuiteBudget:
     demos: int
     episodes: int
     seeds: tuple[int, ...]
-    epochs: int
-    eval_every: int
+    epochs: int | None  # None: the suite protocol's per-task epochs
+    eval_every: int | None  # 0: the last epoch only; None: the protocol's period
     score: str
     description: str
 

@@ -13,8 +13,9 @@ logged. Score: 100 × the scaled success at the episode's last step (:mod:`spa_l
 ``linear_layer`` would train a layer on the encoder's output, which the kit's frozen-encoder comparison keeps out).
 
 Budgets: ``paper`` is CortexBench's (100 demos, 25 evaluation episodes, the per-task epochs and evaluation
-period, the running max); ``default`` trains every task 100 epochs and scores the last (move's 1000 epochs cost
-about 10× the BC time on two cores); the evaluation episodes are fresh starts from the task's distribution
+period, the running max); ``default`` trains every task 100 epochs and scores the last (move's 1000 epochs are
+32,000 steps of a 2000x2000 MLP at batch 32, 30-47 ms a step on one of two busy cores: 16-25 min a seed, 4-5 h for
+four encoders and the ceiling; ``--epochs 1000`` runs them); the evaluation episodes are fresh starts from the task's distribution
 (CortexBench replays its 25 held-out demos' starts). The state ceiling: the same BC on the privileged state
 (fingertips, cube, and for move the cube's orientation and the goal).
 """
