@@ -222,4 +222,7 @@ def test_embodied_cli_runs_the_trifinger_suite_into_the_vc1_summary(tmp_path, ca
     m = s["methods"]["control-pixels8"]
     assert m["tasks"] == ["trifinger/reach-cube"] and not m["complete"] and "partial: 1 of 14" in m["label"]
     assert (tmp_path / "o" / "trifinger" / "control-pixels8" / "pairs" / "reach-cube__seed100.json").exists()
+    top = read_json(tmp_path / "o" / "trifinger" / "result.json")  # the comparison keeps each method's parameters
+    assert top["params"]["control-pixels8"]["encoder"] == "control:pixels8" and top["params"]["control-pixels8"][
+        "tasks"] == ["reach-cube"]
     assert "TF" in capsys.readouterr().out

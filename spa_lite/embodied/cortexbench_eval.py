@@ -25,6 +25,7 @@ row per episode: the unit of every interval) and ``result.json``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -593,8 +594,9 @@ def run_suite_comparison(cls, budgets, encoders, out_dir: str | Path, budget: st
                                        for c in cfgs], out)
     tm = df.groupby(["method", "task"], sort=False)["value"].agg(["mean", "std"]).reset_index()
     means = df.groupby("method", sort=False)["value"].mean()
+    params = {c.method: json.loads((out / c.method / "result.json").read_text())["params"] for c in cfgs}
     summary = {"benchmark": s.benchmark, "suite": s.label, "score": s.score_name,
-               "budget": cfgs[0].budget, "per_task": {m: {r.task: {"mean": float(r.mean), "std": float(r.std)}
+               "budget": cfgs[0].budget, "params": params, "per_task": {m: {r.task: {"mean": float(r.mean), "std": float(r.std)}
                                                           for r in tm[tm.method == m].itertuples()} for m in means.index},
                "mean": {m: float(v) for m, v in means.items()},
                "gap_to_ceiling": ({m: float(means[CEILING] - v) for m, v in means.items() if m != CEILING}
