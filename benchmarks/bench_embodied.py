@@ -261,27 +261,31 @@ def adroit_step_times(size: int | None, steps: int, encoder, task: str) -> dict:
 
 # CortexBench's Adroit protocol (docs/notes/cortexbench_issue14.md §3) and a CPU-sized one like the other
 # suites' `default` (25 demos, 10 episodes): what a full evaluation would cost once experts exist.
-ADROIT_SIZES = {"default": dict(demos=25, episodes=10, seeds=3, epochs=100),
-                "paper": dict(demos=100, episodes=25, seeds=3, epochs=100)}
+DART_ATTEMPTS_PER_DEMO = 2.76  # relocate's DART demos: 276 episodes for the 100 successful ones kept (measured)
 
 
 def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in_dims: dict) -> dict:
-    """Minutes of an Adroit evaluation of ``encoders`` + the state ceiling, demos rendered from an expert whose
-    own cost is not counted (there is none yet), last-epoch scoring."""
+    """Minutes of an Adroit budget (``adroit_eval.ADROIT_BUDGETS``: demos, episodes, seeds, epochs and evaluation
+    period) for ``encoders`` + the state ceiling, over both tasks (pen's env is timed although it has no expert yet);
+    each kept demo costs :data:`DART_ATTEMPTS_PER_DEMO` expert episodes (the scripted expert's IK not counted)."""
     from spa_lite.embodied.adroit import ADROIT_TASKS
+    from spa_lite.embodied.adroit_eval import ADROIT_BUDGETS
 
-    z = ADROIT_SIZES[name]
+    b = ADROIT_BUDGETS[name]
+    seeds = len(b.seeds)
+    evals = (b.epochs // b.eval_every) if b.eval_every else 1
     demo_s = roll_s = bc_s = 0.0
     for task, r in per_task.items():
         h = ADROIT_TASKS[task].horizon
-        demo_s += z["demos"] * h * (r["pix"]["render_ms"] + r["pix"]["physics_ms"]) / 1e3
-        trials = z["seeds"] * z["episodes"] * h
+        demo_s += DART_ATTEMPTS_PER_DEMO * b.demos * h * (r["pix"]["render_ms"] + r["pix"]["physics_ms"]) / 1e3
+        trials = seeds * b.episodes * h * evals
         roll_s += (encoders * trials * r["pix"]["total_ms"] + trials * r["state"]["total_ms"]) / 1e3 / workers
-        bc_s += (encoders + 1) * np.ceil(z["seeds"] / workers) * bc_seconds(z["demos"], h, in_dims[task], z["epochs"])
-    return {"budget": name, "tasks": len(per_task), **z, "encoders": encoders, "ceiling": True, "workers": workers,
+        bc_s += (encoders + 1) * np.ceil(seeds / workers) * bc_seconds(b.demos, h, in_dims[task], b.epochs)
+    return {"budget": name, "tasks": len(per_task), "demos": b.demos, "episodes": b.episodes, "seeds": seeds,
+            "epochs": b.epochs, "evaluations": evals, "encoders": encoders, "ceiling": True, "workers": workers,
             "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
             "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1),
-            "note": "the experts' own compute is not counted (relocate: scripted IK; pen: no expert yet)"}
+            "note": "both tasks; the experts' own compute is not counted (relocate: scripted IK; pen: no expert yet)"}
 
 
 def trifinger_step_times(size: int | None, steps: int, encoder, task: str) -> dict:
@@ -443,7 +447,7 @@ def main() -> None:
             ad["per_step"][f"{task}@64px"], ad["per_step"][f"{task}@state"] = per_task[task]["pix"], per_task[task]["state"]
         print("adroit", ad["per_step"])
         dims = {task: 3 * enc.embed_dim + t.proprio_dim for task, t in ADROIT_TASKS.items()}
-        for name in ADROIT_SIZES:
+        for name in ("default", "paper"):
             ad["projection"][f"{name}@64px"] = p = adroit_projection(name, per_task, a.encoders, a.workers, dims)
             print(p)
     if "trifinger" in suites:
