@@ -242,9 +242,11 @@ def vc1_chart(summary: dict, title: str | None = None):
     ax.set_xticks(x, methods, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("score (0-100)")
     ax.set_xlabel(f"method (tasks covered: {'/'.join(map(str, cover))} of {summary['n_tasks_vc1']})")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(-3, 100)  # a suite mean of 0 stays visible above the axis
+    ax.axhline(0, color="#34495e", lw=0.6)
     ax.legend(fontsize=7, loc="upper left", frameon=False)
-    ax.set_title(title or "VC-1 suites run here: MW success %, DMC return / 10, AD success %", fontsize=9)
+    ax.set_title(title or "VC-1 suites run here: AD success %, MW success %, DMC return / 10, TF scaled success "
+                 "x 100", fontsize=9)
     fig.tight_layout()
     return fig
 
