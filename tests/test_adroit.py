@@ -110,6 +110,49 @@ def test_pen_drop_ends_the_episode_as_v0_and_relocate_runs_its_horizon():
         assert not done and not info["dropped"] and env.horizon == 200
 
 
+def test_gym_adapter_terminates_on_a_drop_and_truncates_at_the_horizon():
+    """The RL experts' env: a drop is a true end (terminated), the horizon a time limit (truncated), never both."""
+    from spa_lite.embodied.adroit import make_gym_env
+
+    g = make_gym_env("pen", seed=7)
+    o0, _ = g.reset()
+    assert g.observation_space.contains(o0) and g.action_space.shape == (24,)
+    flags = []
+    for _ in range(100):
+        flags.append(g.step(np.zeros(24, np.float32))[2:4])
+        if any(flags[-1]):
+            break
+    assert flags[-1] == (False, True) and len(flags) == 100  # the zero action holds the pen for 100 steps
+    g.reset()
+    _lower_object(g.env, g.env.data.xpos[g.env._env.obj_body_id][2] - PEN_DROP_Z + 0.02)
+    _, _, terminated, truncated, info = g.step(np.zeros(24, np.float32))
+    assert terminated and not truncated and info["dropped"] and info["success"] is False
+    assert np.array_equal(g.reset(seed=0)[0], o0)  # reset(seed=k) restarts the count: seed 7 + 0
+
+
+def test_experts_cli_trains_and_ships_a_pen_sac_expert_with_its_success_rate(tmp_path, capsys):
+    """``experts train --suite adroit`` (a few hundred random-exploration steps: the pipeline, not the skill)
+    writes a card whose success rate and drop rate are those its shipped actor replays; bad names fail."""
+    from spa_lite.embodied import experts
+
+    work, out = tmp_path / "work", tmp_path / "out"
+    assert experts.main(["train", "--suite", "adroit", "--task", "pen", "--steps", "300", "--eval-every", "150",
+                         "--work", str(work), "--out", str(out), "--no-progress"]) == 0
+    card = experts.read_card("adroit", "pen", out)
+    ev = card["evaluation"]
+    assert card["steps"] == 300 and card["horizon"] == 100 and ev["episodes"] == 20
+    assert set(ev) >= {"success_rate", "successes", "drop_rate"} and ev["successes"] == round(20 * ev["success_rate"])
+    again = experts.evaluate_episodes(experts.load_expert("adroit", "pen", out), "pen", episodes=3, progress=False)
+    np.testing.assert_allclose(again["returns"], ev["returns"][:3], atol=0.05)
+    curve = __import__("pandas").read_csv(out / "adroit" / "pen" / "curve.csv")
+    assert list(curve["step"]) == [150, 300] and {"success_rate", "drop_rate"} <= set(curve.columns)
+    capsys.readouterr()
+    for argv, expected in [(["train", "--suite", "adroit", "--task", "walker-walk"], "task='walker-walk'"),
+                           (["train", "--suite", "gym", "--task", "pen"], "suite='gym'")]:
+        assert experts.main(argv) == 2
+        assert expected in capsys.readouterr().err, argv
+
+
 def _clean_expert(env):
     from dataclasses import replace
 

@@ -437,3 +437,39 @@ def _load_demos(path: Path) -> list[dict]:
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
            "PEN_DROP_Z", "EXPERT_TASKS", "RelocateScript", "RelocateExpert", "expert_id", "make_expert",
            "run_expert_episode", "collect_demos", "demo_cache_path", "demo_stats", "DEMO_SEED_BASE", "PAPER_TASK_NAMES"]
+
+
+def make_gym_env(task, seed: int = 0):
+    """A gymnasium ``Env`` over :class:`AdroitEnv` for RL experts (stable-baselines3): the 45-D / 39-D float32
+    state, ``Box(-1, 1)`` actions, v1's dense reward, ``terminated`` when the pen drops (v0's ``done``: a true
+    end, SAC does not bootstrap through it) and ``truncated`` at the protocol's horizon. Episode i of the
+    adapter is seeded ``seed + i``; ``reset(seed=k)`` restarts the count at k. ``info['success']`` is the
+    episode's CortexBench verdict so far (goal held on more than ``success_steps`` steps)."""
+    import gymnasium as gym
+
+    class AdroitGymEnv(gym.Env):
+        metadata = {"render_modes": []}
+
+        def __init__(self) -> None:
+            self.env = AdroitEnv(task)
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
+            self._base, self._next_seed = int(seed), 0
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            if seed is not None:  # SB3's vec env passes its own seed (0) at the first reset
+                self._next_seed = int(seed)
+            obs = self.env.reset(self._base + self._next_seed)
+            self._next_seed += 1
+            return obs, {}
+
+        def step(self, action):
+            obs, r, done, info = self.env.step(action)
+            info = dict(info, success=self.env.success())
+            return obs, r, bool(info["dropped"]), bool(done and not info["dropped"]), info
+
+        def close(self) -> None:
+            self.env.close()
+
+    return AdroitGymEnv()

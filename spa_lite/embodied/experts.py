@@ -1,6 +1,7 @@
-"""State-based RL experts, trained once and shipped: stable-baselines3 SAC on DMControl.
+"""State-based RL experts, trained once and shipped: stable-baselines3 SAC on DMControl and Adroit's pen.
 
     python -m spa_lite.embodied.experts train    --suite dmc --task reacher-easy [--steps 60000]
+    python -m spa_lite.embodied.experts train    --suite adroit --task pen
     python -m spa_lite.embodied.experts ship     --suite dmc --task reacher-easy   # a (partial) run → data/
     python -m spa_lite.embodied.experts evaluate --suite dmc --task reacher-easy [--episodes 20]
     python -m spa_lite.embodied.experts list
@@ -21,6 +22,11 @@ Shipped per task under ``data/experts/dmc/<task>/`` (``ship``, also done at the 
 loaded by :func:`load_expert` without SB3), ``card.json`` (training parameters, steps, CPU seconds,
 the evaluation return over ``--episodes`` (≥ 20) seeded episodes with its std, environment versions),
 ``curve.csv`` and ``curve.png``.
+
+Adroit (``--suite adroit``, pen): the same SAC on :func:`spa_lite.embodied.adroit.make_gym_env` — the 45-D
+state, v1's dense reward, the episode *terminated* when the pen drops (pen-v0's ``done``) and truncated at the
+protocol's 100 steps. Its curve and card add the success rate by CortexBench's rule (goal held > 20 steps),
+the number the protocol scores.
 """
 from __future__ import annotations
 
@@ -36,7 +42,7 @@ import numpy as np
 from spa_lite.utils.paths import REPO_ROOT
 from spa_lite.utils.validate import check_choice, check_range
 
-SUITES = ("dmc",)
+SUITES = ("dmc", "adroit")
 DEFAULT_OUT = REPO_ROOT / "data" / "experts"  # the shipped experts, wherever the process runs (notebooks: notebooks/)
 DEFAULT_WORK = Path("results/experts")
 EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
@@ -58,11 +64,15 @@ NET_ARCH = [256, 256]
 # policy steps (= 2 dm_control steps each) each task is trained to by default: the shipped experts' budgets
 # (trained here in resumed segments, e.g. 30k → 55k → 80k; each card says how many resumes)
 DEFAULT_STEPS = {"reacher-easy": 80_000, "walker-stand": 80_000, "finger-spin": 120_000,
-                 "cheetah-run": 200_000, "walker-walk": 150_000}
+                 "cheetah-run": 200_000, "walker-walk": 150_000, "pen": 500_000}
 
 
 def _tasks(suite: str):
     check_choice("suite", suite, SUITES)
+    if suite == "adroit":
+        from spa_lite.embodied.adroit import ADROIT_TASKS
+
+        return ADROIT_TASKS
     from spa_lite.embodied.dmc import DMC_TASKS
 
     return DMC_TASKS
@@ -70,9 +80,24 @@ def _tasks(suite: str):
 
 def _resolve(suite: str, task: str):
     _tasks(suite)
+    if suite == "adroit":
+        from spa_lite.embodied.adroit import resolve_adroit_task
+
+        return resolve_adroit_task(task)
     from spa_lite.embodied.dmc import resolve_dmc_task
 
     return resolve_dmc_task(task)
+
+
+def _suite_of(task) -> str:
+    """The suite a task name belongs to (task names do not collide across suites)."""
+    for suite in SUITES:
+        try:
+            _resolve(suite, task)
+            return suite
+        except ValueError:
+            pass
+    raise ValueError(f"task={task!r} is not a task of any expert suite {list(SUITES)}")
 
 
 def work_dir(suite: str, task: str, work=DEFAULT_WORK) -> Path:
@@ -134,19 +159,39 @@ def read_card(suite: str, task: str, out=DEFAULT_OUT) -> dict:
 def evaluate_policy(policy, task, episodes: int = 20, seed_base: int = EVAL_SEED_BASE, horizon: int | None = None,
                     progress: bool = True) -> np.ndarray:
     """Returns of ``policy`` (state → action) over ``episodes`` episodes seeded ``seed_base + k``."""
-    from spa_lite.embodied.dmc import HORIZON, DMCEnv
+    return evaluate_episodes(policy, task, episodes, seed_base, horizon, progress)["returns"]
+
+
+def evaluate_episodes(policy, task, episodes: int = 20, seed_base: int = EVAL_SEED_BASE, horizon: int | None = None,
+                      progress: bool = True) -> dict:
+    """``returns`` (float [episodes]) and, for Adroit, ``success`` (bool [episodes], CortexBench's rule) and
+    ``dropped`` of ``policy`` (state → action) over episodes seeded ``seed_base + k``."""
     from spa_lite.utils.progress import progress as tqdm
 
     check_range("episodes", episodes, 1, integer=True)
-    rets = []
-    with DMCEnv(task, horizon=horizon or HORIZON) as env:
+    if _suite_of(task) == "adroit":
+        from spa_lite.embodied.adroit import AdroitEnv
+
+        env = AdroitEnv(task, horizon=horizon)
+    else:
+        from spa_lite.embodied.dmc import HORIZON, DMCEnv
+
+        env = DMCEnv(task, horizon=horizon or HORIZON)
+    rets, succ, drop = [], [], []
+    with env:
         for k in tqdm(range(episodes), desc=f"evaluate {env.task.name}", disable=not progress, leave=False):
-            s, done, ret = env.reset(seed_base + k), False, 0.0
+            s, done, ret, info = env.reset(seed_base + k), False, 0.0, {}
             while not done:
-                s, r, done, _ = env.step(policy(s))
+                s, r, done, info = env.step(policy(s))
                 ret += r
             rets.append(ret)
-    return np.array(rets)
+            if hasattr(env, "success"):
+                succ.append(bool(env.success()))
+                drop.append(bool(info.get("dropped", False)))
+    out = {"returns": np.array(rets)}
+    if succ:
+        out.update(success=np.array(succ), dropped=np.array(drop))
+    return out
 
 
 # ----------------------------------------------------------------------------- training
@@ -172,7 +217,7 @@ def _sb3_actor(model, suite: str, task, steps: int) -> tuple[dict, dict]:
     return state, meta
 
 
-def _curve_figure(curve, path: Path, title: str) -> None:
+def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -180,11 +225,20 @@ def _curve_figure(curve, path: Path, title: str) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 3.4))
     x, m, s = curve["step"].to_numpy(), curve["return_mean"].to_numpy(), curve["return_std"].to_numpy()
-    ax.plot(x, m, marker="o", ms=3)
+    ax.plot(x, m, marker="o", ms=3, label="return")
     ax.fill_between(x, m - s, m + s, alpha=0.25)
-    ax.set_xlabel("policy steps (action repeat 2: ×2 dm_control steps)")
-    ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, 0–1000)")
-    ax.set_ylim(0, 1000)
+    if suite == "adroit":
+        ax.set_xlabel("policy steps (frame skip 5)")
+        ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, v1 dense reward)")
+        if "success_rate" in curve:
+            ax2 = ax.twinx()
+            ax2.plot(x, 100 * curve["success_rate"].to_numpy(), color="#c0392b", marker="s", ms=3, label="success")
+            ax2.set_ylabel("success % (goal held > 20 steps)", color="#c0392b")
+            ax2.set_ylim(-3, 103)
+    else:
+        ax.set_xlabel("policy steps (action repeat 2: ×2 dm_control steps)")
+        ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, 0–1000)")
+        ax.set_ylim(0, 1000)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -203,7 +257,6 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from spa_lite.embodied.dmc import make_gym_env
     from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
     from spa_lite.utils.progress import progress as tqdm
 
@@ -217,6 +270,10 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     wd = work_dir(suite, t.name, work)
     wd.mkdir(parents=True, exist_ok=True)
     model_p, buf_p, meta_p, curve_p = wd / "model.zip", wd / "replay.pkl", wd / "meta.json", wd / "curve.csv"
+    if suite == "adroit":
+        from spa_lite.embodied.adroit import make_gym_env
+    else:
+        from spa_lite.embodied.dmc import make_gym_env
     env = make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * seed)
     if model_p.exists() and meta_p.exists():
         meta = read_json(meta_p)
@@ -244,21 +301,25 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
 
     def checkpoint(model) -> None:
         nonlocal curve
-        rets = evaluate_policy(lambda s: model.predict(s, deterministic=True)[0], t.name, CURVE_EPISODES,
+        ev = evaluate_episodes(lambda s: model.predict(s, deterministic=True)[0], t.name, CURVE_EPISODES,
                                CURVE_SEED_BASE, progress=False)
+        rets = ev["returns"]
         n = int(model.num_timesteps)
         meta.update(steps=n, cpu_s=base_cpu + time.process_time() - cpu0, wall_s=base_wall + time.time() - wall0,
                     next_episode_seed=env._next_seed)
         row = {"step": n, "return_mean": float(rets.mean()), "return_std": float(rets.std()),
                "cpu_s": round(meta["cpu_s"], 1), "wall_s": round(meta["wall_s"], 1)}
+        if "success" in ev:
+            row.update(success_rate=float(ev["success"].mean()), drop_rate=float(ev["dropped"].mean()))
         curve = pd.concat([curve, pd.DataFrame([row])], ignore_index=True)
         curve = curve.drop_duplicates("step", keep="last").sort_values("step").reset_index(drop=True)
         _atomic_save(model.save, model_p)
         _atomic_save(model.save_replay_buffer, buf_p)
         atomic_write_csv(curve_p, curve)
         atomic_write_json(meta_p, meta)  # last: the counters never run ahead of the model they describe
-        _curve_figure(curve, wd / "curve.png", f"SAC expert, dmc {t.name}")
-        print(f"[experts] {t.name} step {n}: return {rets.mean():.1f} ± {rets.std():.1f} "
+        _curve_figure(curve, wd / "curve.png", f"SAC expert, {suite} {t.name}", suite)
+        extra = f", success {row['success_rate']:.0%}, dropped {row['drop_rate']:.0%}" if "success_rate" in row else ""
+        print(f"[experts] {t.name} step {n}: return {rets.mean():.1f} ± {rets.std():.1f}{extra} "
               f"(cpu {meta['cpu_s']:.0f} s)", flush=True)
 
     class Callback(BaseCallback):
@@ -290,7 +351,6 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     import torch
     from stable_baselines3 import SAC
 
-    from spa_lite.embodied.dmc import ACTION_REPEAT, CAMERA_ID, HORIZON
     from spa_lite.utils.env import environment_info
     from spa_lite.utils.io import atomic_torch_save, atomic_write_json, read_json
 
@@ -307,23 +367,39 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     atomic_torch_save({"state_dict": state, "meta": ameta}, od / "actor.pt")
     actor = load_expert(suite, t.name, out)
     t0 = time.process_time()
-    rets = evaluate_policy(actor, t.name, episodes, EVAL_SEED_BASE, progress=progress)
+    ev = evaluate_episodes(actor, t.name, episodes, EVAL_SEED_BASE, progress=progress)
+    rets = ev["returns"]
     env = environment_info()
     from importlib import metadata
 
     versions = {p: _version(metadata, p) for p in ("dm-control", "mujoco", "stable-baselines3", "torch", "numpy",
-                                                   "gymnasium")}
+                                                   "gymnasium", "gymnasium-robotics")}
+    if suite == "adroit":
+        from spa_lite.embodied.adroit import CAMERA
+
+        env_fields = {"gym_id": t.gym_id, "state": f"gymnasium-robotics {t.gym_id} observation ({ameta['state_dim']}-D), "
+                      f"float32", "reward": "v1 dense reward; the episode terminates when the pen drops (v0)",
+                      "horizon": t.horizon, "camera": CAMERA, "success_rule": f"goal held > {t.success_steps} steps"}
+    else:
+        from spa_lite.embodied.dmc import ACTION_REPEAT, CAMERA_ID, HORIZON
+
+        env_fields = {"state": "dm_control observation dict, flattened in its order "
+                               "(spa_lite.embodied.dmc.flat_observation)",
+                      "action_repeat": ACTION_REPEAT, "horizon": HORIZON, "camera_id": CAMERA_ID,
+                      "env_steps_dm_control": int(meta["steps"]) * ACTION_REPEAT}
+    evaluation = {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "deterministic": True,
+                  "return_mean": round(float(rets.mean()), 2), "return_std": round(float(rets.std()), 2),
+                  "return_min": round(float(rets.min()), 2), "return_max": round(float(rets.max()), 2),
+                  "returns": [round(float(r), 2) for r in rets], "cpu_s": None}
+    if "success" in ev:
+        evaluation.update(success_rate=round(float(ev["success"].mean()), 4), successes=int(ev["success"].sum()),
+                          drop_rate=round(float(ev["dropped"].mean()), 4))
     card = {
         "suite": suite, "task": t.name, "cortexbench_env": t.cortexbench, "algorithm": "SAC (stable-baselines3)",
-        "state": "dm_control observation dict, flattened in its order (spa_lite.embodied.dmc.flat_observation)",
-        "action_repeat": ACTION_REPEAT, "horizon": HORIZON, "camera_id": CAMERA_ID,
-        "steps": int(meta["steps"]), "env_steps_dm_control": int(meta["steps"]) * ACTION_REPEAT,
+        **env_fields, "steps": int(meta["steps"]),
         "seed": meta["seed"], "sac": meta["sac"], "net_arch": meta["net_arch"], "resumes": meta["resumes"],
         "cpu_s": round(float(meta["cpu_s"]), 1), "wall_s": round(float(meta["wall_s"]), 1),
-        "evaluation": {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "deterministic": True,
-                       "return_mean": round(float(rets.mean()), 2), "return_std": round(float(rets.std()), 2),
-                       "return_min": round(float(rets.min()), 2), "return_max": round(float(rets.max()), 2),
-                       "returns": [round(float(r), 2) for r in rets], "cpu_s": round(time.process_time() - t0, 1)},
+        "evaluation": dict(evaluation, cpu_s=round(time.process_time() - t0, 1)),
         "versions": versions, "python": env.get("python"), "platform": env.get("platform"),
         "time_utc": env.get("time_utc"), "git_commit": env.get("git_commit"),
     }
@@ -334,10 +410,12 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
         from spa_lite.utils.io import atomic_write_csv
 
         atomic_write_csv(od / "curve.csv", curve)
-        _curve_figure(curve, od / "curve.png", f"SAC expert, dmc {t.name}: {meta['steps']} steps\n"
-                                               f"shipped: {rets.mean():.0f} ± {rets.std():.0f} over {episodes} episodes")
+        sr = f", success {evaluation['success_rate']:.0%}" if "success_rate" in evaluation else ""
+        _curve_figure(curve, od / "curve.png", f"SAC expert, {suite} {t.name}: {meta['steps']} steps\n"
+                                               f"shipped: {rets.mean():.0f} ± {rets.std():.0f}{sr} over {episodes} "
+                                               f"episodes", suite)
     print(f"[experts] shipped {t.name} at step {meta['steps']}: return {rets.mean():.1f} ± {rets.std():.1f} "
-          f"over {episodes} episodes → {od}", flush=True)
+          f"{evaluation.get('success_rate', '')} over {episodes} episodes → {od}", flush=True)
     return card
 
 
@@ -376,15 +454,17 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         if args.command == "list":
-            for t in _tasks("dmc"):
-                d = expert_dir("dmc", t)
-                if (d / "card.json").exists():
-                    c = read_card("dmc", t)
-                    e = c["evaluation"]
-                    print(f"dmc {t:<13} steps {c['steps']:>7}  return {e['return_mean']:7.1f} ± {e['return_std']:5.1f} "
-                          f"({e['episodes']} ep.)  cpu {c['cpu_s'] / 3600:.2f} h")
-                else:
-                    print(f"dmc {t:<13} (not trained)")
+            for suite in SUITES:
+                for t in _tasks(suite):
+                    d = expert_dir(suite, t)
+                    if (d / "card.json").exists():
+                        c = read_card(suite, t)
+                        e = c["evaluation"]
+                        sr = f"  success {e['success_rate']:.0%}" if "success_rate" in e else ""
+                        print(f"{suite} {t:<13} steps {c['steps']:>7}  return {e['return_mean']:7.1f} ± "
+                              f"{e['return_std']:5.1f}{sr} ({e['episodes']} ep.)  cpu {c['cpu_s'] / 3600:.2f} h")
+                    else:
+                        print(f"{suite} {t:<13} (no SAC expert shipped)")
             return 0
         check_choice("suite", args.suite, SUITES)
         _resolve(args.suite, args.task)
@@ -399,9 +479,12 @@ def main(argv: list[str] | None = None) -> int:
             card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
         else:
             actor = load_expert(args.suite, args.task, args.out)
-            rets = evaluate_policy(actor, args.task, args.episodes, EVAL_SEED_BASE, progress=not args.no_progress)
+            ev = evaluate_episodes(actor, args.task, args.episodes, EVAL_SEED_BASE, progress=not args.no_progress)
+            rets = ev["returns"]
             card = {"task": args.task, "episodes": args.episodes, "return_mean": float(rets.mean()),
                     "return_std": float(rets.std())}
+            if "success" in ev:
+                card["success_rate"] = float(ev["success"].mean())
         print(json.dumps(card.get("evaluation", card), indent=1, default=str))
     except (ValueError, FileNotFoundError) as e:
         print(f"experts: {e}", file=sys.stderr)
