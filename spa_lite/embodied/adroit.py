@@ -175,9 +175,56 @@ class AdroitEnv(FastFrames):
 
 # ----------------------------------------------------------------------------- experts
 
-EXPERT_TASKS = ("relocate",)  # the tasks with an expert (pen: none yet, see the module docstring)
-NO_EXPERT = {"pen": "no pen expert yet: sampling MPC reached the goal in 1 of 11 episodes and no scripted in-hand "
-                    "rotation exists (spa_lite.embodied.adroit's docstring)"}
+def _pen_actor_path(out=None) -> Path:
+    from spa_lite.utils.paths import REPO_ROOT
+
+    return Path(out or REPO_ROOT / "data" / "experts") / "adroit" / "pen" / "actor.pt"
+
+
+def expert_tasks() -> tuple[str, ...]:
+    """The Adroit tasks with an expert: relocate (scripted) and pen once its SAC expert is shipped."""
+    return ("relocate", "pen") if _pen_actor_path().exists() else ("relocate",)
+
+
+EXPERT_TASKS = expert_tasks()  # at import (the paper's order)
+NO_EXPERT = {"pen": "no pen expert shipped (data/experts/adroit/pen/actor.pt is missing; train one: python -m "
+                    "spa_lite.embodied.experts train --suite adroit --task pen)"}
+
+
+@dataclass(frozen=True)
+class PenSettings:
+    """The pen expert's demo settings (part of its id)."""
+
+    dart: float = 0.0  # DART σ on the normalised action executed in a demo (the label stays the clean action)
+
+
+class PenExpert:
+    """The shipped SAC pen expert (:mod:`spa_lite.embodied.experts`, ``--suite adroit``): the deterministic actor
+    of the 45-D observation — Markov, as the state ceiling's input. ``expert()`` → :meth:`act` of the env's
+    current observation."""
+
+    def __init__(self, env: AdroitEnv, settings: PenSettings = PenSettings(), out=None) -> None:
+        from spa_lite.embodied.experts import load_expert
+
+        if env.task.name != "pen":
+            raise ValueError(f"PenExpert needs the pen env, got task={env.task.name!r}")
+        self.env, self.s = env, settings
+        self.actor = load_expert("adroit", "pen", out) if out is not None else load_expert("adroit", "pen")
+        self.info: dict = {}
+
+    def reset(self) -> None:
+        """Nothing to reset (the actor has no state)."""
+
+    def act(self, obs) -> np.ndarray:
+        return self.actor(obs)
+
+    def __call__(self) -> np.ndarray:
+        return self.act(self.env.state())
+
+
+def expert_dart(task) -> float:
+    """The DART σ of a task's demos (relocate: :attr:`RelocateScript.dart`, pen: :attr:`PenSettings.dart`)."""
+    return PenSettings().dart if resolve_adroit_task(task).name == "pen" else RelocateScript().dart
 
 
 @dataclass(frozen=True)
@@ -307,8 +354,11 @@ class RelocateExpert:
 def expert_id(task) -> str:
     """12 hex digits naming a task's expert (its source and settings): part of every demo cache key."""
     t = resolve_adroit_task(task)
-    if t.name not in EXPERT_TASKS:
-        raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(EXPERT_TASKS)}")
+    if t.name not in expert_tasks():
+        raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(expert_tasks())}")
+    if t.name == "pen":
+        src = "".join(inspect.getsource(f) for f in (PenExpert, run_expert_episode)) + repr(asdict(PenSettings()))
+        return hashlib.sha1(src.encode() + _pen_actor_path().read_bytes()).hexdigest()[:12]
     src = "".join(inspect.getsource(f) for f in (_smooth, _ramp, RelocateExpert, run_expert_episode))
     src += repr(asdict(RelocateScript()))
     return hashlib.sha1(src.encode()).hexdigest()[:12]
@@ -316,7 +366,7 @@ def expert_id(task) -> str:
 
 def make_expert(env: AdroitEnv):
     expert_id(env.task)  # refuses a task without an expert
-    return RelocateExpert(env)
+    return PenExpert(env) if env.task.name == "pen" else RelocateExpert(env)
 
 
 DEMO_SEED_BASE = 1_000_000  # as the other suites: demo k of seed s uses episode seed 1e6 + 1e4·s + k
@@ -354,9 +404,9 @@ def run_expert_episode(env: AdroitEnv, episode_seed: int, size: int | None = 64,
 
 def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert: str, keep: str = "success",
                     dart: float | None = None) -> Path:
-    """The demo cache file; ``dart`` (default: :attr:`RelocateScript.dart`, also inside ``expert``) is named."""
+    """The demo cache file; ``dart`` (default: the task's :func:`expert_dart`, also inside ``expert``) is named."""
     what = f"{CAMERA}-{size}px" if size is not None else "state"
-    dart = RelocateScript().dart if dart is None else float(dart)
+    dart = expert_dart(task) if dart is None else float(dart)
     return Path(root) / (f"adroit-v1-{task}-{what}-h{ADROIT_TASKS[task].horizon}-n{n}-s{seed}-{keep}-x{expert}"
                          f"-dart{dart:g}.npz")
 
@@ -380,7 +430,7 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
         check_range("size", size, 8, 1024, integer=True)
     check_range("seed", seed, 0, integer=True)
     check_choice("keep", keep, ("success", "all"))
-    dart = RelocateScript().dart
+    dart = expert_dart(t)
     if max_attempts_factor is None:
         max_attempts_factor = 8 if dart > 0 else 3
     check_range("max_attempts_factor", max_attempts_factor, 1, integer=True)
@@ -435,7 +485,8 @@ def _load_demos(path: Path) -> list[dict]:
 
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
-           "PEN_DROP_Z", "EXPERT_TASKS", "RelocateScript", "RelocateExpert", "expert_id", "make_expert",
+           "PEN_DROP_Z", "EXPERT_TASKS", "expert_tasks", "expert_dart", "PenSettings", "PenExpert", "RelocateScript",
+           "RelocateExpert", "expert_id", "make_expert",
            "run_expert_episode", "collect_demos", "demo_cache_path", "demo_stats", "DEMO_SEED_BASE", "PAPER_TASK_NAMES"]
 
 
