@@ -110,8 +110,9 @@ def test_pen_drop_ends_the_episode_as_v0_and_relocate_runs_its_horizon():
         assert not done and not info["dropped"] and env.horizon == 200
 
 
-def test_gym_adapter_terminates_on_a_drop_and_truncates_at_the_horizon():
-    """The RL experts' env: a drop is a true end (terminated), the horizon a time limit (truncated), never both."""
+def test_gym_adapter_runs_v1s_horizon_through_a_drop():
+    """The RL experts' env: v1's time structure (truncated at the horizon, never terminated, not even by a drop,
+    which costs v1's −5 a step instead); the evaluation env still ends at the drop."""
     from spa_lite.embodied.adroit import make_gym_env
 
     g = make_gym_env("pen", seed=7)
@@ -125,8 +126,8 @@ def test_gym_adapter_terminates_on_a_drop_and_truncates_at_the_horizon():
     assert flags[-1] == (False, True) and len(flags) == 100  # the zero action holds the pen for 100 steps
     g.reset()
     _lower_object(g.env, g.env.data.xpos[g.env._env.obj_body_id][2] - PEN_DROP_Z + 0.02)
-    _, _, terminated, truncated, info = g.step(np.zeros(24, np.float32))
-    assert terminated and not truncated and info["dropped"] and info["success"] is False
+    _, r, terminated, truncated, info = g.step(np.zeros(24, np.float32))
+    assert not terminated and not truncated and info["dropped"] and info["success"] is False and r < -4
     assert np.array_equal(g.reset(seed=0)[0], o0)  # reset(seed=k) restarts the count: seed 7 + 0
 
 

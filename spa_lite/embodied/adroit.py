@@ -112,7 +112,7 @@ class AdroitEnv(FastFrames):
     row 0 = top. An episode is a pure function of the seed and the actions.
     """
 
-    def __init__(self, task, horizon: int | None = None) -> None:
+    def __init__(self, task, horizon: int | None = None, end_on_drop: bool | None = None) -> None:
         import gymnasium as gym
         import gymnasium_robotics
 
@@ -124,6 +124,7 @@ class AdroitEnv(FastFrames):
         self.model, self.data = self._env.model, self._env.data
         self.action_dim = int(self._env.action_space.shape[0])
         self.state_dim = int(self._env.observation_space.shape[0])
+        self.end_on_drop = self.task.drop_ends if end_on_drop is None else bool(end_on_drop)
         self._renderers: dict[int, object] = {}
         self._obs = None
         self.t = 0
@@ -151,7 +152,7 @@ class AdroitEnv(FastFrames):
         ok = bool(info["success"])
         self.goal_steps += ok
         dropped = self._dropped()
-        done = self.t >= self.horizon or dropped
+        done = self.t >= self.horizon or (dropped and self.end_on_drop)
         if dropped:
             self._obs = self._obs.copy()
         return self._obs, float(reward), done, {"success": ok, "dropped": dropped, "goal_steps": self.goal_steps,
@@ -492,8 +493,12 @@ __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "ep
 
 def make_gym_env(task, seed: int = 0):
     """A gymnasium ``Env`` over :class:`AdroitEnv` for RL experts (stable-baselines3): the 45-D / 39-D float32
-    state, ``Box(-1, 1)`` actions, v1's dense reward, ``terminated`` when the pen drops (v0's ``done``: a true
-    end, SAC does not bootstrap through it) and ``truncated`` at the protocol's horizon. Episode i of the
+    state, ``Box(-1, 1)`` actions, v1's dense reward and v1's time structure: never ``terminated``,
+    ``truncated`` at the protocol's horizon (pen 100). A dropped pen does **not** end a training episode (v1:
+    −5 a step while it is down): v0's early end would reward dropping it, since pen's per-step reward
+    (orientation similarity − distance) is negative for every target that points away from the start — a
+    first SAC run with the early end dropped more pens as it trained (20 → 40 % at 25k → 50k steps). The
+    evaluation env keeps v0's end (it changes no success: a dropped pen never meets the goal). Episode i of the
     adapter is seeded ``seed + i``; ``reset(seed=k)`` restarts the count at k. ``info['success']`` is the
     episode's CortexBench verdict so far (goal held on more than ``success_steps`` steps)."""
     import gymnasium as gym
@@ -502,7 +507,7 @@ def make_gym_env(task, seed: int = 0):
         metadata = {"render_modes": []}
 
         def __init__(self) -> None:
-            self.env = AdroitEnv(task)
+            self.env = AdroitEnv(task, end_on_drop=False)
             self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
             self.action_space = gym.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
             self._base, self._next_seed = int(seed), 0
@@ -518,7 +523,7 @@ def make_gym_env(task, seed: int = 0):
         def step(self, action):
             obs, r, done, info = self.env.step(action)
             info = dict(info, success=self.env.success())
-            return obs, r, bool(info["dropped"]), bool(done and not info["dropped"]), info
+            return obs, r, False, bool(done), info
 
         def close(self) -> None:
             self.env.close()
