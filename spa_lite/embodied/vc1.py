@@ -44,13 +44,14 @@ class VC1Suite:
 
 
 def _suites() -> dict[str, VC1Suite]:
+    from spa_lite.embodied.adroit import expert_tasks
     from spa_lite.embodied.dmc import DMC_TASKS, PAPER_TASK_NAMES
     from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS
 
     mw_names = tuple(t.replace("-", " ").title() for t in VC1_METAWORLD_TASKS)
     return {s.name: s for s in (
         VC1Suite("adroit", "AD", ("relocate", "pen"), ("Relocate", "Pen"), True,
-                 "relocate only: pen has no expert yet (spa_lite.embodied.adroit)"),
+                 "" if "pen" in expert_tasks() else "relocate only: pen has no expert shipped (spa_lite.embodied.adroit)"),
         VC1Suite("metaworld", "MW", VC1_METAWORLD_TASKS, mw_names, True),
         VC1Suite("dmc", "DMC", tuple(DMC_TASKS), tuple(PAPER_TASK_NAMES[t] for t in DMC_TASKS), True),
         VC1Suite("trifinger", "TF", ("reach-cube", "move-cube"), ("Reach Cube", "Move Cube"), True),
