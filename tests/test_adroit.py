@@ -147,6 +147,7 @@ def test_experts_cli_trains_and_ships_a_pen_sac_expert_with_its_success_rate(tmp
     np.testing.assert_allclose(again["returns"], ev["returns"][:3], atol=0.05)
     curve = __import__("pandas").read_csv(out / "adroit" / "pen" / "curve.csv")
     assert list(curve["step"]) == [150, 300] and {"success_rate", "drop_rate"} <= set(curve.columns)
+    assert list(curve["episodes"]) == [experts.CURVE_EPISODES_SUITE["adroit"]] * 2
     capsys.readouterr()
     for argv, expected in [(["train", "--suite", "adroit", "--task", "walker-walk"], "task='walker-walk'"),
                            (["train", "--suite", "gym", "--task", "pen"], "suite='gym'")]:

@@ -418,7 +418,7 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
     state ceiling's; the same episodes). ``keep="success"`` (default) keeps only episodes that meet the success
     rule, trying up to ``max_attempts_factor · n`` episode seeds (demo k is episode seed 1e6 + 1e4·seed + k,
     failed attempts included; default factor 3, or 8 when the demos carry DART noise, which fails more
-    episodes); ``keep="all"`` keeps every episode. Each demo records its ``attempt`` (k) and ``dart`` σ, so
+    episodes, or 10 for pen, whose expert succeeds in about a third of its starts); ``keep="all"`` keeps every episode. Each demo records its ``attempt`` (k) and ``dart`` σ, so
     :func:`demo_stats` reports the kept fraction. Cached as one ``.npz`` under ``root`` (atomic), keyed by the
     task, size, count, seed, filter, the expert's id and the DART σ."""
     from spa_lite.utils.progress import progress as tqdm
@@ -432,8 +432,8 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
     check_range("seed", seed, 0, integer=True)
     check_choice("keep", keep, ("success", "all"))
     dart = expert_dart(t)
-    if max_attempts_factor is None:
-        max_attempts_factor = 8 if dart > 0 else 3
+    if max_attempts_factor is None:  # pen's SAC expert meets the rule in about a third of its starts
+        max_attempts_factor = 10 if t.name == "pen" else 8 if dart > 0 else 3
     check_range("max_attempts_factor", max_attempts_factor, 1, integer=True)
     path = demo_cache_path(root, t.name, size, n, seed, xid, keep, dart) if root is not None else None
     if path is not None and path.exists():

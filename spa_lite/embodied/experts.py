@@ -49,6 +49,9 @@ EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (di
 CURVE_SEED_BASE = 2_500_000  # the learning curve's evaluations: the same 5 episodes each time
 TRAIN_SEED_BASE = 3_000_000  # training episodes: 3e6 + 10_000 · seed + i
 CURVE_EPISODES = 5
+# Adroit's curve uses 20 episodes: pen's success depends so much on the target that 5 fixed starts mislead (the pen
+# run's 5 starts stayed at 0 % while 20 other starts gave 35 % at 275k steps); rows record their episode count
+CURVE_EPISODES_SUITE = {"adroit": 20}
 MIN_SHIP_EPISODES = 20
 
 # stable-baselines3 SAC settings: its defaults except
@@ -229,7 +232,8 @@ def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
     ax.fill_between(x, m - s, m + s, alpha=0.25)
     if suite == "adroit":
         ax.set_xlabel("policy steps (frame skip 5)")
-        ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, v1 dense reward)")
+        n_ep = sorted(set(curve["episodes"].dropna().astype(int))) if "episodes" in curve else [CURVE_EPISODES]
+        ax.set_ylabel(f"evaluation return ({' or '.join(map(str, n_ep))} episodes a point, v1 dense)", fontsize=8)
         if "success_rate" in curve:
             ax2 = ax.twinx()
             ax2.plot(x, 100 * curve["success_rate"].to_numpy(), color="#c0392b", marker="s", ms=3, label="success")
@@ -301,7 +305,8 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
 
     def checkpoint(model) -> None:
         nonlocal curve
-        ev = evaluate_episodes(lambda s: model.predict(s, deterministic=True)[0], t.name, CURVE_EPISODES,
+        n_curve = CURVE_EPISODES_SUITE.get(suite, CURVE_EPISODES)
+        ev = evaluate_episodes(lambda s: model.predict(s, deterministic=True)[0], t.name, n_curve,
                                CURVE_SEED_BASE, progress=False)
         rets = ev["returns"]
         n = int(model.num_timesteps)
@@ -309,6 +314,8 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
                     next_episode_seed=env._next_seed)
         row = {"step": n, "return_mean": float(rets.mean()), "return_std": float(rets.std()),
                "cpu_s": round(meta["cpu_s"], 1), "wall_s": round(meta["wall_s"], 1)}
+        if suite != "dmc":
+            row["episodes"] = n_curve
         if "success" in ev:
             row.update(success_rate=float(ev["success"].mean()), drop_rate=float(ev["dropped"].mean()))
         curve = pd.concat([curve, pd.DataFrame([row])], ignore_index=True)
