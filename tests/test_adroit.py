@@ -163,7 +163,7 @@ def _clean_expert(env):
     return RelocateExpert(env, replace(RelocateScript(), dart=0.0))
 
 
-def test_relocate_expert_relocates_the_ball_and_pen_has_none():
+def test_relocate_expert_relocates_the_ball():
     from spa_lite.embodied.adroit import expert_id, run_expert_episode
 
     with AdroitEnv("relocate") as env:
@@ -180,8 +180,36 @@ def test_relocate_expert_relocates_the_ball_and_pen_has_none():
         again = run_expert_episode(env2, 1_000_000, None, _clean_expert(env2))
     np.testing.assert_array_equal(again["actions"], eps[0]["actions"])  # deterministic
     assert len(expert_id("relocate")) == 12
-    with pytest.raises(ValueError, match="task='pen': no pen expert"):
-        expert_id("pen")
+
+
+def test_pen_without_its_shipped_actor_is_refused_naming_the_fix(monkeypatch, tmp_path):
+    from spa_lite.embodied import adroit
+
+    monkeypatch.setattr(adroit, "_pen_actor_path", lambda out=None: tmp_path / "missing" / "actor.pt")
+    assert adroit.expert_tasks() == ("relocate",)
+    with pytest.raises(ValueError, match="task='pen': no pen expert shipped.*experts train --suite adroit"):
+        adroit.expert_id("pen")
+
+
+def test_shipped_pen_expert_replays_its_card_and_beats_the_zero_action_floor():
+    """The shipped SAC pen expert, loaded without SB3, reproduces the first 3 evaluation episodes of its card
+    (return and success), its card is complete, and its success rate is above the zero action's floor
+    (2 of 50 starts, README)."""
+    from spa_lite.embodied import experts
+    from spa_lite.embodied.adroit import PenExpert, expert_id, expert_tasks, run_expert_episode
+
+    assert "pen" in expert_tasks(), "no pen expert under data/experts/adroit/pen"
+    card = experts.read_card("adroit", "pen")
+    ev = card["evaluation"]
+    assert ev["episodes"] >= 20 and len(ev["returns"]) == ev["episodes"] and card["cpu_s"] > 0
+    assert ev["success_rate"] >= 0.2 and card["versions"]["gymnasium-robotics"]
+    again = experts.evaluate_episodes(experts.load_expert("adroit", "pen"), "pen", episodes=3, progress=False)
+    np.testing.assert_allclose(again["returns"], ev["returns"][:3], atol=0.05)
+    with AdroitEnv("pen") as env:
+        ep = run_expert_episode(env, 1_000_000, None, PenExpert(env))
+        ep2 = run_expert_episode(env, 1_000_000, None, PenExpert(env))
+    np.testing.assert_array_equal(ep["actions"], ep2["actions"])  # deterministic, Markov in the 45-D state
+    assert ep["actions"].shape[1] == 24 and len(expert_id("pen")) == 12
 
 
 def test_relocate_expert_is_markov_in_the_observation():
@@ -315,3 +343,19 @@ def test_adroit_eval_refuses_bad_input(capsys):
         assert expected in capsys.readouterr().err, argv
     with pytest.raises(ValueError, match="demo_min_return"):
         adroit_eval.AdroitEvalConfig(demo_min_return=10)
+
+
+def test_demo_cache_keeps_episodes_of_different_lengths(tmp_path):
+    """A pen demo that drops the pen after meeting the rule is shorter than 100 steps: the cache pads and cuts back."""
+    from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
+
+    rng = np.random.default_rng(0)
+    demos = [{"actions": rng.normal(size=(t, 3)).astype(np.float32), "state": rng.normal(size=(t, 5)),
+              "episode_seed": k, "success": True} for k, t in enumerate((100, 73, 100))]
+    save_episode_arrays(tmp_path / "d.npz", demos, ("frames", "actions", "state"), {"episode_seed": int, "success": bool})
+    back = load_episode_arrays(tmp_path / "d.npz", ("frames", "actions", "state"), {"episode_seed": int, "success": bool})
+    assert [len(d["actions"]) for d in back] == [100, 73, 100]
+    for d, e in zip(demos, back):
+        np.testing.assert_array_equal(d["actions"], e["actions"])
+        np.testing.assert_array_equal(d["state"], e["state"])
+        assert e["episode_seed"] == d["episode_seed"] and "frames" not in e

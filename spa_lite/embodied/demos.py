@@ -117,8 +117,25 @@ def _save_npz(path: Path, arrays: dict) -> None:
 def save_episode_arrays(path, demos: list[dict], steps: tuple[str, ...], scalars) -> None:
     """Demonstration episodes → one compressed ``.npz`` (atomic, its folder made): each of ``steps`` that the
     first demo has, stacked [n, T, ...]; each of ``scalars`` (one value per episode) as [n]. The suites' demo
-    caches (DMControl, Adroit, Franka Kitchen) share it; :func:`load_episode_arrays` reads it back."""
-    arrays = {k: np.stack([d[k] for d in demos]) for k in steps if k in demos[0]}
+    caches (DMControl, Adroit, Franka Kitchen) share it; :func:`load_episode_arrays` reads it back. Episodes of
+    different lengths (an Adroit pen episode ends when the pen drops) are zero-padded to the longest, with each
+    one's length kept in ``_length`` and cut back on loading."""
+    keys = [k for k in steps if k in demos[0]]
+    lengths = np.array([len(d[keys[0]]) for d in demos]) if keys else np.zeros(0, int)
+    if keys and any(len(d[k]) != n for d, n in zip(demos, lengths) for k in keys):
+        raise ValueError(f"an episode's per-step arrays {keys} differ in length")
+    if len(set(lengths.tolist())) > 1:
+        t_max = int(lengths.max())
+
+        def pad(x):
+            out = np.zeros((t_max, *x.shape[1:]), dtype=x.dtype)
+            out[: len(x)] = x
+            return out
+
+        arrays = {k: np.stack([pad(np.asarray(d[k])) for d in demos]) for k in keys}
+        arrays["_length"] = lengths
+    else:
+        arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
     arrays.update({k: np.array([d[k] for d in demos]) for k in scalars})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -131,8 +148,10 @@ def load_episode_arrays(path, steps: tuple[str, ...], scalars: dict) -> list[dic
     with np.load(path) as z:
         a = {k: z[k] for k in z.files}
     keys = [k for k in steps if k in a]
-    return [{**{k: a[k][i] for k in keys}, **{k: typ(a[k][i]) for k, typ in scalars.items()}}
-            for i in range(len(a["episode_seed"]))]
+    n = len(a["episode_seed"])
+    length = a["_length"] if "_length" in a else [None] * n
+    return [{**{k: a[k][i][: length[i]] for k in keys}, **{k: typ(a[k][i]) for k, typ in scalars.items()}}
+            for i in range(n)]
 
 
 def collect_demos(cfg: DemoConfig, root: str | Path = DEMO_ROOT, progress: bool = True) -> Path:
