@@ -266,7 +266,7 @@ DART_ATTEMPTS_PER_DEMO = 2.76  # relocate's DART demos: 276 episodes for the 100
 
 def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in_dims: dict) -> dict:
     """Minutes of an Adroit budget (``adroit_eval.ADROIT_BUDGETS``: demos, episodes, seeds, epochs and evaluation
-    period) for ``encoders`` + the state ceiling, over both tasks (pen's env is timed although it has no expert yet);
+    period) for ``encoders`` + the state ceiling, over both tasks (pen's expert: the shipped SAC actor);
     each kept demo costs :data:`DART_ATTEMPTS_PER_DEMO` expert episodes (the scripted expert's IK not counted)."""
     from spa_lite.embodied.adroit import ADROIT_TASKS
     from spa_lite.embodied.adroit_eval import ADROIT_BUDGETS
@@ -285,7 +285,7 @@ def adroit_projection(name: str, per_task: dict, encoders: int, workers: int, in
             "epochs": b.epochs, "evaluations": evals, "encoders": encoders, "ceiling": True, "workers": workers,
             "demo_collection_min": round(demo_s / 60, 1), "bc_training_min": round(float(bc_s) / 60, 1),
             "rollouts_min": round(roll_s / 60, 1), "total_min": round(float(demo_s + roll_s + bc_s) / 60, 1),
-            "note": "both tasks; the experts' own compute is not counted (relocate: scripted IK; pen: no expert yet)"}
+            "note": "both tasks; the experts' own compute is not counted (relocate: scripted IK; pen: its SAC actor)"}
 
 
 def trifinger_step_times(size: int | None, steps: int, encoder, task: str) -> dict:
@@ -473,8 +473,8 @@ def main() -> None:
                      "adroit": out["adroit"]["projection"][f"{name}@64px"]["total_min"],
                      "trifinger": out["trifinger"]["projection"][f"{name}@64px"]["total_min"]}
             vc[name] = {"minutes": parts, "total_min": round(sum(parts.values()), 1), "tasks": 14,
-                        "missing": "Adroit's experts' own compute not counted; pen has no expert yet (its env "
-                                   "is timed and projected)"}
+                        "missing": "the experts' own compute not counted (relocate's scripted IK, pen's SAC "
+                                   "actor; training the experts is a one-off, on their cards)"}
             print("vc1", name, vc[name])
     if "dp" in suites:
         from spa_lite.embodied.diffusion import DP_BUDGETS

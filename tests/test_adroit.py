@@ -337,7 +337,7 @@ def test_adroit_eval_long_format_resumable_with_proprio(tmp_path):
 def test_adroit_eval_refuses_bad_input(capsys):
     from spa_lite.embodied import adroit_eval
 
-    for argv, expected in [(["--tasks", "pen"], "task='pen': no pen expert"), (["--tasks", "door"], "task='door'"),
+    for argv, expected in [(["--tasks", "pen,door"], "task='door'"), (["--tasks", "door"], "task='door'"),
                            (["--budget", "huge"], "budget='huge'"), (["--horizon", "300"], "horizon=300")]:
         assert adroit_eval.main(argv + ["--out", "/nonexistent/never"]) == 2
         assert expected in capsys.readouterr().err, argv

@@ -67,7 +67,7 @@ NET_ARCH = [256, 256]
 # policy steps (= 2 dm_control steps each) each task is trained to by default: the shipped experts' budgets
 # (trained here in resumed segments, e.g. 30k → 55k → 80k; each card says how many resumes)
 DEFAULT_STEPS = {"reacher-easy": 80_000, "walker-stand": 80_000, "finger-spin": 120_000,
-                 "cheetah-run": 200_000, "walker-walk": 150_000, "pen": 500_000}
+                 "cheetah-run": 200_000, "walker-walk": 150_000, "pen": 350_000}
 
 
 def _tasks(suite: str):
@@ -226,7 +226,7 @@ def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = plt.subplots(figsize=(6.4, 3.8) if suite == "adroit" else (5, 3.4))
     x, m, s = curve["step"].to_numpy(), curve["return_mean"].to_numpy(), curve["return_std"].to_numpy()
     ax.plot(x, m, marker="o", ms=3, label="return")
     ax.fill_between(x, m - s, m + s, alpha=0.25)
@@ -234,6 +234,14 @@ def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
         ax.set_xlabel("policy steps (frame skip 5)")
         n_ep = sorted(set(curve["episodes"].dropna().astype(int))) if "episodes" in curve else [CURVE_EPISODES]
         ax.set_ylabel(f"evaluation return ({' or '.join(map(str, n_ep))} episodes a point, v1 dense)", fontsize=8)
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:.0f}k"))
+        if "episodes" in curve and curve["episodes"].nunique() > 1:  # the evaluation changed size: mark where
+            ep = curve["episodes"].to_numpy()
+            for i in range(1, len(ep)):
+                if ep[i] != ep[i - 1]:
+                    ax.axvline((x[i] + x[i - 1]) / 2, color="0.5", ls=":", lw=1)
+                    ax.text((x[i] + x[i - 1]) / 2, ax.get_ylim()[1], f" {ep[i - 1]} → {ep[i]} starts", fontsize=7,
+                            va="top", color="0.35")
         if "success_rate" in curve:
             ax2 = ax.twinx()
             ax2.plot(x, 100 * curve["success_rate"].to_numpy(), color="#c0392b", marker="s", ms=3, label="success")
