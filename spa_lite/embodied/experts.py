@@ -393,7 +393,8 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
         from spa_lite.embodied.adroit import CAMERA
 
         env_fields = {"gym_id": t.gym_id, "state": f"gymnasium-robotics {t.gym_id} observation ({ameta['state_dim']}-D), "
-                      f"float32", "reward": "v1 dense reward; the episode terminates when the pen drops (v0)",
+                      f"float32", "reward": "v1 dense reward and time structure in training (a drop costs -5 a step, never "
+                                "terminates); the evaluation ends an episode at the drop (v0)",
                       "horizon": t.horizon, "camera": CAMERA, "success_rule": f"goal held > {t.success_steps} steps"}
     else:
         from spa_lite.embodied.dmc import ACTION_REPEAT, CAMERA_ID, HORIZON
