@@ -350,8 +350,8 @@ def test_demo_cache_keeps_episodes_of_different_lengths(tmp_path):
     from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
 
     rng = np.random.default_rng(0)
-    demos = [{"actions": rng.normal(size=(t, 3)).astype(np.float32), "state": rng.normal(size=(t, 5)),
-              "episode_seed": k, "success": True} for k, t in enumerate((100, 73, 100))]
+    demos = [{"actions": rng.normal(size=(t, 3)).astype(np.float32), "state": rng.normal(size=(t + 1, 5)),
+              "episode_seed": k, "success": True} for k, t in enumerate((100, 73, 100))]  # T + 1 states, as TriFinger
     save_episode_arrays(tmp_path / "d.npz", demos, ("frames", "actions", "state"), {"episode_seed": int, "success": bool})
     back = load_episode_arrays(tmp_path / "d.npz", ("frames", "actions", "state"), {"episode_seed": int, "success": bool})
     assert [len(d["actions"]) for d in back] == [100, 73, 100]

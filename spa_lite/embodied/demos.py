@@ -117,25 +117,21 @@ def _save_npz(path: Path, arrays: dict) -> None:
 def save_episode_arrays(path, demos: list[dict], steps: tuple[str, ...], scalars) -> None:
     """Demonstration episodes → one compressed ``.npz`` (atomic, its folder made): each of ``steps`` that the
     first demo has, stacked [n, T, ...]; each of ``scalars`` (one value per episode) as [n]. The suites' demo
-    caches (DMControl, Adroit, Franka Kitchen) share it; :func:`load_episode_arrays` reads it back. Episodes of
-    different lengths (an Adroit pen episode ends when the pen drops) are zero-padded to the longest, with each
-    one's length kept in ``_length`` and cut back on loading."""
-    keys = [k for k in steps if k in demos[0]]
-    lengths = np.array([len(d[keys[0]]) for d in demos]) if keys else np.zeros(0, int)
-    if keys and any(len(d[k]) != n for d, n in zip(demos, lengths) for k in keys):
-        raise ValueError(f"an episode's per-step arrays {keys} differ in length")
-    if len(set(lengths.tolist())) > 1:
-        t_max = int(lengths.max())
-
-        def pad(x):
-            out = np.zeros((t_max, *x.shape[1:]), dtype=x.dtype)
-            out[: len(x)] = x
-            return out
-
-        arrays = {k: np.stack([pad(np.asarray(d[k])) for d in demos]) for k in keys}
-        arrays["_length"] = lengths
-    else:
-        arrays = {k: np.stack([d[k] for d in demos]) for k in keys}
+    caches (DMControl, Adroit, Franka Kitchen) share it; :func:`load_episode_arrays` reads it back. A per-step
+    array whose length differs across episodes (an Adroit pen episode ends when the pen drops) is zero-padded to
+    the longest, each episode's length kept in ``_length_<key>`` and cut back on loading (the arrays of one
+    episode may differ from each other, e.g. TriFinger keeps T + 1 states for T actions)."""
+    arrays = {}
+    for k in (k for k in steps if k in demos[0]):
+        xs = [np.asarray(d[k]) for d in demos]
+        lengths = np.array([len(x) for x in xs])
+        if len(set(lengths.tolist())) > 1:
+            out = np.zeros((len(xs), int(lengths.max()), *xs[0].shape[1:]), dtype=xs[0].dtype)
+            for i, x in enumerate(xs):
+                out[i, : len(x)] = x
+            arrays[k], arrays[f"_length_{k}"] = out, lengths
+        else:
+            arrays[k] = np.stack(xs)
     arrays.update({k: np.array([d[k] for d in demos]) for k in scalars})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -149,8 +145,8 @@ def load_episode_arrays(path, steps: tuple[str, ...], scalars: dict) -> list[dic
         a = {k: z[k] for k in z.files}
     keys = [k for k in steps if k in a]
     n = len(a["episode_seed"])
-    length = a["_length"] if "_length" in a else [None] * n
-    return [{**{k: a[k][i][: length[i]] for k in keys}, **{k: typ(a[k][i]) for k, typ in scalars.items()}}
+    cut = {k: a.get(f"_length_{k}", [None] * n) for k in keys}
+    return [{**{k: a[k][i][: cut[k][i]] for k in keys}, **{k: typ(a[k][i]) for k, typ in scalars.items()}}
             for i in range(n)]
 
 
