@@ -59,13 +59,12 @@ Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downlo
 from __future__ import annotations
 
 import hashlib
-import inspect
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays, source_text
 from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
@@ -367,9 +366,9 @@ def expert_id(task) -> str:
     if t.name not in expert_tasks():
         raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(expert_tasks())}")
     if t.name == "pen":
-        src = "".join(inspect.getsource(f) for f in (PenExpert, run_expert_episode)) + repr(asdict(PenSettings()))
+        src = source_text(PenExpert, run_expert_episode) + repr(asdict(PenSettings()))
         return hashlib.sha1(src.encode() + _pen_actor_path().read_bytes()).hexdigest()[:12]
-    src = "".join(inspect.getsource(f) for f in (_smooth, _ramp, RelocateExpert, run_expert_episode))
+    src = source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
     src += repr(asdict(RelocateScript()))
     return hashlib.sha1(src.encode()).hexdigest()[:12]
 
@@ -493,6 +492,9 @@ def _save_demos(path: Path, demos: list[dict]) -> None:
 def _load_demos(path: Path) -> list[dict]:
     return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
+
+source_text(PenExpert, run_expert_episode)  # read now: the text of the code this process runs (expert ids)
+source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
            "PEN_DROP_Z", "EXPERT_TASKS", "expert_tasks", "expert_dart", "PenSettings", "PenExpert", "RelocateScript",

@@ -21,6 +21,7 @@ hand xyz + gripper opening), ``actions`` float32 [T, 4] and ``success`` bool [T]
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import io
 import json
@@ -112,6 +113,17 @@ def _save_npz(path: Path, arrays: dict) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
+
+
+@functools.lru_cache(maxsize=None)
+def source_text(*objs) -> str:
+    """The source of ``objs`` as this process first read it (the experts' ids hash it). ``inspect.getsource``
+    reads the file as it is on disk, with the line numbers of the code loaded at import: an edit made to the file
+    during a run shifted a running process's text, so one comparison's pairs carried two ids for the same expert.
+    The suites prime it at import, so a process keeps the text of the code it runs."""
+    import inspect
+
+    return "".join(inspect.getsource(o) for o in objs)
 
 
 def save_episode_arrays(path, demos: list[dict], steps: tuple[str, ...], scalars) -> None:

@@ -40,14 +40,13 @@ most 3 cm. Their measured scores are in each demo set's summary and in ``docs/no
 from __future__ import annotations
 
 import hashlib
-import inspect
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays, source_text
 from spa_lite.utils.validate import check_range
 
 TIME_STEP = 0.004  # s per simulation step (CortexBench's json)
@@ -386,8 +385,8 @@ def _expert_class(task: TriFingerTask):
 def expert_id(task) -> str:
     """12 hex digits naming a task's expert (its source, settings and the env's sampling): the demo cache key."""
     t = resolve_trifinger_task(task)
-    src = inspect.getsource(_expert_class(t)) + repr(MoveScript()) + inspect.getsource(sample_start)
-    src += inspect.getsource(TriFingerEnv.step)
+    src = source_text(_expert_class(t)) + repr(MoveScript()) + source_text(sample_start)
+    src += source_text(TriFingerEnv.step)
     return hashlib.sha1(src.encode()).hexdigest()[:12]
 
 
@@ -477,6 +476,8 @@ def _save_demos(path: Path, demos: list[dict]) -> None:
 def _load_demos(path: Path) -> list[dict]:
     return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
+
+source_text(ReachExpert), source_text(MoveExpert), source_text(sample_start), source_text(TriFingerEnv.step)  # read now
 
 __all__ = ["TRIFINGER_TASKS", "TriFingerTask", "TriFingerEnv", "resolve_trifinger_task", "sample_start", "ReachExpert",
            "MoveExpert", "MoveScript", "expert_id", "make_expert", "run_expert_episode", "goal_frame", "collect_demos",
