@@ -185,9 +185,9 @@ class AdroitEnv(FastFrames):
 # ----------------------------------------------------------------------------- experts
 
 def _pen_actor_path(out=None) -> Path:
-    from spa_lite.utils.paths import REPO_ROOT
+    from spa_lite.embodied.experts import DEFAULT_OUT, expert_dir
 
-    return Path(out or REPO_ROOT / "data" / "experts") / "adroit" / "pen" / "actor.pt"
+    return expert_dir("adroit", "pen", out or DEFAULT_OUT) / "actor.pt"
 
 
 def expert_tasks() -> tuple[str, ...]:
@@ -512,31 +512,6 @@ def make_gym_env(task, seed: int = 0):
     evaluation env keeps v0's end (it changes no success: a dropped pen never meets the goal). Episode i of the
     adapter is seeded ``seed + i``; ``reset(seed=k)`` restarts the count at k. ``info['success']`` is the
     episode's CortexBench verdict so far (goal held on more than ``success_steps`` steps)."""
-    import gymnasium as gym
+    from spa_lite.embodied.envs import seeded_gym_env
 
-    class AdroitGymEnv(gym.Env):
-        metadata = {"render_modes": []}
-
-        def __init__(self) -> None:
-            self.env = AdroitEnv(task, end_on_drop=False)
-            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
-            self.action_space = gym.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
-            self._base, self._next_seed = int(seed), 0
-
-        def reset(self, *, seed=None, options=None):
-            super().reset(seed=seed)
-            if seed is not None:  # SB3's vec env passes its own seed (0) at the first reset
-                self._next_seed = int(seed)
-            obs = self.env.reset(self._base + self._next_seed)
-            self._next_seed += 1
-            return obs, {}
-
-        def step(self, action):
-            obs, r, done, info = self.env.step(action)
-            info = dict(info, success=self.env.success())
-            return obs, r, False, bool(done), info
-
-        def close(self) -> None:
-            self.env.close()
-
-    return AdroitGymEnv()
+    return seeded_gym_env(AdroitEnv(task, end_on_drop=False), seed, lambda env: {"success": env.success()})

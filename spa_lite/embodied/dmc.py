@@ -146,35 +146,13 @@ def make_gym_env(task, seed: int = 0, action_repeat: int = ACTION_REPEAT, horizo
     observations, ``Box(-1, 1)`` actions, ``truncated`` at the horizon (never ``terminated``: DMC tasks
     have no terminal states, so SAC bootstraps through the time limit). Episode i of the adapter is
     seeded ``seed + i``; ``reset(seed=k)`` restarts the count at k."""
-    import gymnasium as gym
+    from spa_lite.embodied.envs import seeded_gym_env
 
-    class DMCGymEnv(gym.Env):
-        metadata = {"render_modes": []}
-
-        def __init__(self) -> None:
-            self.env = DMCEnv(task, action_repeat=action_repeat, horizon=horizon)
-            if not (np.all(self.env.action_low == -1) and np.all(self.env.action_high == 1)):
-                raise ValueError(f"task={self.env.task.name!r} has action bounds other than [-1, 1]")
-            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
-            self.action_space = gym.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
-            self._base, self._next_seed = int(seed), 0
-
-        def reset(self, *, seed=None, options=None):
-            super().reset(seed=seed)
-            if seed is not None:  # SB3's vec env passes its own seed (0) at the first reset
-                self._next_seed = int(seed)
-            obs = self.env.reset(self._base + self._next_seed)
-            self._next_seed += 1
-            return obs, {}
-
-        def step(self, action):
-            obs, r, done, info = self.env.step(action)
-            return obs, r, False, done, info
-
-        def close(self) -> None:
-            self.env.close()
-
-    return DMCGymEnv()
+    env = DMCEnv(task, action_repeat=action_repeat, horizon=horizon)
+    if not (np.all(env.action_low == -1) and np.all(env.action_high == 1)):
+        env.close()
+        raise ValueError(f"task={env.task.name!r} has action bounds other than [-1, 1]")
+    return seeded_gym_env(env, seed)
 
 
 # ----------------------------------------------------------------------------- expert demonstrations

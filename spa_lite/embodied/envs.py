@@ -196,6 +196,43 @@ def frames_to_tensor(frames: np.ndarray):
     return x.permute(0, 3, 1, 2).float().div_(255.0)
 
 
+def seeded_gym_env(env, seed: int = 0, extra_info=None):
+    """A gymnasium ``Env`` for RL experts (stable-baselines3) over one of the kit's suite envs (``reset(seed)`` →
+    state; ``step(a)`` → (state, reward, done, info); ``state_dim``, ``action_dim``, ``close()``): float32 state
+    observations, ``Box(-1, 1)`` actions, ``truncated`` when ``done``, never ``terminated``. Episode i of the
+    adapter is seeded ``seed + i``; ``reset(seed=k)`` restarts the count at k (``_next_seed`` is the count, which
+    a resumed training restores). ``extra_info(env)`` → a dict merged into each step's info."""
+    import gymnasium as gym
+
+    class SeededGymEnv(gym.Env):
+        metadata = {"render_modes": []}
+
+        def __init__(self) -> None:
+            self.env = env
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.state_dim,), np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (env.action_dim,), np.float32)
+            self._base, self._next_seed = int(seed), 0
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            if seed is not None:  # SB3's vec env passes its own seed (0) at the first reset
+                self._next_seed = int(seed)
+            obs = self.env.reset(self._base + self._next_seed)
+            self._next_seed += 1
+            return obs, {}
+
+        def step(self, action):
+            obs, r, done, info = self.env.step(action)
+            if extra_info is not None:
+                info = dict(info, **extra_info(self.env))
+            return obs, r, False, bool(done), info
+
+        def close(self) -> None:
+            self.env.close()
+
+    return SeededGymEnv()
+
+
 class FastFrames:
     """Rendering and lifetime shared by the suite envs (DMControl, Adroit, Franka Kitchen): one
     ``mujoco.Renderer`` per square size with the kit's fast look (shadows, reflections and multisampling
