@@ -8,6 +8,7 @@
     │            ├── render: RenderConfig           (render/neus.py)
     │            └── loss:   LossConfig             (losses.py)
     │        |   MAEConfig                          (model/mae.py)
+│        |   SupConfig                          (model/supervised.py: positive controls)
     │        |   None                               (random init: nothing is trained)
     └── train:   TrainConfig                        (train/config.py)
 
@@ -31,12 +32,13 @@ from spa_lite.losses import LossConfig
 from spa_lite.model.encoder import ENCODER_PRESETS, LEGACY_ENCODER_KEYS, EncoderConfig
 from spa_lite.model.mae import MAEConfig
 from spa_lite.model.spa import SPAConfig
+from spa_lite.model.supervised import SupConfig
 from spa_lite.render.neus import RenderConfig
 from spa_lite.train.config import TrainConfig
 from spa_lite.utils.config import from_dict, resolve_key, with_overrides
 from spa_lite.utils.validate import check_choice, check_range
 
-METHODS = ("spa", "mae", "random")
+METHODS = ("spa", "mae", "random", "sup")  # sup: the supervised positive controls (issue 26)
 SIZES = tuple(ENCODER_PRESETS)  # encoder presets: tiny, small, vit-b, vit-l
 
 
@@ -46,18 +48,20 @@ class PretrainConfig:
     optimisation. Defaults = the ``spa-tiny`` preset."""
 
     encoder: EncoderConfig = field(default_factory=EncoderConfig)  # the ViT being pre-trained
-    model: SPAConfig | MAEConfig | None = field(default_factory=SPAConfig)  # the method (None = random init)
+    model: SPAConfig | MAEConfig | SupConfig | None = field(default_factory=SPAConfig)  # the method (None = random init)
     train: TrainConfig = field(default_factory=TrainConfig)  # optimiser, schedule, EMA, checkpoints
 
     def __post_init__(self) -> None:
         for name, cls in (("encoder", EncoderConfig), ("train", TrainConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be a {cls.__name__}")
-        if not (self.model is None or isinstance(self.model, (SPAConfig, MAEConfig))):
-            raise ValueError(f"model={self.model!r} must be an SPAConfig, an MAEConfig or None (random init)")
+        if not (self.model is None or isinstance(self.model, (SPAConfig, MAEConfig, SupConfig))):
+            raise ValueError(f"model={self.model!r} must be an SPAConfig, an MAEConfig, a SupConfig or None (random init)")
 
     @property
     def method(self) -> str:
+        if isinstance(self.model, SupConfig):
+            return "sup"
         return "spa" if isinstance(self.model, SPAConfig) else "mae" if isinstance(self.model, MAEConfig) else "random"
 
 
@@ -73,6 +77,8 @@ _MAE = {"tiny": MAEConfig(decoder_embed_dim=128, decoder_depth=2, decoder_num_he
         "small": MAEConfig(decoder_embed_dim=256, decoder_depth=4, decoder_num_heads=8),
         "vit-b": MAEConfig(decoder_embed_dim=512, decoder_depth=8, decoder_num_heads=16),
         "vit-l": MAEConfig(decoder_embed_dim=512, decoder_depth=8, decoder_num_heads=16)}
+# The positive controls' head is the same at every size (it is scaffolding, never released).
+_SUP = {size: SupConfig() for size in SIZES}
 # Optimisation per size: tiny fits minutes on 2 CPU cores; vit-b/l follow the paper per GPU (batch 2 ×
 # 8 accumulation steps; lr scaled down from 8e-4 for a single GPU's batch of 16).
 _TRAIN = {"tiny": TrainConfig(),
@@ -82,13 +88,14 @@ _TRAIN = {"tiny": TrainConfig(),
 
 PRESETS: dict[str, PretrainConfig] = {
     f"{method}-{size}": PretrainConfig(encoder=EncoderConfig(**ENCODER_PRESETS[size]),
-                                       model={"spa": _SPA, "mae": _MAE, "random": {}}[method].get(size),
+                                       model={"spa": _SPA, "mae": _MAE, "random": {}, "sup": _SUP}[method].get(size),
                                        train=_TRAIN[size])
     for method in METHODS for size in SIZES
 }
 PRESET_DESCRIPTIONS = {
     name: {"spa": "SPA: volume rendering of colour, depth and semantics", "mae": "MAE: masked-patch pixel reconstruction",
-           "random": "random init: the seeded, untrained encoder"}[cfg.method]
+           "random": "random init: the seeded, untrained encoder",
+               "sup": "positive control: supervised 3D labels (model.target depth|xyz); a calibrator, not a method"}[cfg.method]
           + f"; {name.split('-', 1)[1]} encoder" + (" (paper sizes)" if name.endswith(("vit-b", "vit-l")) else " (CPU sizes)")
     for name, cfg in PRESETS.items()
 }
@@ -194,6 +201,8 @@ def from_run_config(run_config: Mapping[str, Any]) -> PretrainConfig:
         if model_dict.get("mask_ratio") is None:
             model_dict["mask_ratio"] = legacy_mask if legacy_mask is not None else MAEConfig.mask_ratio
         model = from_dict(MAEConfig, model_dict, "model")
+    elif method == "sup":
+        model = from_dict(SupConfig, model_dict, "model")
     else:
         model = None
     return PretrainConfig(encoder=from_dict(EncoderConfig, encoder, "encoder"), model=model,

@@ -4,6 +4,8 @@ Methods (Finding 5's comparison, on the same data, encoder, steps and augmentati
 
 - ``spa``: :class:`spa_lite.model.spa.SPAModel` — volume rendering of colour, depth, semantics;
 - ``mae``: :class:`spa_lite.model.mae.MAEModel` — pixel reconstruction of masked patches;
+- ``sup``: :class:`spa_lite.model.supervised.SupModel` — the positive controls (depth + normals, or
+  scene-frame xyz + camera pose, regressed from ground truth; instrument calibrators, not methods);
 - ``random``: no training; the run folder holds the seeded, untrained encoder, so downstream
   code treats it like the others.
 
@@ -41,6 +43,7 @@ from spa_lite.configs import METHODS, PRESETS as CONFIG_PRESETS, SIZES, Pretrain
 from spa_lite.model.encoder import ViTEncoder, freeze
 from spa_lite.model.mae import MAEModel
 from spa_lite.model.spa import SPAModel
+from spa_lite.model.supervised import SupModel
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json
 from spa_lite.utils.validate import check_choice, check_range
@@ -55,7 +58,7 @@ def build_model(cfg: PretrainConfig) -> torch.nn.Module:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.train.seed)
         encoder = ViTEncoder(cfg.encoder)
-        model = {"mae": MAEModel, "spa": SPAModel}[cfg.method](encoder, cfg.model) if cfg.model else encoder
+        model = {"mae": MAEModel, "spa": SPAModel, "sup": SupModel}[cfg.method](encoder, cfg.model) if cfg.model else encoder
     if cfg.train.init_from is not None:
         init_encoder(encoder, cfg.train.init_from)
     return model

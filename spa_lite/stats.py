@@ -13,12 +13,19 @@ Conventions (written once, here):
 - "A is better than B" is claimed only from :func:`paired_difference`: both measured on the
   *same* units (same held-out pairs, same episode seeds), the interval of the mean difference
   excluding 0. :func:`verdict` turns that into words.
+- Interval bounds are compared with a tolerance (:data:`ZERO_TOL`): a bound within 1e-9 of the value
+  reads as including it, so floating-point noise in a difference of identical runs decides nothing.
+- A table that makes many comparisons is corrected for multiplicity with Holm's step-down
+  (:func:`holm_adjust`, :func:`add_holm`) on the bootstrap p-values (:func:`bootstrap_p_value`, the
+  two-sided percentile-bootstrap p of "the mean is 0", the one whose 95 % interval is the reported one).
 - :func:`binomial_power` answers "how many episodes per task resolve a difference δ in a
   T-task mean success rate" with the normal approximation of two independent binomials
   (or, paired, of their difference), which is what the embodied budgets print.
 
 scipy is used for the normal quantiles; the resampling is a few lines of numpy, because
-``scipy.stats.bootstrap`` has no cluster or stratified resampling.
+``scipy.stats.bootstrap`` has no cluster or stratified resampling. Holm's correction is six lines here
+because scipy has only Benjamini–Hochberg (``scipy.stats.false_discovery_control``), and statsmodels'
+``multipletests`` would be a heavy dependency for it.
 """
 from __future__ import annotations
 
@@ -29,6 +36,8 @@ from typing import Sequence
 import numpy as np
 
 from spa_lite.utils.validate import check_range
+
+ZERO_TOL = 1e-9  # an interval bound this close to the tested value counts as touching it
 
 
 @dataclass
@@ -41,12 +50,14 @@ class Interval:
     level: float  # coverage the interval aims at (0.95)
     n_units: int  # independent units resampled (scenes, episodes, ...)
     n_boot: int  # bootstrap resamples
+    p_value: float | None = None  # two-sided bootstrap p of "the mean is 0" (bootstrap_p_value); None: not computed
 
     def as_dict(self) -> dict:
         return asdict(self)
 
-    def excludes(self, value: float = 0.0) -> bool:
-        return not (self.lo <= value <= self.hi)
+    def excludes(self, value: float = 0.0, tol: float = ZERO_TOL) -> bool:
+        """True when ``value`` lies outside [lo − tol, hi + tol]: a bound within ``tol`` of it includes it."""
+        return not (self.lo - tol <= value <= self.hi + tol)
 
     def __str__(self) -> str:
         return f"{self.estimate:.4g} [{self.lo:.4g}, {self.hi:.4g}]"
@@ -104,7 +115,52 @@ def bootstrap_ci(values, groups=None, strata=None, n_boot: int = 2000, level: fl
     est, reps, units = _resampled_means(v, g, s, n_boot, rng)
     a = (1.0 - level) / 2.0
     lo, hi = np.quantile(reps, [a, 1.0 - a])
-    return Interval(float(est), float(lo), float(hi), level, units, n_boot)
+    return Interval(float(est), float(lo), float(hi), level, units, n_boot, bootstrap_p_value(reps))
+
+
+def bootstrap_p_value(replicates, value: float = 0.0, tol: float = ZERO_TOL) -> float:
+    """Two-sided percentile-bootstrap p-value of "the statistic is ``value``": twice the smaller share of
+    replicates on either side of it (replicates within ``tol`` count on both sides), at most 1.
+
+    The smallest level whose percentile interval just touches ``value``: p < 1 − level exactly when the
+    interval at ``level`` excludes it (up to the quantiles' interpolation). With B replicates it is never
+    below 2 / (B + 1)'s neighbourhood: report it as "< 1/B" when it is 0.
+    """
+    r = np.asarray(replicates, dtype=np.float64)
+    if r.ndim != 1 or r.size == 0:
+        raise ValueError(f"replicates must be a non-empty 1-D array, got shape {r.shape}")
+    below = float(np.mean(r <= value + tol))
+    above = float(np.mean(r >= value - tol))
+    return float(min(1.0, 2.0 * min(below, above)))
+
+
+def holm_adjust(p_values) -> np.ndarray:
+    """Holm's (1979) step-down adjusted p-values, in the input order: sort ascending, multiply the
+    k-th smallest (0-based) by m − k, take the running maximum, cap at 1. Rejecting where the adjusted
+    p < α controls the family-wise error rate at α over the m comparisons."""
+    p = np.asarray(p_values, dtype=np.float64)
+    if p.ndim != 1 or np.any(~np.isfinite(p)) or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"p_values={list(np.atleast_1d(p))!r} must be a 1-D list of numbers in [0, 1]")
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    adj = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    out = np.empty(m)
+    out[order] = adj
+    return out
+
+
+def add_holm(rows: list[dict], alpha: float = 0.05, p_key: str = "p_value") -> list[dict]:
+    """Rows of one comparison table, each with a p-value under ``p_key`` (None: the row takes no part),
+    gain ``p_holm`` (the Holm-adjusted p over the rows that have one), ``resolved_holm`` (p_holm < α) and
+    ``holm_m`` (the number of comparisons corrected over). Returns the same list."""
+    check_range("alpha", alpha, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+    idx = [i for i, r in enumerate(rows) if r.get(p_key) is not None and np.isfinite(r[p_key])]
+    adj = holm_adjust([rows[i][p_key] for i in idx]) if idx else []
+    for r in rows:
+        r.update(p_holm=None, resolved_holm=None, holm_m=len(idx))
+    for i, a in zip(idx, adj):
+        rows[i].update(p_holm=float(a), resolved_holm=bool(a < alpha))
+    return rows
 
 
 def paired_difference(a, b, groups=None, strata=None, n_boot: int = 2000, level: float = 0.95,
@@ -169,4 +225,5 @@ def binomial_power(rates: Sequence[float], episodes: int | None = None, delta: f
     return out
 
 
-__all__ = ["Interval", "bootstrap_ci", "paired_difference", "verdict", "binomial_power", "z_quantile"]
+__all__ = ["Interval", "ZERO_TOL", "bootstrap_ci", "paired_difference", "verdict", "binomial_power", "z_quantile",
+           "bootstrap_p_value", "holm_adjust", "add_holm"]

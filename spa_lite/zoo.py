@@ -53,7 +53,14 @@ RECIPES: dict[str, dict[str, Any]] = {
     "spa-tiny-maeinit-leakfree-seed1": dict(method="spa", preset="tiny", steps=2000, releases=(2000,),
                                             overrides={"init_from": "zoo:mae-tiny-2k", "layer_decay": 0.8,
                                                        "bounds_mode": "cameras", "seed": 1}),
+    # positive controls (issue 26): the same encoder, data, batch, steps and optimiser, trained on
+    # ground-truth 3D labels the methods never see; instrument calibrators, never competitors
+    "sup-depth": dict(method="sup", preset="tiny", steps=5000, releases=(2000, 5000),
+                      overrides={"model.target": "depth"}),
+    "sup-xyz": dict(method="sup", preset="tiny", steps=5000, releases=(2000, 5000),
+                    overrides={"model.target": "xyz"}),
 }
+POSITIVE_CONTROLS = ("sup-depth", "sup-xyz")  # recipes whose releases calibrate instruments
 
 
 def run_dir(recipe: str, root: str | Path = "results/zoo") -> Path:
@@ -308,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["RECIPES", "ZOO_DATA", "run_dir", "train_recipe", "zoo_dataset", "zoo_dir", "list_releases", "read_card",
-           "zoo_path", "release", "release_name", "verify_release", "reference_images", "make_reference_images",
+           "zoo_path", "release", "POSITIVE_CONTROLS", "release_name", "verify_release", "reference_images", "make_reference_images",
            "reference_features", "feature_agreement", "sha256_file"]
 
 

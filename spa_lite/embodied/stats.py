@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-from spa_lite.stats import Interval, verdict, z_quantile
+from spa_lite.stats import Interval, add_holm, bootstrap_p_value, verdict, z_quantile
 from spa_lite.utils.validate import check_choice, check_range
 
 EPISODE_COLUMNS = ["task", "method", "seed", "episode", "episode_seed", "success", "success_any",
@@ -105,7 +105,7 @@ def hierarchical_bootstrap(values, strata, clusters, n_boot: int = 2000, level: 
     est, reps, info = hierarchical_replicates(values, strata, clusters, n_boot, seed, resample)
     a = (1.0 - level) / 2.0
     lo, hi = np.quantile(reps, [a, 1.0 - a])
-    return Interval(float(est), float(lo), float(hi), level, info["units"], n_boot)
+    return Interval(float(est), float(lo), float(hi), level, info["units"], n_boot, bootstrap_p_value(reps))
 
 
 def check_episodes(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -218,7 +218,8 @@ def compare_methods(episodes: pd.DataFrame, methods: list[str] | None = None, va
                     n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> list[dict]:
     """Every pair of ``methods`` (default: all, in order of appearance): the paired difference
     of their mean success rates with its interval, the verdict, and the observed resolvable
-    difference."""
+    difference; Holm-corrected over the table's comparisons (``p_value``, ``p_holm``, ``resolved_holm``,
+    ``holm_m``: :func:`spa_lite.stats.add_holm`)."""
     df = check_episodes(episodes)
     methods = list(dict.fromkeys(df["method"])) if methods is None else list(methods)
     out = []
@@ -228,8 +229,9 @@ def compare_methods(episodes: pd.DataFrame, methods: list[str] | None = None, va
             out.append({"a": a, "b": b, "difference": d.as_dict(),
                         "verdict": verdict(d, a, b, lower_is_better=False),
                         "resolvable_difference": resolvable_difference(df, a, b, value, n_boot=n_boot, seed=seed),
-                        "unit": "percentage points of the mean success rate over tasks"})
-    return out
+                        "unit": "percentage points of the mean success rate over tasks",
+                        "p_value": d.p_value})
+    return add_holm(out)
 
 
 __all__ = ["EPISODE_COLUMNS", "UNIT", "RESAMPLE", "hierarchical_replicates", "hierarchical_bootstrap",

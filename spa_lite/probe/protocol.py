@@ -16,7 +16,20 @@ the numbers in the README were measured with 1,000 ``objects`` scenes (100 held 
   target flips sign; and without early stopping a probe on pure-noise features memorises the
   training pairs and scores *worse* than the best constant, so no row of the table can be
   read against the constant. Every table then carries the control rows of
-  :mod:`spa_lite.probe.controls`.
+  :mod:`spa_lite.probe.controls`. Fitting is made robust (issue 32): features are standardised
+  with the *fit* split's per-dimension mean and sd before the probe's BatchNorm, the learning rate
+  and weight decay are chosen from one small grid (:data:`LR_GRID` × :data:`WD_GRID`, the same
+  for every encoder and control) by validation MSE on the first probe seed, and the patience
+  counter starts only after the OneCycle warm-up (a probe whose validation error rises while its
+  learning rate does must not be stopped there — that is how fits ended at epoch 3–5 near the
+  constant).
+
+Every result is also checked for a **failed fit** (:func:`fit_status`): a probe whose error on its
+own *training* pairs stays above :data:`FIT_MARGIN` (90 %) of the best constant's training error,
+on translation and on rotation alike, did not fit what it was given; it is marked
+``fit: "failed"`` in ``result.json`` and every table, and verdicts skip it, naming why. (A noise
+control may pass it: with few training pairs a probe can memorise noise before it stops; its
+held-out error, at the constant's, is what the noise row is for.)
 
 The held-out split is the dataset's ``val`` split in both (the last 10 % of scenes).
 
@@ -42,6 +55,10 @@ class Protocol:
     patience: int | None  # epochs without validation improvement before stopping (None = never stop)
     view_sampling: str  # view rule the protocol's dataset is built with (spa_lite.data)
     window_share: float | None  # window as a share of the trajectory (view_sampling="window")
+    standardize: bool = False  # standardise features with the fit split's mean / sd before the probe
+    lr_grid: tuple[float, ...] | None = None  # learning rates tried on the val split (None: cfg.lr only)
+    wd_grid: tuple[float, ...] | None = None  # weight decays tried on the val split (None: cfg.weight_decay)
+    patience_after_warmup: bool = False  # count patience only once the OneCycle warm-up is over
 
     def __post_init__(self) -> None:
         check_range("val_fraction", self.val_fraction, 0.0, 0.5, hi_inclusive=False)
@@ -51,16 +68,47 @@ class Protocol:
                 raise ValueError(f"patience={self.patience} needs val_fraction > 0; allowed: patience=None "
                                  f"when val_fraction=0")
         check_choice("view_sampling", self.view_sampling, ("interval", "window"))
+        for name in ("lr_grid", "wd_grid"):
+            grid = getattr(self, name)
+            if grid is not None:
+                if self.val_fraction == 0:
+                    raise ValueError(f"{name}={grid!r} needs a validation split (val_fraction > 0) to choose on")
+                if len(grid) == 0:
+                    raise ValueError(f"{name}=() must hold at least one value, or be None")
+                for v in grid:
+                    check_range(name, v, 0.0, lo_inclusive=name == "wd_grid")
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        for k in ("lr_grid", "wd_grid"):
+            d[k] = list(d[k]) if d[k] is not None else None
+        return d
 
 
 PROTOCOLS: dict[str, Protocol] = {
     "paper": Protocol("paper", val_fraction=0.0, patience=None, view_sampling="interval", window_share=None),
-    "controlled": Protocol("controlled", val_fraction=0.1, patience=10, view_sampling="window", window_share=0.25),
+    "controlled": Protocol("controlled", val_fraction=0.1, patience=10, view_sampling="window", window_share=0.25,
+                           standardize=True, lr_grid=(3e-4, 1e-3, 3e-3), wd_grid=(0.01, 0.1),
+                           patience_after_warmup=True),
 }
 DEFAULT_PROTOCOL = "controlled"
+LR_GRID, WD_GRID = PROTOCOLS["controlled"].lr_grid, PROTOCOLS["controlled"].wd_grid
+FIT_MARGIN = 0.9  # a fit whose train error stays above this share of the constant's train error failed
+FIT_METRICS = ("translation_error", "rotation_error_deg")
+
+
+def fit_status(train_error: dict, constant_train_error: dict, margin: float = FIT_MARGIN,
+               metrics=FIT_METRICS) -> dict:
+    """``{"fit": "ok" | "failed", "ratio": {metric: train / constant}, "margin", "rule"}``.
+
+    Failed when every metric's training error is above ``margin`` × the best constant's training error
+    (the probe learnt nothing it could use even on the pairs it was fitted on)."""
+    check_range("margin", margin, 0.0, 1.0, lo_inclusive=False)
+    ratio = {m: float(train_error[m]) / max(float(constant_train_error[m]), 1e-12) for m in metrics}
+    failed = all(r > margin for r in ratio.values())
+    return {"fit": "failed" if failed else "ok", "ratio": ratio, "margin": margin,
+            "rule": f"failed when train error > {margin:g} x the best constant's train error on every one of "
+                    f"{list(metrics)}"}
 
 
 def get_protocol(protocol: str | Protocol) -> Protocol:
@@ -123,5 +171,5 @@ def split_scenes(scene_ids: list[str], val_fraction: float) -> tuple[list[str], 
     return order[:-n_val], order[-n_val:]
 
 
-__all__ = ["Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "PROBE_FAMILY", "get_protocol", "dataset_options",
+__all__ = ["Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "LR_GRID", "WD_GRID", "FIT_MARGIN", "FIT_METRICS", "fit_status", "PROBE_FAMILY", "get_protocol", "dataset_options",
            "check_data_family", "split_scenes"]

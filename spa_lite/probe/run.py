@@ -42,10 +42,11 @@ import torch.nn as nn
 from spa_lite.probe.controls import is_control, pair_features, parse_control, view_features
 from spa_lite.probe.features import DEFAULT_CACHE, POOLINGS, cached_features, data_fingerprint, encoder_fingerprint
 from spa_lite.probe.geometry import translation_scale
-from spa_lite.probe.protocol import DEFAULT_PROTOCOL, check_data_family, get_protocol, split_scenes
+from spa_lite.probe.protocol import DEFAULT_PROTOCOL, check_data_family, fit_status, get_protocol, split_scenes
 from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
                                    summary_frame)
-from spa_lite.probe.train import ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, targets
+from spa_lite.probe.train import (ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, standardizer,
+                                   targets, warmup_epochs)
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
@@ -195,9 +196,14 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     feats = {}
     home = module_device(module) if module is not None else torch.device("cpu")
     dev = dev or home  # where the probe trains
+    collapse = None
     if module is not None:
         module.to(dev)
     try:
+        if module is not None:  # the collapse diagnostic on the held-out split's first images (issue 32)
+            from spa_lite.probe.collapse import dataset_images, encoder_collapse
+
+            collapse = encoder_collapse(module, dataset_images(held_ds), image_size=image_size)
         for split, ds in (("train", train_ds), ("heldout", held_ds)):
             if control is not None:
                 feats[split] = view_features(control, ds, split, progress=progress)
@@ -220,6 +226,9 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
              if translation_norm == "mean" else 1.0)
     y = {k: targets(p, scale) for k, p in pairs.items()}
     x = {k: pair_features(control, p, scale, k) if control is not None else p["x"] for k, p in pairs.items()}
+    if proto.standardize and (control is None or control.needs_probe):
+        mu, sd = standardizer(x["fit"])
+        x = {k: (v - mu) / sd for k, v in x.items()}
     family, data_params = _data_description(data, train_ds, feats)
     v = int(feats["train"]["features"].shape[1])
     n_train_pairs = len(train_ds) * v * (v - 1)  # every ordered pair of the dataset's train split
@@ -239,6 +248,13 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     out = Path(out)
     seed_dir = out / "seeds"
     per_seed, frames = [], []
+    min_epochs = warmup_epochs(cfg) if proto.patience_after_warmup else 0
+    needs_probe = control is None or control.needs_probe
+    selection, first_fit = None, None
+    if needs_probe and (proto.lr_grid or proto.wd_grid) and "val" in x:
+        selection, first_fit = _select_hyper(x, y, cfg, proto, seed, dev, out, params, min_epochs, progress)
+        cfg = ProbeConfig(**{**cfg.to_dict(), "lr": selection["chosen"]["lr"],
+                             "weight_decay": selection["chosen"]["weight_decay"]})
     for s in range(seed, seed + seeds):
         jpath, cpath = seed_dir / f"seed_{s}.json", seed_dir / f"pairs_seed_{s}.csv"
         if jpath.is_file() and cpath.is_file() and _same_run(read_json(jpath).get("params"), params):
@@ -252,14 +268,18 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
             info = {"epochs_run": 0, "best_epoch": 0, "val_mse": [], "train_mse": []}
         else:
             val = (x["val"].to(dev), y["val"].to(dev)) if "val" in x else None
-            probe, info = fit_probe(x["fit"].to(dev), y["fit"].to(dev), cfg, seed=s, progress=progress,
-                                    desc=f"probe seed {s}", val=val, patience=proto.patience)
+            if s == seed and first_fit is not None:  # the grid's fit at the chosen point is this seed's fit
+                probe, info = first_fit
+            else:
+                probe, info = fit_probe(x["fit"].to(dev), y["fit"].to(dev), cfg, seed=s, progress=progress,
+                                        desc=f"probe seed {s}", val=val, patience=proto.patience,
+                                        min_epochs=min_epochs)
             preds = {k: predict(probe, v.to(dev)).cpu() for k, v in x.items()}
         errs = {k: pair_errors(preds[k], y[k]) for k in y}
         record = {"seed": s, "errors": _errors_summary(errs["heldout"], scale),
                   "train_errors": _errors_summary(errs["fit"], scale),
                   "val_errors": _errors_summary(errs["val"], scale) if "val" in errs else None,
-                  "fit": info, "params": params, "device": str(dev)}
+                  "fit": info, "lr": cfg.lr, "weight_decay": cfg.weight_decay, "params": params, "device": str(dev)}
         df = _pairs_frame(name, pooling, s, parts["heldout"], pairs["heldout"], errs["heldout"])
         atomic_write_csv(cpath, df)
         atomic_write_json(jpath, record)
@@ -280,11 +300,52 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
                            if per_seed[0]["val_errors"] is not None else None)
     result["epochs"] = {"run": [e["fit"]["epochs_run"] for e in per_seed],
                         "best": [e["fit"]["best_epoch"] for e in per_seed]}
+    const_train = _errors_summary(pair_errors(mean_predictor(y["fit"], y["fit"].shape[0]), y["fit"]), scale)
+    result["constant_train_error"] = const_train
+    if needs_probe:
+        result["fit"] = fit_status(result["train_error"], const_train)
+    else:
+        result["fit"] = {"fit": "n/a", "ratio": None, "margin": None, "rule": "no probe: the constant itself"}
+    result["selection"] = selection
+    result["collapse"] = collapse
     result["params"] = {**params, "seed": seed, "seeds": seeds, "n_boot": n_boot, "device": str(dev)}
     result["environment"] = environment_info()
     atomic_write_csv(out / "pairs.csv", all_pairs)
     atomic_write_json(out / "result.json", result)
     return result
+
+
+def _select_hyper(x: dict, y: dict, cfg: ProbeConfig, proto, seed: int, dev, out: Path, params: dict,
+                  min_epochs: int, progress: bool) -> tuple[dict, tuple | None]:
+    """The protocol's (lr, weight decay) grid fitted on the first probe seed, each scored by its best
+    validation MSE; the lowest wins (ties: the first in grid order). Returns the selection record (also
+    written to ``out/selection.json``, reused by a rerun with the same params) and the chosen fit
+    ``(probe, info)`` (None when the record was reused)."""
+    from spa_lite.utils.io import atomic_write_json
+
+    path = out / "selection.json"
+    lrs, wds = proto.lr_grid or (cfg.lr,), proto.wd_grid or (cfg.weight_decay,)
+    if path.is_file():
+        saved = read_json(path)
+        if _same_run(saved.get("params"), params) and saved.get("seed") == seed:
+            return saved["selection"], None
+    grid, fits = [], {}
+    val = (x["val"].to(dev), y["val"].to(dev))
+    for lr in lrs:
+        for wd in wds:
+            c = ProbeConfig(**{**cfg.to_dict(), "lr": lr, "weight_decay": wd})
+            probe, info = fit_probe(x["fit"].to(dev), y["fit"].to(dev), c, seed=seed, progress=progress,
+                                    desc=f"probe grid lr={lr:g} wd={wd:g}", val=val, patience=proto.patience,
+                                    min_epochs=min_epochs)
+            grid.append({"lr": lr, "weight_decay": wd, "val_mse": float(min(info["val_mse"])),
+                         "best_epoch": info["best_epoch"], "epochs_run": info["epochs_run"]})
+            fits[(lr, wd)] = (probe, info)
+    best = min(grid, key=lambda g: g["val_mse"])
+    selection = {"grid": grid, "chosen": {"lr": best["lr"], "weight_decay": best["weight_decay"]},
+                 "rule": "lowest validation MSE of the first probe seed over the protocol's lr x weight-decay grid",
+                 "seed": seed}
+    atomic_write_json(path, {"params": params, "seed": seed, "selection": selection})
+    return selection, fits[(best["lr"], best["weight_decay"])]
 
 
 def folder_name(encoder, pooling: str | None) -> str:

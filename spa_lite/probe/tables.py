@@ -5,7 +5,9 @@
   interval over held-out scenes, train error beside it, seeds and epochs; controls first.
 - :func:`paired_differences` — "A better than B" only from here: the per-pair errors of two rows
   on the *same* held-out pairs (averaged over probe seeds), their difference bootstrapped over
-  held-out scenes (:func:`spa_lite.stats.paired_difference`), and :func:`spa_lite.stats.verdict`.
+  held-out scenes (:func:`spa_lite.stats.paired_difference`), and :func:`spa_lite.stats.verdict`;
+  Holm-corrected over the table's comparisons (``p_holm``, ``holm``); rows whose probe failed to fit
+  its training pairs (``fit: failed``, :func:`spa_lite.probe.protocol.fit_status`) are skipped, named.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from spa_lite.stats import bootstrap_ci, paired_difference, verdict
+from spa_lite.stats import add_holm, bootstrap_ci, paired_difference, verdict
 
 METRICS = ("translation_error", "translation_error_m", "rotation_error_rad", "rotation_error_deg")
 PAIR_KEY = ["scene_id", "view_a", "view_b"]  # one held-out pair
@@ -95,7 +97,7 @@ def summary_frame(results: Sequence[dict]) -> pd.DataFrame:
                          "ci_estimate": iv.get("estimate", np.nan), "ci_lo": iv.get("lo", np.nan),
                          "ci_hi": iv.get("hi", np.nan), "ci_scenes": iv.get("n_units", np.nan),
                          "train_error": (r.get("train_error") or {}).get(m, np.nan),
-                         "mean_predictor": r["mean_predictor"][m]})
+                         "mean_predictor": r["mean_predictor"][m], "fit": fit_of(r)})
     return pd.DataFrame(rows)
 
 
@@ -134,6 +136,10 @@ def probe_table(results: Sequence[dict], digits: int = 1) -> pd.DataFrame:
         ep = r.get("epochs", {}).get("best", [])
         row["epochs"] = "/".join(map(str, ep)) if ep else "-"
         row["held-out scenes"] = r["interval"]["translation_error"]["n_units"]
+        row["fit"] = fit_of(r)
+        c = r.get("collapse")
+        row["RankMe cls/patch"] = f"{c['cls']['rankme']:.1f}/{c['patch']['rankme']:.1f}" if c else "-"
+        row["var. share cls/patch"] = f"{c['cls']['variance_share']:.3f}/{c['patch']['variance_share']:.3f}" if c else "-"
         out.append(row)
     return pd.DataFrame(out)
 
@@ -175,6 +181,19 @@ def control_checks(results: Sequence[dict], metrics: Sequence[str] = ("translati
     return pd.DataFrame(rows, columns=["check", "metric", "passed", "detail"])
 
 
+def fit_of(result: dict) -> str:
+    """``"ok"``, ``"failed"`` or ``"n/a"`` (the constant; results written before the check: ``"unchecked"``)."""
+    f = result.get("fit")
+    return f.get("fit", "unchecked") if isinstance(f, dict) else "unchecked"
+
+
+def fits_of(out: str | os.PathLike) -> dict[str, str]:
+    """Row label → fit status of every result under a probe output folder."""
+    from spa_lite.probe.run import read_results
+
+    return {result_label(r): fit_of(r) for r in read_results(out)}
+
+
 def _as_pairs(pairs) -> dict[str, pd.DataFrame]:
     if isinstance(pairs, (str, os.PathLike)):
         from spa_lite.probe.run import read_pairs
@@ -188,14 +207,21 @@ def _as_pairs(pairs) -> dict[str, pd.DataFrame]:
 
 def paired_differences(pairs, against: Sequence[str] | None = None,
                        metrics: Sequence[str] = ("translation_error", "rotation_error_deg"),
-                       n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> pd.DataFrame:
+                       n_boot: int = 2000, level: float = 0.95, seed: int = 0,
+                       fits: dict[str, str] | None = None) -> pd.DataFrame:
     """Paired differences ``a − b`` of mean held-out error, bootstrapped over held-out scenes.
 
     pairs: a probe output folder or ``{label: pairs frame}`` (:func:`spa_lite.probe.run.read_pairs`);
     every row must be scored on the same held-out pairs (else ``ValueError``). ``against``: labels to
     compare every other row with (e.g. ``["best constant", "raw pixels 8×8"]``); None compares all
-    pairs of rows. Returns a, b, metric, difference, lo, hi, n_scenes, verdict (lower error is better).
+    pairs of rows. ``fits``: label → fit status (read from the folder when ``pairs`` is one); a row
+    whose fit ``"failed"`` gets no verdict (``verdict`` says why) and takes no part in the correction.
+    Returns a, b, metric, difference, lo, hi, n_scenes, verdict (lower error is better), p_value,
+    p_holm, holm_m and ``holm`` (the verdict after Holm's correction over every comparison of the table).
     """
+    if fits is None and isinstance(pairs, (str, os.PathLike)):
+        fits = fits_of(pairs)
+    fits = fits or {}
     frames = _as_pairs(pairs)
     bad = [m for m in metrics if m not in METRICS or m == "translation_error_m"]
     if bad:
@@ -223,10 +249,24 @@ def paired_differences(pairs, against: Sequence[str] | None = None,
         for m in metrics:
             d = paired_difference(means[a][m].to_numpy(), means[b][m].to_numpy(), groups=groups,
                                   n_boot=n_boot, level=level, seed=seed)
+            failed = [k for k in (a, b) if fits.get(k) == "failed"]
+            if failed:
+                v = (f"skipped: {' and '.join(map(repr, failed))} did not fit its training pairs (train error above "
+                     f"90 % of the best constant's); no verdict")
+                p = None
+            else:
+                v, p = verdict(d, a, b, lower_is_better=True), d.p_value
             rows.append({"a": a, "b": b, "metric": m, "difference": d.estimate, "lo": d.lo, "hi": d.hi,
-                         "n_scenes": d.n_units, "verdict": verdict(d, a, b, lower_is_better=True)})
+                         "n_scenes": d.n_units, "verdict": v, "p_value": p})
+    add_holm(rows)
+    for r in rows:
+        if r["p_holm"] is None:
+            r["holm"] = "skipped (failed fit)"
+        else:
+            r["holm"] = (f"resolved after Holm over {r['holm_m']} (p_holm={r['p_holm']:.3g})" if r["resolved_holm"]
+                         else f"not resolved after Holm over {r['holm_m']} (p_holm={r['p_holm']:.3g})")
     return pd.DataFrame(rows)
 
 
 __all__ = ["METRICS", "display_name", "result_label", "pair_means", "pair_intervals", "summary_frame",
-           "format_table", "probe_table", "control_checks", "paired_differences"]
+           "format_table", "probe_table", "control_checks", "paired_differences", "fit_of", "fits_of"]

@@ -92,7 +92,7 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
 
 def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0, progress: bool = True,
               desc: str = "probe", val: tuple[torch.Tensor, torch.Tensor] | None = None,
-              patience: int | None = None) -> tuple[PoseProbe, dict]:
+              patience: int | None = None, min_epochs: int = 0) -> tuple[PoseProbe, dict]:
     """:func:`train_probe` with optional early stopping; returns ``(probe, info)``.
 
     ``val`` = (x_val, y_val): after every epoch the probe's MSE on them is measured (eval mode);
@@ -100,13 +100,15 @@ def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
     training stops once ``patience`` epochs in a row did not improve on it (``patience=None``:
     run all ``cfg.epochs``, still returning the best epoch). The OneCycle schedule is laid out
     over ``cfg.epochs`` either way, so the same seed gives the same first epochs with or without
-    stopping. ``info``: ``epochs_run``, ``best_epoch`` (1-based; the last epoch without ``val``),
+    stopping. ``min_epochs``: epochs before the patience counter starts (e.g. the OneCycle warm-up;
+    the best epoch is tracked from the first). ``info``: ``epochs_run``, ``best_epoch`` (1-based; the last epoch without ``val``),
     ``val_mse`` per epoch, ``train_mse`` per epoch (running mean over its steps).
     """
     if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
         raise ValueError(f"x must be [P, F] and y [P, 7] with the same P; got {tuple(x.shape)}, {tuple(y.shape)}")
     if x.shape[0] < 2:
         raise ValueError(f"need at least 2 training pairs, got {x.shape[0]}")
+    check_range("min_epochs", min_epochs, 0, integer=True)
     if patience is not None:
         check_range("patience", patience, 1, integer=True)
         if val is None:
@@ -151,7 +153,7 @@ def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
             if v < best:
                 best, waited, info["best_epoch"] = v, 0, epoch + 1
                 best_state = copy.deepcopy(probe.state_dict())
-            else:
+            elif epoch + 1 > min_epochs:
                 waited += 1
         bar.set_postfix(**post)
         if patience is not None and waited >= patience:
@@ -190,6 +192,21 @@ def predict(probe: PoseProbe, x: torch.Tensor, batch_size: int = 4096) -> torch.
     return torch.cat([out[:, :3], canonical_quaternion(out[:, 3:])], dim=-1)
 
 
+def warmup_epochs(cfg: ProbeConfig) -> int:
+    """Epochs the OneCycle schedule spends rising to its peak learning rate (at least 1)."""
+    return max(1, math.ceil(cfg.pct_start * cfg.epochs))
+
+
+def standardizer(x_fit: torch.Tensor, rel_floor: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-dimension (mean, sd) of the fit split's features [P, F]: ``(x − mean) / sd`` standardises
+    any split with the fit split's statistics. Dimensions whose sd is below ``rel_floor`` × the largest
+    are constant in the fit split: their sd is set to 1 (centred, not amplified noise)."""
+    x = x_fit.double()
+    mean, sd = x.mean(0), x.std(0, unbiased=False)
+    sd = torch.where(sd > rel_floor * sd.max().clamp_min(1e-30), sd, torch.ones_like(sd))
+    return mean.to(x_fit.dtype), sd.to(x_fit.dtype)
+
+
 def mean_predictor(y_train: torch.Tensor, n: int) -> torch.Tensor:
     """The MSE-optimal constant: the training targets' mean (quaternion then normalised), repeated n times."""
     m = y_train.mean(0, keepdim=True)
@@ -205,5 +222,5 @@ def pair_errors(pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Ten
             "pred_angle_rad": rotation_angle(pred[:, 3:])}
 
 
-__all__ = ["ProbeConfig", "one_cycle", "pair_indices", "make_pairs", "targets", "train_probe", "fit_probe", "predict",
+__all__ = ["ProbeConfig", "one_cycle", "warmup_epochs", "standardizer", "pair_indices", "make_pairs", "targets", "train_probe", "fit_probe", "predict",
            "mean_predictor", "pair_errors"]
