@@ -235,6 +235,8 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
             "regenerate": [f"OMP_NUM_THREADS=1 python scripts/train_zoo.py --only {recipe}",
                            f"python -m spa_lite.zoo release {recipe} {step}"],
             "heldout": None,
+            "role": ("positive control: an instrument calibrator trained on ground-truth 3D labels the paper's "
+                     "methods never see; never a competitor" if recipe in POSITIVE_CONTROLS else "method"),
         }
         if heldout is not None:
             from spa_lite.train.heldout import format_summary, heldout_report

@@ -10,12 +10,15 @@ finished seeds.
         --pooling cls,mean,grid2x2 --controls constant,noise,pixels8,pose:0.1,pose:0.3
     # Appendix F as written
     python -m spa_lite.probe --encoder RUN --data DIR --out OUT --protocol paper
+    # the dense 3D probes (depth and normals from patch features; any family, held out by scene)
+    python -m spa_lite.probe --task depth,normals --head linear,dpt --encoder random:tiny --data DIR --out OUT
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
+from spa_lite.probe.dense import DENSE_CONTROLS, HEADS, TASKS as DENSE_TASKS
 from spa_lite.probe.features import POOLINGS
 from spa_lite.probe.protocol import DEFAULT_PROTOCOL, PROTOCOLS
 from spa_lite.probe.run import run_probe, run_probes
@@ -55,12 +58,52 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="probe a dataset of another family than objects (or a mix); the protocols are defined on "
                         "objects scenes, so this is refused without the flag")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
+    p.add_argument("--task", action="append", default=[],
+                   help=f"pose (default: the camera-pose probe) or the dense probes {list(DENSE_TASKS)}; "
+                        f"repeat or comma-separate (pose and dense tasks are run separately)")
+    p.add_argument("--head", action="append", default=[],
+                   help=f"dense probes' head(s) from {list(HEADS)} (default linear); repeat or comma-separate")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p.parse_args(argv)
 
 
+def _dense_main(a, tasks: list[str]) -> int:
+    from spa_lite.probe.dense import DenseProbeConfig, dense_table, run_dense_probes
+
+    encoders, heads = _list(a.encoder), _list(a.head) or ["linear"]
+    controls = _list(a.controls) or list(DENSE_CONTROLS)
+    try:
+        if _list(a.pooling):
+            raise ValueError(f"pooling={_list(a.pooling)} applies to --task pose only; the dense probes read the patch "
+                             f"tokens")
+        for c in controls:
+            if c not in DENSE_CONTROLS:
+                raise ValueError(f"controls={controls}: {c!r} is not a dense-probe control; allowed: {list(DENSE_CONTROLS)}")
+        results = run_dense_probes(encoders, a.data, a.out, tasks=tasks, heads=heads, controls=controls,
+                                   cfg=DenseProbeConfig(), seed=a.seed, image_size=a.image_size, n_boot=a.n_boot,
+                                   progress=not a.quiet)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    import pandas as pd
+
+    with pd.option_context("display.width", 200):
+        print(dense_table(results).to_string(index=False))
+    return 0
+
+
 def main(argv=None) -> int:
     a = parse_args(argv)
+    tasks = _list(a.task) or ["pose"]
+    bad = [t for t in tasks if t not in ("pose", *DENSE_TASKS)]
+    if bad or ("pose" in tasks and len(tasks) > 1):
+        print(f"error: task={tasks} not allowed; allowed: pose, or dense tasks from {list(DENSE_TASKS)}", file=sys.stderr)
+        return 2
+    if tasks != ["pose"]:
+        return _dense_main(a, tasks)
+    if _list(a.head):
+        print(f"error: head={_list(a.head)} applies to the dense tasks {list(DENSE_TASKS)} only", file=sys.stderr)
+        return 2
     encoders, poolings, controls = _list(a.encoder), _list(a.pooling) or ["cls"], _list(a.controls)
     try:
         if not encoders and not controls:
@@ -86,7 +129,7 @@ def main(argv=None) -> int:
 
         with pd.option_context("display.max_colwidth", 200):
             diffs = paired_differences(read_pairs(a.out), n_boot=a.n_boot)
-            print(diffs[["metric", "verdict"]].to_string(index=False))
+            print(diffs[["metric", "verdict", "holm"]].to_string(index=False))
     return 0
 
 

@@ -11,15 +11,17 @@ Protocol (probe3d's, at lite scale; what differs is said):
   ``dpt`` — the small DPT-style head of the positive controls (:class:`spa_lite.model.supervised.
   DenseHead`: two 3×3 convs on the token grid, then the pixel-shuffle). probe3d's DPT is multi-scale,
   over four encoder layers; ours reads the last layer only.
-- **Targets**: ``depth`` — log z-depth, trained with the scale-invariant log loss (λ = 0.5) and
+- **Targets**: ``depth`` — log z-depth, trained with the scale-invariant log loss (λ = 0.5, probe3d's;
+  at λ = 1 a perfectly informative synthetic encoder overfitted its fit images, measured) and
   scored **scale-invariantly**: each image's prediction is scaled by median(true) / median(pred) over
   its valid pixels, then AbsRel = mean |d̂ − d| / d and δ₁ = share of pixels with max(d̂/d, d/d̂) <
   1.25. ``normals`` — camera-frame unit normals from the depth map
   (:func:`spa_lite.data.surface.normals_from_depth`), trained with 1 − cos, scored by the mean angular
   error and the shares within 11.25° / 22.5° / 30°.
 - **Splits**: the data folder's ``val`` split is held out (scored); its ``train`` split is cut into
-  fit scenes and the last 10 % as validation scenes (the epoch with the lowest validation loss is
-  kept; patience 5 after a 2-epoch start).
+  fit scenes and the last 10 % as validation scenes: the epoch with the best validation *metric*
+  (AbsRel or mean angle, what is reported; the loss's scale term made the validation loss a poor guide,
+  measured) is kept, the untrained start — the constant map — among them; patience 10 after a 2-epoch start.
 - **Start**: every head's last layer starts at zero on top of the **best constant map** of the fit
   images (:func:`constant_map`: each pixel's mean scale-free log depth, or mean normal — the image
   prior "the floor is below"), so a probe is that map plus what the features add.
@@ -66,18 +68,19 @@ FIT_MARGIN = 0.9
 METRICS = {"depth": {"abs_rel": True, "delta1": False},
            "normals": {"angle_deg": True, "within_11.25": False, "within_22.5": False, "within_30": False}}
 PRIMARY = {"depth": "abs_rel", "normals": "angle_deg"}
+SI_LAMBDA = 0.5  # the depth probe's scale-invariant log loss weight (probe3d's and Eigen et al.'s)
 
 
 @dataclass
 class DenseProbeConfig:
     """Optimisation of a dense probe head."""
 
-    epochs: int = 30  # cap; the best validation epoch is kept
+    epochs: int = 60  # cap; the best validation epoch is kept
     batch_size: int = 16  # images per step
-    lr: float = 1e-3  # AdamW learning rate (constant)
+    lr: float = 1e-2  # AdamW learning rate (constant); at 1e-3 a perfectly informative encoder had not fitted by 40
     weight_decay: float = 1e-4  # AdamW weight decay
     hidden: int = 64  # channels of the dpt head
-    patience: int = 5  # epochs without validation improvement before stopping (after min_epochs)
+    patience: int = 10  # epochs without validation improvement before stopping (after min_epochs)
     min_epochs: int = 2  # epochs before the patience counter starts
     val_fraction: float = 0.1  # share of training scenes held out for the best-epoch choice
 
@@ -199,32 +202,37 @@ def make_head(head: str, dim: int, task: str, patch: int, hidden: int = 64) -> n
 
 def constant_map(task: str, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """The best constant map [C, H, W] of the fit images: the **constant** control and every probe's
-    starting point. depth: each pixel's mean of log depth minus its image's mean log depth (the
-    scale-invariant loss ignores the offset); normals: each pixel's mean normal. Pixels never valid: 0."""
+    starting point. depth: each pixel's mean of log depth over the images where it is valid (the
+    offset included: at λ < 1 the loss charges it, and a head must not win by learning it from noise);
+    normals: each pixel's mean normal. Pixels never valid: the mean over all valid pixels (depth), 0 (normals)."""
     v = valid.double()
-    cnt = v.sum(0).clamp_min(1)
+    cnt = v.sum(0)
     if task == "depth":
         logd = torch.log(target.double().clamp_min(1e-6)) * v
-        img_mean = logd.flatten(1).sum(1) / v.flatten(1).sum(1).clamp_min(1)
-        centred = (logd - img_mean[:, None, None]) * v
-        return (centred.sum(0) / cnt)[None].float()
+        overall = logd.sum() / v.sum().clamp_min(1)
+        return torch.where(cnt > 0, logd.sum(0) / cnt.clamp_min(1), overall)[None].float()
+    cnt = cnt.clamp_min(1)
     mean = (target.double() * v[..., None]).sum(0) / cnt[..., None]
     return mean.movedim(-1, 0).float()
 
 
 class ResidualProbe(nn.Module):
-    """The best constant map plus a head's output: ``prior + head(maps)``."""
+    """The best constant map with a learnt gain plus a head's output: ``gain · prior + head(maps)``.
+
+    The gain starts at 1 (the probe starts at the constant) and lets a head whose features carry the
+    target by themselves drop the prior, which a translation-equivariant head could not undo."""
 
     def __init__(self, head: nn.Module, prior: torch.Tensor) -> None:
         super().__init__()
         self.head = head
         self.register_buffer("prior", prior)
+        self.gain = nn.Parameter(torch.ones(1))
 
     def forward(self, maps: torch.Tensor) -> torch.Tensor:
         out = self.head(maps)
         if out.shape[-2:] != self.prior.shape[-2:]:
             out = F.interpolate(out, size=self.prior.shape[-2:], mode="bilinear", align_corners=False)
-        return self.prior[None] + out
+        return self.gain * self.prior[None] + out
 
 
 def _targets(task: str, depth: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -241,7 +249,7 @@ def _predict(model: nn.Module, maps: torch.Tensor, size: tuple[int, int]) -> tor
 def dense_loss(task: str, out: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Training loss of head output [B, C, H, W]: scale-invariant log loss (depth) or mean 1 − cos (normals)."""
     if task == "depth":
-        return si_log_loss(out[:, 0], torch.where(valid, target, torch.zeros_like(target)), 0.5)
+        return si_log_loss(out[:, 0], torch.where(valid, target, torch.zeros_like(target)), SI_LAMBDA)
     n = F.normalize(out.movedim(1, -1), dim=-1)
     cos = (n * target).sum(-1)
     return ((1 - cos) * valid).sum() / valid.sum().clamp_min(1)
@@ -291,6 +299,15 @@ def _loss_of(model, task, maps, target, valid, size, batch_size) -> float:
     return tot / max(n, 1)
 
 
+def _val_score(model, task, maps, target, valid, size, batch_size) -> float:
+    """The validation split's primary metric (AbsRel after median scaling, or the mean angle): what
+    the probe is scored on, so the kept epoch is the best one by the reported number."""
+    model.eval()
+    with torch.no_grad():
+        per = image_metrics(task, _predict_all(model, maps, size, batch_size), target, valid)[PRIMARY[task]]
+    return float(np.nanmean(per)) if np.isfinite(per).any() else math.inf
+
+
 def fit_dense(maps: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, task: str, head: str, patch: int,
               cfg: DenseProbeConfig, seed: int = 0, val: tuple | None = None, progress: bool = True
               ) -> tuple[nn.Module, dict]:
@@ -303,8 +320,11 @@ def fit_dense(maps: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, tas
                               constant_map(task, target, valid))
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    info = {"epochs_run": 0, "best_epoch": cfg.epochs, "train_loss": [], "val_loss": []}
+    info = {"epochs_run": 0, "best_epoch": cfg.epochs, "train_loss": [], "val_score": []}
     best, best_state, waited = math.inf, None, 0
+    if val is not None:  # the start (the best constant map) is a candidate: a probe never ends worse than it
+        best, best_state, info["best_epoch"] = _val_score(model, task, *val, size, cfg.batch_size), \
+            copy.deepcopy(model.state_dict()), 0
     n = maps.shape[0]
     for epoch in tqdm(range(cfg.epochs), desc=f"dense {task} {head}", disable=not progress, leave=False):
         model.train()
@@ -320,8 +340,8 @@ def fit_dense(maps: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, tas
         info["train_loss"].append(tot / n)
         info["epochs_run"] = epoch + 1
         if val is not None:
-            v = _loss_of(model, task, *val, size, cfg.batch_size)
-            info["val_loss"].append(v)
+            v = _val_score(model, task, *val, size, cfg.batch_size)
+            info["val_score"].append(v)
             if v < best:
                 best, waited, info["best_epoch"] = v, 0, epoch + 1
                 best_state = copy.deepcopy(model.state_dict())
@@ -399,7 +419,7 @@ def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", 
     size = tuple(fit_part[1].shape[1:3])
     if control == "constant":  # no probe: the best constant map itself
         model = ResidualProbe(make_head("linear", maps_tr.shape[1], task, patch), constant_map(task, *fit_part[1:]))
-        info = {"epochs_run": 0, "best_epoch": 0, "train_loss": [], "val_loss": []}
+        info = {"epochs_run": 0, "best_epoch": 0, "train_loss": [], "val_score": []}
     else:
         model, info = fit_dense(*fit_part, task, head, patch, cfg, seed=seed, val=val_part, progress=progress)
     # the fit check's reference: the best constant map's training loss

@@ -1,0 +1,47 @@
+"""The measurements behind the instruments' sensitivity table (issues 26 and 32), resumable.
+
+    MUJOCO_GL=egl .venv/bin/python scripts/instrument_runs.py pose   # camera-pose probe, every row, 2 readouts
+    MUJOCO_GL=egl .venv/bin/python scripts/instrument_runs.py dense  # depth / normal probes, linear + dpt heads
+
+Each writes under ``results/instruments/<instrument>/``; ``python -m spa_lite.probe.sensitivity
+results/instruments`` then writes the sensitivity table. Reruns skip finished rows.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+ENCODERS = ["random:tiny", "zoo:mae-tiny-2k", "zoo:mae-tiny-5k", "zoo:spa-tiny-5k", "zoo:spa-tiny-maeinit-2k",
+            "zoo:sup-depth-5k", "zoo:sup-xyz-5k"]
+POSE_DATA = dict(family="objects", scenes=1000, views=6, size=64, seed=0)  # the study's probe set
+DENSE_DATA = dict(mix={"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}, scenes=200, views=4,
+                  size=64, seed=7)  # scenes the zoo never trained on (its data is seed 0)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("instrument", choices=["pose", "dense"])
+    ap.add_argument("--out", default="results/instruments")
+    ap.add_argument("--encoders", nargs="+", default=ENCODERS)
+    a = ap.parse_args(argv)
+    from spa_lite.data import build_dataset
+
+    if a.instrument == "pose":
+        from spa_lite.probe import dataset_options, run_probes
+        from spa_lite.probe.train import ProbeConfig
+
+        data = build_dataset(progress=True, **POSE_DATA, **dataset_options("controlled"))
+        run_probes(a.encoders, data, f"{a.out}/pose", poolings=["cls", "grid2x2"],
+                   controls=["constant", "noise", "pixels8", "pose:0.1", "pose:0.3"], seeds=1,
+                   cfg=ProbeConfig(epochs=100, batch_size=256), protocol="controlled", n_boot=2000)
+    else:
+        from spa_lite.probe.dense import run_dense_probes
+
+        data = build_dataset(progress=True, **DENSE_DATA)
+        run_dense_probes(a.encoders, data, f"{a.out}/dense", tasks=("depth", "normals"), heads=("linear", "dpt"),
+                         n_boot=2000)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,244 @@
+"""Is the instrument able to see? Positive control − random init per instrument × readout (issue 26).
+
+An *instrument* here is one probe at one readout and one budget: the camera-pose probe with [CLS]
+or the 2×2 grid, the dense depth / normal probes with the linear or the DPT head. For each, the
+positive control (a ``sup-*`` release, trained on ground-truth 3D labels; :mod:`spa_lite.model.
+supervised`) is compared with random init on the same held-out units (pairs grouped by scene, or
+images grouped by scene), a paired scene-bootstrap interval, Holm-corrected over the table:
+
+- **sees** — the positive control is better than random init, resolved after Holm;
+- **blind at this budget** — it is not: the instrument cannot reward an encoder known to be good, and
+  no verdict is drawn from it;
+- **unusable** — the positive control's probe failed to fit its training data (``fit: failed``). A
+  random init that failed to fit is kept as the comparison (it sits at the constant map; that is
+  what "random init" scores there) and said so beside the status.
+
+The *smallest resolvable difference* is (z₀.₉₇₅ + z₀.₈) × the paired difference's bootstrap sd (taken
+from its 95 % interval as (hi − lo) / 3.92): what these very runs would detect at α = 0.05 with 80 %
+power. Then the paper's question (SPA vs MAE vs random init, and the MAE→SPA arm) is asked **only on
+the instruments that see**, Holm-corrected over its own table.
+
+``python -m spa_lite.probe.sensitivity ROOT`` reads ``ROOT/pose`` (a :func:`spa_lite.probe.run.run_probes`
+folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder), and writes
+``ROOT/sensitivity.csv``, ``ROOT/question.csv`` and ``ROOT/sensitivity.md`` (generated from the data;
+never edited by hand).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spa_lite.stats import add_holm, paired_difference, z_quantile
+from spa_lite.utils.io import atomic_write_csv, atomic_write_text, read_json
+
+POSITIVE = {"pose": "zoo:sup-xyz-5k", "depth": "zoo:sup-depth-5k", "normals": "zoo:sup-depth-5k"}
+BASELINE = "random:tiny"
+# (a, b) pairs of the paper's question: SPA vs MAE at equal steps, MAE→SPA vs its MAE start, each vs random init
+QUESTION = [("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
+            ("zoo:spa-tiny-5k", "random:tiny"), ("zoo:mae-tiny-5k", "random:tiny"),
+            ("zoo:spa-tiny-maeinit-2k", "random:tiny")]
+RESOLVE_Z = None  # set lazily: z(0.975) + z(0.8)
+
+
+@dataclass
+class Instrument:
+    """One probe at one readout: per row, the per-unit metric (lower is better) on shared units."""
+
+    name: str  # "pose", "depth", "normals"
+    readout: str  # "cls", "grid2x2", "linear", "dpt"
+    metric: str
+    values: dict[str, pd.Series] = field(default_factory=dict)  # encoder spec → metric per unit (same index)
+    groups: np.ndarray | None = None  # the scene of each unit
+    fits: dict[str, str] = field(default_factory=dict)
+    lower_is_better: bool = True
+
+    @property
+    def key(self) -> str:
+        return f"{self.name} [{self.readout}]"
+
+
+def pose_instruments(folder: str | os.PathLike, metric: str = "translation_error") -> list[Instrument]:
+    """The pose probe's instruments, one per pooling, from a run_probes folder (controls left out)."""
+    from spa_lite.probe.tables import fit_of, pair_means
+
+    out: dict[str, Instrument] = {}
+    for d in sorted(Path(folder).glob("*/result.json")):
+        r = read_json(d)
+        p = r["params"]
+        if p.get("control"):
+            continue
+        pooling = p.get("pooling") or "cls"
+        inst = out.setdefault(pooling, Instrument("pose", pooling, metric))
+        m = pair_means(pd.read_csv(d.parent / "pairs.csv", dtype={"scene_id": str}))[metric]
+        inst.values[r["encoder"]] = m
+        inst.fits[r["encoder"]] = fit_of(r)
+        inst.groups = m.index.get_level_values("scene_id").to_numpy()
+    return list(out.values())
+
+
+def dense_instruments(folder: str | os.PathLike) -> list[Instrument]:
+    """The dense probes' instruments, one per (task, head), from a run_dense_probes folder (controls left out)."""
+    from spa_lite.probe.dense import METRICS, PRIMARY
+
+    out: dict[tuple, Instrument] = {}
+    for d in sorted(Path(folder).glob("*/result.json")):
+        r = read_json(d)
+        if r["params"].get("control"):
+            continue
+        task, head = r["task"], r["head"]
+        m = PRIMARY[task]
+        inst = out.setdefault((task, head), Instrument(task, head, m, lower_is_better=METRICS[task][m]))
+        f = pd.read_csv(d.parent / "images.csv", dtype={"scene_id": str}).set_index(["scene_id", "image"])[m]
+        inst.values[r["row"]] = f
+        inst.fits[r["row"]] = r["fit"]["fit"]
+        inst.groups = f.index.get_level_values("scene_id").to_numpy()
+    return list(out.values())
+
+
+def _compare(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
+    """a − b on the instrument's shared units, oriented so that a positive difference means a is better."""
+    global RESOLVE_Z
+    if RESOLVE_Z is None:
+        RESOLVE_Z = z_quantile(0.975) + z_quantile(0.8)
+    va, vb = inst.values[a], inst.values[b]
+    if not va.index.equals(vb.index):
+        raise ValueError(f"{inst.key}: rows {a!r} and {b!r} were scored on different units")
+    sign = -1.0 if inst.lower_is_better else 1.0  # report "how much better a is"
+    d = paired_difference(sign * va.to_numpy(), sign * vb.to_numpy(), groups=inst.groups, n_boot=n_boot)
+    failed = [k for k in (a, b) if inst.fits.get(k) == "failed"]
+    return {"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
+            "a_better_by": d.estimate, "lo": d.lo, "hi": d.hi, "n_scenes": d.n_units,
+            "resolvable": RESOLVE_Z * (d.hi - d.lo) / (2 * z_quantile(0.975)),
+            "p_value": None if failed else d.p_value, "_p": d.p_value, "failed_fit": ", ".join(failed) or None}
+
+
+def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | None = None,
+                      baseline: str = BASELINE, n_boot: int = 2000, alpha: float = 0.05) -> pd.DataFrame:
+    """Per instrument: positive control − random init (positive = the control is better), Holm over the
+    table, and the label: ``sees`` / ``blind at this budget`` / ``unusable (failed fit)`` / ``not measured``."""
+    positive = positive or POSITIVE
+    rows = []
+    for inst in instruments:
+        pc = positive.get(inst.name)
+        if pc not in inst.values or baseline not in inst.values:
+            rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": pc,
+                         "b": baseline, "p_value": None, "status": "not measured (positive control or random init missing)"})
+            continue
+        row = _compare(inst, pc, baseline, n_boot)
+        if inst.fits.get(pc) != "failed" and row["p_value"] is None:  # only the baseline failed: still a calibration
+            row["p_value"] = row.pop("_p")
+        row.pop("_p", None)
+        rows.append(row)
+    add_holm(rows, alpha)
+    for r in rows:
+        if "status" in r:
+            continue
+        inst = next(i for i in instruments if (i.name, i.readout) == (r["instrument"], r["readout"]))
+        if inst.fits.get(r["a"]) == "failed":
+            r["status"] = f"unusable (the positive control failed to fit)"
+        elif r["resolved_holm"] and r["a_better_by"] > 0:
+            r["status"] = "sees"
+        else:
+            r["status"] = "blind at this budget"
+        if inst.fits.get(baseline) == "failed":
+            r["status"] += " (random init failed to fit: it sits at the constant)"
+    return pd.DataFrame(rows)
+
+
+def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pairs=QUESTION, n_boot: int = 2000,
+                   alpha: float = 0.05) -> pd.DataFrame:
+    """The paper's comparisons on every instrument that sees (Holm over this table); blind ones are listed
+    with no verdict."""
+    sees = {(r["instrument"], r["readout"]) for _, r in sensitivity.iterrows() if str(r["status"]).startswith("sees")}
+    rows = []
+    for inst in instruments:
+        for a, b in pairs:
+            if a not in inst.values or b not in inst.values:
+                continue
+            if (inst.name, inst.readout) not in sees:
+                rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
+                             "p_value": None, "verdict": "no verdict: the instrument is blind at this budget"})
+                continue
+            row = _compare(inst, a, b, n_boot)
+            row.pop("_p", None)
+            rows.append(row)
+    add_holm(rows, alpha)
+    for r in rows:
+        if "verdict" in r:
+            continue
+        if r["failed_fit"]:
+            r["verdict"] = f"no verdict: failed fit ({r['failed_fit']})"
+        elif r["resolved_holm"]:
+            r["verdict"] = f"{r['a'] if r['a_better_by'] > 0 else r['b']} better (resolved after Holm)"
+        else:
+            r["verdict"] = "not resolved after Holm"
+    return pd.DataFrame(rows)
+
+
+def _fmt(x, digits=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{digits}g}"
+
+
+def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
+    lines = [f"# Instrument sensitivity (generated by `python -m spa_lite.probe.sensitivity {root}`; do not edit)", "",
+             "Positive control − random init on each instrument × readout: *better by* is in the metric's units, "
+             "positive when the control is better; 95 % paired scene-bootstrap interval; Holm over the table. "
+             "*Resolvable*: the difference these runs would detect (α 0.05, power 0.8).", "",
+             "| instrument | readout | metric | positive control | better by [95 % CI] | resolvable | p (Holm) | status |",
+             "|---|---|---|---|---|---|---|---|"]
+    for _, r in sens.iterrows():
+        ci = (f"{_fmt(r.get('a_better_by'))} [{_fmt(r.get('lo'))}, {_fmt(r.get('hi'))}]"
+              if "a_better_by" in r and pd.notna(r.get("a_better_by")) else "-")
+        lines.append(f"| {r['instrument']} | {r['readout']} | {r['metric']} | `{r['a']}` | {ci} | "
+                     f"{_fmt(r.get('resolvable'))} | {_fmt(r.get('p_holm'))} | **{r['status']}** |")
+    lines += ["", "## The paper's question, on the instruments that see", "",
+              "| instrument | readout | a | b | a better by [95 % CI] | p (Holm) | verdict |", "|---|---|---|---|---|---|---|"]
+    for _, r in question.iterrows():
+        ci = (f"{_fmt(r.get('a_better_by'))} [{_fmt(r.get('lo'))}, {_fmt(r.get('hi'))}]"
+              if "a_better_by" in r and pd.notna(r.get("a_better_by")) else "-")
+        lines.append(f"| {r['instrument']} | {r['readout']} | `{r['a']}` | `{r['b']}` | {ci} | {_fmt(r.get('p_holm'))} | "
+                     f"{r['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.DataFrame]:
+    root = Path(root)
+    insts = []
+    if (root / "pose").is_dir():
+        insts += pose_instruments(root / "pose")
+    if (root / "dense").is_dir():
+        insts += dense_instruments(root / "dense")
+    if not insts:
+        raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results")
+    sens = sensitivity_table(insts, n_boot=n_boot)
+    q = question_table(insts, sens, n_boot=n_boot)
+    atomic_write_csv(root / "sensitivity.csv", sens)
+    atomic_write_csv(root / "question.csv", q)
+    atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)))
+    return {"sensitivity": sens, "question": q}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) != 1 or argv[0].startswith("-"):
+        print("usage: python -m spa_lite.probe.sensitivity ROOT   (ROOT holds pose/ and/or dense/)", file=sys.stderr)
+        return 2
+    try:
+        out = write_report(argv[0])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print((Path(argv[0]) / "sensitivity.md").read_text())
+    return 0 if len(out["sensitivity"]) else 1
+
+
+__all__ = ["Instrument", "POSITIVE", "BASELINE", "QUESTION", "pose_instruments", "dense_instruments",
+           "sensitivity_table", "question_table", "write_report", "markdown"]
+
+if __name__ == "__main__":
+    sys.exit(main())

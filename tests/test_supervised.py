@@ -1,0 +1,89 @@
+"""The positive-control encoders (issue 26): their losses, and that one trained briefly beats random init
+on a synthetic, fully informative task (if it does not, the control is broken and this test fails)."""
+import math
+
+import pytest
+import torch
+
+from spa_lite.configs import make_config
+from spa_lite.model.supervised import SupConfig, SupModel, pose_target, si_log_loss
+from spa_lite.pretrain import build_model
+from spa_lite.probe.dense import DenseProbeConfig, run_dense_probe
+from spa_lite.probe.synthetic import SyntheticViews
+
+
+def test_scale_invariant_log_loss_is_zero_exactly_when_it_should_be():
+    d = torch.tensor([[[1.0, 2.0], [4.0, 0.0]]])
+    exact = torch.log(d.clamp_min(1e-6))
+    assert float(si_log_loss(exact, d, 0.5)) == pytest.approx(0.0, abs=1e-12)
+    scaled = exact + math.log(3.0)  # the truth times 3
+    assert float(si_log_loss(scaled, d, 1.0)) == pytest.approx(0.0, abs=1e-10)
+    assert float(si_log_loss(scaled, d, 0.5)) == pytest.approx(0.5 * math.log(3.0) ** 2, rel=1e-6)
+    assert float(si_log_loss(torch.zeros(1, 2, 2), d, 0.5)) > 0
+    # invalid pixels (depth 0) carry no loss
+    assert float(si_log_loss(exact + torch.tensor([[[0.0, 0.0], [0.0, 9.0]]]), d, 0.5)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_sup_method_is_a_preset_with_its_targets():
+    cfg = make_config("sup", "tiny", {"model.target": "xyz"})
+    assert cfg.method == "sup" and cfg.model.target == "xyz"
+    model = build_model(cfg)
+    assert isinstance(model, SupModel) and model.pose_head is not None
+    with pytest.raises(ValueError, match="target"):
+        SupConfig(target="semantics")
+    c2w = torch.eye(4)[None]
+    c2w[0, :3, 3] = torch.tensor([1.0, 2.0, 3.0])
+    assert pose_target(c2w)[0].tolist() == [1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 2, 3]
+
+
+def _batch(ds, idx):
+    s = [ds[i] for i in idx]
+    return {k: torch.stack([x[k] for x in s]) for k in ("rgb", "depth", "K", "cam2world")}
+
+
+@pytest.mark.parametrize("target", ["depth", "xyz"])
+def test_both_targets_train(target):
+    ds = SyntheticViews(scenes=4, views=2, size=32, seed=0)
+    torch.manual_seed(0)
+    cfg = make_config("sup", "tiny", {"model.target": target, "encoder.img_size": 32})
+    model = build_model(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    losses = []
+    for step in range(30):
+        out = model(_batch(ds, [step % 4, (step + 1) % 4]))
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(float(out["loss"]))
+    assert all(math.isfinite(x) for x in losses)
+    assert sum(losses[-5:]) / 5 < 0.8 * sum(losses[:5]) / 5, losses
+
+
+@pytest.fixture(scope="module")
+def mix_data():
+    from spa_lite.data import build_dataset
+
+    # generated scenes the shipped encoders never saw (their data is seed 0)
+    return build_dataset(mix={"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}, scenes=80,
+                         views=4, size=64, seed=11, progress=False)
+
+
+def test_the_shipped_depth_control_beats_random_init_on_the_normal_probe(mix_data, tmp_path):
+    """The positive control must be positive: on held-out generated scenes (every image's normals are
+    determined by its geometry) zoo:sup-depth-5k beats random init on the DPT normal probe, resolved.
+    If a retrained or mis-converted control does not, this test fails. (Measured on 200 scenes: 25.8°
+    vs 34.5°; on SyntheticViews' floor-and-sphere, random init + a DPT probe already reads depth from
+    the smooth colours, so that toy is no test of the control.)"""
+    from spa_lite.stats import paired_difference
+
+    rows = {}
+    for spec in ("zoo:sup-depth-5k", "random:tiny"):
+        rows[spec] = run_dense_probe(spec, mix_data, tmp_path / spec.replace(":", "_"), task="normals", head="dpt",
+                                     progress=False, n_boot=500)
+    import pandas as pd
+
+    a = pd.read_csv(tmp_path / "zoo_sup-depth-5k" / "images.csv", dtype={"scene_id": str})
+    b = pd.read_csv(tmp_path / "random_tiny" / "images.csv", dtype={"scene_id": str})
+    d = paired_difference(a["angle_deg"], b["angle_deg"], groups=a["scene_id"].to_numpy(), n_boot=500)
+    assert rows["zoo:sup-depth-5k"]["fit"]["fit"] == "ok"
+    assert d.hi < 0, d  # lower angle error, resolved
