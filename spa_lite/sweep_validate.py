@@ -302,7 +302,7 @@ def _probe(p: dict[str, Any]) -> None:
     from spa_lite.probe import ProbeConfig, dataset_options
     from spa_lite.probe.controls import parse_control
     from spa_lite.probe.protocol import check_data_family
-    from spa_lite.probe.features import POOLINGS
+    from spa_lite.probe.features import check_pooling
     from spa_lite.utils.device import DEVICES
     from spa_lite.utils.validate import check_choice, check_range
 
@@ -311,7 +311,7 @@ def _probe(p: dict[str, Any]) -> None:
     check_range("n_boot", p["n_boot"], 1, integer=True)
     check_choice("device", p["device"], DEVICES)  # CUDA's presence is checked where it runs
     for q in p["poolings"]:
-        check_choice("poolings", q, POOLINGS)
+        check_pooling(q, "poolings")
     for c in p["controls"]:
         parse_control(c)
     ProbeConfig(epochs=p["epochs"], batch_size=p["batch_size"])

@@ -23,6 +23,14 @@ import os
 import sys
 
 
+def _encoders(a) -> list[str]:
+    """The encoder specs with ``--readout`` applied (controls have no tokens: they keep their feature)."""
+    from spa_lite.embodied.controls import is_control
+    from spa_lite.model.readout import with_readout
+
+    return [e if is_control(e) else with_readout(e, a.readout) for e in (a.encoder or ["random:tiny"])]
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import pandas as pd
@@ -37,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoder", action="append", default=None,
                     help="run folder, checkpoint, random:<preset>[:<seed>] or control:pixels8; repeat for several "
                          "(default: random:tiny)")
+    ap.add_argument("--readout", default="cls",
+                    help="what the policy reads from each encoder: cls (VC-1's and the paper's; default), mean or "
+                         "grid:K (spa_lite.model.readout); the same as the suffix ENCODER@READOUT; controls keep theirs")
     ap.add_argument("--budget", default="default", help=f"named budget: {list(BUDGETS)} (default: default)")
     ap.add_argument("--power", action="store_true", help="print what every budget (or the given sizes) resolves, exit")
     ap.add_argument("--no-ceiling", action="store_true", help="skip the privileged-state policy (the ceiling)")
@@ -84,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         a.tasks = a.tasks or "vc1"
         sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
                  if getattr(a, k) is not None}
-        encoders = a.encoder or ["random:tiny"]
+        encoders = _encoders(a)
         opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history or 3, proprio=not a.no_proprio,
                     success=a.success, eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
                     **sized)
@@ -124,7 +135,7 @@ def _suites_main(a, suites: list[str]) -> int:
     check_runnable(runnable)
     if a.tasks is not None and len(runnable) > 1:
         raise ValueError(f"tasks={a.tasks!r} with several suites {runnable}: give --tasks with one suite only")
-    encoders = a.encoder or ["random:tiny"]
+    encoders = _encoders(a)
     out = Path(a.out)
     common = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
               if getattr(a, k) is not None}

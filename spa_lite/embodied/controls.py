@@ -55,7 +55,17 @@ def is_control(spec) -> bool:
 
 def load_feature_encoder(spec: str):
     """A frozen feature source for the embodied evaluation: ``control:pixels8`` or anything
-    :func:`spa_lite.load_encoder` accepts (run folder, checkpoint, ``random:<preset>[:<seed>]``)."""
+    :func:`spa_lite.load_encoder` accepts (run folder, checkpoint, ``random:<preset>[:<seed>]``), with
+    an optional readout suffix ``@mean`` / ``@grid:K`` (:mod:`spa_lite.model.readout`; default [CLS]):
+    the policy then reads that readout, and the encoder's fingerprint and the method name carry it."""
+    from spa_lite.model.readout import DEFAULT_READOUT, ReadoutEncoder, split_spec
+
+    spec, readout = split_spec(spec)
+    if readout != DEFAULT_READOUT:
+        if is_control(spec):
+            raise ValueError(f"encoder={spec}@{readout}: a control has no tokens to read out; allowed: the control "
+                             f"without a readout suffix")
+        return ReadoutEncoder(load_feature_encoder(spec), readout).eval()
     if is_control(spec):
         kind = spec[len(PREFIX):]
         if kind not in EMBODIED_CONTROLS:

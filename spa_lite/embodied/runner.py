@@ -76,7 +76,13 @@ def parse_seeds(seeds) -> list[int]:
 
 def method_name(encoder: str) -> str:
     """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``;
-    ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name)."""
+    ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name); a readout suffix
+    stays in the name: ``"zoo:mae-tiny-5k@grid:2"`` → ``"zoo-mae-tiny-5k@grid2"``."""
+    from spa_lite.model.readout import DEFAULT_READOUT, split_spec
+
+    base, readout = split_spec(str(encoder))
+    if readout != DEFAULT_READOUT:
+        return f"{method_name(base)}@{readout.replace(':', '')}"
     s = str(encoder)
     if s.startswith("control:"):
         return "control-" + s[len("control:"):].replace(":", "-")

@@ -286,6 +286,14 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
     """Frozen encoder from a run folder, a checkpoint file, ``random:<preset>[:<seed>]`` or a shipped
     release ``zoo:<name>`` (:mod:`spa_lite.zoo`; its sha256 is checked)."""
     spec = str(path)
+    if "@" in spec:
+        from spa_lite.model.readout import DEFAULT_READOUT, split_spec
+
+        base, readout = split_spec(spec)
+        if readout != DEFAULT_READOUT:
+            raise ValueError(f"encoder={spec!r} names readout {readout!r}: load_encoder returns the whole encoder; "
+                             f"allowed: {base!r} here, with the readout given to the tool (the probe's --readout, or "
+                             f"the embodied evaluation, which takes ENCODER@READOUT)")
     if spec.startswith("zoo:"):
         from spa_lite.zoo import zoo_path
 

@@ -45,8 +45,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, default=100, help="probe epochs (paper: 100; the cap with early stopping)")
     p.add_argument("--batch-size", type=int, default=64, help="pairs per step")
     p.add_argument("--lr", type=float, default=1e-3, help="OneCycle max learning rate (paper: 1e-3)")
-    p.add_argument("--pooling", action="append", default=[],
-                   help=f"feature pooling(s) from {list(POOLINGS)}, repeat or comma-separate (default cls, the paper's)")
+    p.add_argument("--pooling", "--readout", dest="pooling", action="append", default=[],
+                   help=f"readout(s) / feature pooling(s): {list(POOLINGS)} or grid:K; repeat or comma-separate "
+                        f"(default cls, the paper's)")
     p.add_argument("--controls", action="append", default=[],
                    help="control rows: constant, noise, pixels8, pose:<sigma>; repeat or comma-separate")
     p.add_argument("--image-size", type=int, default=None, help="resize views to this side before encoding")

@@ -1,7 +1,8 @@
 """Frozen per-view features for the probe, extracted once and cached.
 
-Pooling: ``"cls"`` — the [CLS] token (the paper's choice, Appendix F) —, ``"mean"`` —
-the mean of the patch tokens — or ``"grid2x2"`` — the patch tokens average-pooled on a 2×2
+Pooling (the readouts of :mod:`spa_lite.model.readout`; any ``grid:K`` too): ``"cls"`` — the [CLS]
+token (the paper's choice, Appendix F) —, ``"mean"`` — the mean of the patch tokens — or
+``"grid2x2"`` (= ``grid:2``) — the patch tokens average-pooled on a 2×2
 grid of the image (top-left, top-right, bottom-left, bottom-right) and concatenated, [4·D],
 which keeps the coarse layout a relative pose needs and [CLS] / mean pooling throw away. The encoder runs in eval mode under ``torch.no_grad``; its
 mode is restored afterwards and its weights are never touched.
@@ -27,6 +28,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 from spa_lite.utils.progress import progress as tqdm
 
+from spa_lite.model.readout import apply_readout, grid_pool, parse_readout
 from spa_lite.utils.io import atomic_torch_save
 from spa_lite.utils.validate import check_choice
 
@@ -58,26 +60,16 @@ def data_fingerprint(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def grid_pool(patch_tokens: torch.Tensor, cells: int = 2) -> torch.Tensor:
-    """Patch tokens [B, N, D] of a square patch grid → [B, cells²·D]: the mean token of each of
-    cells × cells image regions (row-major), concatenated."""
-    b, n, d = patch_tokens.shape
-    side = math.isqrt(n)
-    if side * side != n or side < cells:
-        raise ValueError(f"patch tokens={n} do not form a square grid of at least {cells}x{cells}; "
-                         f"allowed: a square image whose side is >= {cells} patches")
-    grid = patch_tokens.transpose(1, 2).reshape(b, d, side, side)  # [B, D, h, w], tokens row-major
-    pooled = F.adaptive_avg_pool2d(grid, cells)  # [B, D, cells, cells]
-    return pooled.flatten(2).transpose(1, 2).reshape(b, cells * cells * d)  # [B, cells²·D]
+def check_pooling(pooling: str, name: str = "pooling") -> str:
+    """A pooling name as the probe keys it: ``cls``, ``mean``, ``grid2x2`` or any ``grid:K``
+    (:mod:`spa_lite.model.readout`); ``grid:2`` is keyed as ``grid2x2`` (its cache and folder names)."""
+    kind, k = parse_readout(pooling, name)
+    return "grid2x2" if kind == "grid" and k == 2 else (f"grid:{k}" if kind == "grid" else kind)
 
 
 def pool_tokens(out: dict[str, torch.Tensor], pooling: Pooling) -> torch.Tensor:
-    """[CLS] [B, D], the mean patch token [B, D] or the 2×2-grid pooling [B, 4D] of ``forward_features`` output."""
-    if pooling == "cls":
-        return out["cls"]
-    if pooling == "mean":
-        return out["patch_tokens"].mean(dim=1)
-    return grid_pool(out["patch_tokens"], 2)
+    """[CLS] [B, D], the mean patch token [B, D] or a K×K-grid pooling [B, K²·D] of ``forward_features`` output."""
+    return apply_readout(out, pooling)
 
 
 def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "cls", batch_size: int = 8,
@@ -88,7 +80,7 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
     ``view_ids`` [S, V] and ``family`` (list[str]). ``image_size`` resizes views (bilinear)
     before encoding; None keeps the native size (must be a multiple of the patch size).
     """
-    check_choice("pooling", pooling, POOLINGS)
+    pooling = check_pooling(pooling)
     return extract_all_features(encoder, dataset, (pooling,), batch_size, image_size, progress)[pooling]
 
 
@@ -96,8 +88,7 @@ def extract_features(encoder: nn.Module, dataset: Dataset, pooling: Pooling = "c
 def extract_all_features(encoder: nn.Module, dataset: Dataset, poolings=POOLINGS, batch_size: int = 8,
                          image_size: int | None = None, progress: bool = True) -> dict[str, dict]:
     """:func:`extract_features` for several poolings from one pass of the encoder: pooling → dict."""
-    for p in poolings:
-        check_choice("pooling", p, POOLINGS)
+    poolings = [check_pooling(p) for p in poolings]
     if len(dataset) == 0:
         raise ValueError("dataset is empty: nothing to extract features from")
     first = dataset[0]
@@ -145,7 +136,7 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
         from spa_lite.data import data_root
 
         cache_dir = data_root() / "cache" / "probe_features"
-    check_choice("pooling", pooling, POOLINGS)
+    pooling = check_pooling(pooling)
     fp = encoder_fingerprint(encoder)
 
     def key_of(p: str) -> str:
@@ -161,7 +152,8 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
         out = extract_features(encoder, dataset, pooling=pooling, batch_size=batch_size,
                                image_size=image_size, progress=progress)
     else:  # one encoder pass fills the cache of every pooling not cached yet
-        todo = [p for p in POOLINGS if p == pooling or not (Path(cache_dir) / f"{key_of(p)}.pt").is_file()]
+        todo = [p for p in dict.fromkeys([*POOLINGS, pooling])
+                if p == pooling or not (Path(cache_dir) / f"{key_of(p)}.pt").is_file()]
         every = extract_all_features(encoder, dataset, todo, batch_size=batch_size, image_size=image_size,
                                      progress=progress)
         for p, feats in every.items():
@@ -171,5 +163,5 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
     return out
 
 
-__all__ = ["POOLINGS", "DEFAULT_CACHE", "encoder_fingerprint", "data_fingerprint", "grid_pool", "pool_tokens",
+__all__ = ["POOLINGS", "DEFAULT_CACHE", "encoder_fingerprint", "data_fingerprint", "grid_pool", "pool_tokens", "check_pooling",
            "extract_features", "extract_all_features", "cached_features"]

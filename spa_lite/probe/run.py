@@ -40,7 +40,8 @@ import torch
 import torch.nn as nn
 
 from spa_lite.probe.controls import is_control, pair_features, parse_control, view_features
-from spa_lite.probe.features import DEFAULT_CACHE, POOLINGS, cached_features, data_fingerprint, encoder_fingerprint
+from spa_lite.probe.features import (DEFAULT_CACHE, POOLINGS, cached_features, check_pooling, data_fingerprint,
+                                    encoder_fingerprint)
 from spa_lite.probe.geometry import translation_scale
 from spa_lite.probe.protocol import DEFAULT_PROTOCOL, check_data_family, fit_status, get_protocol, split_scenes
 from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
@@ -163,7 +164,7 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     """
     check_range("seeds", seeds, 1, integer=True)
     check_range("seed", seed, 0, integer=True)
-    check_choice("pooling", pooling, POOLINGS)
+    pooling = check_pooling(pooling)
     check_choice("translation_norm", translation_norm, ("mean", "none"))
     check_range("n_boot", n_boot, 100, integer=True)
     if image_size is not None:
@@ -352,7 +353,7 @@ def folder_name(encoder, pooling: str | None) -> str:
     """The folder of one (encoder, pooling) under a multi-encoder ``out``: ``<slug>`` for [CLS] and
     controls (as before poolings were a key), ``<slug>__<pooling>`` otherwise."""
     base = slug(encoder if not isinstance(encoder, nn.Module) else type(encoder).__name__)
-    return base if pooling in (None, "cls") or is_control(encoder) else f"{base}__{pooling}"
+    return base if pooling in (None, "cls") or is_control(encoder) else f"{base}__{slug(pooling)}"
 
 
 def run_probes(encoders: Sequence, data, out: str | os.PathLike, poolings: Sequence[str] | None = None,
@@ -371,8 +372,7 @@ def run_probes(encoders: Sequence, data, out: str | os.PathLike, poolings: Seque
         raise ValueError(f"pooling={kwargs['pooling']!r} and poolings={list(poolings)!r} given; allowed: one of them")
     if isinstance(poolings, str) or len(poolings) == 0:
         raise ValueError(f"poolings={poolings!r} must be a non-empty list from {list(POOLINGS)}")
-    for p in poolings:
-        check_choice("poolings", p, POOLINGS)
+    poolings = [check_pooling(p, "poolings") for p in poolings]
     from spa_lite.probe.controls import control_spec
 
     ctrl = [control_spec(c) for c in (controls or [])]
