@@ -320,6 +320,15 @@ def _probe(p: dict[str, Any]) -> None:
                    interval=p["interval"], **view_options)
     check_data_family(data, p["protocol"], f"family={p['family']!r}",  # run_probes would refuse it after the build
                       any_family=p["any_family"], override="i.e. family='objects', or any_family=True to probe it anyway")
+    from spa_lite.probe.dense import HEADS, TASKS, DenseProbeConfig
+
+    for t in p.get("dense_tasks", []):
+        check_choice("dense_tasks", t, TASKS)
+    for h in p.get("dense_heads", []):
+        check_choice("dense_heads", h, HEADS)
+    if p.get("dense_tasks"):
+        check_range("dense_scenes", p["dense_scenes"], 10, integer=True)  # a val and a held-out scene at least
+        DenseProbeConfig(epochs=p["dense_epochs"])
 
 
 @register("03_feature_maps")

@@ -103,7 +103,7 @@ def test_make_config_routes_paths_and_unique_names_and_names_the_owner():
 
 
 def test_presets_are_whole_trees_and_survive_the_json_round_trip():
-    assert set(PRESETS) == {f"{m}-{s}" for m in ("spa", "mae", "random") for s in ("tiny", "small", "vit-b", "vit-l")}
+    assert set(PRESETS) == {f"{m}-{s}" for m in ("spa", "mae", "random", "sup") for s in ("tiny", "small", "vit-b", "vit-l")}
     for name, cfg in PRESETS.items():
         assert cfg.method == name.split("-")[0]
         assert from_run_config(json.loads(json.dumps(to_dict(cfg)))) == cfg, name
