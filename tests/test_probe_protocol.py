@@ -66,7 +66,7 @@ def test_poolings_are_part_of_the_result_key(tmp_path, views):
     assert res[1]["params"]["feature_dim"] == 2 * 4 * 192
     on_disk = json.loads((tmp_path / "o" / "random_tiny__grid2x2" / "result.json").read_text())
     assert on_disk["params"]["pooling"] == "grid2x2" and (tmp_path / "o" / "random_tiny" / "result.json").is_file()
-    with pytest.raises(ValueError, match="poolings='max' is not allowed"):
+    with pytest.raises(ValueError, match="poolings='max' is not a readout"):
         run_probes(["random:tiny"], views, tmp_path / "x", poolings=["max"], progress=False)
     with pytest.raises(ValueError, match="pooling='cls' and poolings"):
         run_probes(["random:tiny"], views, tmp_path / "x", poolings=["cls"], pooling="cls", progress=False)

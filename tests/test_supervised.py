@@ -87,3 +87,20 @@ def test_the_shipped_depth_control_beats_random_init_on_the_normal_probe(mix_dat
     d = paired_difference(a["angle_deg"], b["angle_deg"], groups=a["scene_id"].to_numpy(), n_boot=500)
     assert rows["zoo:sup-depth-5k"]["fit"]["fit"] == "ok"
     assert d.hi < 0, d  # lower angle error, resolved
+
+
+@pytest.mark.parametrize("target,metrics", [("depth", {"depth_abs_rel", "depth_si_abs_rel", "normal_angle_deg"}),
+                                            ("xyz", {"xyz_error_m", "pose_rotation_deg", "pose_centre_m"})])
+def test_a_sup_run_has_a_heldout_report_on_its_own_objective(tmp_path, target, metrics):
+    from spa_lite.pretrain import run
+    from spa_lite.train.heldout import heldout_report
+
+    ds = SyntheticViews(scenes=4, views=2, size=32, seed=0)
+    out = run("sup", "tiny", data=ds, out=tmp_path / "run", steps=3, progress=False,
+              **{"model.target": target, "encoder.img_size": 32})
+    rep = heldout_report(out, SyntheticViews(scenes=3, views=2, size=32, seed=1), progress=False, n_boot=100)
+    assert set(rep["variants"]) == {"trained", "untrained"}
+    assert set(rep["variants"]["trained"]) == metrics
+    assert set(rep["differences"]["trained − untrained"]) == metrics
+    if target == "xyz":  # a rotation error is an angle
+        assert 0 <= rep["variants"]["untrained"]["pose_rotation_deg"]["estimate"] <= 180

@@ -14,7 +14,11 @@ per view by PSNR (over pixels with valid depth) and depth abs-rel ``mean |d̂ �
   last one — novel-view synthesis, where the target view's image never enters the model.
 For SPA also the mesh of the SDF's zero level set against the ground-truth depth points (Chamfer,
 metres; :mod:`spa_lite.train.geometry`). For MAE the variants are ``trained``, ``untrained`` and
-``per_view_mean``, scored by PSNR on the masked patches.
+``per_view_mean``, scored by PSNR on the masked patches. For the supervised positive controls
+(``sup``, :mod:`spa_lite.model.supervised`) the variants are ``trained`` and ``untrained``, scored by
+their own objective on held-out views: ``depth`` — raw and median-scaled depth abs-rel, normal angle
+(degrees); ``xyz`` — the scene-frame point error (metres) and the [CLS] camera pose's rotation (degrees,
+of the projection of the predicted 3×3 onto a rotation) and centre (metres) errors.
 
 Intervals: 95 % bootstrap over held-out *scenes* (a scene's views are resampled together); the
 claims are paired differences (``trained − control`` on the same views) with a verdict
@@ -36,7 +40,9 @@ from spa_lite.stats import bootstrap_ci, paired_difference, verdict
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.validate import check_range
 
-METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True, "accuracy_m": True, "completeness_m": True}
+METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True, "accuracy_m": True, "completeness_m": True,
+           "depth_si_abs_rel": True, "normal_angle_deg": True, "xyz_error_m": True, "pose_rotation_deg": True,
+           "pose_centre_m": True}
 PER_SAMPLE = ("chamfer_m", "accuracy_m", "completeness_m")  # one value per sample (geometry), not per view
 
 
@@ -137,14 +143,60 @@ def mae_records(model, dataset, variant: str, max_samples: int | None = None, se
     return pd.concat(rows, ignore_index=True)
 
 
+@torch.no_grad()
+def sup_records(model, dataset, variant: str, max_samples: int | None = None, progress: bool = True) -> pd.DataFrame:
+    """Per-view scores of a supervised positive control on its own objective (module doc)."""
+    from spa_lite.data.surface import angular_error_deg, normals_from_depth, world_points
+
+    rows = []
+    for i in tqdm(sample_indices(len(dataset), max_samples), desc=f"held-out {variant}", disable=not progress,
+                  leave=False):
+        s = dataset[i]
+        rgb, depth, K, c2w = s["rgb"], s["depth"].float(), s["K"].float(), s["cam2world"].float()
+        enc = model.encoder.forward_encoder(rgb, mask_ratio=0.0)
+        out = model.head(enc["patch_tokens"], enc["grid"]).float()  # [V, C, H, W]
+        valid = depth > 0
+        meta = {"sample": i, "scene_id": s["scene_id"], "family": s.get("family", "?"), "view": np.arange(rgb.shape[0])}
+        cols: dict[str, np.ndarray] = {}
+        if model.cfg.target == "depth":
+            pd_ = torch.exp(out[:, 0])
+            ar, si, ang = [], [], []
+            n_true, n_ok = normals_from_depth(depth, K)
+            for v in range(rgb.shape[0]):
+                m = valid[v]
+                d, p = depth[v][m].double(), pd_[v][m].double()
+                ar.append(float(((p - d).abs() / d).mean()) if m.any() else math.nan)
+                ps = p * (d.median() / p.median().clamp_min(1e-12)) if m.any() else p
+                si.append(float(((ps - d).abs() / d).mean()) if m.any() else math.nan)
+                ok = n_ok[v]
+                ang.append(float(angular_error_deg(out[v, 1:4].movedim(0, -1)[ok], n_true[v][ok]).mean())
+                           if ok.any() else math.nan)
+            cols = {"depth_abs_rel": np.array(ar), "depth_si_abs_rel": np.array(si), "normal_angle_deg": np.array(ang)}
+        else:
+            xyz = world_points(depth, K, c2w)
+            err = (out.movedim(1, -1) - xyz).norm(dim=-1)  # [V, H, W]
+            cols["xyz_error_m"] = np.array([float(err[v][valid[v]].mean()) if valid[v].any() else math.nan
+                                            for v in range(rgb.shape[0])])
+            pose = model.pose_head(enc["cls"]).float()  # [V, 12]
+            u, _, vh = torch.linalg.svd(pose[:, :9].reshape(-1, 3, 3))
+            r = u @ vh  # the nearest orthogonal matrix
+            r = torch.where(torch.det(r)[:, None, None] < 0, u @ torch.diag(torch.tensor([1.0, 1.0, -1.0])) @ vh, r)
+            rel = r.transpose(1, 2) @ c2w[:, :3, :3]
+            cos = ((rel.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
+            cols["pose_rotation_deg"] = torch.rad2deg(torch.acos(cos)).numpy()
+            cols["pose_centre_m"] = (pose[:, 9:] - c2w[:, :3, 3]).norm(dim=-1).numpy()
+        rows.append(pd.DataFrame({"variant": variant, **meta, **cols}))
+    return pd.concat(rows, ignore_index=True)
+
+
 def untrained_model(run_dir: str | Path) -> torch.nn.Module:
     """The run's model at step 0: same configs and seed (and ``init_from`` weights), no training."""
     from spa_lite.configs import from_run_config
     from spa_lite.pretrain import build_model
 
     cfg = from_run_config(read_json(Path(run_dir) / "config.json"))
-    if cfg.method not in ("spa", "mae"):
-        raise ValueError(f"run {run_dir} has method={cfg.method!r}; only 'spa' and 'mae' runs have a full model")
+    if cfg.method not in ("spa", "mae", "sup"):
+        raise ValueError(f"run {run_dir} has method={cfg.method!r}; only 'spa', 'mae' and 'sup' runs have a full model")
     return build_model(cfg).eval()
 
 
@@ -157,7 +209,10 @@ def evaluate_run(run_dir: str | Path, dataset, max_samples: int | None = None, n
     trained, cfg = load_run_model(run_dir)
     untrained = untrained_model(run_dir)
     frames = []
-    if cfg["method"] == "mae":
+    if cfg["method"] == "sup":
+        for name, m in (("trained", trained), ("untrained", untrained)):
+            frames.append(sup_records(m, dataset, name, max_samples, progress))
+    elif cfg["method"] == "mae":
         for name, m in (("trained", trained), ("untrained", untrained)):
             frames.append(mae_records(m, dataset, name, max_samples, seed, progress))
     else:
@@ -280,5 +335,5 @@ def _mtime(run_dir) -> int:
     return p.stat().st_mtime_ns if p.is_file() else 0
 
 
-__all__ = ["compare", "sample_indices", "spa_records", "mae_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
+__all__ = ["compare", "sample_indices", "spa_records", "mae_records", "sup_records", "untrained_model", "evaluate_run", "summarize", "format_summary",
            "heldout_report", "METRICS"]

@@ -44,8 +44,8 @@ def load_run_model(run_dir: str | Path, ema: bool = True) -> tuple[torch.nn.Modu
     from spa_lite.pretrain import build_model
 
     tree = from_run_config(cfg)
-    if tree.method not in ("spa", "mae"):
-        raise ValueError(f"run {run_dir} has method={method!r}; only 'spa' and 'mae' runs have a full model")
+    if tree.method not in ("spa", "mae", "sup"):
+        raise ValueError(f"run {run_dir} has method={method!r}; only 'spa', 'mae' and 'sup' runs have a full model")
     model = build_model(dataclasses.replace(tree, train=dataclasses.replace(tree.train, init_from=None)))
     if ema and ck.get("model_ema") is not None:
         state = {k[len("module."):]: v for k, v in ck["model_ema"].items() if k.startswith("module.")}
