@@ -259,6 +259,41 @@ def _pair_present(out: Path, pair: tuple[str, str]) -> bool:
     return f.is_file() and bool({method_name(p) for p in pair} & set(pd.read_csv(f, usecols=["method"])["method"]))
 
 
+MEASURED_SENSITIVITY = Path("data/reported/instruments")  # scripts/instrument_runs.py, committed
+
+
+def sensitivity_lines(out: Path, n_boot: int = 2000) -> list[str]:
+    """Can the instruments behind the verdicts see? The study's own probe stage when it probed a positive
+    control (``zoo:sup-*``), else the committed measurement (same probe data and settings as the study's
+    ``02`` stage). The probe verdicts above read the pose probe at [CLS]; the embodied ones Meta-World BC at
+    [CLS], which no positive control has been run through yet."""
+    from spa_lite.probe.sensitivity import (POSITIVE, dense_instruments, markdown, pose_instruments,
+                                            question_table, sensitivity_table)
+    from spa_lite.utils.paths import REPO_ROOT
+
+    folder = out / PROBE
+    insts = pose_instruments(folder) if folder.is_dir() else []
+    if (folder / "dense").is_dir():
+        insts += dense_instruments(folder / "dense")
+    own = [i for i in insts if POSITIVE.get(i.name) in i.values]
+    note = ("The probe verdicts above rest on the camera-pose probe with the [CLS] readout; the embodied ones on "
+            "Meta-World behaviour cloning with [CLS], which no positive control has been run through yet "
+            "(its sensitivity is unknown). An instrument that cannot separate its positive control from random "
+            "init is **blind at this budget**, and no verdict should be read from it.")
+    if own:
+        sens = sensitivity_table(own, n_boot=n_boot)
+        body = markdown(sens, question_table(own, sens, n_boot=n_boot), str(folder)).split("\n", 2)[2]
+        return [note, "", f"Measured in this study's `{PROBE}` stage:", "", body.replace("## ", "### ")]
+    measured = REPO_ROOT / MEASURED_SENSITIVITY / "sensitivity.md"
+    if not measured.is_file():
+        return [note, "", "No sensitivity measurement found (run `scripts/instrument_runs.py pose` and `dense`, then "
+                          "`python -m spa_lite.probe.sensitivity results/instruments`)."]
+    body = measured.read_text().split("\n", 2)[2]
+    return [note, "", f"This study's probe stage holds no positive control; measured on the same probe data and "
+                      f"settings by `scripts/instrument_runs.py` ([{MEASURED_SENSITIVITY}/sensitivity.md]"
+                      f"({_rel(measured, out)})):", "", body.replace("## ", "### ")]
+
+
 # ----------------------------------------------------------------------------- markdown
 def _rel(path: str | os.PathLike, out: Path) -> str:
     return Path(os.path.relpath(Path(path).resolve(), out.resolve())).as_posix()
@@ -354,6 +389,7 @@ def build_markdown(out: str | os.PathLike, n_boot: int = 2000) -> str:
           "95 % interval excludes 0 on the claimed side, **not replicated** when it excludes 0 on the other side, "
           "**inconclusive at this budget** when it includes 0.", ""]
     md += [verdict_line(v, out) for v in verdicts(out, n_boot)]
+    md += ["", "## Instrument sensitivity", ""] + sensitivity_lines(out, n_boot)
     md += ["", "## Stages", ""]
     rows = []
     for s in STAGES:

@@ -59,8 +59,24 @@ RECIPES: dict[str, dict[str, Any]] = {
                       overrides={"model.target": "depth"}),
     "sup-xyz": dict(method="sup", preset="tiny", steps=5000, releases=(2000, 5000),
                     overrides={"model.target": "xyz"}),
+    # the embodied instruments' positive control: [CLS] regresses the state behind Meta-World demo frames
+    # (demo seed family 7, disjoint from the BC demos' 0 and every evaluation seed; spa_lite.embodied.state_frames)
+    "sup-state-metaworld": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
+                                overrides={"model.target": "state"}, data="metaworld-demos"),
 }
-POSITIVE_CONTROLS = ("sup-depth", "sup-xyz")  # recipes whose releases calibrate instruments
+POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld")  # recipes whose releases calibrate instruments
+
+
+def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):
+    """The data recipe ``name`` trains on (a dataset folder, or for ``sup-state-metaworld`` the demo frames);
+    ``heldout=True``: the held-out counterpart its card is scored on (None where the release takes a folder)."""
+    r = RECIPES[name]
+    if r.get("data") == "metaworld-demos":
+        from spa_lite.embodied.state_frames import HELDOUT_SEED, TRAIN_SEED, DemoFrames
+
+        train = DemoFrames(seed=TRAIN_SEED, demos=3, progress=progress)
+        return DemoFrames(seed=HELDOUT_SEED, demos=1, stats=train.stats, progress=progress) if heldout else train
+    return None if heldout else zoo_dataset(progress)
 
 
 def run_dir(recipe: str, root: str | Path = "results/zoo") -> Path:
@@ -96,7 +112,7 @@ def train_recipe(name: str, root: str | Path = "results/zoo", stop_after: int | 
     check_choice("recipe", name, tuple(RECIPES))
     r = RECIPES[name]
     overrides = {k: _resolve_init(v, root) for k, v in r["overrides"].items()}
-    return run(r["method"], r["preset"], data=zoo_dataset(progress), out=run_dir(name, root), steps=r["steps"],
+    return run(r["method"], r["preset"], data=recipe_dataset(name, progress), out=run_dir(name, root), steps=r["steps"],
                stop_after=stop_after, progress=progress, snapshot_steps=list(r["releases"]), **overrides)
 
 

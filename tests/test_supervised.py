@@ -104,3 +104,34 @@ def test_a_sup_run_has_a_heldout_report_on_its_own_objective(tmp_path, target, m
     assert set(rep["differences"]["trained − untrained"]) == metrics
     if target == "xyz":  # a rotation error is an angle
         assert 0 <= rep["variants"]["untrained"]["pose_rotation_deg"]["estimate"] <= 180
+
+
+def test_demo_frames_samples_and_standardises(monkeypatch):
+    import numpy as np
+
+    import spa_lite.embodied.demos as demos
+    from spa_lite.embodied.state_frames import DemoFrames
+
+    def fake(cfg, progress=True):
+        rng = np.random.default_rng(cfg.seed)
+        return [{"frames": rng.integers(0, 255, (40, 16, 16, 3), dtype=np.uint8),
+                 "obs": rng.normal(3.0, 2.0, (40, 39)).astype(np.float32) * np.r_[np.ones(38), 0.0],
+                 "episode_seed": 1_000_000 + 10_000 * cfg.seed + k} for k in range(cfg.n_demos)]
+
+    monkeypatch.setattr(demos, "load_demos", fake)
+    train = DemoFrames(tasks=["button-press-topdown"], demos=2, seed=7, views=4, size=16)
+    assert len(train) == 2 * 10  # starts 0..9 of a 10-frame span, per episode
+    s = train[3]
+    assert s["rgb"].shape == (4, 3, 16, 16) and s["state"].shape == (4, 39)
+    allstate = torch.cat([train[i]["state"] for i in range(len(train))])
+    assert abs(float(allstate[:, :38].mean())) < 0.1 and float(allstate[:, 38].abs().max()) == 0.0  # constant dim
+    held = DemoFrames(tasks=["button-press-topdown"], demos=1, seed=8, views=4, size=16, stats=train.stats)
+    assert np.array_equal(held.stats[0], train.stats[0])
+    # the state target trains the [CLS] head
+    cfg = make_config("sup", "tiny", {"model.target": "state", "encoder.img_size": 16, "encoder.patch_size": 8})
+    model = build_model(cfg)
+    batch = {k: torch.stack([train[i][k] for i in range(2)]) for k in ("rgb", "state")}
+    out = model(batch)
+    assert out["loss"] > 0 and model.head is None and model.state_head.out_features == 39
+    out["loss"].backward()
+    assert model.encoder.cls_token.grad is not None and float(model.encoder.cls_token.grad.abs().sum()) > 0

@@ -200,8 +200,10 @@ def difference_table(summary: dict, decimals: int = 1) -> pd.DataFrame:
     interval, the verdict, and the smallest difference these runs could resolve."""
     rows = [{"a": d["a"], "b": d["b"], "a - b (points)": _cell(d["difference"], decimals),
              "resolvable at power 0.8 (points)": round(d["resolvable_difference"], decimals),
-             "verdict": d["verdict"]} for d in summary["differences"]]
-    return pd.DataFrame(rows, columns=["a", "b", "a - b (points)", "resolvable at power 0.8 (points)", "verdict"])
+             "verdict": d["verdict"],
+             "p (Holm)": "-" if d.get("p_holm") is None else f"{d['p_holm']:.3g}"} for d in summary["differences"]]
+    return pd.DataFrame(rows, columns=["a", "b", "a - b (points)", "resolvable at power 0.8 (points)", "verdict",
+                                       "p (Holm)"])
 
 
 def load_comparison(out_dir: str | Path) -> Comparison:

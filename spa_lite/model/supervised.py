@@ -14,6 +14,9 @@ Targets (:class:`SupConfig`):
   NOCS idea; smooth-L1 in metres), and the [CLS] token regresses the camera's pose in the scene
   frame (rotation matrix and centre, MSE). From two such maps the relative pose follows, so this
   is the pose probe's upper bound — for the patch readouts through the maps, for [CLS] directly.
+- ``state`` — **sup-state**: the [CLS] token regresses the simulator's standardised low-dimensional
+  state behind each frame of a suite's demonstrations (MSE; :mod:`spa_lite.embodied.state_frames`):
+  the upper bound of a frozen visual encoder under behaviour cloning, which reads [CLS].
 
 Only the encoder is released; the heads are training scaffolding.
 """
@@ -30,18 +33,19 @@ from spa_lite.data.surface import normals_from_depth, world_points
 from spa_lite.model.encoder import ViTEncoder
 from spa_lite.utils.validate import check_choice, check_range
 
-TARGETS = ("depth", "xyz")
+TARGETS = ("depth", "xyz", "state")
 
 
 @dataclass
 class SupConfig:
     """The supervised positive control's target and head."""
 
-    target: Literal["depth", "xyz"] = "depth"  # depth (+ normals) or scene-frame xyz (+ [CLS] camera pose)
+    target: Literal["depth", "xyz", "state"] = "depth"  # depth (+ normals), scene xyz (+ [CLS] pose) or [CLS] state
     head_hidden: int = 128  # channels of the dense head's two 3×3 convs
     si_lambda: float = 0.5  # scale-invariant log loss weight of the squared mean (Eigen et al. 2014: 0.5)
     normal_weight: float = 1.0  # weight of the normal loss (target depth)
     pose_weight: float = 1.0  # weight of the [CLS] camera-pose loss (target xyz)
+    state_dim: int = 39  # width of the state regressed by target state (Meta-World's observation)
 
     def __post_init__(self) -> None:
         check_choice("target", self.target, TARGETS)
@@ -49,6 +53,7 @@ class SupConfig:
         check_range("si_lambda", self.si_lambda, 0.0, 1.0)
         check_range("normal_weight", self.normal_weight, 0.0)
         check_range("pose_weight", self.pose_weight, 0.0)
+        check_range("state_dim", self.state_dim, 1, integer=True)
 
 
 class DenseHead(nn.Module):
@@ -96,14 +101,22 @@ class SupModel(nn.Module):
         self.encoder = encoder
         self.cfg = cfg = cfg or SupConfig()
         d, p = encoder.embed_dim, encoder.patch_size
-        self.head = DenseHead(d, cfg.head_hidden, 4 if cfg.target == "depth" else 3, p)
+        self.head = DenseHead(d, cfg.head_hidden, 4 if cfg.target == "depth" else 3, p) if cfg.target != "state" else None
         self.pose_head = nn.Linear(d, 12) if cfg.target == "xyz" else None
+        self.state_head = nn.Linear(d, cfg.state_dim) if cfg.target == "state" else None
 
     def forward(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         rgb = batch["rgb"]
         if rgb.ndim != 5:
             raise ValueError(f"batch['rgb'] must be [B, V, 3, H, W], got {tuple(rgb.shape)}")
         images = rgb.flatten(0, 1)  # [B·V, 3, H, W]
+        if self.cfg.target == "state":
+            enc = self.encoder.forward_encoder(images, mask_ratio=0.0)
+            state = batch["state"].flatten(0, 1).float()  # [B·V, S], standardised
+            if state.shape[-1] != self.cfg.state_dim:
+                raise ValueError(f"batch['state'] has {state.shape[-1]} dims; state_dim={self.cfg.state_dim}")
+            loss = F.mse_loss(self.state_head(enc["cls"]).float(), state)
+            return {"loss": loss, "loss/state": loss.detach()}
         depth = batch["depth"].flatten(0, 1).float()  # [B·V, H, W]
         K = batch["K"].flatten(0, 1).float()
         c2w = batch["cam2world"].flatten(0, 1).float()

@@ -22,6 +22,7 @@ Protocol (probe3d's, at lite scale; what differs is said):
   fit scenes and the last 10 % as validation scenes: the epoch with the best validation *metric*
   (AbsRel or mean angle, what is reported; the loss's scale term made the validation loss a poor guide,
   measured) is kept, the untrained start — the constant map — among them; patience 10 after a 2-epoch start.
+  The learning rate is chosen from one grid for every row (1e-3, 1e-2) by the same validation metric.
 - **Start**: every head's last layer starts at zero on top of the **best constant map** of the fit
   images (:func:`constant_map`: each pixel's mean scale-free log depth, or mean normal — the image
   prior "the floor is below"), so a probe is that map plus what the features add.
@@ -77,7 +78,9 @@ class DenseProbeConfig:
 
     epochs: int = 60  # cap; the best validation epoch is kept
     batch_size: int = 16  # images per step
-    lr: float = 1e-2  # AdamW learning rate (constant); at 1e-3 a perfectly informative encoder had not fitted by 40
+    lr: float = 1e-2  # AdamW learning rate (constant) when lr_grid is None; at 1e-3 a perfectly informative
+    # synthetic encoder had not fitted by epoch 40
+    lr_grid: tuple[float, ...] | None = (1e-3, 1e-2)  # learning rates tried, the best by the validation metric
     weight_decay: float = 1e-4  # AdamW weight decay
     hidden: int = 64  # channels of the dpt head
     patience: int = 10  # epochs without validation improvement before stopping (after min_epochs)
@@ -93,9 +96,17 @@ class DenseProbeConfig:
         check_range("patience", self.patience, 1, integer=True)
         check_range("min_epochs", self.min_epochs, 0, integer=True)
         check_range("val_fraction", self.val_fraction, 0.0, 0.5, lo_inclusive=False, hi_inclusive=False)
+        if self.lr_grid is not None:
+            self.lr_grid = tuple(self.lr_grid)
+            if not self.lr_grid:
+                raise ValueError("lr_grid=() must hold at least one learning rate, or be None")
+            for v in self.lr_grid:
+                check_range("lr_grid", v, 0.0, lo_inclusive=False)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["lr_grid"] = list(self.lr_grid) if self.lr_grid is not None else None
+        return d
 
 
 # ----------------------------------------------------------------------------- features
@@ -421,7 +432,13 @@ def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", 
         model = ResidualProbe(make_head("linear", maps_tr.shape[1], task, patch), constant_map(task, *fit_part[1:]))
         info = {"epochs_run": 0, "best_epoch": 0, "train_loss": [], "val_score": []}
     else:
-        model, info = fit_dense(*fit_part, task, head, patch, cfg, seed=seed, val=val_part, progress=progress)
+        fits = []
+        for lr in cfg.lr_grid or (cfg.lr,):  # one grid for every row; the best validation metric wins
+            c = DenseProbeConfig(**{**cfg.to_dict(), "lr": lr, "lr_grid": None})
+            m, inf = fit_dense(*fit_part, task, head, patch, c, seed=seed, val=val_part, progress=progress)
+            fits.append((_val_score(m, task, *val_part, size, cfg.batch_size), lr, m, inf))
+        _, lr, model, info = min(fits, key=lambda f: f[0])
+        info = {**info, "lr": lr, "grid": [{"lr": f[1], "val_score": f[0]} for f in fits]}
     # the fit check's reference: the best constant map's training loss
     const = ResidualProbe(make_head("linear", 1, task, patch), constant_map(task, *fit_part[1:]))
     zeros = torch.zeros(len(fit_rows), 1, *maps_tr.shape[-2:])

@@ -18,7 +18,8 @@ metres; :mod:`spa_lite.train.geometry`). For MAE the variants are ``trained``, `
 (``sup``, :mod:`spa_lite.model.supervised`) the variants are ``trained`` and ``untrained``, scored by
 their own objective on held-out views: ``depth`` — raw and median-scaled depth abs-rel, normal angle
 (degrees); ``xyz`` — the scene-frame point error (metres) and the [CLS] camera pose's rotation (degrees,
-of the projection of the predicted 3×3 onto a rotation) and centre (metres) errors.
+of the projection of the predicted 3×3 onto a rotation) and centre (metres) errors; ``state`` — the
+[CLS] state's mean squared error in standardised units (1 = the training mean's level).
 
 Intervals: 95 % bootstrap over held-out *scenes* (a scene's views are resampled together); the
 claims are paired differences (``trained − control`` on the same views) with a verdict
@@ -42,7 +43,7 @@ from spa_lite.utils.validate import check_range
 
 METRICS = {"psnr": False, "depth_abs_rel": True, "chamfer_m": True, "accuracy_m": True, "completeness_m": True,
            "depth_si_abs_rel": True, "normal_angle_deg": True, "xyz_error_m": True, "pose_rotation_deg": True,
-           "pose_centre_m": True}
+           "pose_centre_m": True, "state_mse": True}
 PER_SAMPLE = ("chamfer_m", "accuracy_m", "completeness_m")  # one value per sample (geometry), not per view
 
 
@@ -152,6 +153,13 @@ def sup_records(model, dataset, variant: str, max_samples: int | None = None, pr
     for i in tqdm(sample_indices(len(dataset), max_samples), desc=f"held-out {variant}", disable=not progress,
                   leave=False):
         s = dataset[i]
+        if model.cfg.target == "state":  # standardised state from [CLS]: MSE, and R² over the dims
+            enc = model.encoder.forward_encoder(s["rgb"], mask_ratio=0.0)
+            err = (model.state_head(enc["cls"]).float() - s["state"].float()) ** 2  # [V, S]
+            rows.append(pd.DataFrame({"variant": variant, "sample": i, "scene_id": s["scene_id"],
+                                      "family": s.get("family", "?"), "view": np.arange(err.shape[0]),
+                                      "state_mse": err.mean(1).numpy()}))
+            continue
         rgb, depth, K, c2w = s["rgb"], s["depth"].float(), s["K"].float(), s["cam2world"].float()
         enc = model.encoder.forward_encoder(rgb, mask_ratio=0.0)
         out = model.head(enc["patch_tokens"], enc["grid"]).float()  # [V, C, H, W]

@@ -1,0 +1,76 @@
+"""Frames of a suite's demonstrations with the simulator's state: the data of the ``sup-state`` positive control.
+
+``sup-state`` (issue 26) is the kit's ViT trained to regress the low-dimensional state behind each frame
+of the Meta-World demo distribution — the upper bound for a frozen visual encoder under behaviour
+cloning. Its frames come from the scripted experts' demonstrations (:mod:`spa_lite.embodied.demos`) of
+the five VC-1 tasks, rendered exactly as the evaluation renders them (camera, size, fast render), on
+**demo seed families that no evaluation uses**: training ``seed=7`` (episode seeds 1 070 000 + k),
+held out ``seed=8``; the BC demos are ``seed=0`` and the evaluation episodes 100 + e, 200 + e, ….
+
+A sample is ``views`` frames of one episode (evenly spaced, with a per-sample offset), so the
+pre-training loop's batch of 2 samples × 4 views is 8 frames, as for the other releases. The state is
+the 39-D observation, standardised with the training frames' per-dimension mean and sd (constant
+dimensions keep sd 1); a held-out set uses the training set's statistics (``stats=``).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from spa_lite.utils.validate import check_range
+
+TRAIN_SEED, HELDOUT_SEED = 7, 8  # demo seed families of the sup-state control (BC demos are seed 0)
+
+
+class DemoFrames(Dataset):
+    """``views`` frames per sample from the demos of ``tasks`` (``demos`` per task, demo seed family ``seed``)."""
+
+    def __init__(self, tasks: Sequence[str] | None = None, demos: int = 3, seed: int = TRAIN_SEED, views: int = 4,
+                 stride: int = 1, size: int = 64, camera: str = "top_cap2", horizon: int = 500,
+                 stats: tuple[np.ndarray, np.ndarray] | None = None, progress: bool = True) -> None:
+        from spa_lite.embodied.demos import DemoConfig, load_demos
+        from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS
+
+        check_range("demos", demos, 1, integer=True)
+        check_range("views", views, 1, integer=True)
+        check_range("stride", stride, 1, integer=True)
+        self.tasks = list(tasks or VC1_METAWORLD_TASKS)
+        self.size, self.views = size, views
+        self.episodes = []
+        for t in self.tasks:
+            for d in load_demos(DemoConfig(task=t, n_demos=demos, seed=seed, size=size, camera=camera,
+                                           horizon=horizon), progress=progress):
+                self.episodes.append({"task": t, "frames": d["frames"], "obs": d["obs"].astype(np.float32),
+                                      "episode_seed": int(d["episode_seed"])})
+        if not self.episodes:
+            raise ValueError(f"tasks={self.tasks!r}: no demonstrations")
+        obs = np.concatenate([e["obs"] for e in self.episodes])
+        if stats is None:
+            mean, sd = obs.mean(0), obs.std(0)
+            sd = np.where(sd > 1e-6, sd, 1.0)
+            stats = (mean, sd)
+        self.stats = (np.asarray(stats[0], np.float32), np.asarray(stats[1], np.float32))
+        # samples: (episode, first frame), frames first, first + stride·k/views·... spread over the episode
+        self.samples = []
+        for i, e in enumerate(self.episodes):
+            t = len(e["frames"])
+            span = max(1, t // views)
+            for start in range(0, span, stride):
+                self.samples.append((i, [min(t - 1, start + k * span) for k in range(views)]))
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, idx: int) -> dict:
+        i, frames = self.samples[idx]
+        e = self.episodes[i]
+        rgb = torch.from_numpy(e["frames"][frames].astype(np.float32) / 255.0).permute(0, 3, 1, 2)  # [V, 3, H, W]
+        state = (e["obs"][frames] - self.stats[0]) / self.stats[1]
+        return {"rgb": rgb.contiguous(), "state": torch.from_numpy(state.astype(np.float32)),
+                "scene_id": f"{e['task']}_{e['episode_seed']}", "family": e["task"]}
+
+
+__all__ = ["DemoFrames", "TRAIN_SEED", "HELDOUT_SEED"]

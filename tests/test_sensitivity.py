@@ -1,0 +1,80 @@
+"""The sensitivity table (issue 26, item 4): an instrument sees only when its positive control beats random init."""
+import pandas as pd
+import pytest
+import torch
+import torch.nn as nn
+
+from spa_lite.probe.dense import DenseProbeConfig, run_dense_probe
+from spa_lite.probe.sensitivity import dense_instruments, question_table, sensitivity_table, write_report
+
+from test_dense_probe import DepthTokens, DepthViews
+
+
+class NoiseTokens(nn.Module):
+    """An encoder whose tokens carry nothing about depth (a fixed random projection of white noise)."""
+
+    def __init__(self, seed=0):
+        super().__init__()
+        self.w = nn.Parameter(torch.zeros(1))
+        self.seed = seed
+
+    def forward_features(self, img):
+        g = torch.Generator().manual_seed(self.seed + int(img.shape[0]))
+        tok = torch.randn(img.shape[0], 16, 64, generator=g)
+        return {"cls": tok.mean(1), "patch_tokens": tok}
+
+
+class NoisyDepthTokens(DepthTokens):
+    """Depth tokens plus fixed noise: informative, less than DepthTokens."""
+
+    def forward_features(self, img):
+        out = super().forward_features(img)
+        g = torch.Generator().manual_seed(int(img.shape[0]))
+        tok = out["patch_tokens"] + 0.5 * torch.randn(out["patch_tokens"].shape, generator=g)
+        return {"cls": out["cls"], "patch_tokens": tok}
+
+
+@pytest.fixture(scope="module")
+def data():
+    return DepthViews(30, 0), DepthViews(8, 1)
+
+
+def _run(root, data, rows):
+    for name, enc in rows.items():
+        run_dense_probe(enc, data, root / "dense" / name.replace(":", "_"), task="depth", cfg=DenseProbeConfig(),
+                        name=name, progress=False, n_boot=300)
+    return dense_instruments(root / "dense")
+
+
+def test_an_instrument_sees_when_its_positive_control_beats_random_init(tmp_path, data):
+    insts = _run(tmp_path, data, {"zoo:sup-depth-5k": DepthTokens(), "random:tiny": NoiseTokens(),
+                                  "zoo:spa-tiny-5k": DepthTokens(), "zoo:mae-tiny-5k": NoisyDepthTokens()})
+    sens = sensitivity_table(insts, n_boot=300)
+    row = sens.iloc[0]
+    assert row["instrument"] == "depth" and row["readout"] == "linear"
+    assert row["status"].startswith("sees"), row.to_dict()
+    assert row["a_better_by"] > 0 and row["lo"] > 0 and row["resolvable"] > 0
+    q = question_table(insts, sens, n_boot=300)
+    spa_mae = q[(q["a"] == "zoo:spa-tiny-5k") & (q["b"] == "zoo:mae-tiny-5k")].iloc[0]
+    assert "zoo:spa-tiny-5k better" in spa_mae["verdict"] and spa_mae["p_holm"] is not None
+    out = write_report(tmp_path, n_boot=300)
+    text = (tmp_path / "sensitivity.md").read_text()
+    assert "**sees" in text and "do not edit" in text
+    assert len(out["question"]) == len(q)
+
+
+def test_a_positive_control_that_does_not_beat_random_init_makes_the_instrument_blind(tmp_path, data):
+    insts = _run(tmp_path, data, {"zoo:sup-depth-5k": NoiseTokens(2), "random:tiny": NoiseTokens(3),
+                                  "zoo:spa-tiny-5k": DepthTokens(), "zoo:mae-tiny-5k": NoiseTokens(1)})
+    sens = sensitivity_table(insts, n_boot=300)
+    assert not sens.iloc[0]["status"].startswith("sees"), sens.iloc[0].to_dict()
+    q = question_table(insts, sens, n_boot=300)
+    # even a real difference is given no verdict on a blind instrument
+    assert q["verdict"].str.startswith("no verdict").all()
+
+
+def test_missing_rows_and_folders_are_named(tmp_path, data):
+    insts = _run(tmp_path, data, {"random:tiny": NoiseTokens()})
+    assert sensitivity_table(insts, n_boot=300).iloc[0]["status"].startswith("not measured")
+    with pytest.raises(ValueError, match="root="):
+        write_report(tmp_path / "nothing")
