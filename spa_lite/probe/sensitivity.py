@@ -154,15 +154,20 @@ def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pai
                    alpha: float = 0.05) -> pd.DataFrame:
     """The paper's comparisons on every instrument that sees (Holm over this table); blind ones are listed
     with no verdict."""
-    sees = {(r["instrument"], r["readout"]) for _, r in sensitivity.iterrows() if str(r["status"]).startswith("sees")}
+    status = {(r["instrument"], r["readout"]): str(r["status"]) for _, r in sensitivity.iterrows()}
+    sees = {k for k, v in status.items() if v.startswith("sees")}
     rows = []
     for inst in instruments:
         for a, b in pairs:
             if a not in inst.values or b not in inst.values:
                 continue
             if (inst.name, inst.readout) not in sees:
+                st = status.get((inst.name, inst.readout), "not measured")
+                why = ("the instrument is blind at this budget" if st.startswith("blind") else
+                       "the instrument is not calibrated (no positive-control row)" if st.startswith("not measured")
+                       else f"the instrument is {st}")
                 rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
-                             "p_value": None, "verdict": "no verdict: the instrument is blind at this budget"})
+                             "p_value": None, "verdict": f"no verdict: {why}"})
                 continue
             row = _compare(inst, a, b, n_boot)
             row.pop("_p", None)
@@ -219,8 +224,28 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
     q = question_table(insts, sens, n_boot=n_boot)
     atomic_write_csv(root / "sensitivity.csv", sens)
     atomic_write_csv(root / "question.csv", q)
-    atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)))
+    atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)) + rows_markdown(root))
     return {"sensitivity": sens, "question": q}
+
+
+def rows_markdown(root: Path) -> str:
+    """Every row the tables above read: the pose probe's (fit, collapse) and the dense probes'."""
+    from spa_lite.study_report import md_table
+
+    parts = []
+    if (root / "pose").is_dir():
+        from spa_lite.probe.run import read_results
+        from spa_lite.probe.tables import probe_table
+
+        parts += ["", "## Every pose-probe row (held-out error [95 % CI over scenes], train error, fit, collapse)", "",
+                  md_table(probe_table(read_results(root / "pose")), index=False)]
+    if (root / "dense").is_dir():
+        from spa_lite.probe.dense import dense_table
+
+        res = [read_json(p) for p in sorted((root / "dense").glob("*/result.json"))]
+        parts += ["", "## Every dense-probe row (held-out [95 % CI over scenes], fit)", "",
+                  md_table(dense_table(res).fillna("-"), index=False)]
+    return "\n".join(parts) + "\n"
 
 
 def main(argv=None) -> int:
