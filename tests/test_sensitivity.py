@@ -78,3 +78,22 @@ def test_missing_rows_and_folders_are_named(tmp_path, data):
     assert sensitivity_table(insts, n_boot=300).iloc[0]["status"].startswith("not measured")
     with pytest.raises(ValueError, match="root="):
         write_report(tmp_path / "nothing")
+
+
+def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
+    import json
+
+    from spa_lite.probe.sensitivity import EMBODIED_POSITIVE, embodied_rows
+
+    pc = EMBODIED_POSITIVE["metaworld"]
+    diff = {"estimate": -30.0, "lo": -45.0, "hi": -12.0, "level": 0.95, "n_units": 30, "n_boot": 100, "p_value": 0.001}
+    summary = {"methods": {pc: {"tasks": {"assembly": {}, "hammer": {}}}},
+               "differences": [{"a": "random-tiny", "b": pc, "difference": diff, "resolvable_difference": 20.0}]}
+    (tmp_path / "embodied").mkdir()
+    (tmp_path / "embodied" / "result.json").write_text(json.dumps(summary))
+    rows = embodied_rows(tmp_path / "embodied")
+    assert len(rows) == 1 and rows[0]["a"] == pc
+    assert rows[0]["a_better_by"] == 30.0 and (rows[0]["lo"], rows[0]["hi"]) == (12.0, 45.0)  # oriented: pc − random
+    sens = sensitivity_table([], extra=rows)
+    assert sens.iloc[0]["status"] == "sees"
+    assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc"

@@ -21,7 +21,8 @@ the instruments that see**, Holm-corrected over its own table.
 ``python -m spa_lite.probe.sensitivity ROOT`` reads ``ROOT/pose`` (a :func:`spa_lite.probe.run.run_probes`
 folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder), and writes
 ``ROOT/sensitivity.csv``, ``ROOT/question.csv`` and ``ROOT/sensitivity.md`` (generated from the data;
-never edited by hand).
+never edited by hand). An ``ROOT/embodied`` comparison folder holding the embodied positive control
+(``zoo:sup-state-metaworld-5k``) and random init adds the Meta-World BC instrument's row.
 """
 from __future__ import annotations
 
@@ -118,11 +119,13 @@ def _compare(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
 
 
 def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | None = None,
-                      baseline: str = BASELINE, n_boot: int = 2000, alpha: float = 0.05) -> pd.DataFrame:
+                      baseline: str = BASELINE, n_boot: int = 2000, alpha: float = 0.05,
+                      extra: list[dict] | None = None) -> pd.DataFrame:
     """Per instrument: positive control − random init (positive = the control is better), Holm over the
-    table, and the label: ``sees`` / ``blind at this budget`` / ``unusable (failed fit)`` / ``not measured``."""
+    table, and the label: ``sees`` / ``blind at this budget`` / ``unusable (failed fit)`` / ``not measured``.
+    ``extra``: rows measured elsewhere (:func:`embodied_rows`), corrected in the same family."""
     positive = positive or POSITIVE
-    rows = []
+    rows = [dict(r) for r in (extra or [])]
     for inst in instruments:
         pc = positive.get(inst.name)
         if pc not in inst.values or baseline not in inst.values:
@@ -138,7 +141,10 @@ def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | 
     for r in rows:
         if "status" in r:
             continue
-        inst = next(i for i in instruments if (i.name, i.readout) == (r["instrument"], r["readout"]))
+        inst = next((i for i in instruments if (i.name, i.readout) == (r["instrument"], r["readout"])), None)
+        if inst is None:  # an extra row: no fit check applies
+            r["status"] = "sees" if r["resolved_holm"] and r["a_better_by"] > 0 else "blind at this budget"
+            continue
         if inst.fits.get(r["a"]) == "failed":
             r["status"] = f"unusable (the positive control failed to fit)"
         elif r["resolved_holm"] and r["a_better_by"] > 0:
@@ -211,6 +217,32 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+EMBODIED_POSITIVE = {"metaworld": "zoo-sup-state-metaworld-5k"}
+EMBODIED_BASELINE = "random-tiny"
+
+
+def embodied_rows(folder: str | os.PathLike) -> list[dict]:
+    """Sensitivity rows of an embodied comparison folder (:func:`spa_lite.embodied.compare.run_comparison`'s
+    ``result.json``): positive control − random init in points of the mean success rate, with the
+    comparison's paired two-level interval, its resolvable difference and p-value."""
+    summary = read_json(Path(folder) / "result.json")
+    rows = []
+    for suite, pc in EMBODIED_POSITIVE.items():
+        for d in summary.get("differences", []):
+            if {d["a"], d["b"]} != {pc, EMBODIED_BASELINE}:
+                continue
+            sign = 1.0 if d["a"] == pc else -1.0
+            iv = d["difference"]
+            lo, hi = sorted((sign * iv["lo"], sign * iv["hi"]))
+            tasks = sorted(summary["methods"][pc]["tasks"])
+            rows.append({"instrument": f"{suite}-bc", "readout": "cls",
+                         "metric": f"success (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
+                         "b": EMBODIED_BASELINE, "a_better_by": sign * iv["estimate"], "lo": lo, "hi": hi,
+                         "n_scenes": iv["n_units"], "resolvable": d.get("resolvable_difference"),
+                         "p_value": iv.get("p_value"), "failed_fit": None})
+    return rows
+
+
 def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.DataFrame]:
     root = Path(root)
     insts = []
@@ -218,9 +250,10 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
         insts += pose_instruments(root / "pose")
     if (root / "dense").is_dir():
         insts += dense_instruments(root / "dense")
-    if not insts:
-        raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results")
-    sens = sensitivity_table(insts, n_boot=n_boot)
+    extra = embodied_rows(root / "embodied") if (root / "embodied" / "result.json").is_file() else []
+    if not insts and not extra:
+        raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
+    sens = sensitivity_table(insts, n_boot=n_boot, extra=extra)
     q = question_table(insts, sens, n_boot=n_boot)
     atomic_write_csv(root / "sensitivity.csv", sens)
     atomic_write_csv(root / "question.csv", q)
