@@ -275,7 +275,7 @@ def sensitivity_lines(out: Path, n_boot: int = 2000) -> list[str]:
     insts = pose_instruments(folder) if folder.is_dir() else []
     if (folder / "dense").is_dir():
         insts += dense_instruments(folder / "dense")
-    own = [i for i in insts if POSITIVE.get(i.name) in i.values]
+    own = [i for i in insts if any(c in i.values for c in POSITIVE.get(i.name, ()))]
     note = ("The probe verdicts above rest on the camera-pose probe with the [CLS] readout; the embodied ones on "
             "Meta-World behaviour cloning with [CLS], which no positive control has been run through yet "
             "(its sensitivity is unknown). An instrument that cannot separate its positive control from random "

@@ -52,14 +52,17 @@ def test_an_instrument_sees_when_its_positive_control_beats_random_init(tmp_path
     sens = sensitivity_table(insts, n_boot=300)
     row = sens.iloc[0]
     assert row["instrument"] == "depth" and row["readout"] == "linear"
-    assert row["status"].startswith("sees"), row.to_dict()
+    assert row["status"].startswith("seen"), row.to_dict()
+    from spa_lite.probe.sensitivity import instrument_status
+
+    assert instrument_status(sens)[("depth", "linear")] == "sees"
     assert row["a_better_by"] > 0 and row["lo"] > 0 and row["resolvable"] > 0
     q = question_table(insts, sens, n_boot=300)
     spa_mae = q[(q["a"] == "zoo:spa-tiny-5k") & (q["b"] == "zoo:mae-tiny-5k")].iloc[0]
     assert "zoo:spa-tiny-5k better" in spa_mae["verdict"] and spa_mae["p_holm"] is not None
     out = write_report(tmp_path, n_boot=300)
     text = (tmp_path / "sensitivity.md").read_text()
-    assert "**sees" in text and "do not edit" in text
+    assert "**sees**" in text and "do not edit" in text
     assert len(out["question"]) == len(q)
 
 
@@ -67,7 +70,10 @@ def test_a_positive_control_that_does_not_beat_random_init_makes_the_instrument_
     insts = _run(tmp_path, data, {"zoo:sup-depth-5k": NoiseTokens(2), "random:tiny": NoiseTokens(3),
                                   "zoo:spa-tiny-5k": DepthTokens(), "zoo:mae-tiny-5k": NoiseTokens(1)})
     sens = sensitivity_table(insts, n_boot=300)
-    assert not sens.iloc[0]["status"].startswith("sees"), sens.iloc[0].to_dict()
+    from spa_lite.probe.sensitivity import instrument_status
+
+    assert not sens.iloc[0]["status"].startswith("seen"), sens.iloc[0].to_dict()
+    assert instrument_status(sens)[("depth", "linear")] != "sees"
     q = question_table(insts, sens, n_boot=300)
     # even a real difference is given no verdict on a blind instrument
     assert q["verdict"].str.startswith("no verdict").all()
@@ -76,6 +82,9 @@ def test_a_positive_control_that_does_not_beat_random_init_makes_the_instrument_
 def test_missing_rows_and_folders_are_named(tmp_path, data):
     insts = _run(tmp_path, data, {"random:tiny": NoiseTokens()})
     assert sensitivity_table(insts, n_boot=300).iloc[0]["status"].startswith("not measured")
+    from spa_lite.probe.sensitivity import instrument_status
+
+    assert instrument_status(sensitivity_table(insts, n_boot=300))[("depth", "linear")].startswith("not calibrated")
     with pytest.raises(ValueError, match="root="):
         write_report(tmp_path / "nothing")
 
@@ -95,5 +104,20 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
     assert len(rows) == 1 and rows[0]["a"] == pc
     assert rows[0]["a_better_by"] == 30.0 and (rows[0]["lo"], rows[0]["hi"]) == (12.0, 45.0)  # oriented: pc − random
     sens = sensitivity_table([], extra=rows)
-    assert sens.iloc[0]["status"] == "sees"
+    assert sens.iloc[0]["status"] == "seen"
     assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc"
+
+
+def test_the_committed_sensitivity_document_is_what_the_data_gives(tmp_path):
+    """data/reported/instruments/sensitivity.md is generated: rerunning the script on the committed data
+    must write the same text (no number in it can drift from the rows it reads)."""
+    import shutil
+
+    from spa_lite.utils.paths import REPO_ROOT
+
+    src = REPO_ROOT / "data" / "reported" / "instruments"
+    dst = tmp_path / "instruments"
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("sensitivity.*", "question.csv"))
+    write_report(dst)
+    body = lambda p: p.read_text().split("\n", 1)[1]  # noqa: E731  (the first line names the folder)
+    assert body(dst / "sensitivity.md") == body(src / "sensitivity.md")

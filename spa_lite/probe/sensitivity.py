@@ -6,9 +6,12 @@ positive control (a ``sup-*`` release, trained on ground-truth 3D labels; :mod:`
 supervised`) is compared with random init on the same held-out units (pairs grouped by scene, or
 images grouped by scene), a paired scene-bootstrap interval, Holm-corrected over the table:
 
-- **sees** — the positive control is better than random init, resolved after Holm;
-- **blind at this budget** — it is not: the instrument cannot reward an encoder known to be good, and
-  no verdict is drawn from it;
+- **sees** — a positive control is better than random init ("seen"), resolved after Holm (each instrument is
+  calibrated with the control designated for it before any run — ``sup-xyz`` for the pose probe,
+  ``sup-depth`` for the dense probes — and with the other, all in one Holm family; an instrument sees when
+  any of them is seen);
+- **blind at this budget** — none is ("not seen"): the instrument cannot reward an encoder known to be
+  good, and no verdict is drawn from it;
 - **unusable** — the positive control's probe failed to fit its training data (``fit: failed``). A
   random init that failed to fit is kept as the comparison (it sits at the constant map; that is
   what "random init" scores there) and said so beside the status.
@@ -37,7 +40,10 @@ import pandas as pd
 from spa_lite.stats import add_holm, paired_difference, z_quantile
 from spa_lite.utils.io import atomic_write_csv, atomic_write_text, read_json
 
-POSITIVE = {"pose": "zoo:sup-xyz-5k", "depth": "zoo:sup-depth-5k", "normals": "zoo:sup-depth-5k"}
+# instrument → its positive controls, the one designated before any measurement first (issue 26: sup-xyz is
+# the pose probe's upper bound, sup-depth the dense probes'); every listed one is compared with random init
+POSITIVE = {"pose": ("zoo:sup-xyz-5k", "zoo:sup-depth-5k"), "depth": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k"),
+            "normals": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k")}
 BASELINE = "random:tiny"
 # (a, b) pairs of the paper's question: SPA vs MAE at equal steps, MAE→SPA vs its MAE start, each vs random init
 QUESTION = [("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
@@ -127,51 +133,68 @@ def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | 
     positive = positive or POSITIVE
     rows = [dict(r) for r in (extra or [])]
     for inst in instruments:
-        pc = positive.get(inst.name)
-        if pc not in inst.values or baseline not in inst.values:
-            rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": pc,
-                         "b": baseline, "p_value": None, "status": "not measured (positive control or random init missing)"})
-            continue
-        row = _compare(inst, pc, baseline, n_boot)
-        if inst.fits.get(pc) != "failed" and row["p_value"] is None:  # only the baseline failed: still a calibration
-            row["p_value"] = row.pop("_p")
-        row.pop("_p", None)
-        rows.append(row)
+        controls = positive.get(inst.name, ())
+        controls = (controls,) if isinstance(controls, str) else controls
+        for k, pc in enumerate(controls):
+            if pc not in inst.values or baseline not in inst.values:
+                rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": pc,
+                             "b": baseline, "p_value": None, "designated": k == 0,
+                             "status": "not measured (positive control or random init missing)"})
+                continue
+            row = _compare(inst, pc, baseline, n_boot)
+            if inst.fits.get(pc) != "failed" and row["p_value"] is None:  # only the baseline failed: a calibration
+                row["p_value"] = row.pop("_p")
+            row.pop("_p", None)
+            rows.append({**row, "designated": k == 0})
     add_holm(rows, alpha)
     for r in rows:
         if "status" in r:
             continue
         inst = next((i for i in instruments if (i.name, i.readout) == (r["instrument"], r["readout"])), None)
         if inst is None:  # an extra row: no fit check applies
-            r["status"] = "sees" if r["resolved_holm"] and r["a_better_by"] > 0 else "blind at this budget"
+            r["status"] = "seen" if r["resolved_holm"] and r["a_better_by"] > 0 else "not seen"
             continue
         if inst.fits.get(r["a"]) == "failed":
             r["status"] = f"unusable (the positive control failed to fit)"
         elif r["resolved_holm"] and r["a_better_by"] > 0:
-            r["status"] = "sees"
+            r["status"] = "seen"
         else:
-            r["status"] = "blind at this budget"
+            r["status"] = "not seen"
         if inst.fits.get(baseline) == "failed":
             r["status"] += " (random init failed to fit: it sits at the constant)"
     return pd.DataFrame(rows)
+
+
+def instrument_status(sensitivity: pd.DataFrame) -> dict[tuple[str, str], str]:
+    """(instrument, readout) → ``sees`` (some positive control is seen), ``blind at this budget`` (a usable
+    control was compared and none is seen), ``unusable`` (every control failed to fit) or ``not calibrated``."""
+    out: dict[tuple[str, str], str] = {}
+    for (inst, readout), g in sensitivity.groupby(["instrument", "readout"], sort=False):
+        st = [str(x) for x in g["status"]]
+        if any(x.startswith("seen") for x in st):
+            out[(inst, readout)] = "sees"
+        elif any(x.startswith("not seen") for x in st):
+            out[(inst, readout)] = "blind at this budget"
+        elif any(x.startswith("unusable") for x in st):
+            out[(inst, readout)] = "unusable (its positive controls failed to fit)"
+        else:
+            out[(inst, readout)] = "not calibrated (no positive-control row)"
+    return out
 
 
 def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pairs=QUESTION, n_boot: int = 2000,
                    alpha: float = 0.05) -> pd.DataFrame:
     """The paper's comparisons on every instrument that sees (Holm over this table); blind ones are listed
     with no verdict."""
-    status = {(r["instrument"], r["readout"]): str(r["status"]) for _, r in sensitivity.iterrows()}
-    sees = {k for k, v in status.items() if v.startswith("sees")}
+    status = instrument_status(sensitivity)  # an instrument sees when any of its positive controls is seen
+    sees = {k for k, v in status.items() if v == "sees"}
     rows = []
     for inst in instruments:
         for a, b in pairs:
             if a not in inst.values or b not in inst.values:
                 continue
             if (inst.name, inst.readout) not in sees:
-                st = status.get((inst.name, inst.readout), "not measured")
-                why = ("the instrument is blind at this budget" if st.startswith("blind") else
-                       "the instrument is not calibrated (no positive-control row)" if st.startswith("not measured")
-                       else f"the instrument is {st}")
+                why = f"the instrument is {status.get((inst.name, inst.readout), 'not calibrated')}"
                 rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
                              "p_value": None, "verdict": f"no verdict: {why}"})
                 continue
@@ -200,13 +223,16 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
              "Positive control − random init on each instrument × readout: *better by* is in the metric's units, "
              "positive when the control is better; 95 % paired scene-bootstrap interval; Holm over the table. "
              "*Resolvable*: the difference these runs would detect (α 0.05, power 0.8).", "",
-             "| instrument | readout | metric | positive control | better by [95 % CI] | resolvable | p (Holm) | status |",
+             "| instrument | readout | metric | positive control | better by [95 % CI] | resolvable | p (Holm) | control |",
              "|---|---|---|---|---|---|---|---|"]
     for _, r in sens.iterrows():
         ci = (f"{_fmt(r.get('a_better_by'))} [{_fmt(r.get('lo'))}, {_fmt(r.get('hi'))}]"
               if "a_better_by" in r and pd.notna(r.get("a_better_by")) else "-")
-        lines.append(f"| {r['instrument']} | {r['readout']} | {r['metric']} | `{r['a']}` | {ci} | "
+        mark = " (designated)" if r.get("designated") is True else ""
+        lines.append(f"| {r['instrument']} | {r['readout']} | {r['metric']} | `{r['a']}`{mark} | {ci} | "
                      f"{_fmt(r.get('resolvable'))} | {_fmt(r.get('p_holm'))} | **{r['status']}** |")
+    lines += ["", "## Per instrument", "", "| instrument | readout | status |", "|---|---|---|"]
+    lines += [f"| {i} | {r} | **{st}** |" for (i, r), st in instrument_status(sens).items()]
     lines += ["", "## The paper's question, on the instruments that see", "",
               "| instrument | readout | a | b | a better by [95 % CI] | p (Holm) | verdict |", "|---|---|---|---|---|---|---|"]
     for _, r in question.iterrows():
@@ -295,7 +321,7 @@ def main(argv=None) -> int:
     return 0 if len(out["sensitivity"]) else 1
 
 
-__all__ = ["Instrument", "POSITIVE", "BASELINE", "QUESTION", "pose_instruments", "dense_instruments",
+__all__ = ["Instrument", "POSITIVE", "instrument_status", "BASELINE", "QUESTION", "pose_instruments", "dense_instruments",
            "sensitivity_table", "question_table", "write_report", "markdown"]
 
 if __name__ == "__main__":
