@@ -56,3 +56,19 @@ def test_the_spec_suffix_and_identity():
         load_feature_encoder("control:pixels8@mean")
     with pytest.raises(ValueError, match="readout"):
         load_encoder("random:tiny@grid:2")
+
+
+@pytest.mark.parametrize("module", ["spa_lite.embodied.__main__", "spa_lite.embodied.kitchen_eval",
+                                    "spa_lite.embodied.dmc_eval", "spa_lite.embodied.diffusion"])
+def test_every_embodied_cli_takes_readout_and_refuses_a_bad_one(module, capsys):
+    import importlib
+
+    from spa_lite.embodied.controls import readout_specs
+
+    main = importlib.import_module(module).main
+    flag = ["--encoder", "random:tiny"] if module.endswith(("__main__", "diffusion")) else ["--encoders", "random:tiny"]
+    extra = ["--out", "unused"] if module.endswith("__main__") else []
+    assert main(flag + extra + ["--readout", "grid:0"]) == 2
+    assert "readout" in capsys.readouterr().err
+    assert readout_specs(["random:tiny", "control:pixels8", "state"], "grid:2") == \
+        ["random:tiny@grid:2", "control:pixels8", "state"]

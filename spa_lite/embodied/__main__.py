@@ -25,10 +25,9 @@ import sys
 
 def _encoders(a) -> list[str]:
     """The encoder specs with ``--readout`` applied (controls have no tokens: they keep their feature)."""
-    from spa_lite.embodied.controls import is_control
-    from spa_lite.model.readout import with_readout
+    from spa_lite.embodied.controls import readout_specs
 
-    return [e if is_control(e) else with_readout(e, a.readout) for e in (a.encoder or ["random:tiny"])]
+    return readout_specs(a.encoder or ["random:tiny"], a.readout)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,9 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoder", action="append", default=None,
                     help="run folder, checkpoint, random:<preset>[:<seed>] or control:pixels8; repeat for several "
                          "(default: random:tiny)")
-    ap.add_argument("--readout", default="cls",
-                    help="what the policy reads from each encoder: cls (VC-1's and the paper's; default), mean or "
-                         "grid:K (spa_lite.model.readout); the same as the suffix ENCODER@READOUT; controls keep theirs")
+    from spa_lite.embodied.controls import READOUT_HELP
+
+    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
     ap.add_argument("--budget", default="default", help=f"named budget: {list(BUDGETS)} (default: default)")
     ap.add_argument("--power", action="store_true", help="print what every budget (or the given sizes) resolves, exit")
     ap.add_argument("--no-ceiling", action="store_true", help="skip the privileged-state policy (the ceiling)")

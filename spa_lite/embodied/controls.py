@@ -49,6 +49,19 @@ class PixelControl(nn.Module):
         return self.forward_features(images)["cls"]
 
 
+READOUT_HELP = ("what the policy reads from each encoder: cls (VC-1's and the paper's; default), mean or grid:K "
+                "(spa_lite.model.readout); the same as the suffix ENCODER@READOUT; controls keep their feature")
+NON_ENCODERS = ("state", "proprio")  # the ceilings' / blind controls' names where an encoder could stand
+
+
+def readout_specs(encoders, readout: str = "cls") -> list[str]:
+    """Every encoder spec read out with ``readout`` (the ``--readout`` flag of the embodied CLIs); controls and
+    the state / proprio sentinels have no tokens and are kept as they are."""
+    from spa_lite.model.readout import with_readout
+
+    return [e if is_control(e) or str(e) in NON_ENCODERS else with_readout(e, readout) for e in encoders]
+
+
 def is_control(spec) -> bool:
     return isinstance(spec, str) and spec.startswith(PREFIX)
 
@@ -77,4 +90,5 @@ def load_feature_encoder(spec: str):
     return load_encoder(spec)
 
 
-__all__ = ["PixelControl", "PixelControlConfig", "is_control", "load_feature_encoder", "EMBODIED_CONTROLS"]
+__all__ = ["PixelControl", "PixelControlConfig", "is_control", "load_feature_encoder", "EMBODIED_CONTROLS", "readout_specs",
+           "READOUT_HELP"]

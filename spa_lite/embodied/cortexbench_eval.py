@@ -617,7 +617,10 @@ def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     ap = argparse.ArgumentParser(prog=prog, description=description)
+    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
+
     ap.add_argument("--encoders", nargs="*", default=["random:tiny"])
+    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
     ap.add_argument("--budget", default="default", help=f"one of {list(budgets)}")
     ap.add_argument("--out", default=default_out)
     ap.add_argument("--tasks", help=tasks_help)
@@ -636,7 +639,8 @@ def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison:
     kw = {k: getattr(a, k) for k in ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "size",
                                      "seeds", "score", "demo_min_return") if getattr(a, k, None) is not None}
     try:
-        s = run_comparison(a.encoders, a.out, a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+        s = run_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling,
+                           demo_root=a.demo_root,
                            experts=a.experts, workers=a.workers, device=a.device, **kw)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)

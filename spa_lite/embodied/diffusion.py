@@ -1037,6 +1037,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoder", default="random:tiny")
     ap.add_argument("--encoders", nargs="+", help="several encoders: a paired comparison, each into OUT/<method>")
     ap.add_argument("--no-ceiling", action="store_true", help="with --encoders: leave out the state ceiling")
+    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
+
+    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
     ap.add_argument("--budget", default="default", help=f"one of {list(DP_BUDGETS)}")
     ap.add_argument("--tasks", default=None, help="comma-separated tasks, 'dp48' or 'dp-default' (budget's)")
     ap.add_argument("--out", default="results/dp_metaworld")
@@ -1053,6 +1056,8 @@ def main(argv: list[str] | None = None) -> int:
     kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
           if getattr(a, k) is not None}
     try:
+        a.encoders = readout_specs(a.encoders, a.readout) if a.encoders else a.encoders
+        a.encoder = readout_specs([a.encoder], a.readout)[0]
         if a.encoders:
             from spa_lite.embodied.compare import comparison_table, difference_table
 

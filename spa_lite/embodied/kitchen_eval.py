@@ -549,7 +549,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.kitchen_eval",
                                  description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling")
+    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
+
     ap.add_argument("--encoders", nargs="+", default=["random:tiny"])
+    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
     ap.add_argument("--budget", default="default", help=f"one of {list(KITCHEN_BUDGETS)}")
     ap.add_argument("--out", default="results/kitchen/default")
     ap.add_argument("--tasks", help=f"comma-separated, from {list(KITCHEN_TASKS)} (budget's)")
@@ -568,7 +571,7 @@ def main(argv: list[str] | None = None) -> int:
     kw = {k: getattr(a, k) for k in ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size",
                                      "seeds", "score", "success") if getattr(a, k) is not None}
     try:
-        cmp = run_kitchen_comparison(a.encoders, a.out, a.budget, ceiling=not a.no_ceiling, blind=not a.no_blind,
+        cmp = run_kitchen_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling, blind=not a.no_blind,
                                      demo_root=a.demo_root,
                                      workers=a.workers, device=a.device, **kw)
     except ValueError as e:
