@@ -22,7 +22,8 @@ small JSON files, so a later sitting on another machine resumes where this one s
 ``--report`` compares the encoders that finished the first task on the tasks every one of them has finished
 (``results/zoo/fig6/report/``: results.csv, result.json with intervals and paired verdicts) and
 draws Fig. 6 for them (``figures/fig6_zoo.png``), with the correlation's bootstrap
-interval; it refuses with fewer than three matched points.
+interval, and the collapse-diagnostic panel (``scripts/fig6_collapse.py``: ``figures/fig6_collapse.png``,
+``data/reported/fig6_collapse/``); it refuses with fewer than three matched points.
 """
 from __future__ import annotations
 
@@ -109,7 +110,11 @@ def report(specs: list[str]) -> int:
     print(points.to_string(index=False))
     print(stats)
     print(save_figure(fig, Path("figures") / "fig6_zoo"))  # committed beside the paper's figures
-    return 0
+    # the collapse diagnostic beside it (issue 32): success against RankMe / variance share / pose error
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import fig6_collapse
+
+    return fig6_collapse.main()
 
 
 def main(argv: list[str] | None = None) -> int:
