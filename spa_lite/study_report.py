@@ -35,6 +35,7 @@ import pandas as pd
 
 from spa_lite.stats import Interval, paired_difference
 from spa_lite.utils.io import atomic_write_text, read_json
+from spa_lite.utils.markdown import md_table
 
 SPA, MAE = "01_pretrain_spa", "01_pretrain_mae"
 # The SPA-vs-MAE findings are tested on each pair present: the study's own runs, and the shipped encoders
@@ -297,22 +298,6 @@ def sensitivity_lines(out: Path, n_boot: int = 2000) -> list[str]:
 # ----------------------------------------------------------------------------- markdown
 def _rel(path: str | os.PathLike, out: Path) -> str:
     return Path(os.path.relpath(Path(path).resolve(), out.resolve())).as_posix()
-
-
-def _cell(v: Any) -> str:
-    if isinstance(v, float):
-        v = f"{v:.4g}"
-    return str(v).replace("|", "\\|").replace("\n", " ")
-
-
-def md_table(df: pd.DataFrame, index: bool = True) -> str:
-    """A GitHub pipe table (pandas' to_markdown needs tabulate, which the kit does not pin)."""
-    if index:
-        df = df.reset_index()
-    cols = [str(c) for c in df.columns]
-    lines = ["| " + " | ".join(map(_cell, cols)) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    lines += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines)
 
 
 def verdict_line(v: dict, out: Path) -> str:

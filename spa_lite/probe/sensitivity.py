@@ -289,7 +289,7 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
 
 def rows_markdown(root: Path) -> str:
     """Every row the tables above read: the pose probe's (fit, collapse) and the dense probes'."""
-    from spa_lite.study_report import md_table
+    from spa_lite.utils.markdown import md_table
 
     parts = []
     if (root / "pose").is_dir():
