@@ -1,6 +1,8 @@
 """Calibrate the Meta-World BC instrument with its positive control (issue 26): can it see?
 
-    MUJOCO_GL=egl .venv/bin/python scripts/embodied_calibration.py [--tasks assembly,button-press-topdown]
+    MUJOCO_GL=egl .venv/bin/python scripts/embodied_calibration.py --tasks vc1        # the reported default run
+    MUJOCO_GL=egl .venv/bin/python scripts/embodied_calibration.py --budget paper --no-ceiling \
+        --encoders zoo:sup-state-metaworld-5k random:tiny --out results/instruments/embodied_paper
 
 ``zoo:sup-state-metaworld-5k`` ([CLS] trained to regress the simulator's state behind demo frames of
 demo seed family 7) beside random init, the raw-pixel control and the privileged-state ceiling, at the
@@ -22,10 +24,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/instruments/embodied")
     ap.add_argument("--encoders", nargs="+",
                     default=["zoo:sup-state-metaworld-5k", "random:tiny", "control:pixels8"])
+    ap.add_argument("--budget", default="default", help="named embodied budget (default, paper, ...)")
+    ap.add_argument("--no-ceiling", action="store_true", help="leave out the privileged-state ceiling")
     a = ap.parse_args(argv)
     from spa_lite.embodied.compare import comparison_table, difference_table, run_comparison
 
-    cmp = run_comparison(a.encoders, a.out, budget="default", ceiling=True, tasks=a.tasks.split(","),
+    cmp = run_comparison(a.encoders, a.out, budget=a.budget, ceiling=not a.no_ceiling, tasks=a.tasks.split(","),
                          progress=True)
     print(comparison_table(cmp.summary).to_string())
     print(difference_table(cmp.summary).to_string())

@@ -278,8 +278,8 @@ def sensitivity_lines(out: Path, n_boot: int = 2000) -> list[str]:
         insts += dense_instruments(folder / "dense")
     own = [i for i in insts if any(c in i.values for c in POSITIVE.get(i.name, ()))]
     note = ("The probe verdicts above rest on the camera-pose probe with the [CLS] readout; the embodied ones on "
-            "Meta-World behaviour cloning with [CLS], which no positive control has been run through yet "
-            "(its sensitivity is unknown). An instrument that cannot separate its positive control from random "
+            "Meta-World behaviour cloning with [CLS], whose positive control is sup-state-metaworld-5k (the table's "
+            "metaworld-bc rows). An instrument that cannot separate its positive control from random "
             "init is **blind at this budget**, and no verdict should be read from it.")
     if own:
         sens = sensitivity_table(own, n_boot=n_boot)

@@ -105,7 +105,7 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
     assert rows[0]["a_better_by"] == 30.0 and (rows[0]["lo"], rows[0]["hi"]) == (12.0, 45.0)  # oriented: pc − random
     sens = sensitivity_table([], extra=rows)
     assert sens.iloc[0]["status"] == "seen"
-    assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc"
+    assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc (? budget)"
 
 
 def test_the_committed_sensitivity_document_is_what_the_data_gives(tmp_path):

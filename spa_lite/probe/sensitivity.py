@@ -24,8 +24,8 @@ the instruments that see**, Holm-corrected over its own table.
 ``python -m spa_lite.probe.sensitivity ROOT`` reads ``ROOT/pose`` (a :func:`spa_lite.probe.run.run_probes`
 folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder), and writes
 ``ROOT/sensitivity.csv``, ``ROOT/question.csv`` and ``ROOT/sensitivity.md`` (generated from the data;
-never edited by hand). An ``ROOT/embodied`` comparison folder holding the embodied positive control
-(``zoo:sup-state-metaworld-5k``) and random init adds the Meta-World BC instrument's row.
+never edited by hand). Every ``ROOT/embodied*`` comparison folder holding the embodied positive control
+(``zoo:sup-state-metaworld-5k``) and random init adds a Meta-World BC row (labelled with its budget).
 """
 from __future__ import annotations
 
@@ -261,7 +261,8 @@ def embodied_rows(folder: str | os.PathLike) -> list[dict]:
             iv = d["difference"]
             lo, hi = sorted((sign * iv["lo"], sign * iv["hi"]))
             tasks = sorted(summary["methods"][pc]["tasks"])
-            rows.append({"instrument": f"{suite}-bc", "readout": "cls",
+            budget = (summary.get("budget") or {}).get("label", "?")
+            rows.append({"instrument": f"{suite}-bc ({budget} budget)", "readout": "cls",
                          "metric": f"success (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
                          "b": EMBODIED_BASELINE, "a_better_by": sign * iv["estimate"], "lo": lo, "hi": hi,
                          "n_scenes": iv["n_units"], "resolvable": d.get("resolvable_difference"),
@@ -276,7 +277,7 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
         insts += pose_instruments(root / "pose")
     if (root / "dense").is_dir():
         insts += dense_instruments(root / "dense")
-    extra = embodied_rows(root / "embodied") if (root / "embodied" / "result.json").is_file() else []
+    extra = [r for d in sorted(root.glob("embodied*")) if (d / "result.json").is_file() for r in embodied_rows(d)]
     if not insts and not extra:
         raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
     sens = sensitivity_table(insts, n_boot=n_boot, extra=extra)
