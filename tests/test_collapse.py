@@ -1,6 +1,4 @@
 """The feature-collapse diagnostic (issue 32): RankMe and the across-image variance share."""
-import math
-
 import pytest
 import torch
 

@@ -1,7 +1,6 @@
 """Dense 3D probes (issue 26, item 3): depth and normals from frozen patch features."""
 import math
 
-import numpy as np
 import pandas as pd
 import pytest
 import torch

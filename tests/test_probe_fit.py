@@ -1,8 +1,4 @@
 """Robust probe fitting and the failed-fit flag (issue 32)."""
-import json
-
-import numpy as np
-import pandas as pd
 import pytest
 import torch
 import torch.nn as nn

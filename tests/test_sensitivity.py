@@ -1,5 +1,4 @@
 """The sensitivity table (issue 26, item 4): an instrument sees only when its positive control beats random init."""
-import pandas as pd
 import pytest
 import torch
 import torch.nn as nn

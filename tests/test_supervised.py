@@ -8,7 +8,7 @@ import torch
 from spa_lite.configs import make_config
 from spa_lite.model.supervised import SupConfig, SupModel, pose_target, si_log_loss
 from spa_lite.pretrain import build_model
-from spa_lite.probe.dense import DenseProbeConfig, run_dense_probe
+from spa_lite.probe.dense import run_dense_probe
 from spa_lite.probe.synthetic import SyntheticViews
 
 

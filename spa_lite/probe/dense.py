@@ -387,7 +387,7 @@ def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", 
                     name: str | None = None, n_boot: int = 2000, progress: bool = True) -> dict:
     """Probe one frozen encoder (spec or module) or a control (``control:constant|noise|pixels``) for
     ``task`` with ``head``; writes ``out/result.json`` and ``out/images.csv``; returns the result."""
-    from spa_lite.probe.features import data_fingerprint, encoder_fingerprint
+    from spa_lite.probe.features import encoder_fingerprint
     from spa_lite.probe.run import load_splits, resolve_encoder
     from spa_lite.utils.env import environment_info
     from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -30,7 +29,6 @@ from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.model.readout import apply_readout, grid_pool, parse_readout
 from spa_lite.utils.io import atomic_torch_save
-from spa_lite.utils.validate import check_choice
 
 Pooling = Literal["cls", "mean", "grid2x2"]
 POOLINGS = ("cls", "mean", "grid2x2")

@@ -155,7 +155,7 @@ def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | 
             r["status"] = "seen" if r["resolved_holm"] and r["a_better_by"] > 0 else "not seen"
             continue
         if inst.fits.get(r["a"]) == "failed":
-            r["status"] = f"unusable (the positive control failed to fit)"
+            r["status"] = "unusable (the positive control failed to fit)"
         elif r["resolved_holm"] and r["a_better_by"] > 0:
             r["status"] = "seen"
         else:
