@@ -49,7 +49,6 @@ BASELINE = "random:tiny"
 QUESTION = [("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
             ("zoo:spa-tiny-5k", "random:tiny"), ("zoo:mae-tiny-5k", "random:tiny"),
             ("zoo:spa-tiny-maeinit-2k", "random:tiny")]
-RESOLVE_Z = None  # set lazily: z(0.975) + z(0.8)
 
 
 @dataclass
@@ -108,10 +107,8 @@ def dense_instruments(folder: str | os.PathLike) -> list[Instrument]:
 
 
 def _compare(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
-    """a − b on the instrument's shared units, oriented so that a positive difference means a is better."""
-    global RESOLVE_Z
-    if RESOLVE_Z is None:
-        RESOLVE_Z = z_quantile(0.975) + z_quantile(0.8)
+    """a − b on the instrument's shared units, oriented so that a positive difference means a is better;
+    ``failed_fit`` names the rows whose fit failed (the callers decide which of them withhold the p-value)."""
     va, vb = inst.values[a], inst.values[b]
     if not va.index.equals(vb.index):
         raise ValueError(f"{inst.key}: rows {a!r} and {b!r} were scored on different units")
@@ -120,11 +117,11 @@ def _compare(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
     failed = [k for k in (a, b) if inst.fits.get(k) == "failed"]
     return {"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
             "a_better_by": d.estimate, "lo": d.lo, "hi": d.hi, "n_scenes": d.n_units,
-            "resolvable": RESOLVE_Z * (d.hi - d.lo) / (2 * z_quantile(0.975)),
-            "p_value": None if failed else d.p_value, "_p": d.p_value, "failed_fit": ", ".join(failed) or None}
+            "resolvable": (z_quantile(0.975) + z_quantile(0.8)) * (d.hi - d.lo) / (2 * z_quantile(0.975)),
+            "p_value": d.p_value, "failed_fit": ", ".join(failed) or None}
 
 
-def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | None = None,
+def sensitivity_table(instruments: list[Instrument], positive: dict[str, tuple[str, ...]] | None = None,
                       baseline: str = BASELINE, n_boot: int = 2000, alpha: float = 0.05,
                       extra: list[dict] | None = None) -> pd.DataFrame:
     """Per instrument: positive control − random init (positive = the control is better), Holm over the
@@ -142,9 +139,8 @@ def sensitivity_table(instruments: list[Instrument], positive: dict[str, str] | 
                              "status": "not measured (positive control or random init missing)"})
                 continue
             row = _compare(inst, pc, baseline, n_boot)
-            if inst.fits.get(pc) != "failed" and row["p_value"] is None:  # only the baseline failed: a calibration
-                row["p_value"] = row.pop("_p")
-            row.pop("_p", None)
+            if inst.fits.get(pc) == "failed":  # a failed baseline is still a calibration (it sits at the constant)
+                row["p_value"] = None
             rows.append({**row, "designated": k == 0})
     add_holm(rows, alpha)
     for r in rows:
@@ -199,7 +195,8 @@ def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pai
                              "p_value": None, "verdict": f"no verdict: {why}"})
                 continue
             row = _compare(inst, a, b, n_boot)
-            row.pop("_p", None)
+            if row["failed_fit"]:  # a verdict needs both fits
+                row["p_value"] = None
             rows.append(row)
     add_holm(rows, alpha)
     for r in rows:
