@@ -39,7 +39,6 @@ row per held-out image and its per-image metrics), plus ``out/summary.csv`` and
 """
 from __future__ import annotations
 
-import copy
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -54,6 +53,7 @@ import torch.nn.functional as F
 
 from spa_lite.data.surface import angular_error_deg, normals_from_depth
 from spa_lite.model.supervised import DenseHead, si_log_loss
+from spa_lite.probe.train import BestEpoch
 from spa_lite.stats import add_holm, bootstrap_ci, paired_difference, verdict
 from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_choice, check_range
@@ -332,10 +332,9 @@ def fit_dense(maps: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, tas
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     info = {"epochs_run": 0, "best_epoch": cfg.epochs, "train_loss": [], "val_score": []}
-    best, best_state, waited = math.inf, None, 0
+    tracker = BestEpoch(cfg.patience, cfg.min_epochs)
     if val is not None:  # the start (the best constant map) is a candidate: a probe never ends worse than it
-        best, best_state, info["best_epoch"] = _val_score(model, task, *val, size, cfg.batch_size), \
-            copy.deepcopy(model.state_dict()), 0
+        tracker.offer(0, _val_score(model, task, *val, size, cfg.batch_size), model)
     n = maps.shape[0]
     for epoch in tqdm(range(cfg.epochs), desc=f"dense {task} {head}", disable=not progress, leave=False):
         model.train()
@@ -353,17 +352,14 @@ def fit_dense(maps: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, tas
         if val is not None:
             v = _val_score(model, task, *val, size, cfg.batch_size)
             info["val_score"].append(v)
-            if v < best:
-                best, waited, info["best_epoch"] = v, 0, epoch + 1
-                best_state = copy.deepcopy(model.state_dict())
-            elif epoch + 1 > cfg.min_epochs:
-                waited += 1
-            if waited >= cfg.patience:
+            tracker.offer(epoch + 1, v, model)
+            if tracker.exhausted:
                 break
     if val is None:
         info["best_epoch"] = info["epochs_run"]
-    elif best_state is not None:
-        model.load_state_dict(best_state)
+    else:
+        info["best_epoch"] = tracker.epoch if tracker.epoch is not None else cfg.epochs
+        tracker.restore(model)
     model.eval()
     return model, info
 

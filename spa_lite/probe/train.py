@@ -13,6 +13,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 from spa_lite.utils.progress import progress as tqdm
 
@@ -90,6 +91,33 @@ def train_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 
     return fit_probe(x, y, cfg, seed=seed, progress=progress, desc=desc)[0]
 
 
+class BestEpoch:
+    """Early stopping's bookkeeping: the weights of the epoch with the lowest validation score, and
+    whether ``patience`` epochs in a row (counted once ``epoch > min_epochs``) failed to improve on it.
+    ``offer(0, ...)`` makes the untrained start a candidate. Used by the pose and the dense probes."""
+
+    def __init__(self, patience: int | None = None, min_epochs: int = 0) -> None:
+        self.patience, self.min_epochs = patience, min_epochs
+        self.best, self.epoch, self.state, self.waited = math.inf, None, None, 0
+
+    def offer(self, epoch: int, score: float, module: nn.Module) -> None:
+        """Score of ``module`` after ``epoch`` (1-based; 0 = before training)."""
+        if score < self.best:
+            self.best, self.epoch, self.waited = score, epoch, 0
+            self.state = copy.deepcopy(module.state_dict())
+        elif epoch > self.min_epochs:
+            self.waited += 1
+
+    @property
+    def exhausted(self) -> bool:
+        return self.patience is not None and self.waited >= self.patience
+
+    def restore(self, module: nn.Module) -> None:
+        """Load the best epoch's weights into ``module`` (nothing when no epoch was offered)."""
+        if self.state is not None:
+            module.load_state_dict(self.state)
+
+
 def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0, progress: bool = True,
               desc: str = "probe", val: tuple[torch.Tensor, torch.Tensor] | None = None,
               patience: int | None = None, min_epochs: int = 0) -> tuple[PoseProbe, dict]:
@@ -129,7 +157,7 @@ def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
     sched = one_cycle(opt, cfg.lr, cfg.epochs * steps_per_epoch, cfg.pct_start)
     probe.train()
     info = {"epochs_run": 0, "best_epoch": cfg.epochs, "val_mse": [], "train_mse": []}
-    best, best_state, waited = math.inf, None, 0
+    tracker = BestEpoch(patience, min_epochs)
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not progress, leave=False)
     for epoch in bar:
         perm = torch.randperm(n, generator=gen).to(x.device)
@@ -150,18 +178,15 @@ def fit_probe(x: torch.Tensor, y: torch.Tensor, cfg: ProbeConfig, seed: int = 0,
             probe.train()
             info["val_mse"].append(v)
             post["val"] = f"{v:.4f}"
-            if v < best:
-                best, waited, info["best_epoch"] = v, 0, epoch + 1
-                best_state = copy.deepcopy(probe.state_dict())
-            elif epoch + 1 > min_epochs:
-                waited += 1
+            tracker.offer(epoch + 1, v, probe)
         bar.set_postfix(**post)
-        if patience is not None and waited >= patience:
+        if tracker.exhausted:
             break
     if val is None:
         info["best_epoch"] = info["epochs_run"]
-    elif best_state is not None:
-        probe.load_state_dict(best_state)
+    else:
+        info["best_epoch"] = tracker.epoch if tracker.epoch is not None else cfg.epochs
+        tracker.restore(probe)
     probe.eval()
     return probe, info
 
@@ -222,5 +247,5 @@ def pair_errors(pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Ten
             "pred_angle_rad": rotation_angle(pred[:, 3:])}
 
 
-__all__ = ["ProbeConfig", "one_cycle", "warmup_epochs", "standardizer", "pair_indices", "make_pairs", "targets", "train_probe", "fit_probe", "predict",
+__all__ = ["ProbeConfig", "BestEpoch", "one_cycle", "warmup_epochs", "standardizer", "pair_indices", "make_pairs", "targets", "train_probe", "fit_probe", "predict",
            "mean_predictor", "pair_errors"]
