@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from spa_lite.data.surface import angular_error_deg, camera_points, normals_from_depth, world_points
 from spa_lite.probe.dense import (DenseProbeConfig, constant_map, image_metrics, run_dense_probe, run_dense_probes)
-from spa_lite.probe.synthetic import SyntheticViews, intrinsics
+from spa_lite.probe.synthetic import PaintedViews, intrinsics
 
 
 def test_normals_of_an_analytic_plane_are_exact():
@@ -54,21 +54,15 @@ def test_constant_map_is_each_pixels_mean_log_depth():
                           torch.tensor([0.0, 0.0, -1.0]))
 
 
-class DepthViews(torch.utils.data.Dataset):
+def _depth_in_red(s):
+    rgb = s["rgb"].clone()
+    rgb[:, 0] = s["depth"] / 4.0
+    return rgb
+
+
+def DepthViews(scenes, seed):
     """SyntheticViews whose red channel carries the depth (÷ 4), so an encoder can read it."""
-
-    def __init__(self, scenes, seed):
-        self.base = SyntheticViews(scenes=scenes, views=3, size=32, seed=seed)
-
-    def __len__(self):
-        return len(self.base)
-
-    def __getitem__(self, i):
-        s = dict(self.base[i])
-        rgb = s["rgb"].clone()
-        rgb[:, 0] = s["depth"] / 4.0
-        s["rgb"] = rgb
-        return s
+    return PaintedViews(_depth_in_red, scenes=scenes, views=3, size=32, seed=seed)
 
 
 class DepthTokens(nn.Module):

@@ -5,7 +5,7 @@ import torch.nn as nn
 
 from spa_lite.probe.protocol import PROTOCOLS, fit_status
 from spa_lite.probe.run import run_probes
-from spa_lite.probe.synthetic import SyntheticViews
+from spa_lite.probe.synthetic import PaintedViews
 from spa_lite.probe.tables import paired_differences, probe_table
 from spa_lite.probe.train import ProbeConfig, fit_probe, mean_predictor, pair_errors, predict, standardizer
 
@@ -101,23 +101,17 @@ class ConstantEncoder(nn.Module):
         return {"cls": f, "patch_tokens": f[:, None, :].expand(-1, 4, -1).contiguous()}
 
 
-class PoseViews(torch.utils.data.Dataset):
+def _pose_in_first_row(s):
+    rgb = s["rgb"].clone()
+    c2w = s["cam2world"]
+    code = torch.cat([c2w[:, :3, :3].flatten(1), c2w[:, :3, 3] / 3.0], 1)  # [V, 12]
+    rgb[:, :, 0, :4] = (0.5 + 0.5 * code.clamp(-1, 1)).reshape(-1, 4, 3).transpose(1, 2)
+    return rgb
+
+
+def PoseViews(scenes, seed):
     """SyntheticViews with each view's camera pose (rotation + centre, scaled to [0, 1]) in its first row."""
-
-    def __init__(self, scenes, seed):
-        self.base = SyntheticViews(scenes=scenes, views=3, size=32, seed=seed)
-
-    def __len__(self):
-        return len(self.base)
-
-    def __getitem__(self, i):
-        s = dict(self.base[i])
-        rgb = s["rgb"].clone()
-        c2w = s["cam2world"]
-        code = torch.cat([c2w[:, :3, :3].flatten(1), c2w[:, :3, 3] / 3.0], 1)  # [V, 12]
-        rgb[:, :, 0, :4] = (0.5 + 0.5 * code.clamp(-1, 1)).reshape(-1, 4, 3).transpose(1, 2)
-        s["rgb"] = rgb
-        return s
+    return PaintedViews(_pose_in_first_row, scenes=scenes, views=3, size=32, seed=seed)
 
 
 def test_failed_fits_are_flagged_and_skipped_by_the_verdicts(tmp_path):

@@ -104,4 +104,22 @@ class SyntheticViews(Dataset):
         return self.samples[i]
 
 
-__all__ = ["SyntheticViews", "look_at", "intrinsics", "raycast", "pixel_rays", "colour"]
+class PaintedViews(Dataset):
+    """:class:`SyntheticViews` whose images are rewritten by ``paint(sample) -> rgb [V, 3, H, W]`` (the
+    geometry, poses and scene ids untouched): a scene whose images carry a chosen signal — the depth, the
+    camera pose — for tests of what a probe can read when the information is there."""
+
+    def __init__(self, paint, scenes: int = 8, views: int = 3, size: int = 32, seed: int = 0) -> None:
+        self.base = SyntheticViews(scenes=scenes, views=views, size=size, seed=seed)
+        self.paint = paint
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> dict:
+        s = dict(self.base[i])
+        s["rgb"] = self.paint(s)
+        return s
+
+
+__all__ = ["SyntheticViews", "PaintedViews", "look_at", "intrinsics", "raycast", "pixel_rays", "colour"]
