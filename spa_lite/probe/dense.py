@@ -380,9 +380,14 @@ def _row_name(source, name: str | None) -> str:
 
 def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", head: str = "linear",
                     cfg: DenseProbeConfig | None = None, seed: int = 0, image_size: int | None = None,
-                    name: str | None = None, n_boot: int = 2000, progress: bool = True) -> dict:
+                    name: str | None = None, n_boot: int = 2000, progress: bool = True,
+                    shared: dict | None = None) -> dict:
     """Probe one frozen encoder (spec or module) or a control (``control:constant|noise|pixels``) for
-    ``task`` with ``head``; writes ``out/result.json`` and ``out/images.csv``; returns the result."""
+    ``task`` with ``head``; writes ``out/result.json`` and ``out/images.csv``; returns the result.
+
+    ``shared``: a dict kept across calls for the *same* encoder, data and ``image_size`` (as
+    :func:`run_dense_probes` does for a row's tasks and heads): the loaded encoder, the splits and the
+    extracted feature maps are reused from it instead of being made again."""
     from spa_lite.probe.features import encoder_fingerprint
     from spa_lite.probe.run import load_splits, resolve_encoder
     from spa_lite.utils.env import environment_info
@@ -394,12 +399,18 @@ def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", 
     check_range("n_boot", n_boot, 100, integer=True)
     cfg = cfg or DenseProbeConfig()
     control = parse_dense_control(encoder) if is_dense_control(encoder) else None
-    train_ds, held_ds, data_key = load_splits(data)
+    shared = {} if shared is None else shared
+    if "splits" not in shared:
+        shared["splits"] = load_splits(data)
+    train_ds, held_ds, data_key = shared["splits"]
     if control is not None:
         source, label, enc_sha = f"control:{control}", _row_name(encoder, name), None
     else:
-        module, spec = resolve_encoder(encoder)
-        source, label, enc_sha = module, name or spec, encoder_fingerprint(module)
+        if "encoder" not in shared:
+            module, spec = resolve_encoder(encoder)
+            shared["encoder"] = (module, spec, encoder_fingerprint(module))
+        module, spec, enc_sha = shared["encoder"]
+        source, label = module, name or spec
     params = {"encoder_sha256": enc_sha, "control": control, "data_fingerprint": data_key, "task": task,
               "head": head, "probe": cfg.to_dict(), "seed": seed, "image_size": image_size, "n_boot": n_boot}
     out = Path(out)
@@ -407,8 +418,10 @@ def run_dense_probe(encoder, data, out: str | os.PathLike, task: str = "depth", 
         saved = read_json(out / "result.json")
         if saved.get("params") == params:
             return saved
-    inputs = {k: dense_inputs(source, ds, image_size, progress=progress) for k, ds in
-              (("train", train_ds), ("heldout", held_ds))}
+    if "inputs" not in shared:
+        shared["inputs"] = {k: dense_inputs(source, ds, image_size, progress=progress) for k, ds in
+                            (("train", train_ds), ("heldout", held_ds))}
+    inputs = shared["inputs"]
     fit_rows, val_rows = _split_fit_val(inputs["train"]["scene_id"], cfg.val_fraction)
     maps_tr = inputs["train"]["maps"]
     mu = maps_tr[fit_rows].mean(dim=(0, 2, 3), keepdim=True)
@@ -478,10 +491,11 @@ def run_dense_probes(encoders: Sequence, data, out: str | os.PathLike, tasks: Se
         raise ValueError("encoders=[] and controls=[]: nothing to probe")
     results = []
     for r in rows:
+        shared: dict = {}  # one encoder load and one feature extraction per row, for all its tasks and heads
         for t in tasks:
             for h in heads:
                 results.append(run_dense_probe(r, data, Path(out) / f"{slug(str(r))}__{t}__{h}", task=t, head=h,
-                                               **kwargs))
+                                               shared=shared, **kwargs))
     atomic_write_csv(Path(out) / "summary.csv", dense_table(results))
     atomic_write_csv(Path(out) / "differences.csv", dense_differences(out, results))
     return results
