@@ -70,7 +70,7 @@ def init_encoder(encoder: ViTEncoder, init_from: str) -> str:
     from spa_lite.model.encoder import load_encoder
     from spa_lite.probe.features import encoder_fingerprint
 
-    src = load_encoder(init_from)
+    src = load_encoder(init_from, param="init_from")
     if dataclasses.asdict(src.config) != dataclasses.asdict(encoder.config):
         diff = {k: (v, getattr(encoder.config, k)) for k, v in dataclasses.asdict(src.config).items()
                 if getattr(encoder.config, k) != v}
@@ -167,7 +167,7 @@ def run_config(cfg: PretrainConfig, data: Any = None, out: str | Path | None = N
         from spa_lite.model.encoder import load_encoder
         from spa_lite.probe.features import encoder_fingerprint
 
-        run_cfg["init_from_sha256"] = encoder_fingerprint(load_encoder(cfg.train.init_from))
+        run_cfg["init_from_sha256"] = encoder_fingerprint(load_encoder(cfg.train.init_from, param="init_from"))
     model = build_model(cfg)
     from spa_lite.train.ddp import process_rank
 

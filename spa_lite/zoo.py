@@ -118,7 +118,7 @@ def train_recipe(name: str, root: str | Path = "results/zoo", stop_after: int | 
 
 def zoo_dir() -> Path:
     """Where releases live: ``$SPA_LITE_ZOO`` or ``<repo>/data/encoders``."""
-    return Path(os.environ.get("SPA_LITE_ZOO") or REPO_ROOT / "data" / "encoders")
+    return Path(os.environ.get("SPA_LITE_ZOO") or default_zoo_dir())
 
 
 def release_name(recipe: str, step: int) -> str:
@@ -138,24 +138,97 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+# The hashes of the shipped releases live in the package, not beside the weights: a card can be
+# rewritten together with its weights, the package's manifest only with the code (see zoo_path).
+MANIFEST = Path(__file__).with_name("zoo_manifest.json")
+MANIFEST_FORMAT = "spa-lite-zoo-manifest/1"
+CARD_KEYS = ("name", "method", "step", "sha256", "size_bytes", "cpu_hours")  # what the tools read from a card
+
+
+def default_zoo_dir() -> Path:
+    return REPO_ROOT / "data" / "encoders"
+
+
+def read_manifest(path: str | Path = MANIFEST) -> dict[str, dict[str, Any]]:
+    """release name -> {"sha256", "size_bytes"} of the package's manifest."""
+    from spa_lite.utils.io import read_json
+
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    man = read_json(path)
+    if not isinstance(man, dict) or man.get("format") != MANIFEST_FORMAT or not isinstance(man.get("releases"), dict):
+        raise ValueError(f"{str(path)!r} is not a zoo manifest (format {MANIFEST_FORMAT!r} with 'releases')")
+    return man["releases"]
+
+
+def record_in_manifest(name: str, sha256: str, size_bytes: int, path: str | Path = MANIFEST) -> None:
+    from spa_lite.utils.io import atomic_write_json
+
+    releases = dict(read_manifest(path))
+    releases[name] = {"sha256": sha256, "size_bytes": int(size_bytes)}
+    atomic_write_json(path, {"format": MANIFEST_FORMAT, "releases": dict(sorted(releases.items()))})
+
+
+def _check_name(name: str, root: Path) -> None:
+    """A release name is one folder name of the zoo (``zoo:../x`` would leave it, and every ``zoo:../X``
+    would share the results folder ``zoo-..``)."""
+    if not name or name in (".", "..") or "/" in name or "\\" in name or name != name.strip():
+        raise ValueError(f"encoder='zoo:{name}' is not a release name; allowed: {list_releases(root)} (in {root})")
+
+
 def read_card(name: str, root: str | Path | None = None) -> dict:
+    """The card of release ``name``: a broken or incomplete card is named with what is wrong."""
+    from spa_lite.utils.io import read_json
+
     root = Path(root) if root is not None else zoo_dir()
+    _check_name(name, root)
     card = root / name / CARD_FILE
     if not card.is_file():
         raise ValueError(f"encoder='zoo:{name}' is not a release; allowed: {list_releases(root)} (in {root})")
-    return json.loads(card.read_text())
+    data = read_json(card)
+    if not isinstance(data, dict):
+        raise ValueError(f"card {str(card)!r} holds a {type(data).__name__}, not a release card")
+    missing = [k for k in CARD_KEYS if k not in data]
+    if missing:
+        raise ValueError(f"card {str(card)!r} lacks {missing}; a release card has {list(CARD_KEYS)} "
+                         f"(rebuild it: python -m spa_lite.zoo regenerate {name})")
+    return data
 
 
-def zoo_path(name: str, root: str | Path | None = None, verify: bool = True) -> Path:
-    """The weights file of release ``name`` after checking it against its card's sha256."""
+def zoo_path(name: str, root: str | Path | None = None, verify: bool = True,
+             manifest: str | Path | None = "auto") -> Path:
+    """The weights file of release ``name`` after checking its sha256.
+
+    The hash is checked against the card and, for the shipped zoo (``data/encoders``; ``manifest="auto"``)
+    or any ``manifest`` named, against the package's manifest :data:`MANIFEST` as well: a release missing
+    from it, or whose weights and card were replaced together, is refused. A zoo of the user's own
+    (``$SPA_LITE_ZOO``) is checked against its cards only. Either way the weights are read with
+    ``weights_only=True``, so no file runs code.
+    """
     root = Path(root) if root is not None else zoo_dir()
     card = read_card(name, root)
     path = root / name / ENCODER_FILE
     if not path.is_file():
         raise ValueError(f"encoder='zoo:{name}': {path} is missing (a Git LFS pointer or a partial checkout?)")
-    if verify and sha256_file(path) != card["sha256"]:
-        raise ValueError(f"encoder='zoo:{name}': {path} does not match the sha256 in its card "
-                         f"({card['sha256'][:12]}…); the file is corrupt or was replaced")
+    if manifest == "auto":
+        manifest = MANIFEST if root.resolve() == default_zoo_dir().resolve() else None
+    trusted = None
+    if manifest is not None:
+        entry = read_manifest(manifest).get(name)
+        if entry is None:
+            raise ValueError(f"encoder='zoo:{name}' is not in the package's manifest {str(manifest)!r}; allowed: "
+                             f"{sorted(read_manifest(manifest))} (`python -m spa_lite.zoo release` records a new "
+                             f"release there)")
+        trusted = entry["sha256"]
+        if card["sha256"] != trusted:
+            raise ValueError(f"encoder='zoo:{name}': its card's sha256 ({card['sha256'][:12]}…) differs from the "
+                             f"package's manifest ({trusted[:12]}…); the release was replaced")
+    if verify:
+        got = sha256_file(path)
+        if got != card["sha256"] or (trusted is not None and got != trusted):
+            raise ValueError(f"encoder='zoo:{name}': {path} does not match the sha256 in its card "
+                             f"({card['sha256'][:12]}…); the file is corrupt or was replaced")
     return path
 
 
@@ -268,6 +341,8 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
+        if dest.resolve() == default_zoo_dir().resolve():
+            record_in_manifest(name, card["sha256"], card["size_bytes"])
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
@@ -310,16 +385,28 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         if a.cmd == "list":
+            broken = 0
             for n in list_releases():
-                c = read_card(n)
+                try:
+                    c = read_card(n)
+                except ValueError as e:  # one bad card does not hide the others
+                    broken += 1
+                    print(f"{n:24s} BROKEN {e}")
+                    continue
                 print(f"{n:24s} {c['method']:4s} step={c['step']:6d} cpu_h={c['cpu_hours']:.2f} "
                       f"{c['size_bytes'] / 1e6:.1f} MB sha256={c['sha256'][:12]}")
+            return 1 if broken else 0
         elif a.cmd == "release":
             print(release(a.recipe, a.step, root=a.root, heldout=a.heldout, max_samples=a.max_samples))
         elif a.cmd == "verify":
             bad = 0
             for n in a.names or list_releases():
-                agree = verify_release(n)
+                try:
+                    agree = verify_release(n)
+                except ValueError as e:
+                    bad += 1
+                    print(f"{n:24s} FAILED {e}")
+                    continue
                 ok = agree["vs_fp16_max_abs"] <= 1e-4
                 bad += not ok
                 print(f"{n:24s} {'ok' if ok else 'MISMATCH'} " + " ".join(f"{k}={x:.2e}" for k, x in agree.items()))
@@ -334,7 +421,8 @@ def main(argv: list[str] | None = None) -> int:
 
 __all__ = ["RECIPES", "ZOO_DATA", "run_dir", "train_recipe", "zoo_dataset", "zoo_dir", "list_releases", "read_card",
            "zoo_path", "release", "POSITIVE_CONTROLS", "release_name", "verify_release", "reference_images", "make_reference_images",
-           "reference_features", "feature_agreement", "sha256_file"]
+           "reference_features", "feature_agreement", "sha256_file", "MANIFEST", "read_manifest", "record_in_manifest",
+           "default_zoo_dir"]
 
 
 if __name__ == "__main__":

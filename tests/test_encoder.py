@@ -118,11 +118,24 @@ def test_load_encoder_rejects_bad_paths(tmp_path):
         spa_lite.load_encoder(tmp_path / "missing")
     junk = tmp_path / "junk.pt"
     junk.write_text("not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable checkpoint"):
+    with pytest.raises(ValueError, match="cannot be read as a torch file"):
         spa_lite.load_encoder(junk)
     torch.save({"weights": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not an spa-lite checkpoint"):
         spa_lite.load_encoder(tmp_path / "other.pt")
+    # the right keys, but no state dict of tensors in them: named, not a load_state_dict traceback
+    cfg = dataclasses.asdict(build_encoder("tiny").config)
+    for state, why in (({}, "empty"), ([1, 2], "list"), ({"a": 1}, "not all tensors")):
+        torch.save({"encoder_config": cfg, "encoder_ema": state}, tmp_path / "empty.pt")
+        with pytest.raises(ValueError, match=rf"not an spa-lite checkpoint: 'encoder_ema' is not a state dict of "
+                                             rf"tensors \({why}\)"):
+            spa_lite.load_encoder(tmp_path / "empty.pt")
+    torch.save({"encoder_config": cfg, "encoder": {"w": torch.zeros(2)}}, tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match="'encoder' does not fit its 'encoder_config'"):
+        spa_lite.load_encoder(tmp_path / "wrong.pt")
+    torch.save({"encoder_config": 3, "encoder": {"w": torch.zeros(2)}}, tmp_path / "cfg.pt")
+    with pytest.raises(ValueError, match="'encoder_config' is a int"):
+        spa_lite.load_encoder(tmp_path / "cfg.pt")
     for bad in ("random:tiny:abc", "random:huge", "random:tiny:1:2", "random:tiny:-1"):
         with pytest.raises(ValueError, match=r"not 'random:<preset>\[:<seed>\]'"):
             spa_lite.load_encoder(bad)

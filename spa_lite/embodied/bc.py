@@ -95,11 +95,14 @@ def embed_frames(encoder, frames: np.ndarray, batch: int = 256) -> torch.Tensor:
 def demo_embeddings(encoder, demos: list[dict], cache: str | Path | None = None, progress: bool = True) -> list[torch.Tensor]:
     """Per-demo [CLS] features [T, D], cached at ``cache`` (a .pt file) when given."""
     seeds = [int(d["episode_seed"]) for d in demos]
-    if cache is not None and Path(cache).exists():
-        c = torch.load(cache, weights_only=False)
-        if all(s in c for s in seeds):
-            return [c[s] for s in seeds]
-    c = torch.load(cache, weights_only=False) if cache is not None and Path(cache).exists() else {}
+    from spa_lite.utils.io import safe_torch_load
+
+    c = safe_torch_load(cache, "embedding cache") if cache is not None and Path(cache).exists() else {}
+    if not isinstance(c, dict):
+        raise ValueError(f"embedding cache={str(cache)!r} holds a {type(c).__name__}, not a dict of demo seed -> "
+                         f"features; delete it and rerun")
+    if cache is not None and all(s in c for s in seeds):
+        return [c[s] for s in seeds]
     for d in tqdm(demos, desc="embed demos", disable=not progress, leave=False):
         s = int(d["episode_seed"])
         if s not in c:

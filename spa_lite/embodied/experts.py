@@ -142,14 +142,14 @@ class ExpertActor:
 
 def load_expert(suite: str, task: str, out=DEFAULT_OUT) -> ExpertActor:
     """The shipped expert of ``task`` (``data/experts/<suite>/<task>/actor.pt``)."""
-    import torch
-
     d = expert_dir(suite, task, out)
     path = d / "actor.pt"
     if not path.exists():
         raise FileNotFoundError(f"no shipped expert for suite={suite!r} task={task!r}: {path} is missing "
                                 f"(train one: python -m spa_lite.embodied.experts train --suite {suite} --task {task})")
-    blob = torch.load(path, map_location="cpu", weights_only=True)
+    from spa_lite.utils.io import safe_torch_load
+
+    blob = safe_torch_load(path, "expert")
     return ExpertActor(blob["state_dict"], blob["meta"])
 
 

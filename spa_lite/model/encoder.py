@@ -282,9 +282,11 @@ def freeze(module: nn.Module) -> nn.Module:
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
+def load_encoder(path: str | Path, map_location: str = "cpu", param: str = "encoder") -> ViTEncoder:
     """Frozen encoder from a run folder, a checkpoint file, ``random:<preset>[:<seed>]`` or a shipped
-    release ``zoo:<name>`` (:mod:`spa_lite.zoo`; its sha256 is checked)."""
+    release ``zoo:<name>`` (:mod:`spa_lite.zoo`; its sha256 is checked). Files are read with
+    ``weights_only=True``: a pickle that would run code is refused. ``param`` names the parameter in
+    errors (``encoder``, ``init_from``)."""
     spec = str(path)
     if "@" in spec:
         from spa_lite.model.readout import DEFAULT_READOUT, split_spec
@@ -313,15 +315,28 @@ def load_encoder(path: str | Path, map_location: str = "cpu") -> ViTEncoder:
         raise ValueError(f"encoder path={spec!r} is neither a run folder with {CHECKPOINT_NAME}, a checkpoint "
                          f"file, 'random:<preset>[:<seed>]' (presets: {sorted(ENCODER_PRESETS)}), nor "
                          f"'zoo:<name>' (a release in data/encoders)")
-    try:
-        ckpt = torch.load(p, map_location=map_location, weights_only=False)
-    except Exception as e:  # not a torch file
-        raise ValueError(f"encoder path={spec!r} is not a readable checkpoint: {e}") from e
+    from spa_lite.utils.io import safe_torch_load
+
+    ckpt = safe_torch_load(p, param, map_location=map_location)  # never runs code from the file
     if not isinstance(ckpt, dict) or "encoder_config" not in ckpt or not ({"encoder_ema", "encoder"} & set(ckpt)):
         raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint (needs 'encoder_config' and "
                          f"'encoder_ema' or 'encoder')")
-    enc = ViTEncoder(encoder_config_from_dict(ckpt["encoder_config"]))
-    enc.load_state_dict(ckpt.get("encoder_ema") or ckpt["encoder"])
+    key = "encoder_ema" if ckpt.get("encoder_ema") is not None else "encoder"
+    state, cfg = ckpt[key], ckpt["encoder_config"]
+    if not isinstance(cfg, dict):
+        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: 'encoder_config' is a "
+                         f"{type(cfg).__name__}, not a dict of EncoderConfig fields")
+    if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        what = type(state).__name__ if not isinstance(state, dict) else ("empty" if not state else "not all tensors")
+        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: {key!r} is not a state dict of "
+                         f"tensors ({what})")
+    try:
+        enc = ViTEncoder(encoder_config_from_dict(cfg))
+        enc.load_state_dict(state)
+    except (TypeError, RuntimeError) as e:
+        reason = str(e).strip().splitlines()[0]
+        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: {key!r} does not fit its "
+                         f"'encoder_config' ({reason})") from e
     return freeze(enc)
 
 

@@ -28,7 +28,7 @@ from torch.utils.data import DataLoader, Dataset
 from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.model.readout import apply_readout, grid_pool, parse_readout
-from spa_lite.utils.io import atomic_torch_save
+from spa_lite.utils.io import atomic_torch_save, safe_torch_load
 
 Pooling = Literal["cls", "mean", "grid2x2"]
 POOLINGS = ("cls", "mean", "grid2x2")
@@ -145,7 +145,7 @@ def cached_features(encoder: nn.Module, dataset: Dataset, data_key: str, pooling
     key = key_of(pooling)
     path = None if cache_dir is None else Path(cache_dir) / f"{key}.pt"
     if path is not None and path.is_file():
-        out = torch.load(path, weights_only=False)
+        out = safe_torch_load(path, "feature cache")
     elif path is None:
         out = extract_features(encoder, dataset, pooling=pooling, batch_size=batch_size,
                                image_size=image_size, progress=progress)

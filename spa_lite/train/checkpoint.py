@@ -21,13 +21,27 @@ import numpy as np
 import torch
 
 from spa_lite.model.encoder import CHECKPOINT_NAME
-from spa_lite.utils.io import atomic_torch_save
+from spa_lite.utils.io import atomic_torch_save, safe_torch_load
+
+
+def _numpy_state_plain(state: tuple) -> list:
+    """``np.random.get_state()`` as tensors and numbers only, so the checkpoint loads with
+    ``weights_only=True`` (a numpy array would need numpy's unpickling globals)."""
+    name, keys, pos, has_gauss, cached = state
+    return [str(name), torch.from_numpy(np.asarray(keys, dtype=np.uint32).astype(np.int64)), int(pos),
+            int(has_gauss), float(cached)]
+
+
+def _numpy_state_of(saved) -> tuple:
+    name, keys, pos, has_gauss, cached = saved
+    keys = keys.numpy() if isinstance(keys, torch.Tensor) else np.asarray(keys)
+    return str(name), keys.astype(np.uint32), int(pos), int(has_gauss), float(cached)
 
 
 def rng_state(generators: dict[str, torch.Generator]) -> dict[str, Any]:
-    """Every random state of this process."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-             "generators": {k: g.get_state() for k, g in generators.items()}}
+    """Every random state of this process (tensors, numbers and strings only)."""
+    state = {"torch": torch.get_rng_state(), "numpy": _numpy_state_plain(np.random.get_state()),
+             "python": random.getstate(), "generators": {k: g.get_state() for k, g in generators.items()}}
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
@@ -35,7 +49,7 @@ def rng_state(generators: dict[str, torch.Generator]) -> dict[str, Any]:
 
 def set_rng_state(state: dict[str, Any], generators: dict[str, torch.Generator]) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
+    np.random.set_state(_numpy_state_of(state["numpy"]))
     random.setstate(state["python"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
@@ -64,10 +78,10 @@ def save_checkpoint(path: str | Path, *, model: torch.nn.Module, ema, optimizer,
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:
-        raise ValueError(f"checkpoint={str(path)!r} cannot be read: {e}") from e
+    ckpt = safe_torch_load(path, "checkpoint", map_location=map_location)  # never runs code from the file
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"checkpoint={str(path)!r} holds a {type(ckpt).__name__}, not a dict; it is not a "
+                         f"resumable spa-lite run")
     for key in ("model", "optimizer", "scheduler", "step", "config", "rng"):
         if key not in ckpt:
             raise ValueError(f"checkpoint={str(path)!r} lacks {key!r}; it is not a resumable spa-lite run")
@@ -77,10 +91,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
 def load_weights(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
     """A checkpoint or a snapshot (``spa_lite.train.loop.save_snapshot``: no optimizer, no RNG) for
     evaluation: it must hold ``model`` or ``model_ema``."""
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:
-        raise ValueError(f"checkpoint={str(path)!r} cannot be read: {e}") from e
+    ckpt = safe_torch_load(path, "checkpoint", map_location=map_location)
     if not isinstance(ckpt, dict) or (ckpt.get("model") is None and ckpt.get("model_ema") is None):
         raise ValueError(f"checkpoint={str(path)!r} holds neither 'model' nor 'model_ema'; not an spa-lite run")
     return ckpt

@@ -253,7 +253,9 @@ def _comparable(run_config: dict, prefix: str = "") -> dict:
 
 def _ckpt_step(path: Path) -> int | str:
     try:
-        return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
+        from spa_lite.utils.io import safe_torch_load
+
+        return int(safe_torch_load(path, "checkpoint")["step"])
     except Exception:
         return "unknown"
 

@@ -93,8 +93,54 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int = 2) -> Non
 
 
 def read_json(path: str | os.PathLike) -> Any:
+    """The parsed file; a broken file raises ``ValueError`` naming it (``json.JSONDecodeError`` alone
+    names only the line and column)."""
     with open(path, "r", encoding="utf-8") as f:
-        return json.load(f)
+        try:
+            return json.load(f)
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{str(path)!r} is not valid JSON: {e}") from e
+
+
+def _numpy_array_globals() -> list:
+    """What rebuilding a plain numeric numpy array needs (checkpoints written before the RNG state was
+    stored as tensors hold numpy's state array). None of these runs code: the array's contents are read by
+    the same restricted unpickler."""
+    import numpy as np
+
+    core = getattr(np, "_core", None) or np.core
+    dtypes = [type(np.dtype(t)) for t in ("uint8", "int32", "int64", "uint32", "float32", "float64", "bool")]
+    return [core.multiarray._reconstruct, core.multiarray.scalar, np.ndarray, np.dtype, *dtypes]
+
+
+def safe_torch_load(path: str | os.PathLike, what: str = "file", map_location: Any = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors, numpy arrays and plain containers only.
+
+    A pickle that names any other Python object (one whose ``__reduce__`` would run code) is refused
+    before anything in it runs, with a ``ValueError`` naming ``what`` and the file. Every file a user can
+    name, and every cache the kit writes, is read through this.
+    """
+    import pickle
+
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(_numpy_array_globals()):
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        import re
+
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+        if found is None:  # not a pickle at all (a text file, a truncated download)
+            raise ValueError(f"{what}={str(path)!r} cannot be read as a torch file (not a torch.save "
+                             f"archive or pickle)") from e
+        reason = f"it names {found.group(1)}"
+        raise ValueError(f"{what}={str(path)!r} is refused: it holds pickled Python objects beyond tensors and "
+                         f"plain containers, and spa-lite never runs code from a file ({reason}); allowed: a "
+                         f"file written by spa-lite or torch.save of tensors, dicts, lists and numbers") from e
+    except (OSError, RuntimeError, EOFError, ValueError) as e:
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{what}={str(path)!r} cannot be read as a torch file: {reason}") from e
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
