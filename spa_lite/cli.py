@@ -17,8 +17,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "data": ("spa_lite.data.__main__", "build, inspect and verify generated multi-view RGB-D datasets"),
     "pretrain": ("spa_lite.pretrain", "pre-train an encoder (SPA, MAE, or a random baseline)"),
-    "probe": ("spa_lite.probe.__main__", "the zero-shot camera-pose probe of an encoder, with its controls"),
-    "embodied": ("spa_lite.embodied.__main__", "behaviour cloning on Meta-World tasks with a frozen encoder"),
+    "probe": ("spa_lite.probe.__main__", "the camera-pose probe and the dense depth / normal probes of encoders, with their controls"),
+    "embodied": ("spa_lite.embodied.__main__", "behaviour cloning on frozen encoders: Meta-World (default), or --suite dmc / adroit / trifinger / vc1-all"),
     "study": ("spa_lite.study", "the main study at a budget (smoke / default / full / paper), and its report"),
     "sweep": ("spa_lite.sweep", "run a notebook over a parameter grid (papermill; local or submitit)"),
     "zoo": ("spa_lite.zoo", "list, verify, release or regenerate the shipped pre-trained encoders"),
@@ -26,9 +26,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "diffusion": ("spa_lite.embodied.diffusion", "Meta-World with a diffusion policy on frozen features (paper's MW benchmark)"),
     "kitchen": ("spa_lite.embodied.kitchen_eval", "Franka Kitchen (R3M protocol, 5 tasks x 2 views) on frozen encoders"),
     "dmc": ("spa_lite.embodied.dmc_eval", "DMControl (CortexBench protocol, 5 tasks) on frozen encoders"),
-    "adroit": ("spa_lite.embodied.adroit_eval", "Adroit (CortexBench protocol; relocate) on frozen encoders"),
+    "adroit": ("spa_lite.embodied.adroit_eval", "Adroit (CortexBench protocol; relocate, pen) on frozen encoders"),
     "trifinger": ("spa_lite.embodied.trifinger_eval", "TriFinger (CortexBench protocol; reach-cube, move-cube) on frozen encoders"),
-    "experts": ("spa_lite.embodied.experts", "train, ship or evaluate the state-based SAC experts of DMControl"),
+    "experts": ("spa_lite.embodied.experts", "train, ship or evaluate the state-based SAC experts (DMControl, Adroit pen)"),
     "resolution": ("spa_lite.embodied.resolution", "how many episodes resolve a given success-rate gap"),
     "paper-extract": ("spa_lite.paper.extract", "re-extract the paper's tables from its LaTeX into CSVs"),
 }

@@ -286,6 +286,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     size = next((a.split("-", 1)[1] for a in argv if a in CONFIG_PRESETS), None)  # the tree named
     try:
+        from spa_lite.utils.validate import check_out_dir
+
+        check_out_dir("out", out)
         out = run_config(cfg, data=data, out=out, stop_after=stop_after, progress=not quiet, if_changed=if_changed,
                          preset=size)
     except ValueError as e:

@@ -356,6 +356,9 @@ def main(argv: list[str] | None = None) -> int:
                       if in_budget(s, args.budget) else f"(not in budget {args.budget}; runs in "
                       f"{[b for b in BUDGETS if in_budget(s, b)]})"))
             return 0
+        from spa_lite.utils.validate import check_out_dir
+
+        check_out_dir("out", args.out)
         records = run_study(args.budget, args.out, args.only, kernel=args.kernel)
     except ValueError as e:  # one line, no usage: the message names the parameter and what is allowed
         ap.exit(2, f"{ap.prog}: error: {e}\n")

@@ -360,6 +360,10 @@ def run_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os.
     # absolute: the notebooks resolve a relative out_dir from the repository root, not from the cwd,
     # and a Slurm job may start elsewhere; resume ignores how out_dir was spelled (see point_state)
     out = Path(out).resolve()
+    both = sorted(set(grid) & set(base or {}))
+    if both:  # the grid would silently override --set
+        raise ValueError(f"parameters {both} are given both by --grid and by --set; allowed: each parameter in one "
+                         f"of them (--grid to sweep it, --set to fix it)")
     records = plan_sweep(notebook, grid, out, base)
     nb = str(Path(notebook).resolve())
     for r in records:  # resume: done points are skipped, failed and interrupted ones run again
@@ -472,6 +476,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if given and args.executor != "submitit":
             raise ValueError(f"--slurm-* / --submitit-cluster options {sorted(given)} need --executor submitit")
+        from spa_lite.utils.validate import check_out_dir
+
+        check_out_dir("out", args.out)
         records = run_sweep(args.notebook, parse_assignments(args.grid, multi=True), args.out,
                             base=parse_assignments(args.set, multi=False), kernel=args.kernel, jobs=args.jobs,
                             executor=args.executor, slurm=SlurmOptions(**given))

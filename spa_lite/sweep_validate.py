@@ -43,6 +43,7 @@ def parse_assignments(items: Iterable[str], multi: bool) -> dict[str, Any]:
     In multi mode values split at top-level commas; a JSON list value (``[..]``) counts as one.
     """
     out: dict[str, Any] = {}
+    flag = "--grid" if multi else "--set"
     for item in items:
         if "=" not in item:
             raise ValueError(f"parameter assignment {item!r} must look like name=value")
@@ -50,6 +51,10 @@ def parse_assignments(items: Iterable[str], multi: bool) -> dict[str, Any]:
         name = name.strip()
         if not re.fullmatch(r"[A-Za-z_]\w*", name):
             raise ValueError(f"parameter name {name!r} is not a Python identifier")
+        if name in out:  # the last one would silently win
+            raise ValueError(f"{flag} {name} is given twice ({name}={out[name]!r} and {item!r}); allowed: one "
+                             f"{flag} per parameter" + (", with every value in it: --grid "
+                                                        f"{name}=a,b,c" if multi else ""))
         if multi:
             parts = _split_top_level(value)
             if not parts:
@@ -179,12 +184,39 @@ def validator_for(notebook: str | os.PathLike) -> Validator | None:
     return VALIDATORS.get(Path(notebook).stem)
 
 
+_TYPES: dict[str, Callable[[Any], bool]] = {
+    "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "float": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "str": lambda v: isinstance(v, str),
+    "bool": lambda v: isinstance(v, bool),
+    "list": lambda v: isinstance(v, list),
+    "dict": lambda v: isinstance(v, dict),
+}
+
+
+def check_types(notebook: str | os.PathLike, params: dict[str, Any]) -> None:
+    """Each value against the type its ``parameters`` cell declares (``poolings: list = [...]``), so that
+    ``--set poolings=5`` is named here and not as "'int' object is not iterable" inside a library call,
+    or only once the kernel runs. Annotations other than the plain types above are not checked."""
+    declared = notebook_parameters(notebook)
+    for name, value in params.items():
+        kind = declared.get(name, {}).get("inferred_type_name", "None")
+        ok = _TYPES.get(kind.split("[", 1)[0].strip())
+        if ok is not None and not ok(value):
+            example = {"list": "[a, b]", "dict": '{"k": v}', "bool": "true / false", "str": "text",
+                       "int": "an integer", "float": "a number"}[kind.split("[", 1)[0].strip()]
+            raise ValueError(f"{name}={value!r} must be a {kind} ({Path(notebook).name} declares {name}: {kind}, "
+                             f"got a {type(value).__name__}); allowed: {example}")
+
+
 def validate_point(notebook: str | os.PathLike, params: dict[str, Any],
                    defaults: dict[str, Any] | None = None) -> list[str]:
-    """Check one point's values (``params`` over the notebook's defaults) with the notebook's validator.
+    """Check one point's values (``params`` over the notebook's defaults): each against its declared
+    type (:func:`check_types`), then all with the notebook's validator.
 
     Returns the shared folders the point writes (see ``Validator``), sorted; [] when none or no validator.
     """
+    check_types(notebook, params)
     fn = validator_for(notebook)
     if fn is None:
         return []

@@ -400,17 +400,18 @@ def main(argv: list[str] | None = None) -> int:
             print(release(a.recipe, a.step, root=a.root, heldout=a.heldout, max_samples=a.max_samples))
         elif a.cmd == "verify":
             bad = 0
+            failed = 0
             for n in a.names or list_releases():
                 try:
                     agree = verify_release(n)
-                except ValueError as e:
-                    bad += 1
-                    print(f"{n:24s} FAILED {e}")
+                except ValueError as e:  # named on stderr; the other releases are still checked
+                    failed += 1
+                    print(f"error: {e}", file=sys.stderr)
                     continue
                 ok = agree["vs_fp16_max_abs"] <= 1e-4
                 bad += not ok
                 print(f"{n:24s} {'ok' if ok else 'MISMATCH'} " + " ".join(f"{k}={x:.2e}" for k, x in agree.items()))
-            return 1 if bad else 0
+            return 2 if failed else 1 if bad else 0
         else:
             print("\n".join(read_card(a.name)["regenerate"]))
     except ValueError as e:

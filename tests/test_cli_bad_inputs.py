@@ -34,7 +34,29 @@ def data(tmp_path_factory):
     nb.cells = [cell, nbformat.v4.new_code_cell("if x < 0:\n    raise ValueError(f'x={x} must be >= 0')")]
     nb.metadata["kernelspec"] = {"name": "spa-lite", "display_name": "Python (spa-lite)", "language": "python"}
     nbformat.write(nb, root / "nb.ipynb")
+    (root / "afile").write_text("x")  # an --out that is a file
+    # a zoo with a card lacking its sha256 and a broken card; a dataset whose manifest is broken
+    zoo = root / "zoo"
+    (zoo / "nosha").mkdir(parents=True)
+    (zoo / "nosha" / "card.json").write_text(json.dumps({"name": "nosha", "method": "mae", "step": 1}))
+    (zoo / "broken").mkdir()
+    (zoo / "broken" / "card.json").write_text('{"name": "broken",\n')
+    (root / "badman").mkdir()
+    (root / "badman" / "manifest.json").write_text('{"params":\n')
+    # an encoder checkpoint with the right keys, but an empty state
+    import dataclasses
+
+    import torch
+
+    from spa_lite.model.encoder import build_encoder
+
+    torch.save({"encoder_config": dataclasses.asdict(build_encoder("tiny").config), "encoder_ema": {}},
+               root / "empty.pt")
+    (root / "bin.tex").write_bytes(bytes(range(256)) * 4)
+    (root / "notables.tex").write_text("\\documentclass{article}\\begin{document}hi\\end{document}\n")
     return {"rooms": str(rooms), "objects": str(objects), "run": str(run), "nb": str(root / "nb.ipynb"),
+            "file": str(root / "afile"), "zoo": str(zoo), "badman": str(root / "badman"),
+            "empty": str(root / "empty.pt"), "bintex": str(root / "bin.tex"), "notables": str(root / "notables.tex"),
             "root": root}
 
 
@@ -55,6 +77,14 @@ def _main(cli: str):
         from spa_lite.embodied.kitchen_eval import main
     elif cli == "diffusion":
         from spa_lite.embodied.diffusion import main
+    elif cli == "dmc":
+        from spa_lite.embodied.dmc_eval import main
+    elif cli == "resolution":
+        from spa_lite.embodied.resolution import main
+    elif cli == "paper-extract":
+        from spa_lite.paper.extract import main
+    elif cli == "zoo":
+        from spa_lite.zoo import main
     return main
 
 
@@ -107,7 +137,7 @@ CASES = [
      "kernel='nokernel' is not an installed Jupyter kernel; choose one of ["),
     # 6. every grid point's values by the library's own checks, before the first dataset
     ("sweep", [str(NB / "01_pretrain.ipynb"), "--set", "steps=-1", "--out", "{out}"],
-     "grid point 'default': steps=-1 is out of range; allowed: [1, inf]"),
+     "grid point 'default': steps=-1 is out of range; allowed: [1, inf)"),
     ("sweep", [str(NB / "01_pretrain.ipynb"), "--grid", "steps=2,0", "--out", "{out}"],
      "grid point 'steps=0': steps=0 is out of range"),
     ("sweep", [str(NB / "01_pretrain.ipynb"), "--set", 'options={"img_size": 128}', "--out", "{out}"],
@@ -123,7 +153,7 @@ CASES = [
     ("pretrain", ["mae-tiny", "--encoder.img-size", "128", "--data", "{rooms}", "--out", "{out}", "--quiet"],
      "img_size=128 does not match the dataset's image size 64 px"),
     ("pretrain", ["mae-tiny", "--train.steps", "0", "--data", "{rooms}", "--out", "{out}", "--quiet"],
-     "steps=0 is out of range; allowed: [1, inf]"),
+     "steps=0 is out of range; allowed: [1, inf)"),
     ("pretrain", ["random-tiny", "--train.steps", "-1", "--out", "{out}"], "steps=-1 is out of range"),
     ("pretrain", ["spa-tiny", "--depth-loss", "--data", "{rooms}", "--out", "{out}"],
      "Perhaps you meant: --model.loss.depth-loss"),  # an old flat flag: the tree's path suggested
@@ -136,6 +166,67 @@ CASES = [
     ("kitchen", [*KIT, "--encoders", "random:tiny", "random:tiny"], "duplicate method names"),
     ("diffusion", ["--budget", "smoke", "--tasks", "fly", "--demo-root", "{tmp}/demos", "--out", "{out}"], "fly"),
     ("diffusion", ["--budget", "huge", "--demo-root", "{tmp}/demos", "--out", "{out}"], "budget='huge'"),
+    # --- issue 29 ---------------------------------------------------------------------------------------
+    # 1. an --out that is a file, or that cannot be created: one line naming --out, before any work
+    *[(cli, [*argv, "--out", "{file}"], "out='{file}' is a file, not a folder")
+      for cli, argv in (("pretrain", ["mae-tiny", "--data", "{rooms}", "--quiet"]),
+                        ("probe", ["--encoder", "random:tiny", "--data", "{objects}", "--quiet"]),
+                        ("embodied", ["--budget", "smoke", "--demo-root", "{tmp}/demos"]),
+                        ("dmc", ["--budget", "smoke", "--demo-root", "{tmp}/demos"]),
+                        ("sweep", ["{nb}", "--grid", "x=1"]),
+                        ("study", ["--budget", "smoke", "--only", "05_paper_figures"]),
+                        ("kitchen", ["--budget", "smoke", "--demo-root", "{tmp}/demos"]),
+                        ("diffusion", ["--budget", "smoke", "--demo-root", "{tmp}/demos"]),
+                        ("resolution", ["--budget", "smoke", "--demo-root", "{tmp}/demos"]),
+                        ("paper-extract", []))],
+    *[(cli, [*argv, "--out", "{file}/sub"], "out='{file}/sub' cannot be created: '{file}' is a file")
+      for cli, argv in (("pretrain", ["mae-tiny", "--data", "{rooms}", "--quiet"]),
+                        ("probe", ["--encoder", "random:tiny", "--data", "{objects}", "--quiet"]),
+                        ("data", ["build", "--family", "objects", "--scenes", "1", "--views", "2"]))],
+    # 2. paper-extract: a missing file, a .tex without the paper's tables, a binary file
+    ("paper-extract", ["--tex", "{tmp}/none.tex", "--out", "{out}"], "tex='{tmp}/none.tex' is not a file"),
+    ("paper-extract", ["--tex", "{notables}", "--out", "{out}"], "label='tab:main-comparison' not found"),
+    ("paper-extract", ["--tex", "{bintex}", "--out", "{out}"], "tex='{bintex}' is not a text file"),
+    # 3. a zoo card without its sha256 (probe, zoo verify)
+    ("probe", ["--encoder", "zoo:nosha", "--data", "{objects}", "--protocol", "paper", "--out", "{out}", "--quiet"],
+     "card '{zoo}/nosha/card.json' lacks ['sha256', 'size_bytes', 'cpu_hours']"),
+    ("zoo", ["verify", "nosha"], "card '{zoo}/nosha/card.json' lacks ['sha256'"),
+    # 4. a broken card.json or dataset manifest.json: the file named
+    ("data", ["info", "{badman}"], "'{badman}/manifest.json' is not valid JSON"),
+    ("probe", ["--encoder", "random:tiny", "--data", "{badman}", "--out", "{out}", "--quiet"],
+     "'{badman}/manifest.json' is not valid JSON"),
+    ("probe", ["--encoder", "zoo:broken", "--data", "{objects}", "--protocol", "paper", "--out", "{out}", "--quiet"],
+     "'{zoo}/broken/card.json' is not valid JSON"),
+    # 5. the right keys, an empty state
+    ("probe", ["--encoder", "{empty}", "--data", "{objects}", "--protocol", "paper", "--out", "{out}", "--quiet"],
+     "encoder path='{empty}' is not an spa-lite checkpoint: 'encoder_ema' is not a state dict of tensors (empty)"),
+    # 6. flags that would be silently changed or ignored
+    ("diffusion", ["--encoder", "random:tiny", "--encoders", "random:tiny:1", "--budget", "smoke",
+                   "--demo-root", "{tmp}/demos", "--out", "{out}"],
+     "encoder='random:tiny' and encoders=['random:tiny:1']: give one of --encoder"),
+    ("embodied", [*EMB, "--history", "0"], "history=0 is out of range; allowed: [1, inf)"),
+    ("embodied", ["--suite", "trifinger", "--camera", "top_cap2", "--budget", "smoke", "--demo-root", "{tmp}/demos",
+                  "--out", "{out}"], "camera='top_cap2' is a Meta-World option; suite='trifinger' runs ['trifinger']"),
+    ("embodied", ["--suite", "dmc", "--success", "any", "--budget", "smoke", "--demo-root", "{tmp}/demos",
+                  "--out", "{out}"], "success='any' is a Meta-World option"),
+    ("sweep", ["{nb}", "--grid", "x=1,2", "--grid", "x=3", "--out", "{out}"], "--grid x is given twice"),
+    ("sweep", ["{nb}", "--grid", "x=1,2", "--set", "x=3", "--out", "{out}"],
+     "parameters ['x'] are given both by --grid and by --set"),
+    # 7. a bad --n-boot before any rollout
+    ("embodied", [*EMB, "--n-boot", "0"], "n_boot=0 is out of range; allowed: [1, inf)"),
+    ("resolution", ["--budget", "smoke", "--n-boot", "0", "--demo-root", "{tmp}/demos", "--out", "{out}"],
+     "n_boot=0 is out of range"),
+    # 8. a value of the wrong type, named before the kernel starts
+    ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "poolings=5", "--out", "{out}"],
+     "poolings=5 must be a list (02_camera_pose_probe.ipynb declares poolings: list, got a int)"),
+    ("sweep", [str(NB / "02_camera_pose_probe.ipynb"), "--set", "encoders=7", "--out", "{out}"],
+     "encoders=7 must be a list"),
+    # 9. a non-finite number
+    ("pretrain", ["mae-tiny", "--train.lr", "inf", "--data", "{rooms}", "--out", "{out}", "--quiet"],
+     "lr=inf must be a finite number"),
+    # 10. a zoo name that leaves the zoo
+    ("embodied", ["--encoder", "zoo:../encoders/spa-tiny-1k", *EMB[2:]],
+     "encoder='zoo:../encoders/spa-tiny-1k' is not a release name"),
 ]
 
 
@@ -148,14 +239,16 @@ def _fill(text: str, data: dict, tmp: Path) -> str:
 @pytest.mark.parametrize("cli,argv,expected", CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)])
 def test_bad_input_gives_one_line_and_writes_nothing(cli, argv, expected, data, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data_root"))  # a probe's feature cache would go here
-    before = {p: sorted(q.name for q in Path(data[p]).rglob("*")) for p in ("rooms", "objects", "run")}
+    monkeypatch.setenv("SPA_LITE_ZOO", data["zoo"])  # zoo:<name> resolves in the fixture's zoo
+    before = {p: sorted(q.name for q in Path(data[p]).rglob("*")) for p in ("rooms", "objects", "run", "zoo", "root")}
     rc, err = _run(cli, [_fill(a, data, tmp_path) for a in argv], capsys)
-    assert rc not in (0, None), err
+    assert rc == 2, (rc, err)
     assert len(err) == 1, err  # one line, no traceback, no usage
     assert "Traceback" not in err[0] and _fill(expected, data, tmp_path) in err[0], err
     assert not (tmp_path / "out").exists()  # no output folder
     assert not (tmp_path / "data_root").exists()  # no dataset built, no feature cache
     assert before == {p: sorted(q.name for q in Path(data[p]).rglob("*")) for p in before}  # inputs untouched
+    assert Path(data["file"]).read_text() == "x"
 
 
 def test_accepted_inputs_the_checks_must_not_refuse(data, tmp_path, capsys):
@@ -215,7 +308,7 @@ def test_a_bad_study_stage_value_is_refused_before_the_first_stage(data, tmp_pat
     monkeypatch.setattr(study, "execute_point", lambda *a, **k: pytest.fail("a stage ran"))
     rc, err = _run("study", ["--budget", "smoke", "--out", str(tmp_path / "out")], capsys)
     assert rc == 2 and len(err) == 1, err
-    assert "stage '01_pretrain_spa': steps=-1 is out of range; allowed: [1, inf]" in err[0]
+    assert "stage '01_pretrain_spa': steps=-1 is out of range; allowed: [1, inf)" in err[0]
     assert not (tmp_path / "out").exists()
 
 

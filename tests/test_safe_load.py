@@ -224,5 +224,5 @@ def test_zoo_names_cards_and_listing_name_what_is_wrong(tmp_path, monkeypatch, c
     assert zoo.main(["list"]) == 1  # the broken releases flagged, the good one listed
     out = capsys.readouterr().out.splitlines()
     assert [line.split()[:2] for line in out] == [["a", "BROKEN"], ["b", "BROKEN"], ["c", "mae"]]
-    assert zoo.main(["verify", "b"]) == 1
-    assert "lacks ['sha256'" in capsys.readouterr().out
+    assert zoo.main(["verify", "b"]) == 2
+    assert "lacks ['sha256'" in capsys.readouterr().err

@@ -89,9 +89,11 @@ def check_out_folder(path, params_hash_: str) -> dict | None:
     """The manifest of ``path`` when it is a dataset folder of the same parameters (resume / reuse),
     None when ``path`` is new or empty; anything else raises before a file is written: a dataset of
     other parameters, or a non-empty folder that is not a dataset (no manifest, e.g. a run folder)."""
-    from spa_lite.utils.validate import check_free_folder
+    from spa_lite.utils.validate import check_free_folder, check_out_dir
 
     path = Path(path)
+    if not path.exists():
+        check_out_dir("out", path)  # creatable: its nearest existing parent a writable folder
     man = read_manifest(path) if path.is_dir() else None
     if man is None:
         # a manifest is written before the first sample, so a dataset folder always has one; only a killed

@@ -13,8 +13,8 @@ resolve and exits. ``MUJOCO_GL`` defaults to ``egl`` (headless) when unset.
 names), or ``vc1-all`` (also
 ``--tasks vc1-all``): every runnable suite into ``OUT/<suite>/``, then ``OUT/vc1.json`` and a table
 with the paper's 14-task Mean S.R. (each task 1) and CortexBench's suite mean
-(:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial. Adroit's pen (no
-expert) is named with the reason.
+(:mod:`spa_lite.embodied.vc1`); a mean over fewer than 14 tasks is labelled partial, and a suite that
+cannot run here is named with the reason.
 """
 from __future__ import annotations
 
@@ -30,6 +30,9 @@ def _encoders(a) -> list[str]:
     return readout_specs(a.encoder or ["random:tiny"], a.readout)
 
 
+SMOKE_TASK = "button-press-topdown"  # the smoke budget's default task (Meta-World)
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import pandas as pd
@@ -38,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     from spa_lite.embodied.compare import comparison_configs, comparison_table, difference_table, run_comparison
     from spa_lite.embodied.runner import check_demos, parse_seeds
     from spa_lite.embodied.vc1 import parse_suites
+    from spa_lite.utils.validate import check_out_dir, check_range
 
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,18 +57,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite", default="metaworld",
                     help="metaworld | dmc | adroit | trifinger | vc1-all (comma-separated; default metaworld)")
     ap.add_argument("--tasks", default=None, help="comma-separated tasks of the suite ('vc1' = Meta-World's five; "
-                                                 "'vc1-all' = --suite vc1-all); default: the budget's")
+                                                 f"'vc1-all' = --suite vc1-all); default: vc1 ({SMOKE_TASK} for the "
+                                                 f"smoke budget)")
     ap.add_argument("--demos", type=int, default=None, help="expert demonstrations per task (default: budget's)")
     ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per (task, seed) (budget's)")
     ap.add_argument("--seeds", default=None, help="training seeds, comma-separated (budget's)")
     ap.add_argument("--epochs", type=int, default=None, help="BC epochs (budget's)")
     ap.add_argument("--horizon", type=int, default=None, help="steps per episode, <= 500 (budget's)")
     ap.add_argument("--size", type=int, default=None, help="render size in px (default: encoder's img_size)")
-    ap.add_argument("--camera", default="top_cap2", help="camera name")
+    ap.add_argument("--camera", default=None, help="Meta-World camera name (default top_cap2)")
     ap.add_argument("--history", type=int, default=None,
                     help="frame history (flare fusion; default 3, TriFinger's protocol 1)")
     ap.add_argument("--no-proprio", action="store_true", help="do not append obs[:4]")
-    ap.add_argument("--success", default="final", help="final (VC-1) | any")
+    ap.add_argument("--success", default=None, help="Meta-World success rule: final (VC-1; default) | any")
     ap.add_argument("--eval-every", type=int, default=0, help="also evaluate every N epochs (VC-1: 5)")
     ap.add_argument("--score", default="last", help="last (last epoch) | max (VC-1's running max over evaluations)")
     ap.add_argument("--workers", type=int, default=2, help="rollout processes")
@@ -86,17 +91,21 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if a.out is None:
             raise ValueError("out=None: give --out OUT (the output folder)")
+        check_out_dir("out", a.out)
+        check_range("n_boot", a.n_boot, 1, integer=True)  # before any rollout, not after all of them
         if a.tasks == "vc1-all":
             a.suite, a.tasks = "vc1-all", None
         suites = parse_suites(a.suite)
         if suites != ["metaworld"]:
             return _suites_main(a, suites)
-        a.tasks = a.tasks or "vc1"
+        # smoke checks that the pipeline runs, in seconds: one task whose expert succeeds within its 100 steps
+        # (as every other suite's smoke budget); bin-picking and assembly need VC-1's 500
+        a.tasks = a.tasks or (SMOKE_TASK if a.budget == "smoke" else "vc1")
         sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
                  if getattr(a, k) is not None}
         encoders = _encoders(a)
-        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera, history=a.history or 3, proprio=not a.no_proprio,
-                    success=a.success, eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
+        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera or "top_cap2", history=3 if a.history is None else a.history, proprio=not a.no_proprio,
+                    success=a.success or "final", eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
                     **sized)
         # before anything is printed, rendered or written: every config and encoder (--size against each
         # encoder's patch size), and the expert's demos at this horizon (state-only, no rendering)
@@ -132,6 +141,13 @@ def _suites_main(a, suites: list[str]) -> int:
     full = a.suite in ("vc1-all", "all")
     runnable = [s for s in suites if SUITES[s].runnable] if full else suites
     check_runnable(runnable)
+    if "metaworld" not in runnable:  # Meta-World's options would be silently ignored
+        for flag, value, default in (("camera", a.camera, None), ("success", a.success, None),
+                                     ("no_proprio", a.no_proprio, False)):
+            if value != default:
+                raise ValueError(f"{flag}={value!r} is a Meta-World option; suite={a.suite!r} runs {runnable}, which "
+                                 f"use their protocol's camera, success rule and proprioception; allowed: leave "
+                                 f"--{flag.replace('_', '-')} out, or add metaworld to --suite")
     if a.tasks is not None and len(runnable) > 1:
         raise ValueError(f"tasks={a.tasks!r} with several suites {runnable}: give --tasks with one suite only")
     encoders = _encoders(a)
@@ -147,8 +163,8 @@ def _suites_main(a, suites: list[str]) -> int:
         kw = dict(common, **({"tasks": a.tasks} if a.tasks else {}))
         if s == "metaworld":
             run_comparison(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
-                           n_boot=a.n_boot, camera=a.camera, history=a.history or 3, proprio=not a.no_proprio,
-                           success=a.success, workers=a.workers, device=a.device, **kw)
+                           n_boot=a.n_boot, camera=a.camera or "top_cap2", history=3 if a.history is None else a.history, proprio=not a.no_proprio,
+                           success=a.success or "final", workers=a.workers, device=a.device, **kw)
         else:
             run = {"dmc": run_dmc_comparison, "adroit": run_adroit_comparison,
                    "trifinger": run_trifinger_comparison}[s]

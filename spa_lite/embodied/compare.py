@@ -118,6 +118,10 @@ def run_comparison(encoders, out_dir: str | Path, budget: str = "default", ceili
                    demo_root: str | Path = DEMO_ROOT, progress: bool = True, n_boot: int = 2000,
                    **overrides) -> Comparison:
     """Evaluate ``encoders`` (+ the state ceiling) on ``budget`` into ``out_dir`` (resumable)."""
+    from spa_lite.utils.validate import check_out_dir, check_range
+
+    check_range("n_boot", n_boot, 1, integer=True)  # before the first rollout, not after the last
+    check_out_dir("out", out_dir)
     cfgs = comparison_configs(encoders, budget, ceiling, **overrides)
     b = get_budget(budget)
     out = Path(out_dir)

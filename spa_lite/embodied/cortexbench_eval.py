@@ -619,26 +619,31 @@ def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison:
     ap = argparse.ArgumentParser(prog=prog, description=description)
     from spa_lite.embodied.controls import READOUT_HELP, readout_specs
 
-    ap.add_argument("--encoders", nargs="*", default=["random:tiny"])
+    ap.add_argument("--encoders", nargs="*", default=["random:tiny"], help="encoder specs (default random:tiny)")
     ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(budgets)}")
-    ap.add_argument("--out", default=default_out)
+    ap.add_argument("--budget", default="default", help=f"one of {list(budgets)} (default: default)")
+    ap.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     ap.add_argument("--tasks", help=tasks_help)
-    for k in ("demos", "episodes", "epochs", "eval_every", "horizon", "size"):
-        ap.add_argument(f"--{k.replace('_', '-')}", type=int)
-    ap.add_argument("--seeds")
-    ap.add_argument("--score")
+    for k, what in (("demos", "expert demonstrations per task"), ("episodes", "evaluation episodes per (task, seed)"),
+                    ("epochs", "BC epochs"), ("eval_every", "evaluate every N epochs (0: last only)"),
+                    ("horizon", "steps per episode"), ("size", "render size in px (default: the encoder's img_size)")):
+        ap.add_argument(f"--{k.replace('_', '-')}", type=int, help=what if k == "size" else f"{what} (budget's)")
+    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
+    ap.add_argument("--score", help="last (last epoch) | max (running max over evaluations) (budget's)")
     if extra is not None:
         extra(ap)
-    ap.add_argument("--no-ceiling", action="store_true")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT))
+    ap.add_argument("--no-ceiling", action="store_true", help="leave out the privileged-state policy (the ceiling)")
+    ap.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
+    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
+    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
     ap.add_argument("--experts", default=None, help="shipped experts folder (default data/experts)")
     a = ap.parse_args(argv)
     kw = {k: getattr(a, k) for k in ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "size",
                                      "seeds", "score", "demo_min_return") if getattr(a, k, None) is not None}
     try:
+        from spa_lite.utils.validate import check_out_dir
+
+        check_out_dir("out", a.out)
         s = run_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling,
                            demo_root=a.demo_root,
                            experts=a.experts, workers=a.workers, device=a.device, **kw)

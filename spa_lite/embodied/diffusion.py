@@ -1034,30 +1034,37 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.diffusion",
                                  description="Meta-World with a Diffusion Policy on frozen [CLS] features")
-    ap.add_argument("--encoder", default="random:tiny")
+    ap.add_argument("--encoder", default=None, help="one encoder spec (default random:tiny); or --encoders")
     ap.add_argument("--encoders", nargs="+", help="several encoders: a paired comparison, each into OUT/<method>")
     ap.add_argument("--no-ceiling", action="store_true", help="with --encoders: leave out the state ceiling")
     from spa_lite.embodied.controls import READOUT_HELP, readout_specs
 
     ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(DP_BUDGETS)}")
+    ap.add_argument("--budget", default="default", help=f"one of {list(DP_BUDGETS)} (default: default)")
     ap.add_argument("--tasks", default=None, help="comma-separated tasks, 'dp48' or 'dp-default' (budget's)")
-    ap.add_argument("--out", default="results/dp_metaworld")
-    ap.add_argument("--demos", type=int)
-    ap.add_argument("--episodes", type=int)
-    ap.add_argument("--seeds")
-    ap.add_argument("--epochs", type=int)
-    ap.add_argument("--horizon", type=int)
-    ap.add_argument("--size", type=int)
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT))
+    ap.add_argument("--out", default=None, help="output folder (default results/dp_metaworld/<budget>)")
+    ap.add_argument("--demos", type=int, help="expert demonstrations per task (budget's)")
+    ap.add_argument("--episodes", type=int, help="evaluation episodes per (task, seed) (budget's)")
+    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
+    ap.add_argument("--epochs", type=int, help="policy training epochs (budget's)")
+    ap.add_argument("--horizon", type=int, help="steps per episode (budget's)")
+    ap.add_argument("--size", type=int, help="render size in px (default: the encoder's img_size)")
+    ap.add_argument("--workers", type=int, default=1, help="rollout processes (default 1)")
+    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
+    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
     a = ap.parse_args(argv)
     kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
           if getattr(a, k) is not None}
     try:
+        from spa_lite.utils.validate import check_out_dir
+
+        if a.encoder is not None and a.encoders:
+            raise ValueError(f"encoder={a.encoder!r} and encoders={a.encoders}: give one of --encoder (one encoder) "
+                             f"or --encoders (a paired comparison), not both")
+        a.out = a.out if a.out is not None else f"results/dp_metaworld/{a.budget}"
+        check_out_dir("out", a.out)
         a.encoders = readout_specs(a.encoders, a.readout) if a.encoders else a.encoders
-        a.encoder = readout_specs([a.encoder], a.readout)[0]
+        a.encoder = readout_specs([a.encoder or "random:tiny"], a.readout)[0]
         if a.encoders:
             from spa_lite.embodied.compare import comparison_table, difference_table
 

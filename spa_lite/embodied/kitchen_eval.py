@@ -551,26 +551,32 @@ def main(argv: list[str] | None = None) -> int:
                                  description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling")
     from spa_lite.embodied.controls import READOUT_HELP, readout_specs
 
-    ap.add_argument("--encoders", nargs="+", default=["random:tiny"])
+    ap.add_argument("--encoders", nargs="+", default=["random:tiny"], help="encoder specs (default random:tiny)")
     ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(KITCHEN_BUDGETS)}")
-    ap.add_argument("--out", default="results/kitchen/default")
+    ap.add_argument("--budget", default="default", help=f"one of {list(KITCHEN_BUDGETS)} (default: default)")
+    ap.add_argument("--out", default=None, help="output folder (default results/kitchen/<budget>)")
     ap.add_argument("--tasks", help=f"comma-separated, from {list(KITCHEN_TASKS)} (budget's)")
     ap.add_argument("--views", help=f"comma-separated, from {list(KITCHEN_VIEWS)} (budget's)")
-    for k in ("demos", "episodes", "steps", "eval_every", "horizon", "size"):
-        ap.add_argument(f"--{k.replace('_', '-')}", type=int)
-    ap.add_argument("--seeds")
-    ap.add_argument("--score", choices=("last", "max"))
-    ap.add_argument("--success", choices=tuple(SUCCESS_KEYS))
-    ap.add_argument("--no-ceiling", action="store_true")
+    for k, what in (("demos", "expert demonstrations per task"), ("episodes", "evaluation episodes per (task, seed)"),
+                    ("steps", "policy training steps"), ("eval_every", "evaluate every N steps (0: last only)"),
+                    ("horizon", "steps per episode"), ("size", "render size in px (default: the encoder's img_size)")):
+        ap.add_argument(f"--{k.replace('_', '-')}", type=int, help=what if k == "size" else f"{what} (budget's)")
+    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
+    ap.add_argument("--score", choices=("last", "max"), help="last | max (budget's)")
+    ap.add_argument("--success", choices=tuple(SUCCESS_KEYS), help="the success rule (budget's)")
+    ap.add_argument("--no-ceiling", action="store_true", help="leave out the privileged-state policy (the ceiling)")
     ap.add_argument("--no-blind", action="store_true", help="leave out the proprio-only (blind) control")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT))
+    ap.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
+    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
+    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
     a = ap.parse_args(argv)
     kw = {k: getattr(a, k) for k in ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size",
                                      "seeds", "score", "success") if getattr(a, k) is not None}
     try:
+        from spa_lite.utils.validate import check_out_dir
+
+        a.out = a.out if a.out is not None else f"results/kitchen/{a.budget}"
+        check_out_dir("out", a.out)
         cmp = run_kitchen_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling, blind=not a.no_blind,
                                      demo_root=a.demo_root,
                                      workers=a.workers, device=a.device, **kw)

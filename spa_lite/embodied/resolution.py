@@ -117,6 +117,10 @@ def run_resolution(encoders, out_dir: str | Path, sizes=DEFAULT_SIZES, tasks=DEF
                    **overrides) -> dict:
     """Evaluate every (encoder, size) into ``out_dir/<encoder>@<size>px/`` (resumable); write
     ``episodes.csv`` (with ``encoder`` and ``size`` columns) and ``result.json``; return the summary."""
+    from spa_lite.utils.validate import check_out_dir, check_range
+
+    check_range("n_boot", n_boot, 1, integer=True)  # before the first rollout, not after the last
+    check_out_dir("out", out_dir)
     plans = resolution_configs(encoders, sizes, budget, tasks, **overrides)
     out = Path(out_dir)
     c0 = plans[0][2]

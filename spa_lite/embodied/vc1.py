@@ -270,6 +270,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", default=None, help="figure path without suffix (default: OUT/vc1)")
     a = ap.parse_args(argv)
     try:
+        from spa_lite.utils.validate import check_out_dir, check_range
+
+        check_out_dir("out", a.out)
+        check_range("n_boot", a.n_boot, 1, integer=True)
         folders = {n: getattr(a, n) for n in SUITE_ORDER if getattr(a, n)}
         scores = load_suite_episodes(folders)
         if a.methods:

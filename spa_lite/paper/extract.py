@@ -372,19 +372,34 @@ def extract_all(tex_path: str | Path = DEFAULT_TEX) -> dict[str, pd.DataFrame]:
     if not tex_path.is_file():
         raise ValueError(f"tex={str(tex_path)!r} is not a file; pass the paper's LaTeX source "
                          f"or data/paper/source/tables.tex")
-    tex = tex_path.read_text(encoding="utf-8")
+    try:
+        tex = tex_path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"tex={str(tex_path)!r} is not a text file (not UTF-8); pass the paper's LaTeX source "
+                         f"or data/paper/source/tables.tex") from None
     return {name: fn(tex) for name, (fn, _) in TABLES.items()}
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tex", default=str(DEFAULT_TEX), help="LaTeX source (paper or tables.tex)")
-    ap.add_argument("--out", default=str(DEFAULT_TEX.parents[1]), help="output folder")
+def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    from spa_lite.utils.validate import check_out_dir
+
+    ap = argparse.ArgumentParser(prog="spa-lite paper-extract", description=__doc__.splitlines()[0])
+    ap.add_argument("--tex", default=str(DEFAULT_TEX), help=f"LaTeX source (paper or tables.tex; default {DEFAULT_TEX})")
+    ap.add_argument("--out", default=str(DEFAULT_TEX.parents[1]), help=f"output folder (default {DEFAULT_TEX.parents[1]})")
     a = ap.parse_args(argv)
-    for name, df in extract_all(a.tex).items():
+    try:
+        check_out_dir("out", a.out)
+        tables = extract_all(a.tex)  # every table parsed before the first is written
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for name, df in tables.items():
         atomic_write_csv(Path(a.out) / name, df)
         print(f"{name}: {len(df)} rows")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -94,7 +94,14 @@ def _dense_main(a, tasks: list[str]) -> int:
 
 
 def main(argv=None) -> int:
+    from spa_lite.utils.validate import check_out_dir
+
     a = parse_args(argv)
+    try:
+        check_out_dir("out", a.out)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     tasks = _list(a.task) or ["pose"]
     bad = [t for t in tasks if t not in ("pose", *DENSE_TASKS)]
     if bad or ("pose" in tasks and len(tasks) > 1):
