@@ -18,7 +18,7 @@ CASES = [
     (dict(views=0), r"views=0 is out of range; allowed: \[1, 8\]"),
     (dict(views=9), r"views=9 is out of range; allowed: \[1, 8\]"),
     (dict(views=2.0), r"views=2.0 must be an integer"),
-    (dict(scenes=0), r"scenes=0 is out of range; allowed: \[1, inf\]"),
+    (dict(scenes=0), r"scenes=0 is out of range; allowed: \[1, inf\)"),
     (dict(frames=5, views=4, interval=2), r"frames=5 is too short.*allowed: frames >= .* = 7"),
     (dict(interval=0), r"interval=0 is out of range"),
     (dict(diversity="medium", family="tabletop"), r"diversity='medium'.*\['low', 'high'\]"),

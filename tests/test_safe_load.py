@@ -226,3 +226,50 @@ def test_zoo_names_cards_and_listing_name_what_is_wrong(tmp_path, monkeypatch, c
     assert [line.split()[:2] for line in out] == [["a", "BROKEN"], ["b", "BROKEN"], ["c", "mae"]]
     assert zoo.main(["verify", "b"]) == 2
     assert "lacks ['sha256'" in capsys.readouterr().err
+
+
+def test_sac_experts_resume_from_tensors_and_arrays_only(tmp_path, monkeypatch):
+    """The SAC work folder holds no pickle the kit reads: the model's tensors (SB3's zip, read with
+    load_data=False, i.e. without its cloudpickled attributes) and the replay buffer as an npz. A resume
+    continues the step count and the buffer; a zip whose tensors carry a payload is refused."""
+    import io
+    import zipfile
+
+    import numpy as np
+
+    from spa_lite.embodied import experts
+    from spa_lite.embodied.dmc import make_gym_env
+
+    monkeypatch.setattr(experts, "CURVE_EPISODES", 1)
+    monkeypatch.setattr(experts, "ship", lambda *a, **k: {})  # shipping evaluates 20 episodes; not needed here
+    work = tmp_path / "work"
+    experts.train("dmc", "reacher-easy", steps=200, eval_every=100, work=work, out=tmp_path / "out", progress=False)
+    wd = experts.work_dir("dmc", "reacher-easy", work)
+    assert (wd / "replay.npz").is_file() and not (wd / "replay.pkl").exists()
+    with np.load(wd / "replay.npz", allow_pickle=False) as z:
+        assert int(z["pos"]) == 199 and z["actions"].shape[0] == 199
+    env = make_gym_env("reacher-easy", seed=0)
+    saved = experts._load_sac(wd / "model.zip", env, 0, 200)
+    experts.train("dmc", "reacher-easy", steps=300, eval_every=100, work=work, out=tmp_path / "out", progress=False)
+    meta = json.loads((wd / "meta.json").read_text())
+    assert meta["steps"] == 300 and meta["resumes"] == 1
+    resumed = experts._load_sac(wd / "model.zip", env, 0, 300)
+    assert float(resumed.log_ent_coef) == float(saved.log_ent_coef)  # no gradient step before learning_starts
+    # a payload inside the zip's tensors
+    marker = tmp_path / "PWNED"
+    with zipfile.ZipFile(wd / "model.zip") as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    buf = io.BytesIO()
+    torch.save({"x": _Payload(marker)}, buf)
+    files["policy.pth"] = buf.getvalue()
+    with zipfile.ZipFile(tmp_path / "evil.zip", "w") as z:
+        for n, d in files.items():
+            z.writestr(n, d)
+    with pytest.raises(ValueError, match=r"SAC checkpoint='.*evil.zip' is refused or unreadable.*it names"):
+        experts._load_sac(tmp_path / "evil.zip", env, 0, 300)
+    assert not marker.exists()
+    (wd / "replay.npz").unlink()
+    (wd / "replay.pkl").write_bytes(b"old")
+    with pytest.raises(ValueError, match="replay.pkl is a pickled replay buffer, which spa-lite no longer reads"):
+        experts.train("dmc", "reacher-easy", steps=400, work=work, out=tmp_path / "out", progress=False)
+    env.close()

@@ -211,6 +211,64 @@ def _atomic_save(save_fn, path: Path) -> None:
             tmp.unlink()
 
 
+def _new_sac(env, seed: int):
+    from stable_baselines3 import SAC
+
+    return SAC("MlpPolicy", env, policy_kwargs=dict(net_arch=list(NET_ARCH)), seed=seed, device="cpu", verbose=0,
+               **SAC_PARAMS)
+
+
+def _load_sac(model_p: Path, env, seed: int, steps: int):
+    """The SAC checkpoint ``model_p`` without unpickling anything: SB3's ``SAC.load`` rebuilds its
+    attributes with cloudpickle (code a file can carry), so the model is built afresh with the kit's own
+    hyper-parameters and only the tensors are read (``set_parameters``: ``torch.load(weights_only=True)``
+    of the policy, optimisers and entropy coefficient). The step count comes from ``meta.json``."""
+    from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
+
+    from spa_lite.utils.io import load_error_reason
+
+    model = _new_sac(env, seed)
+    try:  # load_data=False: the cloudpickled attributes are never read
+        _, params, variables = load_from_zip_file(str(model_p), device="cpu", load_data=False)
+        model.set_parameters(params, exact_match=True, device="cpu")
+    except Exception as e:  # a pickle naming other objects, a wrong layout
+        raise ValueError(f"SAC checkpoint={str(model_p)!r} is refused or unreadable (tensors only are read, "
+                         f"spa-lite never runs code from a file): {load_error_reason(e)}") from e
+    for name, value in (variables or {}).items():  # the entropy coefficient, as SAC.load restores it
+        if value is not None:
+            recursive_setattr(model, f"{name}.data", value.data)
+    model.num_timesteps = int(steps)
+    model._num_timesteps_at_start = int(steps)
+    return model
+
+
+_BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _save_replay(model, path: Path) -> None:
+    """The replay buffer as plain arrays (npz, no pickle), filled part only."""
+    from spa_lite.utils.io import atomic_path
+
+    buf = model.replay_buffer
+    n = buf.buffer_size if buf.full else buf.pos
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, pos=np.int64(buf.pos), full=np.bool_(buf.full),
+                 **{k: getattr(buf, k)[:n] for k in _BUFFER_FIELDS if getattr(buf, k, None) is not None})
+
+
+def _load_replay(model, path: Path) -> None:
+    buf = model.replay_buffer
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            n = len(z["actions"])
+            for k in _BUFFER_FIELDS:
+                if k in z.files:
+                    getattr(buf, k)[:n] = z[k]
+            buf.pos, buf.full = int(z["pos"]), bool(z["full"])
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"replay buffer={str(path)!r} cannot be read (an npz of arrays, no pickle): {e}") from e
+
+
 def _sb3_actor(model, suite: str, task, steps: int) -> tuple[dict, dict]:
     pol = model.policy.actor
     state = {k: v.detach().clone() for k, v in pol.state_dict().items() if k.startswith(("latent_pi.", "mu."))}
@@ -266,7 +324,6 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     """Train (or resume) the SAC expert of ``task`` up to ``steps`` policy steps; then :func:`ship` it."""
     import pandas as pd
     import torch
-    from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
     from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
@@ -281,7 +338,11 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     torch.set_num_threads(1)
     wd = work_dir(suite, t.name, work)
     wd.mkdir(parents=True, exist_ok=True)
-    model_p, buf_p, meta_p, curve_p = wd / "model.zip", wd / "replay.pkl", wd / "meta.json", wd / "curve.csv"
+    model_p, buf_p, meta_p, curve_p = wd / "model.zip", wd / "replay.npz", wd / "meta.json", wd / "curve.csv"
+    if (wd / "replay.pkl").exists() and not buf_p.exists():
+        raise ValueError(f"work={str(work)!r}: {wd / 'replay.pkl'} is a pickled replay buffer, which spa-lite no "
+                         f"longer reads (a pickle can run code); allowed: delete it to resume with an empty buffer, "
+                         f"or move {wd} away to start afresh")
     if suite == "adroit":
         from spa_lite.embodied.adroit import make_gym_env
     else:
@@ -292,15 +353,14 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
         if meta["seed"] != seed:
             raise ValueError(f"seed={seed} differs from the checkpoint's seed={meta['seed']} in {wd}; "
                              f"allowed: {meta['seed']} (or move {wd} away to start afresh)")
-        model = SAC.load(model_p, env=env, device="cpu")
+        model = _load_sac(model_p, env, seed, meta["steps"])
         if buf_p.exists():
-            model.load_replay_buffer(buf_p)
+            _load_replay(model, buf_p)
         env._next_seed = meta["next_episode_seed"]
         curve = pd.read_csv(curve_p) if curve_p.exists() else pd.DataFrame()
         resumed = True
     else:
-        model = SAC("MlpPolicy", env, policy_kwargs=dict(net_arch=list(NET_ARCH)), seed=seed, device="cpu",
-                    verbose=0, **SAC_PARAMS)
+        model = _new_sac(env, seed)
         meta = {"suite": suite, "task": t.name, "seed": seed, "steps": 0, "cpu_s": 0.0, "wall_s": 0.0,
                 "next_episode_seed": env._next_seed, "sac": dict(SAC_PARAMS), "net_arch": list(NET_ARCH),
                 "resumes": 0}
@@ -329,7 +389,7 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
         curve = pd.concat([curve, pd.DataFrame([row])], ignore_index=True)
         curve = curve.drop_duplicates("step", keep="last").sort_values("step").reset_index(drop=True)
         _atomic_save(model.save, model_p)
-        _atomic_save(model.save_replay_buffer, buf_p)
+        _save_replay(model, buf_p)
         atomic_write_csv(curve_p, curve)
         atomic_write_json(meta_p, meta)  # last: the counters never run ahead of the model they describe
         _curve_figure(curve, wd / "curve.png", f"SAC expert, {suite} {t.name}", suite)
@@ -364,7 +424,6 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     """Copy the last checkpoint's actor to ``data/experts/<suite>/<task>/`` with its evaluation card."""
     import pandas as pd
     import torch
-    from stable_baselines3 import SAC
 
     from spa_lite.utils.env import environment_info
     from spa_lite.utils.io import atomic_torch_save, atomic_write_json, read_json
@@ -376,7 +435,13 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
         raise FileNotFoundError(f"no checkpoint for task={t.name!r} in {wd} (train it first)")
     torch.set_num_threads(1)
     meta = read_json(wd / "meta.json")
-    model = SAC.load(wd / "model.zip", device="cpu")  # loaded at the last checkpoint, as meta.json counts
+    if suite == "adroit":
+        from spa_lite.embodied.adroit import make_gym_env
+    else:
+        from spa_lite.embodied.dmc import make_gym_env
+    env = make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * meta["seed"])
+    model = _load_sac(wd / "model.zip", env, meta["seed"], meta["steps"])  # the last checkpoint, as meta.json counts
+    env.close()
     state, ameta = _sb3_actor(model, suite, t, meta["steps"])
     od.mkdir(parents=True, exist_ok=True)
     atomic_torch_save({"state_dict": state, "meta": ameta}, od / "actor.pt")

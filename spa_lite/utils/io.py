@@ -113,6 +113,17 @@ def _numpy_array_globals() -> list:
     return [core.multiarray._reconstruct, core.multiarray.scalar, np.ndarray, np.dtype, *dtypes]
 
 
+def load_error_reason(e: BaseException) -> str:
+    """One short line for a failed ``torch.load``: the global a refused pickle names, else the first line."""
+    import re
+
+    found = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+    if found is not None:
+        return f"it names {found.group(1)}"
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def safe_torch_load(path: str | os.PathLike, what: str = "file", map_location: Any = "cpu") -> Any:
     """``torch.load(path, weights_only=True)``: tensors, numpy arrays and plain containers only.
 
@@ -128,13 +139,10 @@ def safe_torch_load(path: str | os.PathLike, what: str = "file", map_location: A
         with torch.serialization.safe_globals(_numpy_array_globals()):
             return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as e:
-        import re
-
-        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
-        if found is None:  # not a pickle at all (a text file, a truncated download)
+        if "Unsupported global" not in str(e):  # not a pickle at all (a text file, a truncated download)
             raise ValueError(f"{what}={str(path)!r} cannot be read as a torch file (not a torch.save "
                              f"archive or pickle)") from e
-        reason = f"it names {found.group(1)}"
+        reason = load_error_reason(e)
         raise ValueError(f"{what}={str(path)!r} is refused: it holds pickled Python objects beyond tensors and "
                          f"plain containers, and spa-lite never runs code from a file ({reason}); allowed: a "
                          f"file written by spa-lite or torch.save of tensors, dicts, lists and numbers") from e
