@@ -145,7 +145,7 @@ def test_run_probes_compares_encoders_in_one_table(tmp_path, views):
 def test_bad_input_fails_with_a_clear_message(tmp_path, views):
     not_ckpt = tmp_path / "notes.txt"
     not_ckpt.write_text("hello")
-    with pytest.raises(ValueError, match="not a readable checkpoint"):
+    with pytest.raises(ValueError, match="cannot be read as a torch file"):
         run_probe(str(not_ckpt), views, tmp_path / "x", progress=False)
     with pytest.raises(ValueError, match="neither a run folder"):
         run_probe(str(tmp_path / "missing_run"), views, tmp_path / "x", progress=False)

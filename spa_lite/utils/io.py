@@ -146,7 +146,7 @@ def safe_torch_load(path: str | os.PathLike, what: str = "file", map_location: A
         raise ValueError(f"{what}={str(path)!r} is refused: it holds pickled Python objects beyond tensors and "
                          f"plain containers, and spa-lite never runs code from a file ({reason}); allowed: a "
                          f"file written by spa-lite or torch.save of tensors, dicts, lists and numbers") from e
-    except (OSError, RuntimeError, EOFError, ValueError) as e:
+    except Exception as e:  # not a torch file: the restricted unpickler fails in many ways (KeyError, EOFError, ...)
         reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ValueError(f"{what}={str(path)!r} cannot be read as a torch file: {reason}") from e
 
