@@ -15,11 +15,12 @@ BUDGET ?= default
 
 .PHONY: setup study test lab clean-results bench ablations
 
-$(STAMP): environment.txt pyproject.toml scripts/check_system.sh
+$(STAMP): environment.txt environment-nodeps.txt pyproject.toml scripts/check_system.sh
 	bash scripts/check_system.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r environment.txt
+	$(PY) -m pip install -q --no-deps -r environment-nodeps.txt
 	$(PY) -m pip install -q --no-deps -e .
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (spa-lite)" >/dev/null
 	touch $(STAMP)

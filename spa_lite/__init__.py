@@ -10,14 +10,14 @@ __version__ = "0.1.0"
 
 
 def load_encoder(path, map_location="cpu"):
-    """Load a frozen ViT encoder for downstream use (masking off, eval mode).
+    """Load a frozen encoder for downstream use (masking off, eval mode).
 
-    ``path`` is a pre-training run folder, a checkpoint file, or ``"random:<preset>"``
-    (e.g. ``"random:tiny"``) for a randomly initialised encoder with seed 0 — or
-    ``"random:<preset>:<seed>"`` — or ``"zoo:<name>"`` for an encoder shipped in ``data/encoders``
-    (:mod:`spa_lite.zoo`). See :func:`spa_lite.model.encoder.load_encoder`.
+    ``path`` is any encoder spec (:mod:`spa_lite.model.registry`): a pre-training run folder or checkpoint
+    file, ``"random:<preset>[:<seed>]"``, ``"zoo:<name>"`` (a shipped release, :mod:`spa_lite.zoo`),
+    ``"timm:<model>[@<file>]"``, or an official checkpoint as ``spa:``, ``mae:``, ``vc1:``, ``dinov2:``,
+    ``clip:``, ``r3m:`` or ``resnet50:<file>``.
     """
-    from spa_lite.model.encoder import load_encoder as _load
+    from spa_lite.model.registry import load_encoder as _load
 
     return _load(path, map_location=map_location)
 

@@ -67,10 +67,14 @@ def build_model(cfg: PretrainConfig) -> torch.nn.Module:
 def init_encoder(encoder: ViTEncoder, init_from: str) -> str:
     """Load the EMA encoder weights of run folder / checkpoint ``init_from`` into ``encoder`` (in place,
     still trainable); returns the source's weight fingerprint (sha256)."""
-    from spa_lite.model.encoder import load_encoder
+    from spa_lite.model.registry import load_encoder
     from spa_lite.probe.features import encoder_fingerprint
 
     src = load_encoder(init_from, param="init_from")
+    if not isinstance(src, ViTEncoder):
+        raise ValueError(f"init_from={init_from!r} is a {type(src).__name__}, not the kit's ViT; allowed: an spa-lite "
+                         f"run folder or checkpoint, random:<preset>[:<seed>] or zoo:<name> (convert a timm-layout "
+                         f"ViT with spa_lite.model.timm_keys.vit_encoder_from_timm)")
     if dataclasses.asdict(src.config) != dataclasses.asdict(encoder.config):
         diff = {k: (v, getattr(encoder.config, k)) for k, v in dataclasses.asdict(src.config).items()
                 if getattr(encoder.config, k) != v}
@@ -164,7 +168,7 @@ def run_config(cfg: PretrainConfig, data: Any = None, out: str | Path | None = N
     run_cfg = {"method": method, "preset": preset, "data": data_desc,
                **{k: tree[k] for k in ("encoder", "model", "train")}}
     if cfg.train.init_from is not None:
-        from spa_lite.model.encoder import load_encoder
+        from spa_lite.model.registry import load_encoder
         from spa_lite.probe.features import encoder_fingerprint
 
         run_cfg["init_from_sha256"] = encoder_fingerprint(load_encoder(cfg.train.init_from, param="init_from"))

@@ -280,7 +280,7 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
 
     import pandas as pd
 
-    from spa_lite.model.encoder import load_encoder
+    from spa_lite.model.encoder import load_checkpoint_encoder as load_encoder
     from spa_lite.train.loop import snapshot_dir
     from spa_lite.utils.io import atomic_torch_save, read_json
     from spa_lite.utils.validate import check_range
@@ -352,10 +352,10 @@ def release(recipe: str, step: int, root: str | Path = "results/zoo", dest: str 
 def verify_release(name: str, root: str | Path | None = None) -> dict[str, float]:
     """Load ``zoo:<name>`` (sha256 checked) and recompute its features on the check images; returns
     the agreement with the recorded float16 features and with the float32 ones."""
-    from spa_lite.model.encoder import load_encoder
+    from spa_lite.model.encoder import load_checkpoint_encoder
 
     root = Path(root) if root is not None else zoo_dir()
-    enc = load_encoder(zoo_path(name, root))
+    enc = load_checkpoint_encoder(zoo_path(name, root))
     got = reference_features(enc, reference_images(root))
     with np.load(root / name / REFERENCE_FILE) as z:
         f16 = {k: z[f"fp16_{k}"] for k in ("cls", "mean")}

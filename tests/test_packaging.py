@@ -77,7 +77,9 @@ def test_every_import_is_declared_and_every_declaration_is_used():
         assert hit, f"spa_lite imports {mod!r} (from {sorted(owners)}) but pyproject.toml does not declare it"
         if mod in required and not (owners & core):
             # an unguarded import of an optional extra must at least be inside a function (lazy)
-            assert mod in {"submitit"}, f"{mod!r} is imported unguarded but only declared as an optional extra"
+            # timm: imported inside functions only, after spa_lite.model.timm_compat.import_timm (which names
+            # the missing install); the external encoder families need it, the kit's own ViT does not
+            assert mod in {"submitit", "timm"}, f"{mod!r} is imported unguarded but only declared as an optional extra"
         used |= hit
     unused = set(declared) - used - {_norm(k) for k in NOT_IMPORTED}
     assert not unused, f"pyproject.toml declares {sorted(unused)} but nothing in spa_lite imports them"
@@ -85,7 +87,9 @@ def test_every_import_is_declared_and_every_declaration_is_used():
 
 def test_environment_pins_satisfy_the_declared_ranges():
     pins = {}
-    for line in (ROOT / "environment.txt").read_text().splitlines():
+    lines = (ROOT / "environment.txt").read_text().splitlines()
+    lines += (ROOT / "environment-nodeps.txt").read_text().splitlines()  # installed with --no-deps (timm)
+    for line in lines:
         line = line.split("#")[0].strip()
         if line:
             req = Requirement(line)

@@ -6,7 +6,8 @@ import torch
 from spa_lite.embodied.bc import embed_frames, encoder_fingerprint
 from spa_lite.embodied.controls import load_feature_encoder
 from spa_lite.embodied.runner import method_name
-from spa_lite.model.encoder import build_encoder, load_encoder
+from spa_lite.model.encoder import build_encoder
+from spa_lite.model.registry import load_encoder
 from spa_lite.model.readout import (ReadoutEncoder, apply_readout, canonical, grid_pool, readout_dim, split_spec,
                                     with_readout)
 from spa_lite.probe.features import check_pooling

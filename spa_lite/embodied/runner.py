@@ -78,23 +78,9 @@ def method_name(encoder: str) -> str:
     """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``;
     ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name); a readout suffix
     stays in the name: ``"zoo:mae-tiny-5k@grid:2"`` → ``"zoo-mae-tiny-5k@grid2"``."""
-    from spa_lite.model.readout import DEFAULT_READOUT, split_spec
+    from spa_lite.model.registry import method_name as name_of
 
-    base, readout = split_spec(str(encoder))
-    if readout != DEFAULT_READOUT:
-        return f"{method_name(base)}@{readout.replace(':', '')}"
-    s = str(encoder)
-    if s.startswith("control:"):
-        return "control-" + s[len("control:"):].replace(":", "-")
-    if s.startswith("random:"):
-        return "random-" + "-".join(p for p in s.split(":")[1:] if p) if s != "random:" else "random-tiny"
-    if s.startswith("zoo:"):  # a shipped release (spa_lite.zoo)
-        return "zoo-" + s[len("zoo:"):]
-    p = Path(s)
-    if p.suffix == ".pt":
-        p = p.parent
-    # a generic run folder name ("run", as 01_pretrain writes) takes its parent's name
-    return f"{p.parent.name}" if p.name in ("run", "runs", "") and p.parent.name else p.name
+    return name_of(encoder)
 
 
 @dataclass

@@ -282,64 +282,54 @@ def freeze(module: nn.Module) -> nn.Module:
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-def load_encoder(path: str | Path, map_location: str = "cpu", param: str = "encoder") -> ViTEncoder:
-    """Frozen encoder from a run folder, a checkpoint file, ``random:<preset>[:<seed>]`` or a shipped
-    release ``zoo:<name>`` (:mod:`spa_lite.zoo`; its sha256 is checked). Files are read with
+def random_encoder(body: str, param: str = "encoder") -> ViTEncoder:
+    """``random:<preset>[:<seed>]``'s body (``"tiny"``, ``"tiny:3"``; empty = tiny): a frozen, randomly
+    initialised ViT (seed 0 unless given)."""
+    parts = body.split(":") if body else []
+    preset = parts[0] if parts and parts[0] else "tiny"
+    if preset not in ENCODER_PRESETS or len(parts) > 2 or (len(parts) == 2 and not parts[1].isdigit()):
+        raise ValueError(f"{param}='random:{body}' is not 'random:<preset>[:<seed>]'; allowed presets "
+                         f"{sorted(ENCODER_PRESETS)} and a seed that is a non-negative integer")
+    seed = int(parts[1]) if len(parts) > 1 else 0
+    return freeze(build_encoder(preset, seed=seed))
+
+
+def load_checkpoint_encoder(path: str | Path, map_location: str = "cpu", param: str = "encoder") -> ViTEncoder:
+    """The frozen EMA encoder of an spa-lite run folder or checkpoint file. The file is read with
     ``weights_only=True``: a pickle that would run code is refused. ``param`` names the parameter in
-    errors (``encoder``, ``init_from``)."""
+    errors (``encoder``, ``init_from``). Any spec (``random:``, ``zoo:``, ``timm:``, ...) goes through
+    :func:`spa_lite.model.registry.load_encoder`."""
     spec = str(path)
-    if "@" in spec:
-        from spa_lite.model.readout import DEFAULT_READOUT, split_spec
-
-        base, readout = split_spec(spec)
-        if readout != DEFAULT_READOUT:
-            raise ValueError(f"encoder={spec!r} names readout {readout!r}: load_encoder returns the whole encoder; "
-                             f"allowed: {base!r} here, with the readout given to the tool (the probe's --readout, or "
-                             f"the embodied evaluation, which takes ENCODER@READOUT)")
-    if spec.startswith("zoo:"):
-        from spa_lite.zoo import zoo_path
-
-        path = spec = str(zoo_path(spec[len("zoo:"):]))
-    if spec.startswith("random:"):
-        parts = spec.split(":")
-        preset = parts[1] if len(parts) > 1 and parts[1] else "tiny"
-        if preset not in ENCODER_PRESETS or len(parts) > 3 or (len(parts) == 3 and not parts[2].isdigit()):
-            raise ValueError(f"encoder={spec!r} is not 'random:<preset>[:<seed>]'; allowed presets "
-                             f"{sorted(ENCODER_PRESETS)} and a seed that is a non-negative integer")
-        seed = int(parts[2]) if len(parts) > 2 else 0
-        return freeze(build_encoder(preset, seed=seed))
     p = Path(spec)
     if p.is_dir():
         p = p / CHECKPOINT_NAME
     if not p.is_file():
-        raise ValueError(f"encoder path={spec!r} is neither a run folder with {CHECKPOINT_NAME}, a checkpoint "
-                         f"file, 'random:<preset>[:<seed>]' (presets: {sorted(ENCODER_PRESETS)}), nor "
-                         f"'zoo:<name>' (a release in data/encoders)")
+        raise ValueError(f"{param} path={spec!r} is neither a run folder with {CHECKPOINT_NAME} nor a checkpoint file")
     from spa_lite.utils.io import safe_torch_load
 
     ckpt = safe_torch_load(p, param, map_location=map_location)  # never runs code from the file
     if not isinstance(ckpt, dict) or "encoder_config" not in ckpt or not ({"encoder_ema", "encoder"} & set(ckpt)):
-        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint (needs 'encoder_config' and "
+        raise ValueError(f"{param} path={spec!r} is not an spa-lite checkpoint (needs 'encoder_config' and "
                          f"'encoder_ema' or 'encoder')")
     key = "encoder_ema" if ckpt.get("encoder_ema") is not None else "encoder"
     state, cfg = ckpt[key], ckpt["encoder_config"]
     if not isinstance(cfg, dict):
-        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: 'encoder_config' is a "
+        raise ValueError(f"{param} path={spec!r} is not an spa-lite checkpoint: 'encoder_config' is a "
                          f"{type(cfg).__name__}, not a dict of EncoderConfig fields")
     if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
         what = type(state).__name__ if not isinstance(state, dict) else ("empty" if not state else "not all tensors")
-        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: {key!r} is not a state dict of "
+        raise ValueError(f"{param} path={spec!r} is not an spa-lite checkpoint: {key!r} is not a state dict of "
                          f"tensors ({what})")
     try:
         enc = ViTEncoder(encoder_config_from_dict(cfg))
         enc.load_state_dict(state)
     except (TypeError, RuntimeError) as e:
         reason = str(e).strip().splitlines()[0]
-        raise ValueError(f"encoder path={spec!r} is not an spa-lite checkpoint: {key!r} does not fit its "
+        raise ValueError(f"{param} path={spec!r} is not an spa-lite checkpoint: {key!r} does not fit its "
                          f"'encoder_config' ({reason})") from e
     return freeze(enc)
 
 
 __all__ = ["EncoderConfig", "ENCODER_PRESETS", "encoder_config", "ViTEncoder", "build_encoder",
-           "load_encoder", "random_masking", "freeze", "CHECKPOINT_NAME",
+           "load_checkpoint_encoder", "random_encoder", "random_masking", "freeze", "CHECKPOINT_NAME",
            "IMAGENET_MEAN", "IMAGENET_STD"]

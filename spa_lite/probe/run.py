@@ -186,6 +186,10 @@ def run_probe(encoder, data, out: str | os.PathLike, seeds: int = 3, seed: int =
     else:
         module, spec_name = resolve_encoder(encoder)
         name, enc_sha = name or spec_name, encoder_fingerprint(module)
+        if image_size is None:  # an external family at its own input size (the kit's ViT: the data's size)
+            from spa_lite.model.registry import native_image_size
+
+            image_size = native_image_size(module)
     train_ds, held_ds, data_key = load_splits(data)
     if hasattr(train_ds, "samples"):  # a dataset folder: enough training scenes for the protocol, before features
         try:

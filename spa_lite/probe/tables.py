@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -27,14 +26,9 @@ CONTROL_ORDER = ("constant", "noise", "pixels8", "pose")
 
 def display_name(name: str) -> str:
     """A short label for tables and figures: ``random:...`` as is, a path by its run folder's name."""
-    name = str(name)
-    if name.startswith("random:") or name.startswith("control:") or "/" not in name:
-        return name
-    p = Path(name)
-    if p.suffix == ".pt":
-        p = p.parent
-    # a generic run folder name ("run", as notebook 01 writes) takes its parent's name
-    return p.parent.name if p.name in ("run", "runs") and p.parent.name else p.name
+    from spa_lite.model.registry import display_name as name_of
+
+    return name_of(name)
 
 
 def result_label(result: dict) -> str:

@@ -41,12 +41,3 @@ def figure_path(path: str | Path) -> Path:
     return root / rel
 
 
-# Encoder specs that name no file: kept as they are by encoder_spec.
-NAMED_ENCODER_PREFIXES = ("random:", "control:", "zoo:")
-
-
-def encoder_spec(spec: str | Path) -> str:
-    """An encoder argument for the probe / feature maps / embodied code: ``random:…``, ``control:…`` and
-    ``zoo:…`` as they are, a path (run folder, checkpoint) resolved under the repository root."""
-    s = str(spec)
-    return s if s.startswith(NAMED_ENCODER_PREFIXES) else str(repo_path(s))
