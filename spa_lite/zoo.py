@@ -364,6 +364,31 @@ def verify_release(name: str, root: str | Path | None = None) -> dict[str, float
             **{f"vs_fp32_{k}": v for k, v in feature_agreement(f32, got).items()}}
 
 
+def export_timm(name: str, out: str | Path, root: str | Path | None = None) -> Path:
+    """Release ``name`` as a timm ``VisionTransformer`` state dict (``.safetensors``, float32): the kit's ViT
+    maps onto timm's exactly (:mod:`spa_lite.model.timm_keys`), so ``mae:<out>`` (or
+    ``timm.models.vision_transformer.VisionTransformer(**kwargs)`` with the kwargs in the file's metadata)
+    gives the release's features. The metadata also records the release and both sha256."""
+    from safetensors.torch import save_file
+
+    from spa_lite.model.encoder import load_checkpoint_encoder
+    from spa_lite.model.timm_keys import timm_kwargs, to_timm_state_dict
+    from spa_lite.utils.io import atomic_path
+
+    root = Path(root) if root is not None else zoo_dir()
+    weights = zoo_path(name, root)
+    enc = load_checkpoint_encoder(weights)
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise ValueError(f"out={str(out)!r} must end in .safetensors")
+    state = {k: v.float().contiguous() for k, v in to_timm_state_dict(enc).items()}
+    meta = {"format": "timm VisionTransformer state dict", "release": name, "release_sha256": sha256_file(weights),
+            "timm_kwargs": json.dumps(timm_kwargs(enc.config)), "load_with": f"mae:{out.name}"}
+    with atomic_path(out) as tmp:
+        save_file(state, str(tmp), metadata=meta)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
@@ -382,6 +407,9 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("names", nargs="*")
     g = sub.add_parser("regenerate", help="print the commands that rebuild a release")
     g.add_argument("name")
+    x = sub.add_parser("export-timm", help="write a release as a timm VisionTransformer state dict (.safetensors)")
+    x.add_argument("name")
+    x.add_argument("--out", required=True, help="the .safetensors file to write")
     a = ap.parse_args(argv)
     try:
         if a.cmd == "list":
@@ -412,6 +440,11 @@ def main(argv: list[str] | None = None) -> int:
                 bad += not ok
                 print(f"{n:24s} {'ok' if ok else 'MISMATCH'} " + " ".join(f"{k}={x:.2e}" for k, x in agree.items()))
             return 2 if failed else 1 if bad else 0
+        elif a.cmd == "export-timm":
+            from spa_lite.utils.validate import check_out_dir
+
+            check_out_dir("out", Path(a.out).parent)
+            print(export_timm(a.name, a.out))
         else:
             print("\n".join(read_card(a.name)["regenerate"]))
     except ValueError as e:
@@ -422,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
 
 __all__ = ["RECIPES", "ZOO_DATA", "run_dir", "train_recipe", "zoo_dataset", "zoo_dir", "list_releases", "read_card",
            "zoo_path", "release", "POSITIVE_CONTROLS", "release_name", "verify_release", "reference_images", "make_reference_images",
-           "reference_features", "feature_agreement", "sha256_file", "MANIFEST", "read_manifest", "record_in_manifest",
+           "reference_features", "feature_agreement", "sha256_file", "export_timm", "MANIFEST", "read_manifest", "record_in_manifest",
            "default_zoo_dir"]
 
 

@@ -80,6 +80,20 @@ def test_the_kits_vit_is_timms_vision_transformer_both_ways():
         from_timm_state_dict(bad, enc.config)
 
 
+def test_a_zoo_release_exports_to_timm_and_loads_back_through_the_mae_family(tmp_path):
+    from safetensors import safe_open
+
+    from spa_lite import zoo
+
+    out = zoo.export_timm("sup-depth-5k", tmp_path / "sup-depth-5k.safetensors")
+    meta = safe_open(str(out), "pt").metadata()
+    assert meta["release"] == "sup-depth-5k" and meta["release_sha256"] == zoo.read_card("sup-depth-5k")["sha256"]
+    a, b = spa_lite.load_encoder("zoo:sup-depth-5k"), load_encoder(f"mae:{out}")
+    x = _images(64)
+    _same(b.forward_features(x), *a.forward_features(x).values(), atol=0)
+    assert b.config.patch_size == 8 and b.embed_dim == 192
+
+
 # ----------------------------------------------------------------------------- official layouts
 def test_spa_release_in_safetensors_and_ckpt(tmp_path):
     from safetensors.torch import save_file

@@ -210,8 +210,13 @@ def vit_encoder(state: dict, base: str, family: str, contract: Contract, where: 
     from timm.models.vision_transformer import checkpoint_filter_fn
 
     _strict_load(model, checkpoint_filter_fn(state, model), where)
-    return freeze(ExternalEncoder(freeze(model), "vit", _at(contract, shape["patch_size"]), family, base,
-                                  shape["patch_size"], shape["embed_dim"]))
+    return freeze(ExternalEncoder(freeze(model), "vit", _at(contract, shape["patch_size"]), family,
+                                  arch_name(base, shape), shape["patch_size"], shape["embed_dim"]))
+
+
+def arch_name(base: str, shape: dict) -> str:
+    """``base`` (the timm architecture) at the checkpoint's shape, e.g. ``vit_base_patch16_224[D384,L12,P16,224px]``."""
+    return (f"{base}[D{shape['embed_dim']},L{shape['depth']},P{shape['patch_size']},{shape['img_size']}px]")
 
 
 def _at(contract: Contract, patch: int) -> Contract:
@@ -279,7 +284,7 @@ def load_dinov2(path: str, param: str = "encoder") -> ExternalEncoder:
     _strict_load(model, checkpoint_filter_fn(state, model), where)
     return freeze(ExternalEncoder(freeze(model), "vit", _at(Contract(224, IMAGENET_MEAN, IMAGENET_STD, "bicubic"),
                                                              shape["patch_size"]),
-                                  "dinov2", base, shape["patch_size"], shape["embed_dim"]))
+                                  "dinov2", arch_name(base, shape), shape["patch_size"], shape["embed_dim"]))
 
 
 def load_clip(path: str, param: str = "encoder") -> ExternalEncoder:
@@ -310,8 +315,8 @@ def load_clip(path: str, param: str = "encoder") -> ExternalEncoder:
     from timm.models.vision_transformer import checkpoint_filter_fn
 
     _strict_load(model, checkpoint_filter_fn(state, model), where)
-    return freeze(ExternalEncoder(freeze(model), "vit", _at(contract, shape["patch_size"]), "clip", base,
-                                  shape["patch_size"], shape["embed_dim"]))
+    return freeze(ExternalEncoder(freeze(model), "vit", _at(contract, shape["patch_size"]), "clip",
+                                  arch_name(base, shape), shape["patch_size"], shape["embed_dim"]))
 
 
 RESNETS = {(2, 2, 2, 2, False): "resnet18", (3, 4, 6, 3, False): "resnet34", (3, 4, 6, 3, True): "resnet50",

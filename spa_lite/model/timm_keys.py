@@ -1,11 +1,12 @@
 """The kit's ViT (:class:`spa_lite.model.encoder.ViTEncoder`) and timm's ``VisionTransformer``: one exact
 key map, both ways.
 
-The kit keeps its own module for pre-training (MAE masking with a mask token, fixed 2-D sin-cos
-positions recomputed at any grid, the fused CPU kernels): timm cannot be imported here without a
-stand-in for torchvision (:mod:`spa_lite.model.timm_compat`), and ``benchmarks/bench_timm_vit.py``
-times both. The two are the same network: pre-norm blocks, LayerNorm eps 1e-6, qkv with bias, exact
-GELU, [CLS] after the final norm. So a state dict maps one-to-one:
+The kit keeps its own module for pre-training (MAE masking with a mask token refilled after the
+encoder, fixed 2-D sin-cos positions recomputed exactly at any grid): timm imports here only with a
+stand-in for torchvision (:mod:`spa_lite.model.timm_compat`), which the kit's core should not depend on.
+Speed is not the reason: ``benchmarks/bench_timm_vit.py`` measured both within 3 % on this CPU (tiny 64 px
+and ViT-B 224 px, frozen forward and training step). The two are the same network: pre-norm blocks,
+LayerNorm eps 1e-6, qkv with bias, exact GELU, [CLS] after the final norm. So a state dict maps one-to-one:
 
 ==========================  ==============================
 ViTEncoder                  timm VisionTransformer
