@@ -304,3 +304,24 @@ def test_registry_parses_every_spec_once():
     assert [method_name(s) for s in ("random:tiny", "random:tiny:1", "zoo:x", "runs/a/run", "control:pixels8")] == \
         ["random-tiny", "random-tiny-1", "zoo-x", "a", "control-pixels8"]
     assert isinstance(load_encoder("random:tiny"), type(build_encoder("tiny")))
+
+
+# ----------------------------------------------------------------------------- the instruments take any spec
+def test_the_pose_probe_runs_a_timm_spec_at_its_own_input_size(tmp_path):
+    from spa_lite.probe import ProbeConfig, run_probe
+    from spa_lite.probe.synthetic import SyntheticViews
+
+    views = (SyntheticViews(scenes=8, views=2, size=32), SyntheticViews(scenes=4, views=2, size=32, seed=1))
+    res = run_probe("timm:vit_tiny_patch16_224", views, tmp_path / "p", seeds=1, cfg=ProbeConfig(epochs=1),
+                    protocol="paper", n_boot=100, progress=False)
+    assert res["params"]["image_size"] == 224 and res["params"]["feature_dim"] == 2 * 192  # a pair: both views
+
+
+def test_the_embodied_evaluation_renders_at_the_encoders_size_and_reads_its_readout():
+    from spa_lite.embodied.controls import load_feature_encoder
+    from spa_lite.embodied.runner import frozen_encoder
+
+    enc, size, fp = frozen_encoder("timm:vit_tiny_patch16_224", "cpu", None)
+    assert size == 224 and fp
+    grid = load_feature_encoder("timm:vit_tiny_patch16_224@grid:2")
+    assert grid.embed_dim == 4 * 192 and grid(_images(64)).shape == (2, 4 * 192)

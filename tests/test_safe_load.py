@@ -273,3 +273,6 @@ def test_sac_experts_resume_from_tensors_and_arrays_only(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="replay.pkl is a pickled replay buffer, which spa-lite no longer reads"):
         experts.train("dmc", "reacher-easy", steps=400, work=work, out=tmp_path / "out", progress=False)
     env.close()
+    import gc
+
+    gc.collect()  # free the environments' GL contexts now, not at interpreter exit (EGL is gone by then)
