@@ -158,7 +158,7 @@ def heldout_difference(out: Path, control: str, metric: str) -> tuple[Interval, 
 def _card_path(name: str) -> Path:
     """The release card of shipped encoder ``zoo:<name>``."""
     from spa_lite.model.registry import parse
-    from spa_lite.zoo import CARD_FILE, zoo_dir
+    from spa_lite.zoo_catalog import CARD_FILE, zoo_dir
 
     return zoo_dir() / parse(name).body / CARD_FILE
 

@@ -86,7 +86,7 @@ def _random(body: str, param: str) -> nn.Module:
 
 
 def _zoo(body: str, param: str, map_location: str = "cpu") -> nn.Module:
-    from spa_lite.zoo import zoo_path
+    from spa_lite.zoo_catalog import zoo_path
 
     return E.load_checkpoint_encoder(zoo_path(body), map_location=map_location, param=param)
 
