@@ -284,13 +284,13 @@ def plan_sweep(notebook: str | os.PathLike, grid: dict[str, list], out: str | os
 # ----------------------------------------------------------------------------- the kit's notebooks
 @register("00_data_tour")
 def _data_tour(p: dict[str, Any]) -> None:
-    from spa_lite.data import FAMILIES, resolve_params
-    from spa_lite.utils.validate import check_choice
+    from spa_lite.data import FAMILIES, check_family, resolve_params
 
     if not isinstance(p["families"], list) or not p["families"]:
-        raise ValueError(f"families={p['families']!r} must be a non-empty list; allowed: {sorted(FAMILIES)}")
+        raise ValueError(f"families={p['families']!r} must be a non-empty list; allowed: {sorted(FAMILIES)} or "
+                         f"real folders scannet:<dir> / nerfstudio:<dir>")
     for f in p["families"]:
-        check_choice("families", f, sorted(FAMILIES))
+        check_family(f, "families")
         resolve_params(family=f, scenes=p["scenes"], views=p["views"], size=p["size"], seed=p["seed"])
 
 

@@ -31,8 +31,10 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("build", help="build (or reuse / resume) a dataset folder")
-    b.add_argument("--family", default=None, help="rooms | tabletop | objects | metaworld")
-    b.add_argument("--mix", default=None, help="e.g. rooms:0.5,tabletop:0.5 (instead of --family)")
+    b.add_argument("--family", default=None, help="rooms | tabletop | objects | metaworld, or a real folder: "
+                                                  "scannet:<dir> | nerfstudio:<dir>")
+    b.add_argument("--mix", default=None, help="e.g. rooms:0.5,tabletop:0.5 or rooms:0.5,scannet:<dir>:0.5 "
+                                               "(instead of --family)")
     b.add_argument("--scenes", type=int, default=8, help="number of scenes (≥ 1)")
     b.add_argument("--views", type=int, default=4, help="views per sample (1–8)")
     b.add_argument("--size", type=int, default=64, help="image side in px (64–224, multiple of patch size)")
@@ -52,6 +54,10 @@ def main(argv=None) -> int:
                    help="family option key=value (e.g. diversity=low, ceiling=false); repeatable")
     i = sub.add_parser("info", help="describe and verify a dataset folder")
     i.add_argument("path")
+    e = sub.add_parser("export", help="write a dataset folder in ScanNet's or nerfstudio's layout")
+    e.add_argument("path", help="a dataset folder (spa_lite.data build)")
+    e.add_argument("--format", required=True, help="scannet | nerfstudio")
+    e.add_argument("--out", required=True, help="a new or empty folder")
     args = ap.parse_args(argv)
 
     from spa_lite.data import build_dataset, verify
@@ -68,7 +74,17 @@ def main(argv=None) -> int:
                                  window=args.window, **dict(args.option))
             print(path)
             return 0
+        if args.cmd == "export":
+            from spa_lite.data.folders import export_dataset
+            from spa_lite.utils.validate import check_out_dir
+
+            check_out_dir("out", args.out)
+            print(export_dataset(args.path, args.out, args.format))
+            return 0
         man = read_manifest(args.path)
+        if man is None:
+            raise ValueError(f"path={args.path!r} holds no manifest.json; allowed: a folder made by "
+                             f"`python -m spa_lite.data build`")
         status = verify(args.path)
         p = man["params"]
         print(f"{args.path}: {p['name']} mix={p['mix']} allocation={p['allocation']}")

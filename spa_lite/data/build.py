@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.data import render, store
+from spa_lite.data import folders, render, store
 from spa_lite.data.cameras import intrinsics, select_views, select_views_window
 from spa_lite.data.families import FAMILIES, split_options
 from spa_lite.data.mix import allocate, parse_mix
@@ -30,6 +30,14 @@ SIZE_RANGE = (64, 224)
 VIEWS_RANGE = (1, 8)
 DEFAULT_FRAMES = 32
 VIEW_SAMPLINGS = ("interval", "window")  # App. E.1's fixed interval; distinct random frames in a window
+
+
+def check_family(name: str, param: str = "family") -> str:
+    """A generated family's name or a real folder (``scannet:<dir>``, ``nerfstudio:<dir>``), else ValueError."""
+    if folders.is_source(str(name)):
+        folders.parse_source(str(name))
+        return name
+    return check_choice(param, name, sorted(FAMILIES) + [f"{k}:<dir>" for k in folders.FOLDER_KINDS])
 
 
 def data_root() -> Path:
@@ -52,9 +60,19 @@ def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, fr
         if family not in (None, "mix"):
             raise ValueError(f"family={family!r} together with mix={mix!r}; allowed: one of them")
         shares = parse_mix(mix)
+    elif folders.is_source(str(family)):
+        shares = parse_mix({family: 1.0})
     else:
-        check_choice("family", family, sorted(FAMILIES))
+        check_choice("family", family, sorted(FAMILIES) + [f"{k}:<dir>" for k in folders.FOLDER_KINDS])
         shares = {family: 1.0}
+    # real folders (spa_lite.data.folders): their kind names the family, their folder is described
+    # (read and checked now, before any work) under params["sources"]
+    sources: dict[str, dict] = {}
+    for name in [n for n in shares if folders.is_source(n)]:
+        kind, root = folders.parse_source(name)
+        sources[kind] = {**folders.describe(kind, root), "semantic": folders.semantic_note(kind)}
+        shares = {(kind if k == name else k): v for k, v in shares.items()}
+    generated = [f for f in shares if f not in sources]
     check_range("scenes", scenes, 1, integer=True)
     check_range("views", views, *VIEWS_RANGE, integer=True)
     check_range("patch_size", patch_size, 1, 64, integer=True)
@@ -73,10 +91,10 @@ def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, fr
                              f"with view_sampling='interval'")
         intervals = {}
         for f in fams:
-            iv = FAMILIES[f].interval if interval is None else interval
+            iv = (folders.INTERVALS[f] if f in sources else FAMILIES[f].interval) if interval is None else interval
             check_range("interval", iv, 1, 64, integer=True)
             intervals[f] = iv
-        need = (views - 1) * max(intervals.values()) + 1
+        need = (views - 1) * max([intervals[f] for f in generated] or [1]) + 1
     else:
         if interval is not None:
             raise ValueError(f"interval={interval!r} is only used with view_sampling='interval'; allowed: None "
@@ -96,14 +114,32 @@ def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, fr
         if not views <= window <= frames:
             raise ValueError(f"window={window} is out of range for views={views}, frames={frames}; allowed: "
                              f"[{views}, {frames}] (views distinct frames inside the window)")
-    options = split_options(fams, family_options)
+    options = split_options(generated, family_options) if generated else {}
+    if sources and family_options and not generated:
+        raise ValueError(f"family option(s) {sorted(family_options)} apply to generated families only; "
+                         f"{sorted(sources)} are folders")
     alloc = allocate(shares, scenes)
+    for kind, src in sources.items():  # the first alloc[kind] scenes of the folder, each long enough
+        if alloc[kind] > len(src["scenes"]):
+            raise ValueError(f"scenes={scenes} gives {kind} {alloc[kind]} scenes but {src['dir']} holds "
+                             f"{len(src['scenes'])}; allowed: at most {len(src['scenes'])} {kind} scenes")
+        src["scenes"], src["frames"] = src["scenes"][:alloc[kind]], src["frames"][:alloc[kind]]
+        need_f = (views - 1) * intervals[kind] + 1 if intervals is not None else max(views, window or views)
+        short = [(n, k) for n, k in zip(src["scenes"], src["frames"]) if k < need_f]
+        if short:
+            rule = f"interval={intervals[kind]}" if intervals is not None else f"window={window}"
+            raise ValueError(f"{kind} scene {short[0][0]!r} of {src['dir']} has {short[0][1]} valid frames, too few "
+                             f"for views={views} at {rule}; allowed: a scene of at least {need_f} frames, a smaller "
+                             f"interval or fewer views")
+    name = (family if not folders.is_source(str(family)) else folders.parse_source(family)[0]) if mix is None else "mix"
     params = {
-        "generator_version": GENERATOR_VERSION, "name": family if mix is None else "mix",
+        "generator_version": GENERATOR_VERSION, "name": name,
         "mix": shares, "scenes": scenes, "allocation": alloc, "views": views, "size": size,
         "seed": seed, "frames": frames, "interval": intervals, "samples_per_scene": samples_per_scene,
         "patch_size": patch_size, "options": {f: dataclasses.asdict(o) for f, o in options.items()},
     }
+    if sources:  # only then: a generated dataset keeps its hash
+        params["sources"] = sources
     if view_sampling != "interval":  # only then: the default keeps every existing dataset's hash
         params.update(view_sampling=view_sampling, window=window)
     return params
@@ -120,8 +156,74 @@ def scene_jobs(params: dict) -> list[dict]:
     return jobs
 
 
+def read_folder_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
+    """One scene of a real folder (:mod:`spa_lite.data.folders`): its samples' views chosen by the same
+    rule as the generated families' over its frames, decoded and resized once → [(name, arrays, meta)]."""
+    kind = job["family"]
+    src = params["sources"][kind]
+    scene, picks = _folder_picks(params, job)
+    n, size = len(scene.frames), params["size"]
+    ids = sorted({int(t) for p in picks for t in p})
+    loaded = dict(zip(ids, folders.load_frames([scene.frames[t] for t in ids], size)))
+    out = []
+    for name, pick in zip(job["samples"], picks):
+        fr = [loaded[int(t)] for t in pick]
+        arrays = {"rgb": np.ascontiguousarray(np.stack([f["rgb"] for f in fr]).transpose(0, 3, 1, 2)),
+                  "depth": np.stack([f["depth"] for f in fr]).astype(np.float32),
+                  "semantic": np.stack([f["semantic"] for f in fr]).astype(np.uint8),
+                  "K": np.stack([f["K"] for f in fr]).astype(np.float64),
+                  "cam2world": np.stack([scene.frames[int(t)].cam2world for t in pick]).astype(np.float64),
+                  "view_ids": np.asarray(pick, dtype=np.int64)}
+        out.append((name, arrays, {"family": kind, "scene_id": job["scene_id"], "view_ids": [int(t) for t in pick],
+                                   "scene": {"source": kind, "dir": src["dir"], "name": scene.scene_id, "frames": n,
+                                             "files": [str(scene.frames[int(t)].rgb) for t in pick]}}))
+    return out
+
+
+def _folder_picks(params: dict, job: dict) -> tuple:
+    """The folder scene of ``job`` and its samples' frame ids (the generated families' view rules)."""
+    kind = job["family"]
+    scene = _folder_scenes(kind, params["sources"][kind]["dir"])[job["index"]]
+    ss = np.random.SeedSequence(params["seed"], spawn_key=(folders.KEYS[kind], job["index"]))
+    _, view_ss = ss.spawn(2)
+    view_rng = np.random.default_rng(view_ss)
+    n, views = len(scene.frames), params["views"]
+    if params.get("view_sampling", "interval") == "window":
+        window = min(params["window"], n)
+        picks = [select_views_window(view_rng, n, views, window) for _ in job["samples"]]
+    else:
+        picks = [select_views(view_rng, n, views, params["interval"][kind]) for _ in job["samples"]]
+    return scene, picks
+
+
+def check_folder_frames(params: dict, jobs: list[dict]) -> None:
+    """Every folder frame the build will read opens as an image (header only): before any file is written."""
+    for job in jobs:
+        if job["family"] not in params.get("sources", {}):
+            continue
+        scene, picks = _folder_picks(params, job)
+        for t in sorted({int(t) for p in picks for t in p}):
+            fr = scene.frames[t]
+            for path in (fr.rgb, fr.depth, fr.label):
+                if path is not None:
+                    folders.image_size(path)
+
+
+_SCENES: dict[tuple[str, str], list] = {}
+
+
+def _folder_scenes(kind: str, root: str) -> list:
+    """The folder's scenes, read once per build (the same order as params["sources"][kind]["scenes"])."""
+    key = (kind, root)
+    if key not in _SCENES:
+        _SCENES[key] = folders.read_scenes(kind, Path(root))
+    return _SCENES[key]
+
+
 def render_scene(params: dict, job: dict) -> list[tuple[str, dict, dict]]:
     """Generate one scene and render its samples → [(name, arrays, meta)]."""
+    if job["family"] in params.get("sources", {}):
+        return read_folder_scene(params, job)
     fam = FAMILIES[job["family"]]
     ss = np.random.SeedSequence(params["seed"], spawn_key=(fam.key, job["index"]))
     scene_ss, view_ss = ss.spawn(2)
@@ -181,8 +283,10 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
     h = store.params_hash(params)
     path = Path(out) if out is not None else data_root() / f"{params['name']}_{h}"
     man = store.check_out_folder(path, h)  # refuses another dataset's folder or one that is not a dataset
-    render.check_gl()
+    if any(f not in params.get("sources", {}) for f in params["allocation"]):
+        render.check_gl()
     jobs = scene_jobs(params)
+    check_folder_frames(params, jobs)  # an unreadable frame of a real folder fails here, nothing written
     samples_dir = path / "samples"
     status = {}
     if samples_dir.exists():
@@ -208,8 +312,9 @@ def build_dataset(family: str | None = None, scenes: int = 8, views: int = 4, si
     finally:
         bar.close()
         render.release_cached()  # before the envs whose models they draw
+        _SCENES.clear()
         for fam in params["allocation"]:
-            if FAMILIES[fam].release is not None:
+            if fam in FAMILIES and FAMILIES[fam].release is not None:
                 FAMILIES[fam].release()
     from spa_lite.utils.env import environment_info
 

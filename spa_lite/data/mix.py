@@ -9,15 +9,23 @@ from spa_lite.data.families import FAMILIES
 def parse_mix(mix: str | dict) -> dict[str, float]:
     """Parse ``"fam:share,fam:share"`` (or a dict) into ``{family: share}``, validated.
 
-    Shares are positive and sum to 1 within 1e-6; families are known and not repeated.
+    Shares are positive and sum to 1 within 1e-6; families are known and not repeated. A family may be a
+    real folder (:mod:`spa_lite.data.folders`): ``scannet:<dir>:0.5`` / ``nerfstudio:<dir>:0.5``, kept as
+    ``"scannet:<absolute dir>"``.
     """
-    allowed = sorted(FAMILIES)
+    from spa_lite.data.folders import FOLDER_KINDS, is_source, parse_source
+
+    allowed = sorted(FAMILIES) + [f"{k}:<dir>" for k in FOLDER_KINDS]
     if isinstance(mix, dict):
         items = list(mix.items())
     elif isinstance(mix, str):
         items = []
         for part in mix.split(","):
-            name, sep, share = part.strip().partition(":")
+            part = part.strip()
+            if is_source(part):  # kind:<dir>:share: the share after the last colon
+                name, sep, share = part.rpartition(":")
+            else:
+                name, sep, share = part.partition(":")
             try:
                 if not sep:
                     raise ValueError
@@ -29,7 +37,12 @@ def parse_mix(mix: str | dict) -> dict[str, float]:
         raise ValueError(f"mix={mix!r} must be a string like 'rooms:0.5,tabletop:0.5' or a dict")
     out: dict[str, float] = {}
     for name, share in items:
-        if name not in FAMILIES:
+        if is_source(name):
+            kind, root = parse_source(name)
+            if any(k.startswith(f"{kind}:") for k in out):
+                raise ValueError(f"mix={mix!r} names two {kind} folders; allowed: one folder of each kind")
+            name = f"{kind}:{root}"
+        elif name not in FAMILIES:
             raise ValueError(f"mix={mix!r} names unknown family {name!r}; allowed: {allowed}")
         if name in out:
             raise ValueError(f"mix={mix!r} names family {name!r} twice; allowed: each family once")

@@ -166,9 +166,8 @@ class SampleDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
-    def __getitem__(self, idx: int) -> dict:
-        import torch
-
+    def raw(self, idx: int) -> dict[str, np.ndarray]:
+        """Sample ``idx``'s stored arrays as written (uint8 rgb, float64 K and cam2world), checksum checked."""
         s = self.samples[idx]
         f = self.path / "samples" / f"{s['name']}.npz"
         blob = f.read_bytes()
@@ -176,7 +175,14 @@ class SampleDataset(Dataset):
         if hashlib.sha256(blob).hexdigest() != side["sha256"]:
             raise CorruptSampleError(f"sample {f} fails its sha256 check; rerun the build with the same "
                                      f"parameters to repair it")
-        z = np.load(io.BytesIO(blob), allow_pickle=False)
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+
+    def __getitem__(self, idx: int) -> dict:
+        import torch
+
+        s = self.samples[idx]
+        z = self.raw(idx)
         return {
             "rgb": torch.from_numpy(z["rgb"].astype(np.float32) / 255.0),  # [V, 3, H, W] in [0, 1]
             "depth": torch.from_numpy(z["depth"].astype(np.float32)),  # [V, H, W] metres, 0 = invalid
