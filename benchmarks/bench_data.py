@@ -29,6 +29,9 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     ap.add_argument("--families", nargs="+", default=list(FAMILIES))
     ap.add_argument("--out", default=str(ROOT / "results" / "bench" / "data.json"))
+    ap.add_argument("--folders", action="store_true",
+                    help="also time reading a ScanNet-sized folder (1296x968 JPEG colour, 640x480 depth), with the "
+                         "decode pool and without")
     args = ap.parse_args()
     rows = []
     build_dataset(family="objects", scenes=1, views=1, size=64, seed=99,
@@ -50,8 +53,58 @@ def main() -> None:
                          "s_per_scene": round(dt / args.scenes, 3)})
             print(f"{label:18s} {size:4d}px  {n:3d} views  {dt:7.2f} s  {n / dt:7.1f} views/s  "
                   f"{dt / args.scenes:6.2f} s/scene", flush=True)
+    if args.folders:
+        rows += folder_rows(args)
     atomic_write_json(args.out, {"params": vars(args), "rows": rows, "environment": environment_info()})
     print(f"wrote {args.out}")
+
+
+def _scannet_folder(root: Path, scenes: int, frames: int) -> Path:
+    """ScanNet's layout at its sizes: smooth random colour (JPEG q90), millimetre depth, poses along a line."""
+    import numpy as np
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    kd = np.array([[577.6, 0, 319.5, 0], [0, 577.6, 239.5, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    base = np.asarray(Image.fromarray(rng.integers(0, 255, (61, 81, 3), dtype=np.uint8)).resize((1296, 968)))
+    for s in range(scenes):
+        d = root / f"scene{s:04d}_00"
+        for sub in ("color", "depth", "pose", "intrinsic"):
+            (d / sub).mkdir(parents=True, exist_ok=True)
+        np.savetxt(d / "intrinsic" / "intrinsic_depth.txt", kd)
+        np.savetxt(d / "intrinsic" / "intrinsic_color.txt", kd * [[2.025], [2.017], [1], [1]])
+        for i in range(frames):
+            Image.fromarray(np.roll(base, 7 * i, axis=1)).save(d / "color" / f"{i}.jpg", quality=90)
+            Image.fromarray((1500 + 10 * rng.integers(0, 100, (480, 640))).astype(np.uint16)).save(d / "depth" / f"{i}.png")
+            pose = np.eye(4)
+            pose[0, 3] = 0.02 * i
+            np.savetxt(d / "pose" / f"{i}.txt", pose)
+    return root
+
+
+def folder_rows(args) -> list[dict]:
+    """Views per second of a ScanNet-sized folder read into samples, with 1 and 4 decode threads."""
+    from spa_lite.data import folders
+
+    rows = []
+    frames = max(11 * args.views, 40)  # interval 10 (ScanNet's default) x (views - 1) + 1 and more
+    with tempfile.TemporaryDirectory(prefix="spa_bench_scannet_") as tmp:
+        src = _scannet_folder(Path(tmp) / "scannet", args.scenes, frames)
+        for size in args.sizes:
+            for workers in (1, folders.DECODE_WORKERS):
+                folders.DECODE_WORKERS = workers
+                t0 = time.perf_counter()
+                build_dataset(family=f"scannet:{src}", scenes=args.scenes, views=args.views, size=size, seed=0,
+                              samples_per_scene=4, out=Path(tmp) / f"d{size}_{workers}", progress=False)
+                dt = time.perf_counter() - t0
+                n = args.scenes * args.views * 4
+                label = f"scannet[{workers} thr]"
+                rows.append({"family": label, "size": size, "scenes": args.scenes, "views": n, "seconds": round(dt, 3),
+                             "views_per_s": round(n / dt, 2), "s_per_scene": round(dt / args.scenes, 3)})
+                print(f"{label:18s} {size:4d}px  {n:3d} views  {dt:7.2f} s  {n / dt:7.1f} views/s  "
+                      f"{dt / args.scenes:6.2f} s/scene", flush=True)
+            folders.DECODE_WORKERS = 4
+    return rows
 
 
 if __name__ == "__main__":

@@ -338,8 +338,10 @@ def load_frame(fr: Frame, size: int) -> dict[str, np.ndarray]:
     return {"rgb": rgb, "depth": depth.astype(np.float32), "semantic": sem.astype(np.uint8), "K": K}
 
 
-def load_frames(frames: list[Frame], size: int, workers: int = DECODE_WORKERS) -> list[dict]:
-    """Decode and resize frames with a thread pool (PIL's decoders release the GIL)."""
+def load_frames(frames: list[Frame], size: int, workers: int | None = None) -> list[dict]:
+    """Decode and resize frames with a thread pool (PIL's decoders release the GIL); ``workers`` None:
+    :data:`DECODE_WORKERS`."""
+    workers = DECODE_WORKERS if workers is None else workers
     if len(frames) <= 1 or workers <= 1:
         return [load_frame(f, size) for f in frames]
     with ThreadPoolExecutor(max_workers=min(workers, len(frames))) as pool:
