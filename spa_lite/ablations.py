@@ -91,11 +91,25 @@ ABLATIONS: dict[str, tuple[Point, ...]] = {
 BASELINES = (Point("MAE", method="mae"), Point("random", method="random"))
 
 
-def points_of(name: str, points: list[str] | None = None, baselines: bool = True) -> list[Point]:
-    """The points of ablation ``name`` (restricted to ``points`` if given) plus the baselines."""
+def points_of(name: str, points: list[str] | None = None, baselines: bool = True,
+              mixes: dict[str, str] | None = None) -> list[Point]:
+    """The points of ablation ``name`` (restricted to ``points`` if given) plus the baselines. ``mixes``
+    (``dataset`` only): more rows, name → mix, e.g. ``{"rooms+scannet": "rooms:0.5,scannet:/data/scans:0.5"}``
+    (a real folder is a family: :mod:`spa_lite.data.folders`), pre-trained as the other dataset rows."""
     check_choice("ablation", name, sorted(ABLATIONS))
-    allowed = [p.name for p in ABLATIONS[name]] + ([b.name for b in BASELINES] if baselines else [])
-    pts = list(ABLATIONS[name]) + (list(BASELINES) if baselines else [])
+    extra = []
+    if mixes:
+        if name != "dataset" or not isinstance(mixes, dict):
+            raise ValueError(f"mixes={mixes!r} adds rows to ablation='dataset' (a dict name -> mix); got "
+                             f"ablation={name!r}")
+        taken = {p.name for p in ABLATIONS[name]} | {b.name for b in BASELINES}
+        for label, mix in mixes.items():
+            if not isinstance(label, str) or not label or label in taken or not isinstance(mix, str):
+                raise ValueError(f"mixes: {label!r} -> {mix!r}; allowed: a new row name (not {sorted(taken)}) -> a mix "
+                                 f"string 'family:share,...'")
+            extra.append(_spa(label, **_NO_SEM, mix=mix))
+    allowed = [p.name for p in (*ABLATIONS[name], *extra)] + ([b.name for b in BASELINES] if baselines else [])
+    pts = list(ABLATIONS[name]) + extra + (list(BASELINES) if baselines else [])
     if points:
         unknown = [p for p in points if p not in allowed]
         if unknown:
@@ -110,7 +124,8 @@ def _hash(obj: Any) -> str:
 
 
 def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 0, batch_size: int = 1,
-         lr: float = 1e-3, preset: str = "tiny", points: list[str] | None = None, baselines: bool = True) -> list[dict]:
+         lr: float = 1e-3, preset: str = "tiny", points: list[str] | None = None, baselines: bool = True,
+         mixes: dict[str, str] | None = None) -> list[dict]:
     """Validate everything and resolve every point: data parameters, configs, run-folder key (no work done)."""
     from spa_lite.data import resolve_params
 
@@ -118,7 +133,7 @@ def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 
     check_range("scenes", scenes, 1, integer=True)
     check_range("batch_size", batch_size, 1, integer=True)
     out = []
-    for p in points_of(name, points, baselines):
+    for p in points_of(name, points, baselines, mixes):
         data = None if p.method == "random" else dict(mix=p.mix, scenes=scenes, views=views, size=size, seed=seed,
                                                      **dict(p.data_options))
         if data is not None:
@@ -164,7 +179,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                  preset: str = "tiny", probe_scenes: int = 12, probe_views: int | None = None,
                  heldout_samples: int = 0, runs_dir: str | Path | None = None,
                  embodied_options: dict | None = None, probe_protocol: str = "controlled",
-                 progress: bool = True) -> pd.DataFrame:
+                 mixes: dict[str, str] | None = None, progress: bool = True) -> pd.DataFrame:
     """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
 
     ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
@@ -185,7 +200,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     check_range("probe_views", probe_views, 2, integer=True)
     if not isinstance(embodied, bool):
         raise ValueError(f"embodied={embodied!r} must be a bool (True or False)")
-    plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines)
+    plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines, mixes)
     emb_cfg = None
     if embodied:
         from spa_lite.embodied import EmbodiedConfig

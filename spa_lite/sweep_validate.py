@@ -464,7 +464,8 @@ def _ablations(p: dict[str, Any]) -> None:
     if not isinstance(p["embodied"], bool):
         raise ValueError(f"embodied={p['embodied']!r} must be a bool (True or False)")
     plans = ablations.plan(p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], seed=p["seed"],
-                           batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"])
+                           batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"],
+                           mixes=p.get("mixes") or None)
     if p["embodied"]:
         opts = p["embodied_options"]
         allowed = sorted(f.name for f in dataclasses.fields(EmbodiedConfig) if f.name not in ("encoder", "method"))

@@ -229,3 +229,16 @@ def test_bad_nerfstudio_folders_are_named(exported, tmp_path):
         build_dataset(family=f"nerfstudio:{base}", scenes=3, views=2, interval=1, out=tmp_path / "x", progress=False)
     with pytest.raises(ValueError, match="family='pointclouds' is not allowed"):
         build_dataset(family="pointclouds", scenes=1, out=tmp_path / "x", progress=False)
+
+
+def test_the_dataset_ablation_names_a_folder_mix(exported):
+    from spa_lite import ablations
+
+    mix = f"objects:0.5,nerfstudio:{exported['nerfstudio']}:0.5"
+    plans = ablations.plan("dataset", 2, 4, 2, 64, mixes={"objects+capture": mix}, baselines=False)
+    extra = [p for p in plans if p["point"].name == "objects+capture"]
+    assert len(extra) == 1 and extra[0]["data"]["mix"] == mix
+    with pytest.raises(ValueError, match="adds rows to ablation='dataset'"):
+        ablations.plan("loss", 2, 4, 2, 64, mixes={"x": mix})
+    with pytest.raises(ValueError, match="allowed: a new row name"):
+        ablations.plan("dataset", 2, 4, 2, 64, mixes={"rooms": mix})
