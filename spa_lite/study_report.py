@@ -365,7 +365,7 @@ def build_markdown(out: str | os.PathLike, n_boot: int = 2000) -> str:
     out = Path(out)
     study = read_json(out / "study.json") if (out / "study.json").is_file() else {}
     records = {r["stage"]: r for r in study.get("stages", [])}
-    from spa_lite.study import STAGES
+    from spa_lite.study_stages import STAGES
 
     budget = study.get("budget", "?")
     md = [f"# SPA-lite study report — budget `{budget}`", "",

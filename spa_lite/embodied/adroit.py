@@ -185,9 +185,9 @@ class AdroitEnv(FastFrames):
 # ----------------------------------------------------------------------------- experts
 
 def _pen_actor_path(out=None) -> Path:
-    from spa_lite.embodied.experts import DEFAULT_OUT, expert_dir
+    from spa_lite.embodied.expert_actor import actor_path
 
-    return expert_dir("adroit", "pen", out or DEFAULT_OUT) / "actor.pt"
+    return actor_path("adroit", "pen", out)
 
 
 def expert_tasks() -> tuple[str, ...]:
@@ -213,12 +213,12 @@ class PenExpert:
     current observation."""
 
     def __init__(self, env: AdroitEnv, settings: PenSettings = PenSettings(), out=None) -> None:
-        from spa_lite.embodied.experts import load_expert
+        from spa_lite.embodied.expert_actor import load_actor
 
         if env.task.name != "pen":
             raise ValueError(f"PenExpert needs the pen env, got task={env.task.name!r}")
         self.env, self.s = env, settings
-        self.actor = load_expert("adroit", "pen", out) if out is not None else load_expert("adroit", "pen")
+        self.actor = load_actor("adroit", "pen", out)
         self.info: dict = {}
 
     def reset(self) -> None:

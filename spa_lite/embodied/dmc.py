@@ -190,9 +190,9 @@ def expert_id(task, out=None) -> str:
     of a re-trained expert never mix with an older one's."""
     import hashlib
 
-    from spa_lite.embodied.experts import DEFAULT_OUT, expert_dir
+    from spa_lite.embodied.expert_actor import actor_path
 
-    path = expert_dir("dmc", resolve_dmc_task(task).name, DEFAULT_OUT if out is None else out) / "actor.pt"
+    path = actor_path("dmc", resolve_dmc_task(task).name, out)
     if not path.exists():
         raise FileNotFoundError(f"no shipped expert for task={resolve_dmc_task(task).name!r}: {path} is missing "
                                 f"(python -m spa_lite.embodied.experts train --suite dmc --task {resolve_dmc_task(task).name})")
@@ -219,7 +219,7 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
     on part of the starts (ours of reacher-easy: see its card). With ``root`` the set is cached as one ``.npz``
     (written atomically) keyed by the task, size, count, seed, filter and the expert's weights (:func:`expert_id`).
     """
-    from spa_lite.embodied.experts import DEFAULT_OUT, load_expert
+    from spa_lite.embodied.expert_actor import DEFAULT_OUT, load_actor
     from spa_lite.utils.progress import progress as tqdm
 
     t = resolve_dmc_task(task)
@@ -235,7 +235,7 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
             else None)
     if path is not None and path.exists():
         return _load_demos(path)
-    actor = load_expert("dmc", t.name, out)
+    actor = load_actor("dmc", t.name, out)
     demos = []
     attempts = n if min_return is None else n * max_attempts_factor
     with DMCEnv(t) as env:

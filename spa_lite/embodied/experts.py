@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.utils.paths import REPO_ROOT
+# the shipped experts' folder and their actor (read by the suites too), re-exported
+from spa_lite.embodied.expert_actor import DEFAULT_OUT, ExpertActor, load_actor  # noqa: F401
 from spa_lite.utils.validate import check_choice, check_range
 
 SUITES = ("dmc", "adroit")
-DEFAULT_OUT = REPO_ROOT / "data" / "experts"  # the shipped experts, wherever the process runs (notebooks: notebooks/)
 DEFAULT_WORK = Path("results/experts")
 EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
 CURVE_SEED_BASE = 2_500_000  # the learning curve's evaluations: the same 5 episodes each time
@@ -113,44 +113,9 @@ def expert_dir(suite: str, task: str, out=DEFAULT_OUT) -> Path:
 
 # ----------------------------------------------------------------------------- the shipped policy
 
-class ExpertActor:
-    """The deterministic SAC actor, ``tanh(mu(latent_pi(s)))``, from ``actor.pt`` (no SB3 needed)."""
-
-    def __init__(self, state: dict, meta: dict) -> None:
-        import torch
-
-        self.meta = meta
-        sizes = [meta["state_dim"], *meta["net_arch"]]
-        layers: list = []
-        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-            layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
-        self.latent = torch.nn.Sequential(*layers)
-        self.mu = torch.nn.Linear(sizes[-1], meta["action_dim"])
-        self.latent.load_state_dict({k[len("latent_pi."):]: v for k, v in state.items() if k.startswith("latent_pi.")})
-        self.mu.load_state_dict({k[len("mu."):]: v for k, v in state.items() if k.startswith("mu.")})
-        self.latent.eval()
-        self.mu.eval()
-
-    def __call__(self, s) -> np.ndarray:
-        import torch
-
-        with torch.no_grad():
-            x = torch.as_tensor(np.asarray(s, dtype=np.float32)).reshape(-1, self.meta["state_dim"])
-            a = torch.tanh(self.mu(self.latent(x)))
-        return a.numpy().reshape(-1, self.meta["action_dim"]).squeeze(0).astype(np.float32)
-
-
 def load_expert(suite: str, task: str, out=DEFAULT_OUT) -> ExpertActor:
     """The shipped expert of ``task`` (``data/experts/<suite>/<task>/actor.pt``)."""
-    d = expert_dir(suite, task, out)
-    path = d / "actor.pt"
-    if not path.exists():
-        raise FileNotFoundError(f"no shipped expert for suite={suite!r} task={task!r}: {path} is missing "
-                                f"(train one: python -m spa_lite.embodied.experts train --suite {suite} --task {task})")
-    from spa_lite.utils.io import safe_torch_load
-
-    blob = safe_torch_load(path, "expert")
-    return ExpertActor(blob["state_dict"], blob["meta"])
+    return load_actor(suite, _resolve(suite, task).name, out)
 
 
 def read_card(suite: str, task: str, out=DEFAULT_OUT) -> dict:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from spa_lite.paper import metrics as M
-from spa_lite.paper.consistency import Check, Key, decimals_of
+from spa_lite.paper.check_record import Check, Key, decimals_of
 from spa_lite.paper.tables import MAIN_BENCHMARKS, MAIN_METHODS, PAPER_DIR, load_table, per_task_results
 
 STD_CANDIDATES = {"runs,ddof=1": ("runs", 1), "runs,ddof=0": ("runs", 0),

@@ -26,42 +26,15 @@ such as the rows of a table with no per-task data, are the finest data there are
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+# the record of one check, shared with spa_lite.paper.checks (which builds them); re-exported here
+from spa_lite.paper.check_record import Check, Key, decimals_of  # noqa: F401
+
 STATUSES = ("reproduced", "reproduced_with_convention", "consistent_with_printed", "not_reproducible")
 REPRODUCED = ("reproduced", "reproduced_with_convention")
-Key = tuple  # (table, quantity, method, cell): one printed number, as the report names it
-
-
-@dataclass
-class Check:
-    """One printed number and its recomputations under candidate conventions."""
-
-    table: str  # source label, e.g. tab:main-comparison
-    quantity: str  # what is printed: mean / std / mean_sr / mean_rank / mark / claim ...
-    method: str
-    cell: str  # row of the table (benchmark/suite, task, claim)
-    printed: float | str  # the printed value (a mark is a string)
-    decimals: int | None  # printed digits after the point (None for marks and counts compared exactly)
-    candidates: dict = field(default_factory=dict)  # convention → value or (value, input_tol)
-    default: str = ""  # the default convention (a key of candidates)
-    note: str = ""
-    inputs: dict = field(default_factory=dict)  # convention → keys of the printed cells it reads
-    quotes: tuple = ()  # keys of other printed numbers the checked statement itself quotes
-    finest: tuple = ()  # input keys of a checked kind that have no check: the paper prints nothing finer
-
-    @property
-    def key(self) -> Key:
-        return (self.table, self.quantity, self.method, self.cell)
-
-
-def decimals_of(text: str) -> int:
-    """Digits after the decimal point of a printed number (``'4.0'`` → 1)."""
-    t = str(text).split("±")[0].strip()
-    return len(t.split(".")[1]) if "." in t else 0
 
 
 def _split(value):
@@ -269,7 +242,7 @@ def summary_line(report: pd.DataFrame) -> str:
 
 def build_checks(paper_dir=None) -> list[Check]:
     """Every check of the report, from the CSVs under ``paper_dir`` (default: ``data/paper``)."""
-    from spa_lite.paper import checks  # checks imports Check from this module
+    from spa_lite.paper import checks
 
     return checks.build_checks() if paper_dir is None else checks.build_checks(paper_dir)
 

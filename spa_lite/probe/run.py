@@ -44,8 +44,8 @@ from spa_lite.probe.features import (DEFAULT_CACHE, POOLINGS, cached_features, c
                                     encoder_fingerprint)
 from spa_lite.probe.geometry import translation_scale
 from spa_lite.probe.protocol import DEFAULT_PROTOCOL, check_data_family, fit_status, get_protocol, split_scenes
-from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, result_label,
-                                   summary_frame)
+from spa_lite.probe.tables import (METRICS, display_name, format_table, pair_intervals, read_pairs,  # noqa: F401
+                                   read_results, summary_frame)
 from spa_lite.probe.train import (ProbeConfig, fit_probe, make_pairs, mean_predictor, pair_errors, predict, standardizer,
                                    targets, warmup_epochs)
 from spa_lite.utils.device import module_device, resolve_device
@@ -393,39 +393,6 @@ def run_probes(encoders: Sequence, data, out: str | os.PathLike, poolings: Seque
         results.append(run_probe(e, data, Path(out) / n, **({**kwargs, "pooling": p} if p else kwargs)))
     atomic_write_csv(Path(out) / "summary.csv", summary_frame(results))
     return results
-
-
-def _result_dirs(out: str | os.PathLike) -> list[Path]:
-    out = Path(out)
-    if (out / "result.json").is_file():
-        return [out]
-    dirs = sorted(p.parent for p in out.glob("*/result.json"))
-    if not dirs:
-        raise ValueError(f"out={str(out)!r} holds no probe result (result.json or <encoder>/result.json)")
-    return dirs
-
-
-def read_results(out: str | os.PathLike) -> list[dict]:
-    """The ``result.json`` dicts under a probe output folder (one encoder or several)."""
-    return [read_json(d / "result.json") for d in _result_dirs(out)]
-
-
-def read_pairs(out: str | os.PathLike, results: Sequence[dict] | None = None) -> dict[str, pd.DataFrame]:
-    """Row label (:func:`spa_lite.probe.tables.result_label`) → its per-pair frame (``pairs.csv``).
-
-    ``results``: keep only these rows (e.g. what :func:`run_probes` just returned, when ``out``
-    also holds older runs); each must be found.
-    """
-    found = {}
-    for d in _result_dirs(out):
-        found[result_label(read_json(d / "result.json"))] = pd.read_csv(d / "pairs.csv", dtype={"scene_id": str})
-    if results is None:
-        return found
-    want = [result_label(r) for r in results]
-    missing = [w for w in want if w not in found]
-    if missing:
-        raise ValueError(f"results name rows {missing} that out={str(out)!r} does not hold; allowed: {sorted(found)}")
-    return {w: found[w] for w in want}
 
 
 __all__ = ["display_name", "run_probe", "run_probes", "read_results", "read_pairs", "summary_frame", "format_table",

@@ -12,12 +12,14 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
 from spa_lite.stats import add_holm, bootstrap_ci, paired_difference, verdict
+from spa_lite.utils.io import read_json
 
 METRICS = ("translation_error", "translation_error_m", "rotation_error_rad", "rotation_error_deg")
 PAIR_KEY = ["scene_id", "view_a", "view_b"]  # one held-out pair
@@ -183,14 +185,12 @@ def fit_of(result: dict) -> str:
 
 def fits_of(out: str | os.PathLike) -> dict[str, str]:
     """Row label → fit status of every result under a probe output folder."""
-    from spa_lite.probe.run import read_results
 
     return {result_label(r): fit_of(r) for r in read_results(out)}
 
 
 def _as_pairs(pairs) -> dict[str, pd.DataFrame]:
     if isinstance(pairs, (str, os.PathLike)):
-        from spa_lite.probe.run import read_pairs
 
         return read_pairs(pairs)
     if not isinstance(pairs, dict) or not pairs:
@@ -262,5 +262,39 @@ def paired_differences(pairs, against: Sequence[str] | None = None,
     return pd.DataFrame(rows)
 
 
-__all__ = ["METRICS", "display_name", "result_label", "pair_means", "pair_intervals", "summary_frame",
+# ----------------------------------------------------------------------------- reading a probe folder
+def _result_dirs(out: str | os.PathLike) -> list[Path]:
+    out = Path(out)
+    if (out / "result.json").is_file():
+        return [out]
+    dirs = sorted(p.parent for p in out.glob("*/result.json"))
+    if not dirs:
+        raise ValueError(f"out={str(out)!r} holds no probe result (result.json or <encoder>/result.json)")
+    return dirs
+
+
+def read_results(out: str | os.PathLike) -> list[dict]:
+    """The ``result.json`` dicts under a probe output folder (one encoder or several)."""
+    return [read_json(d / "result.json") for d in _result_dirs(out)]
+
+
+def read_pairs(out: str | os.PathLike, results: Sequence[dict] | None = None) -> dict[str, pd.DataFrame]:
+    """Row label (:func:`spa_lite.probe.tables.result_label`) → its per-pair frame (``pairs.csv``).
+
+    ``results``: keep only these rows (e.g. what :func:`run_probes` just returned, when ``out``
+    also holds older runs); each must be found.
+    """
+    found = {}
+    for d in _result_dirs(out):
+        found[result_label(read_json(d / "result.json"))] = pd.read_csv(d / "pairs.csv", dtype={"scene_id": str})
+    if results is None:
+        return found
+    want = [result_label(r) for r in results]
+    missing = [w for w in want if w not in found]
+    if missing:
+        raise ValueError(f"results name rows {missing} that out={str(out)!r} does not hold; allowed: {sorted(found)}")
+    return {w: found[w] for w in want}
+
+
+__all__ = ["METRICS", "display_name", "result_label", "read_results", "read_pairs", "pair_means", "pair_intervals", "summary_frame",
            "format_table", "probe_table", "control_checks", "paired_differences", "fit_of", "fits_of"]

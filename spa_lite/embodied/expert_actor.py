@@ -1,0 +1,60 @@
+"""A shipped state-based expert: its folder (``data/experts/<suite>/<task>/``) and its deterministic SAC
+actor, read without SB3. The suites (:mod:`spa_lite.embodied.dmc`, :mod:`spa_lite.embodied.adroit`) roll it
+out; :mod:`spa_lite.embodied.experts` trains and ships it."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from spa_lite.utils.paths import REPO_ROOT
+
+DEFAULT_OUT = REPO_ROOT / "data" / "experts"  # the shipped experts, wherever the process runs (notebooks: notebooks/)
+
+
+def actor_path(suite: str, task_name: str, out=None) -> Path:
+    """``<out>/<suite>/<task>/actor.pt`` of a resolved task name."""
+    return Path(DEFAULT_OUT if out is None else out) / suite / task_name / "actor.pt"
+
+
+class ExpertActor:
+    """The deterministic SAC actor, ``tanh(mu(latent_pi(s)))``, from ``actor.pt`` (no SB3 needed)."""
+
+    def __init__(self, state: dict, meta: dict) -> None:
+        import torch
+
+        self.meta = meta
+        sizes = [meta["state_dim"], *meta["net_arch"]]
+        layers: list = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+        self.latent = torch.nn.Sequential(*layers)
+        self.mu = torch.nn.Linear(sizes[-1], meta["action_dim"])
+        self.latent.load_state_dict({k[len("latent_pi."):]: v for k, v in state.items() if k.startswith("latent_pi.")})
+        self.mu.load_state_dict({k[len("mu."):]: v for k, v in state.items() if k.startswith("mu.")})
+        self.latent.eval()
+        self.mu.eval()
+
+    def __call__(self, s) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(s, dtype=np.float32)).reshape(-1, self.meta["state_dim"])
+            a = torch.tanh(self.mu(self.latent(x)))
+        return a.numpy().reshape(-1, self.meta["action_dim"]).squeeze(0).astype(np.float32)
+
+
+def load_actor(suite: str, task_name: str, out=None) -> ExpertActor:
+    """The shipped actor of a resolved task name; read with ``weights_only=True``."""
+    from spa_lite.utils.io import safe_torch_load
+
+    path = actor_path(suite, task_name, out)
+    if not path.exists():
+        raise FileNotFoundError(f"no shipped expert for suite={suite!r} task={task_name!r}: {path} is missing "
+                                f"(train one: python -m spa_lite.embodied.experts train --suite {suite} "
+                                f"--task {task_name})")
+    blob = safe_torch_load(path, "expert")
+    return ExpertActor(blob["state_dict"], blob["meta"])
+
+
+__all__ = ["DEFAULT_OUT", "ExpertActor", "actor_path", "load_actor"]
