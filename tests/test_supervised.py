@@ -135,3 +135,40 @@ def test_demo_frames_samples_and_standardises(monkeypatch):
     assert out["loss"] > 0 and model.head is None and model.state_head.out_features == 39
     out["loss"].backward()
     assert model.encoder.cls_token.grad is not None and float(model.encoder.cls_token.grad.abs().sum()) > 0
+
+
+def test_decoded_family_reads_the_state_heads_prediction(monkeypatch, tmp_path):
+    """``decoded:<sup state run>``: the run's own head on [CLS] as the feature (issue 26's BC diagnostic)."""
+    import numpy as np
+
+    import spa_lite.embodied.demos as demos
+    from spa_lite.embodied.state_frames import DemoFrames
+    from spa_lite.model.registry import load_encoder, method_name
+    from spa_lite.pretrain import run
+    from spa_lite.train.report import load_run_model
+    from spa_lite.train.synthetic import SyntheticRooms
+
+    def fake(cfg, progress=True):
+        rng = np.random.default_rng(cfg.seed)
+        return [{"frames": rng.integers(0, 255, (40, 16, 16, 3), dtype=np.uint8),
+                 "obs": rng.normal(0.0, 1.0, (40, 39)).astype(np.float32),
+                 "episode_seed": 1_000_000 + 10_000 * cfg.seed + k} for k in range(cfg.n_demos)]
+
+    monkeypatch.setattr(demos, "load_demos", fake)
+    data = DemoFrames(tasks=["button-press-topdown"], demos=2, seed=7, views=2, size=16)
+    out = run("sup", "tiny", data=data, out=tmp_path / "sup", steps=2, batch_size=2, progress=False,
+              **{"model.target": "state", "encoder.img_size": 16, "encoder.patch_size": 8})
+    dec = load_encoder(f"decoded:{out}")
+    model, _ = load_run_model(out)
+    x = torch.rand(3, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        want = model.state_head(model.encoder.forward_features(x)["cls"])
+    got = dec.forward_features(x)
+    assert got["cls"].shape == (3, 39) and torch.allclose(got["cls"], want, atol=1e-6)
+    assert dec.embed_dim == 39 and dec.config.img_size == 16 and method_name(f"decoded:{out}") == "decoded-sup"
+    mae = run("mae", "tiny", data=SyntheticRooms(scenes=2, views=2, size=32), out=tmp_path / "mae", steps=1,
+              batch_size=1, img_size=32, progress=False)
+    with pytest.raises(ValueError, match="is a 'mae' run with target None; allowed: a sup run with target 'state'"):
+        load_encoder(f"decoded:{mae}")
+    with pytest.raises(ValueError, match="is not a run folder"):
+        load_encoder(f"decoded:{tmp_path / 'nothing'}")

@@ -17,6 +17,7 @@ spec                           what it loads
 ``clip:<file>``                OpenAI CLIP or OpenCLIP (timm trunk) image tower
 ``r3m:<file>``                 R3M (ResNet-18 / 34 / 50)
 ``resnet50:<file>``            a torchvision / timm ResNet-50
+``decoded:<sup run>``          a state positive control's decoded state (:mod:`spa_lite.model.decoded`)
 ``control:<kind>``             not an encoder: a probe / policy control (:mod:`spa_lite.probe.controls`)
 =============================  ==================================================================
 
@@ -91,6 +92,12 @@ def _zoo(body: str, param: str, map_location: str = "cpu") -> nn.Module:
     return E.load_checkpoint_encoder(zoo_path(body), map_location=map_location, param=param)
 
 
+def _decoded(body: str, param: str) -> nn.Module:
+    from spa_lite.model.decoded import load_decoded
+
+    return load_decoded(body, param)
+
+
 VIT = "ImageNet mean/std, 224 px, bicubic resize"
 FAMILIES: dict[str, Family] = {f.prefix: f for f in (
     Family("", "<run folder> | <checkpoint.pt>", "an spa-lite run folder or checkpoint (EMA encoder)",
@@ -112,6 +119,8 @@ FAMILIES: dict[str, Family] = {f.prefix: f for f in (
            external.load_r3m),
     Family("resnet50", "resnet50:<file>", external.LAYOUTS["resnet50"], "ImageNet mean/std, 224 px, bilinear",
            external.load_resnet50),
+    Family("decoded", "decoded:<sup run folder>", "a state positive control's decoded state (its head on [CLS]) as the "
+           "feature: a diagnostic of the policy, not an encoder", "as the kit's ViT", _decoded),
 )}
 CONTROL_PREFIX = "control"  # probe / policy controls: named specs, not encoders
 NAMED_PREFIXES = tuple(f"{p}:" for p in (*[p for p in FAMILIES if p], CONTROL_PREFIX))
