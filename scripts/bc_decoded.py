@@ -3,9 +3,9 @@
     MUJOCO_GL=egl .venv/bin/python scripts/bc_decoded.py            # comparison (resumes) + decoding table
 
 1. The comparison of ``scripts/embodied_calibration.py`` (default budget, VC-1's five tasks; its cached
-   records are reused when copied into ``--out``) with one more row: ``decoded:<sup-state run>``, the
-   positive control's head applied to its [CLS] — the simulator state it predicts from each frame
-   (:mod:`spa_lite.model.decoded`).
+   records are reused when copied into ``--out``) for each state control (``sup-state-metaworld``: 3 demos a
+   task; ``sup-state-metaworld-30``: 30): its [CLS] (``zoo:<name>-5k``) and ``decoded:<run>``, its head applied
+   to its [CLS] — the simulator state it predicts from each frame (:mod:`spa_lite.model.decoded`).
 2. How well that head decodes the state, per part of the 39-D observation, on demo frames of three seed
    families: 7 (its training frames), 8 (its held-out frames) and 0 (the BC demonstrations): R² of the
    standardised state (1 = exact, 0 = the mean).
@@ -19,13 +19,13 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN = "results/zoo/runs/sup-state-metaworld"
+RUNS = ["results/zoo/runs/sup-state-metaworld", "results/zoo/runs/sup-state-metaworld-30"]
 # the parts of Meta-World's 39-D observation (metaworld 3: hand, gripper, two objects, the previous frame, goal)
 PARTS = {"hand xyz": slice(0, 3), "gripper": slice(3, 4), "object 1 pos": slice(4, 7), "object 1 quat": slice(7, 11),
          "object 2 pos+quat": slice(11, 18), "previous frame": slice(18, 36), "goal": slice(36, 39)}
 
 
-def decoding_rows(run: str, families=(7, 8, 0), demos: int = 3) -> list[dict]:
+def decoding_rows(run: str, families=(7, 8, 0), demos: int = 3, train_demos: int = 3) -> list[dict]:
     import numpy as np
     import torch
 
@@ -33,7 +33,7 @@ def decoding_rows(run: str, families=(7, 8, 0), demos: int = 3) -> list[dict]:
     from spa_lite.model.registry import load_encoder
 
     dec = load_encoder(f"decoded:{ROOT / run}")
-    train = DemoFrames(seed=TRAIN_SEED, demos=3, progress=False)
+    train = DemoFrames(seed=TRAIN_SEED, demos=train_demos, progress=False)  # the run's standardisation
     rows = []
     for fam in families:
         ds = train if fam == TRAIN_SEED else DemoFrames(seed=fam, demos=demos, stats=train.stats, progress=False)
@@ -48,7 +48,7 @@ def decoding_rows(run: str, families=(7, 8, 0), demos: int = 3) -> list[dict]:
             t, p = true[:, sl], pred[:, sl]
             var = float(t.var(0).sum())
             mse = float(((t - p) ** 2).mean(0).sum())
-            rows.append({"demo seed family": fam, "role": {7: "training", 8: "held out", 0: "BC demos"}.get(fam, ""),
+            rows.append({"control": Path(run).name, "demo seed family": fam, "role": {7: "training", 8: "held out", 0: "BC demos"}.get(fam, ""),
                          "part": part, "frames": len(frames), "R2": (1 - mse / var) if var > 1e-9 else float("nan"),
                          "mse (standardised)": mse / (sl.stop - sl.start)})
     return rows
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="results/instruments/bc_decoded")
     ap.add_argument("--tasks", default="button-press-topdown,drawer-open,bin-picking,hammer,assembly")
-    ap.add_argument("--run", default=RUN)
+    ap.add_argument("--run", nargs="+", default=RUNS, help="sup-state run folders (their releases are zoo:<name>-5k)")
     ap.add_argument("--report", default=str(ROOT / "data" / "reported" / "bc_decoded"))
     a = ap.parse_args(argv)
     import pandas as pd
@@ -67,25 +67,30 @@ def main(argv=None) -> int:
     from spa_lite.utils.io import atomic_write_csv, atomic_write_json, atomic_write_text
     from spa_lite.utils.markdown import md_table
 
-    encoders = ["zoo:sup-state-metaworld-5k", "random:tiny", "control:pixels8", f"decoded:{a.run}"]
+    from spa_lite.zoo import RECIPES
+
+    encoders = ["random:tiny", "control:pixels8"]
+    for run in a.run:
+        encoders += [f"zoo:{Path(run).name}-5k", f"decoded:{run}"]
     cmp = run_comparison(encoders, a.out, budget="default", ceiling=True, tasks=a.tasks.split(","), progress=True)
     table, diffs = comparison_table(cmp.summary), difference_table(cmp.summary)
     print(table.to_string())
     print(diffs.to_string())
-    dec = pd.DataFrame(decoding_rows(a.run))
+    dec = pd.DataFrame([r for run in a.run for r in decoding_rows(run, train_demos=RECIPES[Path(run).name].get("demos", 3))])
     print(dec.to_string(index=False))
     rep = Path(a.report)
     atomic_write_json(rep / "comparison.json", cmp.summary)
     atomic_write_csv(rep / "decoding.csv", dec)
-    wide = dec.pivot_table(index="part", columns="role", values="R2", sort=False).round(3)
+    wide = dec.pivot_table(index=["control", "part"], columns="role", values="R2", sort=False).round(3)
     wide = wide[[c for c in ("training", "held out", "BC demos") if c in wide.columns]]
     atomic_write_text(rep / "decoding.md", "\n".join([
         "# BC on the positive control's decoded state (generated by scripts/bc_decoded.py)", "",
         "Success rate (%), default budget, 95 % intervals (two-level bootstrap):", "",
         md_table(table), "", "Paired differences (Holm over the table's comparisons):", "",
         md_table(diffs[[c for c in diffs.columns if c in ("a", "b", "a - b (points)", "p (Holm)")]], index=False), "",
-        "R² of the decoded standardised state, per part of the observation, on demo frames of the control's "
-        "training family (7), its held-out family (8) and the BC demonstrations (0):", "", md_table(wide), ""]))
+        "R² of the decoded standardised state, per part of the observation, on demo frames of each control's "
+        "training family (7: 3 or 30 demos a task), its held-out family (8) and the BC demonstrations (0):", "",
+        md_table(wide), ""]))
     return 0
 
 

@@ -63,8 +63,12 @@ RECIPES: dict[str, dict[str, Any]] = {
     # (demo seed family 7, disjoint from the BC demos' 0 and every evaluation seed; spa_lite.embodied.state_frames)
     "sup-state-metaworld": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
                                 overrides={"model.target": "state"}, data="metaworld-demos"),
+    # the same on 10x the episodes (30 demos a task): the 3-demo control decodes held-out frames at R² 0.80-0.86
+    # only, and BC on its decoded state is no better than random init (scripts/bc_decoded.py)
+    "sup-state-metaworld-30": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
+                                   overrides={"model.target": "state"}, data="metaworld-demos", demos=30),
 }
-POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld")  # recipes whose releases calibrate instruments
+POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld", "sup-state-metaworld-30")  # calibrators
 
 
 def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):
@@ -74,7 +78,7 @@ def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):
     if r.get("data") == "metaworld-demos":
         from spa_lite.embodied.state_frames import HELDOUT_SEED, TRAIN_SEED, DemoFrames
 
-        train = DemoFrames(seed=TRAIN_SEED, demos=3, progress=progress)
+        train = DemoFrames(seed=TRAIN_SEED, demos=r.get("demos", 3), progress=progress)
         return DemoFrames(seed=HELDOUT_SEED, demos=1, stats=train.stats, progress=progress) if heldout else train
     return None if heldout else zoo_dataset(progress)
 
