@@ -290,8 +290,13 @@ def test_every_family_refuses_a_code_running_pickle(tmp_path):
             return (pathlib.Path.touch, (tmp_path / "PWNED",))
 
     torch.save({"model": {"w": Payload()}}, tmp_path / "evil.pt")
+    run = tmp_path / "run"  # decoded: takes a run folder; its checkpoint is the file
+    run.mkdir()
+    (run / "config.json").write_text('{"method": "sup", "model": {"target": "state"}}')
+    torch.save({"model": {"w": Payload()}}, run / "checkpoint.pt")
     for fam in [f for f in FAMILIES if f and FAMILIES[f].takes_file]:
-        spec = f"timm:vit_tiny_patch16_224@{tmp_path / 'evil.pt'}" if fam == "timm" else f"{fam}:{tmp_path / 'evil.pt'}"
+        spec = {"timm": f"timm:vit_tiny_patch16_224@{tmp_path / 'evil.pt'}", "decoded": f"decoded:{run}"}.get(
+            fam, f"{fam}:{tmp_path / 'evil.pt'}")
         with pytest.raises(ValueError, match="is refused"):
             load_encoder(spec)
     assert not (tmp_path / "PWNED").exists()
