@@ -10,40 +10,24 @@ decoding error itself (its held-out MSE) is what the policy cannot act on (issue
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 import torch.nn as nn
 
-from spa_lite.model.encoder import freeze
+from spa_lite.model.encoder import PatchGrid, freeze
+from spa_lite.model.external import ExternalConfig
 
 
-@dataclass(frozen=True)
-class DecodedConfig:
-    img_size: int
-    patch_size: int
-    embed_dim: int
-    in_chans: int = 3
-    family: str = "decoded"
-    model_name: str = ""
-
-
-class DecodedState(nn.Module):
+class DecodedState(PatchGrid, nn.Module):
     """``forward_features(images)`` → ``cls``: the run's predicted state [B, S]; ``patch_tokens``: the encoder's."""
 
     def __init__(self, model: nn.Module, name: str) -> None:
         super().__init__()
         self.encoder, self.state_head = model.encoder, model.state_head
         c = self.encoder.config
-        self.config = DecodedConfig(c.img_size, c.patch_size, int(self.state_head.out_features), model_name=name)
-
-    @property
-    def embed_dim(self) -> int:
-        return self.config.embed_dim
-
-    def grid_size(self, h: int, w: int) -> tuple[int, int]:
-        return self.encoder.grid_size(h, w)
+        self.config = ExternalConfig(c.img_size, c.patch_size, int(self.state_head.out_features), family="decoded",
+                                     model_name=name)
 
     def forward_features(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         out = self.encoder.forward_features(images)
@@ -69,4 +53,4 @@ def load_decoded(body: str, param: str = "encoder") -> DecodedState:
     return freeze(DecodedState(model, run.name))
 
 
-__all__ = ["DecodedState", "DecodedConfig", "load_decoded"]
+__all__ = ["DecodedState", "load_decoded"]

@@ -147,7 +147,29 @@ def random_masking(batch: int, num_tokens: int, mask_ratio: float, device=None,
     return ids_keep, mask
 
 
-class ViTEncoder(nn.Module):
+class PatchGrid:
+    """``embed_dim``, ``patch_size`` and ``grid_size`` read from ``self.config``: the part of the encoder interface
+    every feature source the instruments take shares (this ViT, :class:`spa_lite.model.external.ExternalEncoder`,
+    :class:`spa_lite.model.decoded.DecodedState`)."""
+
+    @property
+    def embed_dim(self) -> int:
+        return self.config.embed_dim
+
+    @property
+    def patch_size(self) -> int:
+        return self.config.patch_size
+
+    def grid_size(self, h: int, w: int) -> tuple[int, int]:
+        p = self.config.patch_size
+        if h % p or w % p:
+            name = getattr(self.config, "model_name", "")
+            where = f" ({getattr(self.config, 'family', '')} {name})" if name else ""
+            raise ValueError(f"image size {h}x{w} must be a multiple of patch_size={p}{where}")
+        return h // p, w // p
+
+
+class ViTEncoder(PatchGrid, nn.Module):
     """ViT with MAE masking; masked positions are re-filled with a learnable mask token after
     the encoder (paper Sec. 2.1), so every output has all N patch positions."""
 
@@ -181,20 +203,6 @@ class ViTEncoder(nn.Module):
             elif isinstance(m, nn.LayerNorm):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
-
-    @property
-    def embed_dim(self) -> int:
-        return self.config.embed_dim
-
-    @property
-    def patch_size(self) -> int:
-        return self.config.patch_size
-
-    def grid_size(self, h: int, w: int) -> tuple[int, int]:
-        p = self.config.patch_size
-        if h % p or w % p:
-            raise ValueError(f"image size {h}x{w} must be a multiple of patch_size={p}")
-        return h // p, w // p
 
     def pos_embed(self, gh: int, gw: int, device) -> torch.Tensor:
         key = (gh, gw, str(device))
@@ -330,6 +338,6 @@ def load_checkpoint_encoder(path: str | Path, map_location: str = "cpu", param: 
     return freeze(enc)
 
 
-__all__ = ["EncoderConfig", "ENCODER_PRESETS", "encoder_config", "ViTEncoder", "build_encoder",
+__all__ = ["EncoderConfig", "ENCODER_PRESETS", "encoder_config", "PatchGrid", "ViTEncoder", "build_encoder",
            "load_checkpoint_encoder", "random_encoder", "random_masking", "freeze", "CHECKPOINT_NAME",
            "IMAGENET_MEAN", "IMAGENET_STD"]

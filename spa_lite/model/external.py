@@ -26,7 +26,7 @@ from typing import Any, Callable
 import torch
 import torch.nn as nn
 
-from spa_lite.model.encoder import IMAGENET_MEAN, IMAGENET_STD, freeze
+from spa_lite.model.encoder import IMAGENET_MEAN, IMAGENET_STD, PatchGrid, freeze
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
@@ -49,7 +49,8 @@ class Contract:
 
 @dataclass(frozen=True)
 class ExternalConfig:
-    """What the instruments read from ``encoder.config`` (ViTEncoder's names)."""
+    """What the instruments read from ``encoder.config`` (ViTEncoder's names) of a feature source that is not
+    the kit's ViT (a timm model, an official checkpoint, a decoded state)."""
 
     img_size: int
     patch_size: int
@@ -59,7 +60,7 @@ class ExternalConfig:
     model_name: str = ""
 
 
-class ExternalEncoder(nn.Module):
+class ExternalEncoder(PatchGrid, nn.Module):
     """A timm ViT or CNN behind the kit's encoder interface (frozen, eval)."""
 
     def __init__(self, model: nn.Module, kind: str, contract: Contract, family: str, model_name: str,
@@ -72,21 +73,6 @@ class ExternalEncoder(nn.Module):
                                      family=family, model_name=model_name)
         self.register_buffer("pixel_mean", torch.tensor(contract.mean).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(contract.std).view(1, 3, 1, 1), persistent=False)
-
-    @property
-    def embed_dim(self) -> int:
-        return self.config.embed_dim
-
-    @property
-    def patch_size(self) -> int:
-        return self.config.patch_size
-
-    def grid_size(self, h: int, w: int) -> tuple[int, int]:
-        p = self.config.patch_size
-        if h % p or w % p:
-            raise ValueError(f"image size {h}x{w} must be a multiple of patch_size={p} ({self.config.family} "
-                             f"{self.config.model_name})")
-        return h // p, w // p
 
     def normalize(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3:
@@ -203,9 +189,11 @@ def build_vit(base: str, shape: dict, **extra):
     return timm.create_model(base, **kw)
 
 
-def vit_encoder(state: dict, base: str, family: str, contract: Contract, where: str, **extra) -> ExternalEncoder:
-    """A timm ViT of ``base``'s architecture with the shape of ``state`` (timm layout), loaded strictly."""
-    shape = vit_shape(state, where)
+def vit_encoder(state: dict, base: str, family: str, contract: Contract, where: str, shape: dict | None = None,
+                **extra) -> ExternalEncoder:
+    """A timm ViT of ``base``'s architecture at ``shape`` (default: read from ``state``, timm layout), its weights
+    converted by timm's ``checkpoint_filter_fn`` and loaded strictly; ``extra``: more ``create_model`` arguments."""
+    shape = vit_shape(state, where) if shape is None else shape
     model = build_vit(base, shape, **extra)
     from timm.models.vision_transformer import checkpoint_filter_fn
 
@@ -275,16 +263,9 @@ def load_dinov2(path: str, param: str = "encoder") -> ExternalEncoder:
         state["mask_token"] = torch.zeros(1, state["cls_token"].shape[-1])
     regs = int(state["register_tokens"].shape[1]) if "register_tokens" in state else 0
     base = "vit_small_patch14_reg4_dinov2" if regs else "vit_small_patch14_dinov2"
-    shape_state = {k: v for k, v in state.items() if k != "register_tokens"}
-    shape = vit_shape(shape_state, where)
-    extra = {"reg_tokens": regs} if regs else {}
-    model = build_vit(base, shape, **extra)
-    from timm.models.vision_transformer import checkpoint_filter_fn
-
-    _strict_load(model, checkpoint_filter_fn(state, model), where)
-    return freeze(ExternalEncoder(freeze(model), "vit", _at(Contract(224, IMAGENET_MEAN, IMAGENET_STD, "bicubic"),
-                                                             shape["patch_size"]),
-                                  "dinov2", arch_name(base, shape), shape["patch_size"], shape["embed_dim"]))
+    shape = vit_shape({k: v for k, v in state.items() if k != "register_tokens"}, where)
+    return vit_encoder(state, base, "dinov2", Contract(224, IMAGENET_MEAN, IMAGENET_STD, "bicubic"), where, shape,
+                       **({"reg_tokens": regs} if regs else {}))
 
 
 def load_clip(path: str, param: str = "encoder") -> ExternalEncoder:
@@ -303,20 +284,12 @@ def load_clip(path: str, param: str = "encoder") -> ExternalEncoder:
         out_dim = int(state[pre + "proj"].shape[1]) if pre + "proj" in state else 0
         shape = dict(embed_dim=d, depth=depth, num_heads=max(1, d // 64), mlp_ratio=hidden / d, patch_size=p,
                      img_size=grid * p)
-        model = build_vit("vit_base_patch16_clip_quickgelu_224", {**shape}, **({"num_classes": out_dim} if out_dim else {}))
-        base = "vit_base_patch16_clip_quickgelu_224"
-    else:  # OpenCLIP with a timm trunk: the trunk's own layout
-        trunk = strip_prefix(state, "module.visual.trunk." if any(k.startswith("module.visual.trunk.") for k in state)
-                             else "visual.trunk.")
-        shape = vit_shape(trunk, where)
-        base = "vit_base_patch16_clip_224"
-        model = build_vit(base, shape)
-        state = trunk
-    from timm.models.vision_transformer import checkpoint_filter_fn
-
-    _strict_load(model, checkpoint_filter_fn(state, model), where)
-    return freeze(ExternalEncoder(freeze(model), "vit", _at(contract, shape["patch_size"]), "clip",
-                                  arch_name(base, shape), shape["patch_size"], shape["embed_dim"]))
+        return vit_encoder(state, "vit_base_patch16_clip_quickgelu_224", "clip", contract, where, shape,
+                           **({"num_classes": out_dim} if out_dim else {}))
+    # OpenCLIP with a timm trunk: the trunk's own layout
+    trunk = strip_prefix(state, "module.visual.trunk." if any(k.startswith("module.visual.trunk.") for k in state)
+                         else "visual.trunk.")
+    return vit_encoder(trunk, "vit_base_patch16_clip_224", "clip", contract, where)
 
 
 RESNETS = {(2, 2, 2, 2, False): "resnet18", (3, 4, 6, 3, False): "resnet34", (3, 4, 6, 3, True): "resnet50",

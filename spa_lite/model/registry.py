@@ -195,8 +195,6 @@ def load_encoder(spec: str | Path, map_location: str = "cpu", param: str = "enco
     return p.family.load(p.body, param)
 
 
-load = load_encoder
-
 
 def native_image_size(module: nn.Module) -> int | None:
     """The input side a tool should feed ``module`` when not told: an external family's contract size (224
@@ -247,5 +245,5 @@ def describe() -> list[dict]:
             for f in FAMILIES.values()]
 
 
-__all__ = ["Family", "Spec", "FAMILIES", "parse", "load", "load_encoder", "method_name", "display_name", "is_named",
+__all__ = ["Family", "Spec", "FAMILIES", "parse", "load_encoder", "method_name", "display_name", "is_named",
            "resolve_files", "encoder_spec", "native_image_size", "allowed", "describe", "NAMED_PREFIXES"]

@@ -33,7 +33,16 @@ import torch
 from spa_lite.model.encoder import EncoderConfig, ViTEncoder, freeze
 from spa_lite.model.pos_embed import sincos_2d
 
-_MLP = {"mlp.0.": "mlp.fc1.", "mlp.2.": "mlp.fc2."}
+# ViTEncoder's name part → timm's (the table above); every other name is the same on both sides
+_RENAMES = (("patch_embed.", "patch_embed.proj."), ("mlp.0.", "mlp.fc1."), ("mlp.2.", "mlp.fc2."))
+
+
+def _rename(key: str, to_timm: bool) -> str:
+    for ours, theirs in _RENAMES:
+        src, dst = (ours, theirs) if to_timm else (theirs, ours)
+        if src in key:
+            return key.replace(src, dst, 1)
+    return key
 
 
 def sincos_pos_embed(cfg: EncoderConfig) -> torch.Tensor:
@@ -43,15 +52,7 @@ def sincos_pos_embed(cfg: EncoderConfig) -> torch.Tensor:
 
 
 def to_timm_state_dict(encoder: ViTEncoder) -> dict[str, torch.Tensor]:
-    out = {}
-    for k, v in encoder.state_dict().items():
-        if k == "mask_token":
-            continue
-        if k.startswith("patch_embed."):
-            k = "patch_embed.proj." + k[len("patch_embed."):]
-        for a, b in _MLP.items():
-            k = k.replace(a, b)
-        out[k] = v.detach().clone()
+    out = {_rename(k, to_timm=True): v.detach().clone() for k, v in encoder.state_dict().items() if k != "mask_token"}
     out["pos_embed"] = sincos_pos_embed(encoder.config).to(encoder.cls_token.dtype)
     return out
 
@@ -65,15 +66,7 @@ def from_timm_state_dict(state: dict[str, torch.Tensor], cfg: EncoderConfig, ato
     if got.shape != want.shape or not torch.allclose(got, want, atol=atol):
         raise ValueError(f"pos_embed {tuple(got.shape)} is not the fixed sin-cos embedding of img_size={cfg.img_size}, "
                          f"patch_size={cfg.patch_size}; a learned one is a timm model (load it as timm:/mae:/spa:)")
-    out = {}
-    for k, v in state.items():
-        if k == "pos_embed":
-            continue
-        if k.startswith("patch_embed.proj."):
-            k = "patch_embed." + k[len("patch_embed.proj."):]
-        for a, b in _MLP.items():
-            k = k.replace(b, a)
-        out[k] = v
+    out = {_rename(k, to_timm=False): v for k, v in state.items() if k != "pos_embed"}
     out.setdefault("mask_token", torch.zeros(1, 1, cfg.embed_dim, dtype=state["cls_token"].dtype))
     return out
 
