@@ -242,3 +242,22 @@ def test_the_dataset_ablation_names_a_folder_mix(exported):
         ablations.plan("loss", 2, 4, 2, 64, mixes={"x": mix})
     with pytest.raises(ValueError, match="allowed: a new row name"):
         ablations.plan("dataset", 2, 4, 2, 64, mixes={"rooms": mix})
+
+
+def test_per_frame_intrinsics_export_to_nerfstudio_and_are_refused_by_scannet(exported, tmp_path):
+    """A folder whose frames have their own intrinsics: nerfstudio keeps them per frame; ScanNet, with one
+    intrinsic per scene, refuses before writing anything."""
+    src = _fresh(exported, tmp_path, "nerfstudio")
+    for tf in src.glob("*/transforms.json"):
+        meta = json.loads(tf.read_text())
+        meta["frames"][1]["fl_x"] = meta["fl_x"] * 1.25  # one frame zoomed
+        tf.write_text(json.dumps(meta))
+    data = _ingest("nerfstudio", src, tmp_path / "ds")
+    with pytest.raises(ValueError, match=r"format='scannet' holds one intrinsic per scene, but scene 'nerfstudio-00000'"):
+        export_dataset(data, tmp_path / "to_scannet", "scannet", progress=False)
+    assert not (tmp_path / "to_scannet").exists()
+    back = _ingest("nerfstudio", export_dataset(data, tmp_path / "to_ns", "nerfstudio", progress=False), tmp_path / "back")
+    a, b = SampleDataset(data), SampleDataset(back)
+    for i in range(len(a)):
+        assert np.array_equal(a.raw(i)["K"], b.raw(i)["K"])
+    assert not np.array_equal(a.raw(0)["K"][0], a.raw(0)["K"][1])  # the frames do differ

@@ -70,7 +70,9 @@ def resolve_params(family=None, scenes=8, views=4, size=64, seed=0, mix=None, fr
     sources: dict[str, dict] = {}
     for name in [n for n in shares if folders.is_source(n)]:
         kind, root = folders.parse_source(name)
-        sources[kind] = {**folders.describe(kind, root), "semantic": folders.semantic_note(kind)}
+        _SCENES.pop((kind, str(root)), None)  # read afresh here; the build then reuses this read
+        sources[kind] = {**folders.describe(kind, root, _folder_scenes(kind, str(root))),
+                         "semantic": folders.semantic_note(kind)}
         shares = {(kind if k == name else k): v for k, v in shares.items()}
     generated = [f for f in shares if f not in sources]
     check_range("scenes", scenes, 1, integer=True)

@@ -298,9 +298,10 @@ def fingerprint(scenes: list[FolderScene]) -> str:
     return h.hexdigest()[:16]
 
 
-def describe(kind: str, root: Path) -> dict:
-    """What the manifest records of a source: its folder, scenes, frame counts, skipped poses, fingerprint."""
-    scenes = read_scenes(kind, root)
+def describe(kind: str, root: Path, scenes: list[FolderScene] | None = None) -> dict:
+    """What the manifest records of a source: its folder, scenes, frame counts, skipped poses, fingerprint
+    (``scenes``: the folder's, when already read)."""
+    scenes = read_scenes(kind, root) if scenes is None else scenes
     return {"kind": kind, "dir": str(root), "scenes": [s.scene_id for s in scenes],
             "frames": [len(s.frames) for s in scenes], "skipped_poses": sum(s.skipped for s in scenes),
             "fingerprint": fingerprint(scenes)}
@@ -386,6 +387,12 @@ def export_dataset(data: str | Path, out: str | Path, fmt: str, progress: bool =
             raise ValueError(f"depth of {path.name} exceeds 65.535 m: not storable as uint16 millimetres")
         png(path, mm.astype(np.uint16))
 
+    # ScanNet has one intrinsic per scene; a scene whose frames differ (a folder with per-frame intrinsics) is
+    # refused before anything is written, and nerfstudio gets per-frame intrinsics for it
+    varying = {sid for sid, fr in scenes.items() if any(not np.array_equal(fr[t]["K"], fr[min(fr)]["K"]) for t in fr)}
+    if fmt == "scannet" and varying:
+        raise ValueError(f"format='scannet' holds one intrinsic per scene, but scene {sorted(varying)[0]!r} of "
+                         f"{str(data)!r} has several; allowed: format='nerfstudio' (per-frame intrinsics)")
     for sid, frames in scenes.items():
         d = out / sid
         ordered = sorted(frames)
@@ -415,13 +422,20 @@ def export_dataset(data: str | Path, out: str | Path, fmt: str, progress: bool =
                 png(d / "images" / f"frame_{t:05d}.png", np.ascontiguousarray(rgb))
                 depth_png(d / "depth" / f"frame_{t:05d}.png", f["depth"])
                 items.append({"file_path": f"images/frame_{t:05d}.png", "depth_file_path": f"depth/frame_{t:05d}.png",
-                              "transform_matrix": (np.asarray(f["cam2world"], np.float64) @ GL_TO_CV).tolist()})
+                              "transform_matrix": (np.asarray(f["cam2world"], np.float64) @ GL_TO_CV).tolist(),
+                              **(_intrinsics(f["K"]) if sid in varying else {})})
             atomic_write_json(d / "transforms.json", {
-                "camera_model": "OPENCV", "fl_x": float(K[0, 0]), "fl_y": float(K[1, 1]), "cx": float(K[0, 2]),
-                "cy": float(K[1, 2]), "w": int(w), "h": int(h), "depth_unit_scale_factor": 1e-3, "frames": items})
+                "camera_model": "OPENCV", **({} if sid in varying else _intrinsics(K)), "w": int(w), "h": int(h),
+                "depth_unit_scale_factor": 1e-3, "frames": items})
     if fmt == "scannet":
         atomic_write_text(out / "scenes.txt", "\n".join(scenes) + "\n")
     return out
+
+
+def _intrinsics(K) -> dict[str, float]:
+    """nerfstudio's intrinsic fields of a K in the kit's convention (both put pixel centres at +0.5)."""
+    K = np.asarray(K, np.float64)
+    return {"fl_x": float(K[0, 0]), "fl_y": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2])}
 
 
 def _fmt_matrix(m: np.ndarray) -> str:
