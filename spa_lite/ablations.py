@@ -14,8 +14,11 @@ random-init baselines on the same budget:
 Equal budgets: every point of an ablation has the same encoder preset, steps, batch, lr, seed,
 views, size and total number of scenes; only the varied setting differs (:func:`plan` resolves
 the configs; the tests compare them). A point = pre-train (resumable run folder) → zero-shot
-camera-pose probe on one fixed ``objects`` dataset (``probe_seeds`` seeds) → optionally held-out
-rendering scores on the point's own val scenes and a short Meta-World BC evaluation.
+camera-pose probe on one fixed ``objects`` dataset (``probe_seeds`` seeds), or (``instrument="dense"``)
+the dense normal and depth probes (DPT heads; :mod:`spa_lite.probe.dense`) on held-out scenes of every
+family, beside the constant control and the positive controls and paired against the random-init point
+(Holm over the ablation) → optionally held-out rendering scores on the point's own val scenes and a short
+Meta-World BC evaluation.
 
 Run folders live in ``runs_dir`` named by a hash of their resolved configuration, so the same
 configuration (``mr0.50-CDS`` of ``mask_ratio`` and ``loss``; the baselines) is trained once and
@@ -46,6 +49,12 @@ from spa_lite.utils.validate import check_choice, check_range
 BASE_MIX = "rooms:1.0"  # tab:mr_loss pre-trains on ScanNet; rooms is our room-scale analogue
 LOSS_TERMS = ("color", "depth", "semantic", "eikonal", "sdf", "free", "mae")
 PAPER_TABLE = {"mask_ratio": "mr_loss", "loss": "mr_loss", "dataset": "dataset_ablation"}
+INSTRUMENTS = ("pose", "dense")
+# the dense instrument's readouts: (task, head), each scored by its primary metric (lower is better)
+DENSE_READOUTS = (("normals", "dpt"), ("depth", "dpt"))
+DENSE_MIX = {"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}  # held-out scenes of every family
+DENSE_SEED_OFFSET = 7  # the dense probe's scenes use seed + 7: no point pre-trains on them
+DENSE_POSITIVE = ("zoo:sup-depth-2k",)  # the instrument's positive control (a calibrator, never a competitor)
 
 
 @dataclass(frozen=True)
@@ -173,21 +182,16 @@ def _heldout(run_dir: Path, data_path: Path, samples: int, seed: int) -> dict:
     return res
 
 
-def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4, views: int = 3, size: int = 64,
-                 probe_epochs: int = 5, probe_seeds: int = 3, seed: int = 0, embodied: bool = False, *,
-                 points: list[str] | None = None, baselines: bool = True, batch_size: int = 1, lr: float = 1e-3,
-                 preset: str = "tiny", probe_scenes: int = 12, probe_views: int | None = None,
-                 heldout_samples: int = 0, runs_dir: str | Path | None = None,
-                 embodied_options: dict | None = None, probe_protocol: str = "controlled",
-                 mixes: dict[str, str] | None = None, progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
-
-    ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
-    window views and early stopping — or "paper", Appendix F); it builds the probe data's views.
-    """
-    from spa_lite.data import build_dataset, load_dataset
-    from spa_lite.probe import ProbeConfig, run_probe
-    from spa_lite.probe.protocol import dataset_options, get_protocol
+def check_args(name: str, steps: int, scenes: int, views: int, size: int, *, probe_epochs: int = 5,
+               probe_seeds: int = 3, seed: int = 0, embodied: bool = False, points: list[str] | None = None,
+               baselines: bool = True, batch_size: int = 1, lr: float = 1e-3, preset: str = "tiny",
+               probe_scenes: int = 12, probe_views: int | None = None, heldout_samples: int = 0,
+               embodied_options: dict | None = None, probe_protocol: str = "controlled",
+               mixes: dict[str, str] | None = None, instrument: str = "pose", dense_options: dict | None = None,
+               positive_controls: tuple | list = DENSE_POSITIVE, n_boot: int = 2000):
+    """Every check :func:`run_ablation` makes before any work (the one validator of the CLI, notebook 06 and
+    the sweep): returns the plan, the embodied options, the dense probe's config and the probe views."""
+    from spa_lite.probe.protocol import get_protocol
 
     get_protocol(probe_protocol)  # validates the name
     check_range("views", views, 2, integer=True)
@@ -198,6 +202,13 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     check_range("seed", seed, 0, integer=True)
     probe_views = views if probe_views is None else probe_views
     check_range("probe_views", probe_views, 2, integer=True)
+    check_choice("instrument", instrument, INSTRUMENTS)
+    check_range("n_boot", n_boot, 100, integer=True)
+    dense_cfg = _dense_config(dense_options) if instrument == "dense" else None
+    if instrument == "dense" and (not isinstance(positive_controls, (list, tuple)) or not all(
+            (isinstance(c, str) and c) or hasattr(c, "forward_features") for c in positive_controls)):
+        raise ValueError(f"positive_controls={positive_controls!r} must be a list of encoder specs "
+                         f"(e.g. {list(DENSE_POSITIVE)}) or encoder modules")
     if not isinstance(embodied, bool):
         raise ValueError(f"embodied={embodied!r} must be a bool (True or False)")
     plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines, mixes)
@@ -214,17 +225,60 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                 **(embodied_options or {})}
         EmbodiedConfig(**opts)  # validates the options before any training
         emb_cfg = opts
+    return plans, emb_cfg, dense_cfg, probe_views
+
+
+def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4, views: int = 3, size: int = 64,
+                 probe_epochs: int = 5, probe_seeds: int = 3, seed: int = 0, embodied: bool = False, *,
+                 points: list[str] | None = None, baselines: bool = True, batch_size: int = 1, lr: float = 1e-3,
+                 preset: str = "tiny", probe_scenes: int = 12, probe_views: int | None = None,
+                 heldout_samples: int = 0, runs_dir: str | Path | None = None,
+                 embodied_options: dict | None = None, probe_protocol: str = "controlled",
+                 mixes: dict[str, str] | None = None, instrument: str = "pose", dense_data: Any = None,
+                 dense_options: dict | None = None, positive_controls: tuple | list = DENSE_POSITIVE,
+                 n_boot: int = 2000, progress: bool = True) -> pd.DataFrame:
+    """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
+
+    ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
+    window views and early stopping — or "paper", Appendix F); it builds the probe data's views.
+
+    ``instrument``: ``"pose"`` (the camera-pose probe, the default) or ``"dense"``: the normal and depth
+    probes of :data:`DENSE_READOUTS` on ``dense_data`` (a dataset folder; None builds ``probe_scenes``
+    scenes of :data:`DENSE_MIX` at ``seed + 7``, which no point trains on), with ``dense_options``
+    (:class:`~spa_lite.probe.dense.DenseProbeConfig` fields). The constant control and
+    ``positive_controls`` are probed on the same images (``<out_dir>/dense_reference.csv``), and every
+    point and reference is paired against the ``random`` point over held-out scenes (``n_boot``
+    resamples), Holm over the ablation's comparisons (``<out_dir>/dense/differences.csv``).
+    """
+    from spa_lite.data import build_dataset, load_dataset
+    from spa_lite.probe import ProbeConfig, run_probe
+    from spa_lite.probe.protocol import dataset_options
+
+    plans, emb_cfg, dense_cfg, probe_views = check_args(
+        name, steps, scenes, views, size, probe_epochs=probe_epochs, probe_seeds=probe_seeds, seed=seed,
+        embodied=embodied, points=points, baselines=baselines, batch_size=batch_size, lr=lr, preset=preset,
+        probe_scenes=probe_scenes, probe_views=probe_views, heldout_samples=heldout_samples,
+        embodied_options=embodied_options, probe_protocol=probe_protocol, mixes=mixes, instrument=instrument,
+        dense_options=dense_options, positive_controls=positive_controls, n_boot=n_boot)
     out = Path(out_dir)
     runs = Path(runs_dir) if runs_dir is not None else out / "runs"
     params = dict(name=name, steps=steps, scenes=scenes, views=views, size=size, probe_epochs=probe_epochs,
                   probe_seeds=probe_seeds, seed=seed, embodied=embodied, embodied_options=emb_cfg,
                   batch_size=batch_size, lr=lr, preset=preset, probe_scenes=probe_scenes, probe_views=probe_views,
                   heldout_samples=heldout_samples, probe_protocol=probe_protocol)
+    if instrument == "dense":  # enters a point's identity only when set: pose points keep their records
+        from spa_lite.probe.run import load_splits
+
+        dense_path = (build_dataset(mix=DENSE_MIX, scenes=probe_scenes, views=probe_views, size=size,
+                                    seed=seed + DENSE_SEED_OFFSET, progress=False) if dense_data is None
+                      else dense_data)
+        params.update(instrument="dense", dense_data=load_splits(dense_path)[2], dense_options=dense_cfg.to_dict(),
+                      positive_controls=[_label(c) for c in positive_controls], n_boot=n_boot)
     atomic_write_json(out / "params.json", {**params, "points": [p["point"].name for p in plans],
                                             "runs_dir": str(runs)})
     atomic_write_json(out / "environment.json", environment_info())
-    probe_data = build_dataset(family="objects", scenes=probe_scenes, views=probe_views, size=size, seed=seed,
-                               progress=False, **dataset_options(probe_protocol))
+    probe_data = (build_dataset(family="objects", scenes=probe_scenes, views=probe_views, size=size, seed=seed,
+                                progress=False, **dataset_options(probe_protocol)) if instrument == "pose" else None)
     rows = []
     bar = tqdm(plans, desc=f"ablation {name}", unit="point", disable=not progress)
     for pl in bar:
@@ -244,10 +298,16 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         pretrain.run(method=p.method, preset=preset, data=data_path, out=run_dir, steps=steps, seed=seed,
                      progress=progress, **pl["overrides"])
         metrics = pd.read_csv(run_dir / "metrics.csv")
-        probe = run_probe(str(run_dir), probe_data,
-                          run_dir / f"probe_{_hash([str(probe_data), probe_epochs, seed, probe_protocol])}",
-                          seeds=probe_seeds, seed=seed, cfg=ProbeConfig(epochs=probe_epochs), progress=progress,
-                          name=p.name, protocol=probe_protocol)
+        if instrument == "pose":
+            probe = run_probe(str(run_dir), probe_data,
+                              run_dir / f"probe_{_hash([str(probe_data), probe_epochs, seed, probe_protocol])}",
+                              seeds=probe_seeds, seed=seed, cfg=ProbeConfig(epochs=probe_epochs),
+                              progress=progress, name=p.name, protocol=probe_protocol)
+            pose = _pose_columns(probe, probe_protocol)
+        else:
+            pose = _pose_columns(None, probe_protocol)
+            pose.update(_dense_columns(_dense_results(str(run_dir), p.name, dense_path, out, dense_cfg, seed,
+                                                      n_boot, progress)))
         held = {}
         if heldout_samples and p.method != "random":
             held = _heldout(run_dir, data_path, heldout_samples, seed)
@@ -258,20 +318,9 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
             cfg = EmbodiedConfig(encoder=str(run_dir), method=p.name, **emb_cfg)
             edf = run_embodied(cfg, run_dir / f"embodied_{_hash(emb_cfg)}", progress=progress)
             success = float(edf["value"].mean())
-        te, rd, rr = probe["translation_error"], probe["rotation_error_deg"], probe["rotation_error_rad"]
         row = {"ablation": name, "point": p.name, **p.settings(), "preset": preset, "steps": steps,
                "batch_size": batch_size, "scenes": scenes if data_path else 0,
-               "train_scenes": train_scenes, "seed": seed, "paper_row": p.paper_row,
-               "trans_err_mean": te["mean"], "trans_err_std": te["std"],
-               "rot_err_deg_mean": rd["mean"], "rot_err_deg_std": rd["std"],
-               "rot_err_rad_mean": rr["mean"], "rot_err_rad_std": rr["std"],
-               "probe_seeds": len(te["per_seed"]),
-               **{f"{k}_{end}": probe.get("interval", {}).get(m, {}).get(end, float("nan"))
-                  for k, m in (("trans_err", "translation_error"), ("rot_err_deg", "rotation_error_deg"))
-                  for end in ("lo", "hi")},  # 95 % over held-out scenes
-               "probe_protocol": probe_protocol,
-               "mean_predictor_trans": probe["mean_predictor"]["translation_error"],
-               "mean_predictor_rot_deg": probe["mean_predictor"]["rotation_error_deg"],
+               "train_scenes": train_scenes, "seed": seed, "paper_row": p.paper_row, **pose,
                "pretrain_loss": _final(metrics, "loss"),
                **{f"pretrain_loss_{t}": _final(metrics, f"loss/{t}") for t in LOSS_TERMS},
                "pretrain_psnr": _final(metrics, "metric/psnr"),
@@ -282,8 +331,106 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         atomic_write_json(ppath, {"params": point_params, "row": row, "environment": environment_info()})
         rows.append(row)
     df = pd.DataFrame(rows)
+    if instrument == "dense":
+        refs = [_dense_results(r, _label(r), dense_path, out, dense_cfg, seed, n_boot, progress)
+                for r in ("control:constant", *positive_controls)]
+        atomic_write_csv(out / "dense_reference.csv", pd.DataFrame([{"row": r[0]["row"], **_dense_columns(r)}
+                                                                    for r in refs]))
+        df = _attach_dense_differences(df, out, refs, n_boot)
     df = attach_paper(df, name)
     atomic_write_csv(out / f"ablation_{name}.csv", df)
+    return df
+
+
+def _pose_columns(probe: dict | None, protocol: str) -> dict:
+    """The pose probe's columns of a row (NaN throughout when the point was not pose-probed)."""
+    nan = float("nan")
+    if probe is None:
+        keys = ("trans_err_mean", "trans_err_std", "rot_err_deg_mean", "rot_err_deg_std", "rot_err_rad_mean",
+                "rot_err_rad_std", "trans_err_lo", "trans_err_hi", "rot_err_deg_lo", "rot_err_deg_hi",
+                "mean_predictor_trans", "mean_predictor_rot_deg")
+        return {**{k: nan for k in keys}, "probe_seeds": 0, "probe_protocol": protocol}
+    te, rd, rr = probe["translation_error"], probe["rotation_error_deg"], probe["rotation_error_rad"]
+    return {"trans_err_mean": te["mean"], "trans_err_std": te["std"],
+            "rot_err_deg_mean": rd["mean"], "rot_err_deg_std": rd["std"],
+            "rot_err_rad_mean": rr["mean"], "rot_err_rad_std": rr["std"],
+            "probe_seeds": len(te["per_seed"]),
+            **{f"{k}_{end}": probe.get("interval", {}).get(m, {}).get(end, nan)
+               for k, m in (("trans_err", "translation_error"), ("rot_err_deg", "rotation_error_deg"))
+               for end in ("lo", "hi")},  # 95 % over held-out scenes
+            "probe_protocol": protocol,
+            "mean_predictor_trans": probe["mean_predictor"]["translation_error"],
+            "mean_predictor_rot_deg": probe["mean_predictor"]["rotation_error_deg"]}
+
+
+def _label(encoder) -> str:
+    return encoder if isinstance(encoder, str) else type(encoder).__name__
+
+
+def _dense_config(options: dict | None):
+    from spa_lite.probe.dense import DenseProbeConfig
+
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"dense_options={options!r} must be a dict of DenseProbeConfig fields")
+    try:
+        return DenseProbeConfig(**(options or {}))
+    except TypeError as e:
+        allowed = [f.name for f in dataclasses.fields(DenseProbeConfig)]
+        raise ValueError(f"dense_options={options!r}: {e}; allowed keys: {allowed}") from None
+
+
+def _dense_results(encoder, label: str, data, out: Path, cfg, seed: int, n_boot: int,
+                   progress: bool) -> list[dict]:
+    """One row of the dense instrument: every readout of :data:`DENSE_READOUTS` (one feature extraction)."""
+    from spa_lite.probe.dense import run_dense_probe
+
+    shared: dict = {}
+    return [run_dense_probe(encoder, data, out / "dense" / f"{slug(label)}__{task}__{head}", task=task, head=head,
+                            cfg=cfg, seed=seed, name=label, n_boot=n_boot, progress=progress, shared=shared)
+            for task, head in DENSE_READOUTS]
+
+
+def _dense_columns(results: list[dict]) -> dict:
+    """``<task>_<metric>`` (the primary metric's held-out estimate), its ``_lo`` / ``_hi`` and ``<task>_fit``."""
+    from spa_lite.probe.dense import PRIMARY
+
+    cols = {}
+    for r in results:
+        m = PRIMARY[r["task"]]
+        iv = r["interval"][m]
+        cols.update({f"{r['task']}_{m}": iv["estimate"], f"{r['task']}_{m}_lo": iv["lo"],
+                     f"{r['task']}_{m}_hi": iv["hi"], f"{r['task']}_fit": r["fit"]["fit"]})
+    return cols
+
+
+def _attach_dense_differences(df: pd.DataFrame, out: Path, refs: list[list[dict]], n_boot: int) -> pd.DataFrame:
+    """Each point − the ``random`` point on the dense readouts (paired over held-out scenes, Holm over every
+    comparison of the ablation, references included): ``<task>_vs_random`` (positive: the point errs less),
+    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense/differences.csv``."""
+    from spa_lite.probe.dense import PRIMARY
+    from spa_lite.utils.io import read_json
+
+    df = df.copy()
+    if "random" not in set(df["point"]):
+        for task, _ in DENSE_READOUTS:
+            df[f"{task}_vs_random"] = float("nan")
+        return df
+    results = [read_json(out / "dense" / f"{slug(p)}__{t}__{h}" / "result.json")
+               for p in df["point"] for t, h in DENSE_READOUTS] + [r for ref in refs for r in ref]
+    from spa_lite.probe.dense import dense_differences
+
+    diffs = dense_differences(out / "dense", results, against=["random"], n_boot=n_boot)
+    atomic_write_csv(out / "dense" / "differences.csv", diffs)
+    for task, _ in DENSE_READOUTS:
+        m = PRIMARY[task]
+        vals = {}
+        for _, d in diffs[(diffs["task"] == task) & (diffs["metric"] == m)].iterrows():
+            other, sign = (d["a"], -1.0) if d["b"] == "random" else (d["b"], 1.0)  # report random − point
+            lo, hi = sorted((sign * d["lo"], sign * d["hi"]))
+            vals[other] = (sign * d["difference"], lo, hi, d["p_holm"], d["verdict"])
+        empty = (0.0, 0.0, 0.0, None, "the baseline itself")
+        for i, key in enumerate(("", "_lo", "_hi", "_p_holm", "_verdict")):
+            df[f"{task}_vs_random{key}"] = [vals.get(p, empty)[i] for p in df["point"]]
     return df
 
 
@@ -315,8 +462,20 @@ def paper_table(df: pd.DataFrame, name: str, digits: int = 2) -> pd.DataFrame:
         for c in ("color", "depth", "semantic"):
             out[f"{c[0].upper()}."] = [mark[bool(v)] if m == "spa" else "—" for v, m in zip(df[f"{c}_loss"], df["method"])]
     out[PAPER_COL] = [f"{v:.2f}" if v == v else "—" for v in df["paper_mean_sr"]]
-    for col, k, label in _OURS.values():
-        out[label] = [f"{m * k:.{digits}f}±{s * k:.{digits}f}" for m, s in zip(df[f"{col}_mean"], df[f"{col}_std"])]
+    if df["trans_err_mean"].notna().any():
+        for col, k, label in _OURS.values():
+            out[label] = [f"{m * k:.{digits}f}±{s * k:.{digits}f}" for m, s in zip(df[f"{col}_mean"], df[f"{col}_std"])]
+    for task, metric, label, _ in _DENSE_LABELS:
+        col = f"{task}_{metric}"
+        if col in df and df[col].notna().any():
+            out[f"ours: {label}"] = [f"{v:.{digits + 1}f} [{lo:.{digits + 1}f}, {hi:.{digits + 1}f}]"
+                                     for v, lo, hi in zip(df[col], df[f"{col}_lo"], df[f"{col}_hi"])]
+            if f"{task}_vs_random" in df and df[f"{task}_vs_random"].notna().any():
+                out[f"ours: {task} better than random by (Holm p)"] = [
+                    "—" if pt == "random" else f"{v:+.{digits + 1}f} [{lo:+.{digits + 1}f}, {hi:+.{digits + 1}f}] "
+                    f"(p={ph:.3f})" if ph is not None and ph == ph else f"{v:+.{digits + 1}f} (no verdict)"
+                    for pt, v, lo, hi, ph in zip(df["point"], df[f"{task}_vs_random"], df[f"{task}_vs_random_lo"],
+                                                 df[f"{task}_vs_random_hi"], df[f"{task}_vs_random_p_holm"])]
     if df["heldout_psnr"].notna().any():
         out["ours: held-out PSNR (dB)"] = [f"{v:.2f}" if v == v else "—" for v in df["heldout_psnr"]]
     if df["embodied_success"].notna().any():
@@ -324,12 +483,26 @@ def paper_table(df: pd.DataFrame, name: str, digits: int = 2) -> pd.DataFrame:
     return out
 
 
-def plot_ablation(df: pd.DataFrame, name: str):
-    """Pose errors per point (mean ± std over probe seeds; baselines grey) beside the paper's Mean S.R."""
+_DENSE_LABELS = (("normals", "angle_deg", "normal angle error [deg]", "normals, DPT probe"),
+                 ("depth", "abs_rel", "depth AbsRel [-] (scale-inv.)", "depth, DPT probe"))
+
+
+def read_reference(out_dir: str | Path) -> pd.DataFrame | None:
+    """The dense instrument's reference rows (constant control, positive controls) of an ablation folder."""
+    f = Path(out_dir) / "dense_reference.csv"
+    return pd.read_csv(f) if f.is_file() else None
+
+
+def plot_ablation(df: pd.DataFrame, name: str, reference: pd.DataFrame | None = None):
+    """Our instrument per point beside the paper's Mean S.R.: the pose errors (mean ± std over probe seeds),
+    or, for a dense-instrument run, the normal and depth errors with their 95 % intervals over held-out
+    scenes, the random-init line and ``reference``'s lines (constant control, positive controls)."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
     check_choice("ablation", name, sorted(ABLATIONS))
+    if "normals_angle_deg" in df and df["normals_angle_deg"].notna().any():
+        return _plot_dense(df, name, reference)
     base = df[df["method"] != "spa"]
     spa = df[df["method"] == "spa"]
     fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.8))
@@ -378,5 +551,62 @@ def plot_ablation(df: pd.DataFrame, name: str):
     return fig
 
 
-__all__ = ["Point", "ABLATIONS", "BASELINES", "points_of", "plan", "run_ablation", "attach_paper", "paper_table",
-           "plot_ablation", "PAPER_COL"]
+def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, 3, figsize=(14.5, 4.2))
+    x = np.arange(len(df))
+    rand = df[df["point"] == "random"]
+    for ax, (task, metric, label, title) in zip(axes[:2], _DENSE_LABELS):
+        col = f"{task}_{metric}"
+        v, lo, hi = df[col].to_numpy(float), df[f"{col}_lo"].to_numpy(float), df[f"{col}_hi"].to_numpy(float)
+        colors = ["C0" if m == "spa" else "0.6" for m in df["method"]]
+        ax.bar(x, v, color=colors, yerr=np.vstack([v - lo, hi - v]), capsize=3, ecolor="k")
+        if f"{task}_vs_random_p_holm" in df:  # mark the points Holm separates from random init
+            for i, (ph, d) in enumerate(zip(df[f"{task}_vs_random_p_holm"], df[f"{task}_vs_random"])):
+                if ph is not None and ph == ph and ph < 0.05:
+                    ax.annotate("▲" if d > 0 else "▼", (i, hi[i]), ha="center", va="bottom", fontsize=8)
+        handles = [_patch(c, l) for c, l in (("C0", "SPA points (ours)"), ("0.6", "MAE / random (same budget)"))]
+        if len(rand):
+            ax.axhline(float(rand[col].iloc[0]), color="0.3", ls="--", lw=1)
+            handles.append(Line2D([], [], color="0.3", ls="--", label="random init (same budget)"))
+        if reference is not None and col in reference:
+            for (_, r), c in zip(reference.iterrows(), ("k", "C2", "C4", "C5")):
+                lab = "constant map (control)" if r["row"] == "control:constant" else f"{r['row']} (positive control)"
+                ax.axhline(float(r[col]), color=c, ls="-." if c == "k" else ":", lw=1.2)
+                handles.append(Line2D([], [], color=c, ls="-." if c == "k" else ":", label=lab))
+        ax.set_xticks(x, df["point"], rotation=35, ha="right", fontsize=8)
+        ax.set_xlabel("ablation point")
+        ax.set_ylabel(f"held-out {label}")
+        ax.set_title(f"ours: {title} (lower is better; 95 % CI)", fontsize=9)
+        top = np.nanmax(np.concatenate([hi, reference[col].to_numpy(float)]) if reference is not None and col in reference
+                        else hi)
+        ax.set_ylim(0, top * 1.12)
+        ax.legend(handles=handles, fontsize=6.5, loc="lower right")
+    ax = axes[2]
+    has = df[df["paper_mean_sr"].notna()]
+    ax.bar(np.arange(len(has)), has["paper_mean_sr"], color="C3", label="paper row (our analogue)")
+    ax.set_xticks(np.arange(len(has)), [p if p == r else f"{p}\n≈ {r}" for p, r in zip(has["point"], has["paper_row"])],
+                  rotation=35, ha="right", fontsize=7)
+    if len(has):
+        ax.set_ylim(has["paper_mean_sr"].min() - 3, has["paper_mean_sr"].max() + 2)
+    ax.set_xlabel("ablation point (≈ paper row)")
+    ax.set_ylabel("VC-1 Mean S.R. [%] (paper)")
+    ax.set_title(f"paper: tab:{PAPER_TABLE[name].replace('_ablation', '-ablation')}", fontsize=9)
+    ax.legend(fontsize=7)
+    steps = sorted(set(df["steps"]))
+    fig.suptitle(f"Ablation '{name}' at {steps[0] if len(steps) == 1 else steps} pre-training steps: our dense probes "
+                 f"(▲/▼: differs from random init after Holm) vs the paper's VC-1 success", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def _patch(color: str, label: str):
+    from matplotlib.patches import Patch
+
+    return Patch(color=color, label=label)
+
+
+__all__ = ["Point", "ABLATIONS", "BASELINES", "INSTRUMENTS", "DENSE_READOUTS", "DENSE_POSITIVE", "points_of", "plan",
+           "run_ablation", "attach_paper", "paper_table", "plot_ablation", "read_reference", "PAPER_COL"]

@@ -447,34 +447,16 @@ def _paper_figures(p: dict[str, Any]) -> None:
 
 @register("06_ablations")
 def _ablations(p: dict[str, Any]) -> None:
-    import dataclasses
-
     from spa_lite import ablations
-    from spa_lite.embodied.runner import EmbodiedConfig
     from spa_lite.utils.paths import repo_path
-    from spa_lite.utils.validate import check_range
 
-    # run_ablation's checks before its first dataset, then the plan (configs of every point)
-    check_range("views", p["views"], 2, integer=True)
-    check_range("probe_epochs", p["probe_epochs"], 1, integer=True)
-    check_range("probe_seeds", p["probe_seeds"], 1, integer=True)
-    check_range("probe_scenes", p["probe_scenes"], 2, integer=True)
-    check_range("heldout_samples", p["heldout_samples"], 0, integer=True)
-    check_range("seed", p["seed"], 0, integer=True)
-    if not isinstance(p["embodied"], bool):
-        raise ValueError(f"embodied={p['embodied']!r} must be a bool (True or False)")
-    plans = ablations.plan(p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], seed=p["seed"],
-                           batch_size=p["batch_size"], points=p["points"], baselines=p["baselines"],
-                           mixes=p.get("mixes") or None)
-    if p["embodied"]:
-        opts = p["embodied_options"]
-        allowed = sorted(f.name for f in dataclasses.fields(EmbodiedConfig) if f.name not in ("encoder", "method"))
-        bad = sorted(set(opts) - set(allowed))
-        if bad:
-            raise ValueError(f"embodied_options={opts!r} has keys {bad}; allowed: {allowed} "
-                             f"(encoder and method are set per point)")
-        EmbodiedConfig(**{"tasks": ["button-press-topdown"], "demos": 5, "episodes": 5, "seeds": [100],
-                          "epochs": 20, **opts})
+    # run_ablation's own validator (one for the CLI, the notebook and the sweep), before its first dataset
+    plans = ablations.check_args(
+        p["ablation"], p["steps"], p["scenes"], p["views"], p["size"], probe_epochs=p["probe_epochs"],
+        probe_seeds=p["probe_seeds"], seed=p["seed"], embodied=p["embodied"], points=p["points"],
+        baselines=p["baselines"], batch_size=p["batch_size"], probe_scenes=p["probe_scenes"],
+        heldout_samples=p["heldout_samples"], embodied_options=p["embodied_options"], mixes=p.get("mixes") or None,
+        instrument=p.get("instrument", "pose"), dense_options=p.get("dense_options") or None)[0]
     # the pre-training run folders (named by configuration, as run_ablation names them): the baselines
     # and e.g. mr0.50-CDS recur across ablations, and two processes training one folder would corrupt it
     runs = repo_path(p["runs_dir"])

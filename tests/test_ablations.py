@@ -159,3 +159,69 @@ def test_embodied_option_scores_each_point_with_its_own_encoder(tmp_path, monkey
     (enc, method, tasks, demos, out), = seen
     assert enc == df["run_dir"].iloc[0] and method == "random" and demos == 3 and out.startswith(enc)
     assert "ours: Meta-World BC S.R. (%)" in A.paper_table(df, "loss").columns
+
+
+class _DepthTokens(__import__("torch").nn.Module):
+    """Patch tokens that *are* the patch's log-depth (read from the red channel): a positive control that
+    must beat random init on the dense depth probe."""
+
+    def forward_features(self, img):
+        import torch
+        import torch.nn.functional as F
+
+        logd = torch.log((img[:, :1] * 4.0).clamp_min(1e-3))
+        tok = F.pixel_unshuffle(logd, 8).flatten(2).transpose(1, 2)
+        return {"cls": tok.mean(1), "patch_tokens": tok}
+
+
+def _depth_in_red(s):
+    rgb = s["rgb"].clone()
+    rgb[:, 0] = s["depth"] / 4.0
+    return rgb
+
+
+def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_references(tmp_path, monkeypatch):
+    from spa_lite.probe.synthetic import PaintedViews
+
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data"))
+    dense = (PaintedViews(_depth_in_red, scenes=24, views=2, size=64, seed=0),
+             PaintedViews(_depth_in_red, scenes=8, views=2, size=64, seed=1))
+    kw = dict(steps=1, scenes=4, views=3, size=64, points=["mr0.50-CDS", "random"], instrument="dense",
+              dense_data=dense, dense_options={"epochs": 25}, positive_controls=[_DepthTokens()], n_boot=200,
+              progress=False)
+    with pytest.raises(ValueError, match="instrument='depth'.*allowed"):
+        A.run_ablation("loss", tmp_path / "bad", **{**kw, "instrument": "depth"})
+    with pytest.raises(ValueError, match="dense_options.*allowed keys"):
+        A.run_ablation("loss", tmp_path / "bad", **{**kw, "dense_options": {"epoch": 3}})
+    with pytest.raises(ValueError, match="positive_controls"):
+        A.run_ablation("loss", tmp_path / "bad", **{**kw, "positive_controls": [3]})
+    assert not (tmp_path / "bad").exists()
+    df = A.run_ablation("loss", tmp_path / "out", **kw)
+    assert df["trans_err_mean"].isna().all() and (df["probe_seeds"] == 0).all()  # no pose probe was run
+    for task, metric in (("normals", "angle_deg"), ("depth", "abs_rel")):
+        assert np.isfinite(df[f"{task}_{metric}"]).all()
+        assert (df[f"{task}_{metric}_lo"] <= df[f"{task}_{metric}"]).all()
+        assert (df[f"{task}_{metric}"] <= df[f"{task}_{metric}_hi"]).all()
+    r = df.set_index("point")
+    assert r.loc["random", "depth_vs_random"] == 0.0 and r.loc["random", "depth_vs_random_verdict"] == "the baseline itself"
+    ref = A.read_reference(tmp_path / "out").set_index("row")
+    assert list(ref.index) == ["control:constant", "_DepthTokens"]
+    # every row is paired with random init on the same images: the difference is the difference of the means
+    diffs = pd.read_csv(tmp_path / "out" / "dense" / "differences.csv")
+    assert len(diffs) == 6 and (diffs["holm_m"] == 6).all()  # (point, constant, control) × (normals, depth)
+    assert (diffs[["a", "b"]] == "random").any(axis=1).all()
+    d = diffs[(diffs["task"] == "depth") & diffs[["a", "b"]].isin(["_DepthTokens"]).any(axis=1)].iloc[0]
+    value = {"random": r.loc["random", "depth_abs_rel"], "_DepthTokens": ref.loc["_DepthTokens", "depth_abs_rel"]}
+    assert d["difference"] == pytest.approx(value[d["a"]] - value[d["b"]], abs=1e-9)
+    point_minus = r.loc["random", "depth_abs_rel"] - r.loc["mr0.50-CDS", "depth_abs_rel"]
+    assert r.loc["mr0.50-CDS", "depth_vs_random"] == pytest.approx(point_minus, abs=1e-9)
+    assert r.loc["mr0.50-CDS", "depth_vs_random_lo"] <= r.loc["mr0.50-CDS", "depth_vs_random_hi"]
+    table = A.paper_table(df, "loss")
+    assert "ours: depth better than random by (Holm p)" in table.columns and table.loc["random"].iloc[-1] == "—"
+    fig = A.plot_ablation(df, "loss", reference=A.read_reference(tmp_path / "out"))
+    labels = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    assert "_DepthTokens (positive control)" in labels and "constant map (control)" in labels
+    # a rerun reads every point and reference back
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "dense").glob("*/result.json")}
+    pd.testing.assert_frame_equal(A.run_ablation("loss", tmp_path / "out", **kw), df)
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "dense").glob("*/result.json")} == stamps

@@ -120,3 +120,20 @@ def test_the_committed_sensitivity_document_is_what_the_data_gives(tmp_path):
     write_report(dst)
     body = lambda p: p.read_text().split("\n", 1)[1]  # noqa: E731  (the first line names the folder)
     assert body(dst / "sensitivity.md") == body(src / "sensitivity.md")
+
+
+def test_a_dense_folder_named_for_a_budget_is_an_instrument_of_its_own(tmp_path, data):
+    from spa_lite.probe.sensitivity import dense_label, instrument_status
+
+    assert dense_label(tmp_path / "dense") is None and dense_label("x/dense_1000") == "1000 scenes"
+    assert dense_label("dense_v2") == "v2"
+    rows = {"zoo:sup-depth-5k": DepthTokens(), "random:tiny": NoiseTokens()}
+    _run(tmp_path, data, rows)
+    for name, enc in rows.items():
+        run_dense_probe(enc, data, tmp_path / "dense_1000" / name.replace(":", "_"), task="depth",
+                        cfg=DenseProbeConfig(), name=name, progress=False, n_boot=300)
+    out = write_report(tmp_path, n_boot=300)
+    status = instrument_status(out["sensitivity"])
+    assert status[("depth", "linear")] == "sees" and status[("depth", "linear (1000 scenes)")] == "sees"
+    text = (tmp_path / "sensitivity.md").read_text()
+    assert "## Every dense-probe row (1000 scenes)" in text

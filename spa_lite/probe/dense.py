@@ -141,7 +141,8 @@ def dense_inputs(source, dataset, image_size: int | None = None, batch_size: int
     if encoder is not None:
         was = encoder.training
         encoder.eval()
-        device = next(encoder.parameters()).device
+        first = next(encoder.parameters(), None)  # a parameter-free encoder (a fixed transform) runs on the CPU
+        device = first.device if first is not None else torch.device("cpu")
     maps, depth, K, scenes = [], [], [], []
     try:
         idx = list(range(len(dataset)))

@@ -22,7 +22,8 @@ power. Then the paper's question (SPA vs MAE vs random init, and the MAE→SPA a
 the instruments that see**, Holm-corrected over its own table.
 
 ``python -m spa_lite.probe.sensitivity ROOT`` reads ``ROOT/pose`` (a :func:`spa_lite.probe.run.run_probes`
-folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder), and writes
+folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder; ``ROOT/dense_<N>``: the same probes
+on N scenes, an instrument of its own), and writes
 ``ROOT/sensitivity.csv``, ``ROOT/question.csv`` and ``ROOT/sensitivity.md`` (generated from the data;
 never edited by hand). Every ``ROOT/embodied*`` comparison folder holding the embodied positive control
 (``zoo:sup-state-metaworld-5k``) and random init adds a Meta-World BC row (labelled with its budget).
@@ -42,11 +43,14 @@ from spa_lite.utils.io import atomic_write_csv, atomic_write_text, read_json
 
 # instrument → its positive controls, the one designated before any measurement first (issue 26: sup-xyz is
 # the pose probe's upper bound, sup-depth the dense probes'); every listed one is compared with random init
-POSITIVE = {"pose": ("zoo:sup-xyz-5k", "zoo:sup-depth-5k"), "depth": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k"),
-            "normals": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k")}
+# the dense probes also carry the controls' 2k snapshots: is the control seen at 2000 steps already?
+POSITIVE = {"pose": ("zoo:sup-xyz-5k", "zoo:sup-depth-5k"),
+            "depth": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k", "zoo:sup-depth-2k", "zoo:sup-xyz-2k"),
+            "normals": ("zoo:sup-depth-5k", "zoo:sup-xyz-5k", "zoo:sup-depth-2k", "zoo:sup-xyz-2k")}
 BASELINE = "random:tiny"
 # (a, b) pairs of the paper's question: SPA vs MAE at equal steps, MAE→SPA vs its MAE start, each vs random init
-QUESTION = [("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"), ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
+QUESTION = [("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"), ("zoo:spa-tiny-2k", "zoo:mae-tiny-2k"),
+            ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
             ("zoo:spa-tiny-5k", "random:tiny"), ("zoo:mae-tiny-5k", "random:tiny"),
             ("zoo:spa-tiny-maeinit-2k", "random:tiny")]
 
@@ -87,8 +91,17 @@ def pose_instruments(folder: str | os.PathLike, metric: str = "translation_error
     return list(out.values())
 
 
+def dense_label(folder: str | os.PathLike) -> str | None:
+    """The budget a ``dense*`` folder's name states: ``dense`` → None (the default probe set),
+    ``dense_1000`` → ``"1000 scenes"``, ``dense_<other>`` → ``"<other>"``."""
+    suffix = Path(folder).name[len("dense"):].lstrip("_")
+    return None if not suffix else f"{suffix} scenes" if suffix.isdigit() else suffix
+
+
 def dense_instruments(folder: str | os.PathLike) -> list[Instrument]:
-    """The dense probes' instruments, one per (task, head), from a run_dense_probes folder (controls left out)."""
+    """The dense probes' instruments, one per (task, head), from a run_dense_probes folder (controls left out);
+    a folder named for another budget (:func:`dense_label`) labels its readouts with it, e.g. ``dpt (1000 scenes)``."""
+    label = dense_label(folder)
     from spa_lite.probe.dense import METRICS, PRIMARY
 
     out: dict[tuple, Instrument] = {}
@@ -98,7 +111,8 @@ def dense_instruments(folder: str | os.PathLike) -> list[Instrument]:
             continue
         task, head = r["task"], r["head"]
         m = PRIMARY[task]
-        inst = out.setdefault((task, head), Instrument(task, head, m, lower_is_better=METRICS[task][m]))
+        readout = head if label is None else f"{head} ({label})"
+        inst = out.setdefault((task, head), Instrument(task, readout, m, lower_is_better=METRICS[task][m]))
         f = pd.read_csv(d.parent / "images.csv", dtype={"scene_id": str}).set_index(["scene_id", "image"])[m]
         inst.values[r["row"]] = f
         inst.fits[r["row"]] = r["fit"]["fit"]
@@ -272,8 +286,8 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
     insts = []
     if (root / "pose").is_dir():
         insts += pose_instruments(root / "pose")
-    if (root / "dense").is_dir():
-        insts += dense_instruments(root / "dense")
+    for d in _dense_folders(root):
+        insts += dense_instruments(d)
     extra = [r for d in sorted(root.glob("embodied*")) if (d / "result.json").is_file() for r in embodied_rows(d)]
     if not insts and not extra:
         raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
@@ -283,6 +297,11 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
     atomic_write_csv(root / "question.csv", q)
     atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)) + rows_markdown(root))
     return {"sensitivity": sens, "question": q}
+
+
+def _dense_folders(root: Path) -> list[Path]:
+    """``dense`` first, then every ``dense_*`` folder (another budget of the same probes)."""
+    return sorted((d for d in root.glob("dense*") if d.is_dir()), key=lambda d: (d.name != "dense", d.name))
 
 
 def rows_markdown(root: Path) -> str:
@@ -296,12 +315,13 @@ def rows_markdown(root: Path) -> str:
 
         parts += ["", "## Every pose-probe row (held-out error [95 % CI over scenes], train error, fit, collapse)", "",
                   md_table(probe_table(read_results(root / "pose")), index=False)]
-    if (root / "dense").is_dir():
+    for d in _dense_folders(root):
         from spa_lite.probe.dense import dense_table
 
-        res = [read_json(p) for p in sorted((root / "dense").glob("*/result.json"))]
-        parts += ["", "## Every dense-probe row (held-out [95 % CI over scenes], fit)", "",
-                  md_table(dense_table(res).fillna("-"), index=False)]
+        res = [read_json(p) for p in sorted(d.glob("*/result.json"))]
+        label = dense_label(d)
+        parts += ["", f"## Every dense-probe row{f' ({label})' if label else ''} (held-out [95 % CI over scenes], fit)",
+                  "", md_table(dense_table(res).fillna("-"), index=False)]
     return "\n".join(parts) + "\n"
 
 

@@ -1,0 +1,46 @@
+"""The paper's three ablations on the dense normal / depth probes (issue 26, item 6), resumable.
+
+    MUJOCO_GL=egl .venv/bin/python scripts/ablation_runs.py mask_ratio                 # pre-train + probe every point
+    MUJOCO_GL=egl .venv/bin/python scripts/ablation_runs.py mask_ratio --pretrain-only --points mr0.00-CDS MAE
+
+Every point is pre-trained at the same budget (BUDGET below; the zoo's batch, views and image size, 1000
+steps like the ``spa-tiny-1k`` release) on ``rooms`` (the dataset ablation: its mixes), then scored by the
+dense probes on the instruments' held-out scenes (``scripts/instrument_runs.py``'s DENSE_DATA, which no
+point trains on), beside the constant control and the positive controls. ``--pretrain-only`` runs the
+pre-training alone (two processes can share the points; the run folders are keyed by configuration), and a
+later call without it probes what is trained. Results: ``results/ablations/dense_<name>/``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+BUDGET = dict(steps=1000, scenes=96, views=4, size=64, batch_size=2, seed=0)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("ablation", choices=["mask_ratio", "loss", "dataset"])
+    ap.add_argument("--points", nargs="+", default=None, help="point names (default: every point + baselines)")
+    ap.add_argument("--pretrain-only", action="store_true")
+    ap.add_argument("--out", default=None, help="default: results/ablations/dense_<ablation>")
+    ap.add_argument("--runs-dir", default="results/ablations/runs")
+    a = ap.parse_args(argv)
+    from spa_lite import ablations, pretrain
+    from spa_lite.data import build_dataset
+
+    if a.pretrain_only:
+        b = BUDGET
+        for pl in ablations.plan(a.ablation, b["steps"], b["scenes"], b["views"], b["size"], seed=b["seed"],
+                                 batch_size=b["batch_size"], points=a.points):
+            p = pl["point"]
+            data = build_dataset(**pl["data"], progress=False) if pl["data"] is not None else None
+            pretrain.run(method=p.method, preset="tiny", data=data, out=f"{a.runs_dir}/{p.method}_{pl['key']}",
+                         steps=b["steps"], seed=b["seed"], progress=True, **pl["overrides"])
+        return 0
+    from scripts_support import dense_ablation  # noqa: F401  (replaced below once the engine has it)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

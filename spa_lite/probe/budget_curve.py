@@ -1,0 +1,142 @@
+"""At what budget does an instrument see its positive control? (issue 26, item 7)
+
+The dense probes score every snapshot of the same pre-training runs (the zoo's 1k / 2k / 5k releases
+and random init, which is step 0 of each) on two sizes of the held-out probe set: ``ROOT/dense`` (200
+scenes) and ``ROOT/dense_<N>`` (N scenes, e.g. 1000). Each point of the curve is *random init − the
+snapshot* in the probe's primary metric (positive: the snapshot errs less), paired over the held-out
+scenes, with its 95 % interval and a Holm correction over each probe set's table. A positive control's
+curve crossing zero marks the budget at which the instrument starts to see; a method's curve that stays
+on zero while its positive control's rises says the method, not the instrument, is what is missing.
+
+``python -m spa_lite.probe.budget_curve ROOT [--csv F] [--figure F]`` writes the curve as a CSV and a
+figure; both are generated from the probe folders and nothing else.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spa_lite.probe.sensitivity import BASELINE, _compare, _dense_folders, dense_instruments
+from spa_lite.stats import add_holm
+
+# recipe of a zoo release → (label, role); the step count is read from the release name
+RECIPES = {"sup-depth": ("sup-depth (positive control)", "control"),
+           "sup-xyz": ("sup-xyz (positive control)", "control"),
+           "spa-tiny": ("SPA", "method"), "mae-tiny": ("MAE", "method")}
+_RELEASE = re.compile(r"^zoo:(?P<recipe>.+)-(?P<k>\d+)k$")
+
+
+def parse_release(spec: str) -> tuple[str, int] | None:
+    """``zoo:spa-tiny-2k`` → (``spa-tiny``, 2000); None for anything that is not a recipe's snapshot."""
+    m = _RELEASE.match(spec)
+    if not m or m["recipe"] not in RECIPES:
+        return None
+    return m["recipe"], int(m["k"]) * 1000
+
+
+def curve_frame(root: str | Path, n_boot: int = 2000) -> pd.DataFrame:
+    """One row per (probe set, task, head, snapshot): random init − snapshot with its interval and Holm p
+    (over that probe set's rows). Columns: scenes, heldout_scenes, task, head, metric, recipe, label, role,
+    steps, better_by, lo, hi, p_value, p_holm, resolved_holm, failed_fit."""
+    rows = []
+    for folder in _dense_folders(Path(root)):
+        table = []
+        for inst in dense_instruments(folder):
+            if BASELINE not in inst.values:
+                continue
+            for spec in inst.values:
+                rec = parse_release(spec)
+                if rec is None:
+                    continue
+                c = _compare(inst, spec, BASELINE, n_boot)
+                failed = c["failed_fit"] is not None and spec in c["failed_fit"]
+                head = inst.readout.split(" (")[0]
+                table.append({"folder": folder.name, "heldout_scenes": c["n_scenes"], "task": inst.name,
+                              "head": head, "metric": inst.metric, "recipe": rec[0], "label": RECIPES[rec[0]][0],
+                              "role": RECIPES[rec[0]][1], "steps": rec[1], "better_by": c["a_better_by"],
+                              "lo": c["lo"], "hi": c["hi"], "p_value": None if failed else c["p_value"],
+                              "failed_fit": failed})
+        add_holm(table)
+        rows += table
+    if not rows:
+        raise ValueError(f"root={str(root)!r}: no dense probe folder with random init and zoo snapshots")
+    df = pd.DataFrame(rows).sort_values(["folder", "task", "head", "recipe", "steps"], kind="stable")
+    return df.reset_index(drop=True)
+
+
+def first_seen(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (probe set, task, head, recipe): the fewest steps at which the snapshot is better than random init
+    after Holm (NaN: at none of the measured steps)."""
+    out = []
+    for key, g in df.groupby(["folder", "heldout_scenes", "task", "head", "recipe", "label"], sort=False):
+        seen = g[(g["resolved_holm"] == True) & (g["better_by"] > 0)]  # noqa: E712 (None-aware)
+        out.append(dict(zip(["folder", "heldout_scenes", "task", "head", "recipe", "label"], key),
+                        steps_measured=", ".join(str(int(s)) for s in g["steps"]),
+                        first_seen=float(seen["steps"].min()) if len(seen) else float("nan")))
+    return pd.DataFrame(out)
+
+
+def plot_curve(df: pd.DataFrame):
+    """One panel per (task, head): random init − snapshot against pre-training steps, one line per recipe
+    and probe-set size (solid: the larger set), 95 % intervals; filled markers are resolved after Holm."""
+    import matplotlib.pyplot as plt
+
+    panels = list(dict.fromkeys(zip(df["task"], df["head"])))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
+    colors = {"sup-depth": "C2", "sup-xyz": "C4", "spa-tiny": "C0", "mae-tiny": "C1"}
+    sizes = sorted(df["heldout_scenes"].unique())
+    for ax, (task, head) in zip(axes[0], panels):
+        sub = df[(df["task"] == task) & (df["head"] == head)]
+        for (recipe, n), g in sub.groupby(["recipe", "heldout_scenes"], sort=False):
+            g = g.sort_values("steps")
+            ls = "-" if n == max(sizes) else "--"
+            off = (sizes.index(n) - (len(sizes) - 1) / 2) * 60  # side by side at each step
+            x = g["steps"].to_numpy(float) + off
+            y = g["better_by"].to_numpy(float)
+            err = np.vstack([y - g["lo"].to_numpy(float), g["hi"].to_numpy(float) - y])
+            ax.errorbar(x, y, yerr=err, color=colors.get(recipe, "k"), ls=ls, marker="o", mfc="none", capsize=3,
+                        lw=1.2, label=f"{RECIPES[recipe][0]}, {n} held-out scenes")
+            res = g["resolved_holm"].fillna(False).astype(bool).to_numpy() & (y > 0)
+            ax.plot(x[res], y[res], "o", color=colors.get(recipe, "k"))
+        ax.axhline(0, color="0.3", lw=0.8)
+        unit = "deg" if task == "normals" else "AbsRel"
+        ax.set_xlabel("pre-training steps (batch 2, 64 px; the zoo's runs)")
+        ax.set_ylabel(f"random init − snapshot [{unit}] (> 0: better)")
+        ax.set_title(f"{task}, {head} probe (filled: resolved after Holm)", fontsize=9)
+        ax.legend(fontsize=6.5, ncol=2)
+    fig.suptitle("When does the dense instrument see its positive control? (95 % paired scene-bootstrap intervals)",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m spa_lite.probe.budget_curve", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("root", help="folder holding dense/ and dense_<N>/ probe folders")
+    ap.add_argument("--csv", default=None, help="default: ROOT/budget_curve.csv")
+    ap.add_argument("--figure", default="figures/dense_budget_curve", help="PNG + PDF path without suffix")
+    a = ap.parse_args(argv)
+    from spa_lite.plots import save_figure
+    from spa_lite.utils.io import atomic_write_csv
+
+    try:
+        df = curve_frame(a.root)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    atomic_write_csv(Path(a.csv) if a.csv else Path(a.root) / "budget_curve.csv", df)
+    save_figure(plot_curve(df), a.figure)
+    print(first_seen(df).to_string(index=False))
+    return 0
+
+
+__all__ = ["RECIPES", "parse_release", "curve_frame", "first_seen", "plot_curve"]
+
+if __name__ == "__main__":
+    sys.exit(main())
