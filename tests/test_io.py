@@ -39,3 +39,18 @@ def test_temporaries_of_a_killed_writer_are_cleaned_on_the_next_write(tmp_path):
     os.utime(stale, (day_ago, day_ago))
     atomic_write_text(target, "new")
     assert not stale.exists() and fresh.exists() and target.read_text() == "new"
+
+
+def test_torch_saves_of_the_same_tensors_are_the_same_bytes(tmp_path):
+    import hashlib
+
+    import torch
+
+    from spa_lite.utils.io import atomic_torch_save
+
+    obj = {"w": torch.arange(6, dtype=torch.float16).reshape(2, 3), "meta": {"format": "x"}}
+    atomic_torch_save(obj, tmp_path / "a.pt")
+    atomic_torch_save(obj, tmp_path / "b.pt")  # another name, another temporary file
+    digest = [hashlib.sha256((tmp_path / n).read_bytes()).hexdigest() for n in ("a.pt", "b.pt")]
+    assert digest[0] == digest[1]
+    assert torch.equal(torch.load(tmp_path / "a.pt")["w"], obj["w"])

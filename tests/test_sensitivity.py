@@ -95,16 +95,38 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
 
     pc = EMBODIED_POSITIVE["metaworld"]
     diff = {"estimate": -30.0, "lo": -45.0, "hi": -12.0, "level": 0.95, "n_units": 30, "n_boot": 100, "p_value": 0.001}
-    summary = {"methods": {pc: {"tasks": {"assembly": {}, "hammer": {}}}},
+    iv = {"estimate": 50.0, "lo": 40.0, "hi": 60.0}
+    method = {"mean": iv, "tasks": {"assembly": iv, "hammer": iv}}
+    summary = {"methods": {pc: method, "random-tiny": method}, "pixel_methods": [pc, "random-tiny"],
+               "budget": {"label": "default"},
                "differences": [{"a": "random-tiny", "b": pc, "difference": diff, "resolvable_difference": 20.0}]}
     (tmp_path / "embodied").mkdir()
     (tmp_path / "embodied" / "result.json").write_text(json.dumps(summary))
     rows = embodied_rows(tmp_path / "embodied")
-    assert len(rows) == 1 and rows[0]["a"] == pc
+    assert len(rows) == 1 and rows[0]["a"] == pc and rows[0]["resolvable"] == 20.0
     assert rows[0]["a_better_by"] == 30.0 and (rows[0]["lo"], rows[0]["hi"]) == (12.0, 45.0)  # oriented: pc − random
     sens = sensitivity_table([], extra=rows)
     assert sens.iloc[0]["status"] == "seen"
-    assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc (? budget)"
+    assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc (default budget)"
+    # a CortexBench-schema comparison elsewhere, listed in embodied_sources.txt: DMC's row, resolvable from its interval
+    dmc = EMBODIED_POSITIVE["dmc"]
+    cb = {"per_task": {dmc: {"reacher-easy": {"mean": 8.0}}, "random-tiny": {"reacher-easy": {"mean": 1.0}}},
+          "intervals": {"methods": {dmc: iv, "random-tiny": iv},
+                        "differences": [{"a": dmc, "b": "random-tiny", "difference": {**diff, "estimate": 7.0,
+                                                                                     "lo": 2.0, "hi": 17.0}}]},
+          "budget": "default"}
+    (tmp_path / "dmc_cmp").mkdir()
+    (tmp_path / "dmc_cmp" / "result.json").write_text(json.dumps(cb))
+    root = tmp_path / "root"
+    root.mkdir()
+    (root / "embodied_sources.txt").write_text("# more comparisons\n../dmc_cmp\n")
+    (row,) = write_report(root)["sensitivity"].to_dict("records")
+    assert row["instrument"] == "dmc-bc (default budget)" and row["a_better_by"] == 7.0
+    assert row["metric"] == "score (points; 1 tasks: reacher-easy)"
+    assert row["resolvable"] == pytest.approx((1.959964 + 0.841621) * 15.0 / (2 * 1.959964), rel=1e-5)
+    (root / "embodied_sources.txt").write_text("../nowhere\n")
+    with pytest.raises(ValueError, match="nowhere.*not a comparison folder"):
+        write_report(root)
 
 
 def test_the_committed_sensitivity_document_is_what_the_data_gives(tmp_path):

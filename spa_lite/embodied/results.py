@@ -14,12 +14,17 @@ the outcome the ``value`` column counts), ``success_any``, ``first_success_step`
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pandas as pd
+
+from spa_lite.utils.io import read_json
 
 BENCHMARK = "metaworld"
 SUITE = "metaworld-lite"
 _RULE = re.compile(r"last (?:epoch|step)[^;,]*|max over evals[^;]*")  # a note's scoring rule
+RANDOM = ("random-tiny", "random:tiny")  # random init's names in the two comparison schemas
+CEILINGS = ("state-oracle",)
 COLUMNS = ["benchmark", "suite", "task", "method", "seed", "value", "value_raw", "scale", "note"]
 
 
@@ -87,4 +92,69 @@ def success_table(df: pd.DataFrame, decimals: int = 1) -> pd.DataFrame:
 
 
 __all__ = ["BENCHMARK", "SUITE", "COLUMNS", "result_row", "episode_frame", "score_rule", "to_frame", "task_means",
-           "success_table"]
+           "success_table", "RANDOM", "CEILINGS", "read_comparison", "random_of", "paired_of", "comparison_file", "result_schema"]
+
+
+# ----------------------------------------------------------------------------- one shape for a comparison
+def comparison_file(folder: Path) -> Path:
+    p = folder / "result.json"
+    return p if p.is_file() else folder / "comparison.json"
+
+
+def result_schema(r: dict) -> str | None:
+    """``"comparison"`` (Meta-World / kitchen / diffusion), ``"cortexbench"`` or None (another kind of result)."""
+    if "methods" in r and "pixel_methods" in r:
+        return "comparison"
+    if "per_task" in r and "intervals" in r:
+        return "cortexbench"
+    return None
+
+
+def read_comparison(folder: str | Path, r: dict | None = None) -> dict:
+    """One comparison folder's ``result.json`` in one shape, whichever engine wrote it:
+    ``{"methods": {m: {"mean": iv, "tasks": {task: estimate}}}, "ceiling": m | None, "differences":
+    [{"a", "b", "difference": iv, "verdict", "p_holm"}], "score": str, "budget": str}``.
+
+    Two schemas exist (issue 28 merges the engines): the Meta-World / kitchen / diffusion comparison
+    (``methods`` with per-task intervals) and the CortexBench suites' (``per_task`` means, ``intervals``).
+    ``r``: the file's contents when the caller has read it already."""
+    folder = Path(folder)
+    p = comparison_file(folder)
+    r = read_json(p) if r is None else r
+    budget = r.get("budget", "-")
+    if isinstance(budget, dict):
+        budget = budget.get("name") or budget.get("label") or "-"
+    out: dict = {"source": p, "budget": budget, "differences": []}
+    kind = result_schema(r)
+    if kind == "comparison":
+        order = list(r["pixel_methods"]) + ([r["ceiling"]] if r.get("ceiling") else [])
+        out["methods"] = {m: {"mean": r["methods"][m]["mean"],
+                              "tasks": {t: v["estimate"] for t, v in r["methods"][m]["tasks"].items()}} for m in order}
+        out["ceiling"] = r.get("ceiling")
+        out["score"] = r.get("score_rule", "success rate (%)")
+        out["differences"] = r.get("differences", [])
+    elif kind == "cortexbench":
+        means = r["intervals"]["methods"]
+        out["methods"] = {m: {"mean": means[m], "tasks": {t: v["mean"] for t, v in r["per_task"][m].items()}}
+                          for m in r["per_task"]}
+        out["ceiling"] = next((m for m in out["methods"] if m in CEILINGS), None)
+        out["score"] = r.get("score", "-")
+        out["differences"] = r["intervals"].get("differences", [])
+    else:
+        raise ValueError(f"folder={str(folder)!r}: {p.name} is neither a comparison nor a CortexBench result")
+    return out
+
+
+def random_of(methods) -> str | None:
+    return next((m for m in RANDOM if m in methods), None)
+
+
+def paired_of(cmp: dict, a: str, b: str) -> dict | None:
+    """The paired difference a − b from the recorded differences (either orientation)."""
+    for d in cmp["differences"]:
+        if (d["a"], d["b"]) == (a, b):
+            return d["difference"]
+        if (d["a"], d["b"]) == (b, a):
+            iv = d["difference"]
+            return {"estimate": -iv["estimate"], "lo": -iv["hi"], "hi": -iv["lo"]}
+    return None

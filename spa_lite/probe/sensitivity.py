@@ -25,8 +25,9 @@ the instruments that see**, Holm-corrected over its own table.
 folder) and ``ROOT/dense`` (a :func:`spa_lite.probe.dense.run_dense_probes` folder; ``ROOT/dense_<N>``: the same probes
 on N scenes, an instrument of its own), and writes
 ``ROOT/sensitivity.csv``, ``ROOT/question.csv`` and ``ROOT/sensitivity.md`` (generated from the data;
-never edited by hand). Every ``ROOT/embodied*`` comparison folder holding the embodied positive control
-(``zoo:sup-state-metaworld-5k``) and random init adds a Meta-World BC row (labelled with its budget).
+never edited by hand). Every ``ROOT/embodied*`` comparison folder, and every folder listed in
+``ROOT/embodied_sources.txt``, holding a suite's embodied positive control (:data:`EMBODIED_POSITIVE`) and
+random init adds that suite's BC row (labelled with its budget).
 """
 from __future__ import annotations
 
@@ -254,31 +255,57 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-EMBODIED_POSITIVE = {"metaworld": "zoo-sup-state-metaworld-5k"}
+# suite → its BC instrument's positive control (the method name in a comparison's result.json)
+EMBODIED_POSITIVE = {"metaworld": "zoo-sup-state-metaworld-5k", "dmc": "zoo-sup-state-dmc-reacher-5k"}
 EMBODIED_BASELINE = "random-tiny"
+EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
 
 def embodied_rows(folder: str | os.PathLike) -> list[dict]:
-    """Sensitivity rows of an embodied comparison folder (:func:`spa_lite.embodied.compare.run_comparison`'s
-    ``result.json``): positive control − random init in points of the mean success rate, with the
-    comparison's paired two-level interval, its resolvable difference and p-value."""
-    summary = read_json(Path(folder) / "result.json")
+    """Sensitivity rows of an embodied comparison folder (either schema: Meta-World / kitchen / diffusion's
+    or the CortexBench suites'; :func:`spa_lite.embodied.results.read_comparison`): positive control −
+    random init in points of the mean score, with the comparison's paired two-level interval, its
+    resolvable difference (from the interval when the file does not record one) and p-value."""
+    from spa_lite.embodied.results import paired_of, read_comparison
+
+    cmp = read_comparison(folder)
     rows = []
     for suite, pc in EMBODIED_POSITIVE.items():
-        for d in summary.get("differences", []):
-            if {d["a"], d["b"]} != {pc, EMBODIED_BASELINE}:
-                continue
-            sign = 1.0 if d["a"] == pc else -1.0
-            iv = d["difference"]
-            lo, hi = sorted((sign * iv["lo"], sign * iv["hi"]))
-            tasks = sorted(summary["methods"][pc]["tasks"])
-            budget = (summary.get("budget") or {}).get("label", "?")
-            rows.append({"instrument": f"{suite}-bc ({budget} budget)", "readout": "cls",
-                         "metric": f"success (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
-                         "b": EMBODIED_BASELINE, "a_better_by": sign * iv["estimate"], "lo": lo, "hi": hi,
-                         "n_scenes": iv["n_units"], "resolvable": d.get("resolvable_difference"),
-                         "p_value": iv.get("p_value"), "failed_fit": None})
+        if pc not in cmp["methods"] or EMBODIED_BASELINE not in cmp["methods"]:
+            continue
+        iv = paired_of(cmp, pc, EMBODIED_BASELINE)
+        if iv is None:
+            continue
+        full = next((d for d in cmp["differences"] if {d["a"], d["b"]} == {pc, EMBODIED_BASELINE}), {})
+        src = full.get("difference", {})
+        resolvable = full.get("resolvable_difference")
+        if resolvable is None:
+            resolvable = (z_quantile(0.975) + z_quantile(0.8)) * (iv["hi"] - iv["lo"]) / (2 * z_quantile(0.975))
+        tasks = sorted(cmp["methods"][pc]["tasks"])
+        what = "success" if suite == "metaworld" else "score"
+        rows.append({"instrument": f"{suite}-bc ({cmp['budget']} budget)", "readout": "cls",
+                     "metric": f"{what} (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
+                     "b": EMBODIED_BASELINE, "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
+                     "n_scenes": src.get("n_units"), "resolvable": resolvable, "p_value": src.get("p_value"),
+                     "failed_fit": None})
     return rows
+
+
+def embodied_folders(root: str | os.PathLike) -> list[Path]:
+    """``ROOT/embodied*`` comparison folders, then those listed in ``ROOT/embodied_sources.txt``."""
+    root = Path(root)
+    out = [d for d in sorted(root.glob("embodied*")) if (d / "result.json").is_file()]
+    listed = root / EMBODIED_SOURCES
+    if listed.is_file():
+        for line in listed.read_text().splitlines():
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            d = (root / line).resolve()
+            if not (d / "result.json").is_file():
+                raise ValueError(f"{listed}: {line!r} is not a comparison folder (no result.json at {d})")
+            out.append(d)
+    return out
 
 
 def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.DataFrame]:
@@ -288,7 +315,7 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
         insts += pose_instruments(root / "pose")
     for d in _dense_folders(root):
         insts += dense_instruments(d)
-    extra = [r for d in sorted(root.glob("embodied*")) if (d / "result.json").is_file() for r in embodied_rows(d)]
+    extra = [r for d in embodied_folders(root) for r in embodied_rows(d)]
     if not insts and not extra:
         raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
     sens = sensitivity_table(insts, n_boot=n_boot, extra=extra)

@@ -152,10 +152,13 @@ def safe_torch_load(path: str | os.PathLike, what: str = "file", map_location: A
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
+    """``torch.save`` atomically, byte-reproducibly: saved through a file object, the zip archive's inner folder
+    is torch's fixed ``archive/`` rather than the temporary file's random name (which made two saves of the
+    same tensors differ, and a re-released encoder change its sha256)."""
     import torch
 
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(obj, f)
 
 
 def atomic_write_csv(path: str | os.PathLike, df) -> None:
