@@ -4,9 +4,10 @@
     MUJOCO_GL=egl .venv/bin/python scripts/ablation_runs.py mask_ratio --pretrain-only --points mr0.00-CDS MAE
 
 Every point is pre-trained at the same budget (BUDGET below; the zoo's batch, views and image size, 1000
-steps like the ``spa-tiny-1k`` release) on ``rooms`` (the dataset ablation: its mixes), then scored by the
-dense probes on the instruments' held-out scenes (``scripts/instrument_runs.py``'s DENSE_DATA, which no
-point trains on), beside the constant control and the positive controls. ``--pretrain-only`` runs the
+steps like the ``spa-tiny-1k`` release) on ``rooms`` (the dataset ablation: its mixes), with MAE, random init
+and the ``sup-depth`` positive control trained on the same data at the same budget as points, then scored by
+the dense probes on the instrument's 1000-scene probe set (``spa_lite.probe.dense.INSTRUMENT_DATA``, which no
+point trains on), beside the constant control and the zoo's positive controls. ``--pretrain-only`` runs the
 pre-training alone (two processes can share the points; the run folders are keyed by configuration), and a
 later call without it probes what is trained. Results: ``results/ablations/dense_<name>/``.
 """
@@ -16,6 +17,7 @@ import argparse
 import sys
 
 BUDGET = dict(steps=1000, scenes=96, views=4, size=64, batch_size=2, seed=0)
+POSITIVE = ("zoo:sup-depth-2k", "zoo:sup-depth-5k")  # the zoo's positive controls, drawn as reference lines
 
 
 def main(argv=None) -> int:
@@ -25,6 +27,7 @@ def main(argv=None) -> int:
     ap.add_argument("--pretrain-only", action="store_true")
     ap.add_argument("--out", default=None, help="default: results/ablations/dense_<ablation>")
     ap.add_argument("--runs-dir", default="results/ablations/runs")
+    ap.add_argument("--dense-scenes", type=int, default=1000, help="scenes of the dense probe set (200 or 1000)")
     a = ap.parse_args(argv)
     from spa_lite import ablations, pretrain
     from spa_lite.data import build_dataset
@@ -32,13 +35,26 @@ def main(argv=None) -> int:
     if a.pretrain_only:
         b = BUDGET
         for pl in ablations.plan(a.ablation, b["steps"], b["scenes"], b["views"], b["size"], seed=b["seed"],
-                                 batch_size=b["batch_size"], points=a.points):
+                                 batch_size=b["batch_size"], points=a.points, controls=True):
             p = pl["point"]
             data = build_dataset(**pl["data"], progress=False) if pl["data"] is not None else None
             pretrain.run(method=p.method, preset="tiny", data=data, out=f"{a.runs_dir}/{p.method}_{pl['key']}",
                          steps=b["steps"], seed=b["seed"], progress=True, **pl["overrides"])
         return 0
-    from scripts_support import dense_ablation  # noqa: F401  (replaced below once the engine has it)
+    from spa_lite.probe.dense import INSTRUMENT_DATA
+    from spa_lite.plots import save_figure
+
+    b = BUDGET
+    dense = build_dataset(progress=True, **{**INSTRUMENT_DATA, "scenes": a.dense_scenes})
+    out = a.out or f"results/ablations/dense_{a.ablation}"
+    df = ablations.run_ablation(a.ablation, out, steps=b["steps"], scenes=b["scenes"], views=b["views"], size=b["size"],
+                                batch_size=b["batch_size"], seed=b["seed"], points=a.points, controls=True,
+                                instrument="dense", dense_data=dense, positive_controls=list(POSITIVE),
+                                runs_dir=a.runs_dir, progress=True)
+    print(ablations.paper_table(df, a.ablation).to_string())
+    print(ablations.dense_calibration(df))
+    save_figure(ablations.plot_ablation(df, a.ablation, reference=ablations.read_reference(out)),
+                f"figures/ablation_{a.ablation}_dense")
     return 0
 
 

@@ -17,8 +17,7 @@ ENCODERS = ["random:tiny", "zoo:mae-tiny-2k", "zoo:mae-tiny-5k", "zoo:spa-tiny-5
 POSE_DATA = dict(family="objects", scenes=1000, views=6, size=64, seed=0)  # the study's probe set
 # the dense rows add the 1k / 2k snapshots of the same runs: at how many steps is the positive control seen?
 DENSE_ENCODERS = ENCODERS + ["zoo:spa-tiny-1k", "zoo:spa-tiny-2k", "zoo:sup-depth-2k", "zoo:sup-xyz-2k"]
-DENSE_DATA = dict(mix={"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}, scenes=200, views=4,
-                  size=64, seed=7)  # scenes the zoo never trained on (its data is seed 0)
+from spa_lite.probe.dense import INSTRUMENT_DATA as DENSE_DATA  # noqa: E402  (scenes the zoo never trained on)
 
 
 def main(argv=None) -> int:

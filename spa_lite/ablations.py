@@ -52,7 +52,6 @@ PAPER_TABLE = {"mask_ratio": "mr_loss", "loss": "mr_loss", "dataset": "dataset_a
 INSTRUMENTS = ("pose", "dense")
 # the dense instrument's readouts: (task, head), each scored by its primary metric (lower is better)
 DENSE_READOUTS = (("normals", "dpt"), ("depth", "dpt"))
-DENSE_MIX = {"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}  # held-out scenes of every family
 DENSE_SEED_OFFSET = 7  # the dense probe's scenes use seed + 7: no point pre-trains on them
 DENSE_POSITIVE = ("zoo:sup-depth-2k",)  # the instrument's positive control (a calibrator, never a competitor)
 
@@ -73,7 +72,7 @@ class Point:
         m = dict(self.model)
         spa = self.method == "spa"
         return {"method": self.method, "mix": self.mix if self.method != "random" else "", "data_options": json.dumps(dict(self.data_options)),
-                "mask_ratio": m.get("mask_ratio", 0.5) if self.method != "random" else np.nan,
+                "mask_ratio": m.get("mask_ratio", 0.5) if self.method in ("spa", "mae") else np.nan,
                 **{f"{k}_loss": bool(m.get(f"{k}_loss", True)) if spa else False
                    for k in ("color", "depth", "semantic")}}
 
@@ -98,10 +97,13 @@ ABLATIONS: dict[str, tuple[Point, ...]] = {
                      data_options=(("diversity", "low"),), paper_row="Hypersim + RH20T")),
 }
 BASELINES = (Point("MAE", method="mae"), Point("random", method="random"))
+# the instrument's positive control trained *inside* the ablation: the same data, steps, batch and optimiser as
+# every point, on ground-truth depth the methods never see (a calibrator, never a competitor; ``controls=True``)
+CONTROLS = (Point("sup-depth", method="sup", model=(("model.target", "depth"),)),)
 
 
 def points_of(name: str, points: list[str] | None = None, baselines: bool = True,
-              mixes: dict[str, str] | None = None) -> list[Point]:
+              mixes: dict[str, str] | None = None, controls: bool = False) -> list[Point]:
     """The points of ablation ``name`` (restricted to ``points`` if given) plus the baselines. ``mixes``
     (``dataset`` only): more rows, name → mix, e.g. ``{"rooms+scannet": "rooms:0.5,scannet:/data/scans:0.5"}``
     (a real folder is a family: :mod:`spa_lite.data.folders`), pre-trained as the other dataset rows."""
@@ -117,8 +119,11 @@ def points_of(name: str, points: list[str] | None = None, baselines: bool = True
                 raise ValueError(f"mixes: {label!r} -> {mix!r}; allowed: a new row name (not {sorted(taken)}) -> a mix "
                                  f"string 'family:share,...'")
             extra.append(_spa(label, **_NO_SEM, mix=mix))
-    allowed = [p.name for p in (*ABLATIONS[name], *extra)] + ([b.name for b in BASELINES] if baselines else [])
-    pts = list(ABLATIONS[name]) + extra + (list(BASELINES) if baselines else [])
+    if not isinstance(controls, bool):
+        raise ValueError(f"controls={controls!r} must be a bool (True adds {[c.name for c in CONTROLS]})")
+    more = (list(BASELINES) if baselines else []) + (list(CONTROLS) if controls else [])
+    allowed = [p.name for p in (*ABLATIONS[name], *extra, *more)]
+    pts = list(ABLATIONS[name]) + extra + more
     if points:
         unknown = [p for p in points if p not in allowed]
         if unknown:
@@ -134,7 +139,7 @@ def _hash(obj: Any) -> str:
 
 def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 0, batch_size: int = 1,
          lr: float = 1e-3, preset: str = "tiny", points: list[str] | None = None, baselines: bool = True,
-         mixes: dict[str, str] | None = None) -> list[dict]:
+         mixes: dict[str, str] | None = None, controls: bool = False) -> list[dict]:
     """Validate everything and resolve every point: data parameters, configs, run-folder key (no work done)."""
     from spa_lite.data import resolve_params
 
@@ -142,12 +147,12 @@ def plan(name: str, steps: int, scenes: int, views: int, size: int, seed: int = 
     check_range("scenes", scenes, 1, integer=True)
     check_range("batch_size", batch_size, 1, integer=True)
     out = []
-    for p in points_of(name, points, baselines, mixes):
+    for p in points_of(name, points, baselines, mixes, controls):
         data = None if p.method == "random" else dict(mix=p.mix, scenes=scenes, views=views, size=size, seed=seed,
                                                      **dict(p.data_options))
         if data is not None:
             resolve_params(**data)  # raises ValueError for sizes/views/scenes the data API refuses
-        over = {**(dict(p.model) if p.method == "spa" else {}), "batch_size": batch_size, "lr": lr}
+        over = {**(dict(p.model) if p.method in ("spa", "sup") else {}), "batch_size": batch_size, "lr": lr}
         tree = make_config(p.method, preset, {"steps": steps, "seed": seed, **over})
         cfgs = {"encoder": tree.encoder, "model": tree.model, "train": tree.train}
         key = {"method": p.method, "preset": preset, "data": data,
@@ -188,7 +193,7 @@ def check_args(name: str, steps: int, scenes: int, views: int, size: int, *, pro
                probe_scenes: int = 12, probe_views: int | None = None, heldout_samples: int = 0,
                embodied_options: dict | None = None, probe_protocol: str = "controlled",
                mixes: dict[str, str] | None = None, instrument: str = "pose", dense_options: dict | None = None,
-               positive_controls: tuple | list = DENSE_POSITIVE, n_boot: int = 2000):
+               positive_controls: tuple | list = DENSE_POSITIVE, n_boot: int = 2000, controls: bool = False):
     """Every check :func:`run_ablation` makes before any work (the one validator of the CLI, notebook 06 and
     the sweep): returns the plan, the embodied options, the dense probe's config and the probe views."""
     from spa_lite.probe.protocol import get_protocol
@@ -211,7 +216,7 @@ def check_args(name: str, steps: int, scenes: int, views: int, size: int, *, pro
                          f"(e.g. {list(DENSE_POSITIVE)}) or encoder modules")
     if not isinstance(embodied, bool):
         raise ValueError(f"embodied={embodied!r} must be a bool (True or False)")
-    plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines, mixes)
+    plans = plan(name, steps, scenes, views, size, seed, batch_size, lr, preset, points, baselines, mixes, controls)
     emb_cfg = None
     if embodied:
         from spa_lite.embodied import EmbodiedConfig
@@ -236,15 +241,19 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                  embodied_options: dict | None = None, probe_protocol: str = "controlled",
                  mixes: dict[str, str] | None = None, instrument: str = "pose", dense_data: Any = None,
                  dense_options: dict | None = None, positive_controls: tuple | list = DENSE_POSITIVE,
-                 n_boot: int = 2000, progress: bool = True) -> pd.DataFrame:
+                 n_boot: int = 2000, controls: bool = False, progress: bool = True) -> pd.DataFrame:
     """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
 
     ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
     window views and early stopping — or "paper", Appendix F); it builds the probe data's views.
 
+    ``controls``: add :data:`CONTROLS` (``sup-depth``: the dense instrument's positive control pre-trained
+    on the ablation's own data at its budget) as points.
+
     ``instrument``: ``"pose"`` (the camera-pose probe, the default) or ``"dense"``: the normal and depth
     probes of :data:`DENSE_READOUTS` on ``dense_data`` (a dataset folder; None builds ``probe_scenes``
-    scenes of :data:`DENSE_MIX` at ``seed + 7``, which no point trains on), with ``dense_options``
+    scenes of the dense instrument's mix, ``spa_lite.probe.dense.INSTRUMENT_DATA``, at ``seed + 7``, which no
+    point trains on), with ``dense_options``
     (:class:`~spa_lite.probe.dense.DenseProbeConfig` fields). The constant control and
     ``positive_controls`` are probed on the same images (``<out_dir>/dense_reference.csv``), and every
     point and reference is paired against the ``random`` point over held-out scenes (``n_boot``
@@ -259,7 +268,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         embodied=embodied, points=points, baselines=baselines, batch_size=batch_size, lr=lr, preset=preset,
         probe_scenes=probe_scenes, probe_views=probe_views, heldout_samples=heldout_samples,
         embodied_options=embodied_options, probe_protocol=probe_protocol, mixes=mixes, instrument=instrument,
-        dense_options=dense_options, positive_controls=positive_controls, n_boot=n_boot)
+        dense_options=dense_options, positive_controls=positive_controls, n_boot=n_boot, controls=controls)
     out = Path(out_dir)
     runs = Path(runs_dir) if runs_dir is not None else out / "runs"
     params = dict(name=name, steps=steps, scenes=scenes, views=views, size=size, probe_epochs=probe_epochs,
@@ -269,7 +278,9 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     if instrument == "dense":  # enters a point's identity only when set: pose points keep their records
         from spa_lite.probe.run import load_splits
 
-        dense_path = (build_dataset(mix=DENSE_MIX, scenes=probe_scenes, views=probe_views, size=size,
+        from spa_lite.probe.dense import INSTRUMENT_DATA
+
+        dense_path = (build_dataset(mix=INSTRUMENT_DATA["mix"], scenes=probe_scenes, views=probe_views, size=size,
                                     seed=seed + DENSE_SEED_OFFSET, progress=False) if dense_data is None
                       else dense_data)
         params.update(instrument="dense", dense_data=load_splits(dense_path)[2], dense_options=dense_cfg.to_dict(),
@@ -561,13 +572,15 @@ def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
     for ax, (task, metric, label, title) in zip(axes[:2], _DENSE_LABELS):
         col = f"{task}_{metric}"
         v, lo, hi = df[col].to_numpy(float), df[f"{col}_lo"].to_numpy(float), df[f"{col}_hi"].to_numpy(float)
-        colors = ["C0" if m == "spa" else "0.6" for m in df["method"]]
+        colors = ["C0" if m == "spa" else "C2" if m == "sup" else "0.6" for m in df["method"]]
         ax.bar(x, v, color=colors, yerr=np.vstack([v - lo, hi - v]), capsize=3, ecolor="k")
         if f"{task}_vs_random_p_holm" in df:  # mark the points Holm separates from random init
             for i, (ph, d) in enumerate(zip(df[f"{task}_vs_random_p_holm"], df[f"{task}_vs_random"])):
                 if ph is not None and ph == ph and ph < 0.05:
                     ax.annotate("▲" if d > 0 else "▼", (i, hi[i]), ha="center", va="bottom", fontsize=8)
         handles = [_patch(c, l) for c, l in (("C0", "SPA points (ours)"), ("0.6", "MAE / random (same budget)"))]
+        if (df["method"] == "sup").any():
+            handles.append(_patch("C2", "sup-depth: positive control (same data and budget)"))
         if len(rand):
             ax.axhline(float(rand[col].iloc[0]), color="0.3", ls="--", lw=1)
             handles.append(Line2D([], [], color="0.3", ls="--", label="random init (same budget)"))
@@ -597,9 +610,24 @@ def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
     ax.legend(fontsize=7)
     steps = sorted(set(df["steps"]))
     fig.suptitle(f"Ablation '{name}' at {steps[0] if len(steps) == 1 else steps} pre-training steps: our dense probes "
-                 f"(▲/▼: differs from random init after Holm) vs the paper's VC-1 success", fontsize=10)
+                 f"(▲/▼: differs from random init after Holm) vs the paper's VC-1 success\n"
+                 f"{dense_calibration(df)}", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def dense_calibration(df: pd.DataFrame) -> str:
+    """In words, per dense readout: does the in-ablation positive control (``sup`` points) beat random init
+    after Holm — the instrument *sees* at this budget — or not (*blind at this budget*: no verdict)?"""
+    sup = df[df["method"] == "sup"]
+    if sup.empty or "normals_vs_random" not in df:
+        return "no in-ablation positive control: the instrument is not calibrated at this budget"
+    words = []
+    for task, _ in DENSE_READOUTS:
+        seen = [(ph is not None and ph == ph and ph < 0.05 and d > 0)
+                for ph, d in zip(sup[f"{task}_vs_random_p_holm"], sup[f"{task}_vs_random"])]
+        words.append(f"{task}: {'sees its positive control' if any(seen) else 'BLIND at this budget (no verdict)'}")
+    return "; ".join(words)
 
 
 def _patch(color: str, label: str):
@@ -608,5 +636,5 @@ def _patch(color: str, label: str):
     return Patch(color=color, label=label)
 
 
-__all__ = ["Point", "ABLATIONS", "BASELINES", "INSTRUMENTS", "DENSE_READOUTS", "DENSE_POSITIVE", "points_of", "plan",
-           "run_ablation", "attach_paper", "paper_table", "plot_ablation", "read_reference", "PAPER_COL"]
+__all__ = ["Point", "ABLATIONS", "BASELINES", "CONTROLS", "INSTRUMENTS", "DENSE_READOUTS", "DENSE_POSITIVE", "points_of", "plan",
+           "run_ablation", "attach_paper", "paper_table", "plot_ablation", "read_reference", "dense_calibration", "PAPER_COL"]

@@ -225,3 +225,25 @@ def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_refer
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "dense").glob("*/result.json")}
     pd.testing.assert_frame_equal(A.run_ablation("loss", tmp_path / "out", **kw), df)
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "dense").glob("*/result.json")} == stamps
+
+
+def test_the_in_ablation_positive_control_shares_the_budget_and_decides_blindness():
+    plans = A.plan("mask_ratio", steps=7, scenes=4, views=3, size=64, batch_size=2, controls=True)
+    by = {p["point"].name: p for p in plans}
+    sup = by["sup-depth"]
+    assert sup["point"].method == "sup" and sup["configs"]["model"].target == "depth"
+    assert sup["data"] == by["mr0.50-CDS"]["data"]  # the same scenes as every point
+    for p in plans:  # the same steps, batch, lr and seed
+        t = p["configs"]["train"]
+        assert (t.steps, t.batch_size, t.lr, t.seed) == (7, 2, 1e-3, 0)
+    assert np.isnan(sup["point"].settings()["mask_ratio"]) and not sup["point"].settings()["depth_loss"]
+    assert "sup-depth" not in {p["point"].name for p in A.plan("mask_ratio", 7, 4, 3, 64)}  # off by default
+    with pytest.raises(ValueError, match="controls='yes'"):
+        A.plan("mask_ratio", 7, 4, 3, 64, controls="yes")
+    # the calibration line: seen only when the control beats random init after Holm
+    df = pd.DataFrame({"point": ["mr0.50-CDS", "random", "sup-depth"], "method": ["spa", "random", "sup"],
+                       "normals_vs_random": [0.1, 0.0, 3.0], "normals_vs_random_p_holm": [0.9, None, 0.01],
+                       "depth_vs_random": [0.0, 0.0, -0.02], "depth_vs_random_p_holm": [0.9, None, 0.01]})
+    words = A.dense_calibration(df)
+    assert "normals: sees its positive control" in words and "depth: BLIND at this budget" in words
+    assert "not calibrated" in A.dense_calibration(df[df["method"] != "sup"])

@@ -110,18 +110,26 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
     assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc (default budget)"
     # a CortexBench-schema comparison elsewhere, listed in embodied_sources.txt: DMC's row, resolvable from its interval
     dmc = EMBODIED_POSITIVE["dmc"]
-    cb = {"per_task": {dmc: {"reacher-easy": {"mean": 8.0}}, "random-tiny": {"reacher-easy": {"mean": 1.0}}},
-          "intervals": {"methods": {dmc: iv, "random-tiny": iv},
+    spa, mae = "zoo-spa-tiny-maeinit-2k", "zoo-mae-tiny-2k"
+    cb = {"per_task": {m: {"reacher-easy": {"mean": 8.0}} for m in (dmc, "random-tiny", spa, mae)},
+          "intervals": {"methods": {m: iv for m in (dmc, "random-tiny", spa, mae)},
                         "differences": [{"a": dmc, "b": "random-tiny", "difference": {**diff, "estimate": 7.0,
-                                                                                     "lo": 2.0, "hi": 17.0}}]},
+                                                                                     "lo": 2.0, "hi": 17.0}},
+                                        {"a": mae, "b": spa, "difference": {**diff, "estimate": -3.0, "lo": -9.0,
+                                                                            "hi": 4.0, "p_value": 0.4}}]},
           "budget": "default"}
     (tmp_path / "dmc_cmp").mkdir()
     (tmp_path / "dmc_cmp" / "result.json").write_text(json.dumps(cb))
     root = tmp_path / "root"
     root.mkdir()
     (root / "embodied_sources.txt").write_text("# more comparisons\n../dmc_cmp\n")
-    (row,) = write_report(root)["sensitivity"].to_dict("records")
+    out = write_report(root)
+    (row,) = out["sensitivity"].to_dict("records")
     assert row["instrument"] == "dmc-bc (default budget)" and row["a_better_by"] == 7.0
+    # the paper's question on it, the comparison's own interval re-oriented to the question's (a, b)
+    (q,) = out["question"].to_dict("records")
+    assert (q["a"], q["b"]) == ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k") and q["a_better_by"] == 3.0
+    assert (q["lo"], q["hi"]) == (-4.0, 9.0) and q["verdict"] == "not resolved after Holm"
     assert row["metric"] == "score (points; 1 tasks: reacher-easy)"
     assert row["resolvable"] == pytest.approx((1.959964 + 0.841621) * 15.0 / (2 * 1.959964), rel=1e-5)
     (root / "embodied_sources.txt").write_text("../nowhere\n")

@@ -69,6 +69,10 @@ FIT_MARGIN = 0.9
 METRICS = {"depth": {"abs_rel": True, "delta1": False},
            "normals": {"angle_deg": True, "within_11.25": False, "within_22.5": False, "within_30": False}}
 PRIMARY = {"depth": "abs_rel", "normals": "angle_deg"}
+# the dense instrument's probe set (scripts/instrument_runs.py, scripts/ablation_runs.py): scenes of every family at a
+# seed no release or ablation point trains on (they use seed 0); ``scenes`` 200 is the default set, 1000 the large one
+INSTRUMENT_DATA = dict(mix={"rooms": 0.25, "tabletop": 0.25, "objects": 0.25, "metaworld": 0.25}, scenes=200, views=4,
+                       size=64, seed=7)
 SI_LAMBDA = 0.5  # the depth probe's scale-invariant log loss weight (probe3d's and Eigen et al.'s)
 
 
@@ -545,6 +549,6 @@ def dense_differences(out: str | os.PathLike, results: Sequence[dict], against: 
     return pd.DataFrame(rows)
 
 
-__all__ = ["TASKS", "HEADS", "DENSE_CONTROLS", "METRICS", "PRIMARY", "DenseProbeConfig", "dense_inputs",
+__all__ = ["INSTRUMENT_DATA", "TASKS", "HEADS", "DENSE_CONTROLS", "METRICS", "PRIMARY", "DenseProbeConfig", "dense_inputs",
            "make_head", "LinearDenseHead", "ResidualProbe", "constant_map", "dense_loss", "image_metrics", "fit_dense", "run_dense_probe",
            "run_dense_probes", "dense_table", "dense_differences", "is_dense_control", "parse_dense_control"]

@@ -194,12 +194,20 @@ def instrument_status(sensitivity: pd.DataFrame) -> dict[tuple[str, str], str]:
 
 
 def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pairs=QUESTION, n_boot: int = 2000,
-                   alpha: float = 0.05) -> pd.DataFrame:
+                   alpha: float = 0.05, extra: list[dict] | None = None) -> pd.DataFrame:
     """The paper's comparisons on every instrument that sees (Holm over this table); blind ones are listed
-    with no verdict."""
+    with no verdict. ``extra``: rows measured elsewhere (:func:`embodied_question_rows`), given no verdict
+    when their instrument does not see and corrected in the same family when it does."""
     status = instrument_status(sensitivity)  # an instrument sees when any of its positive controls is seen
     sees = {k for k, v in status.items() if v == "sees"}
     rows = []
+    for r in extra or []:
+        key = (r["instrument"], r["readout"])
+        if key not in sees:
+            rows.append({**r, "p_value": None,
+                         "verdict": f"no verdict: the instrument is {status.get(key, 'not calibrated')}"})
+        else:
+            rows.append({**r, "failed_fit": None})
     for inst in instruments:
         for a, b in pairs:
             if a not in inst.values or b not in inst.values:
@@ -291,6 +299,30 @@ def embodied_rows(folder: str | os.PathLike) -> list[dict]:
     return rows
 
 
+def embodied_question_rows(folder: str | os.PathLike, pairs=QUESTION) -> list[dict]:
+    """The paper's pairs (:data:`QUESTION`, encoder specs) as an embodied comparison measured them: each
+    pair both of whose methods it holds (a spec's method name there: ``zoo:x`` → ``zoo-x``), on the
+    instrument its positive control names, with the comparison's paired interval and p-value."""
+    from spa_lite.embodied.results import paired_of, read_comparison
+
+    cmp = read_comparison(folder)
+    inst = next((r["instrument"] for r in embodied_rows(folder)), None)
+    if inst is None:  # no positive control: not an instrument
+        return []
+    rows = []
+    for a, b in pairs:
+        ma, mb = a.replace(":", "-"), b.replace(":", "-")
+        iv = paired_of(cmp, ma, mb) if ma in cmp["methods"] and mb in cmp["methods"] else None
+        if iv is None:
+            continue
+        full = next((d for d in cmp["differences"] if {d["a"], d["b"]} == {ma, mb}), {})
+        rows.append({"instrument": inst, "readout": "cls", "metric": "score (points)", "a": a, "b": b,
+                     "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
+                     "n_scenes": full.get("difference", {}).get("n_units"),
+                     "p_value": full.get("difference", {}).get("p_value")})
+    return rows
+
+
 def embodied_folders(root: str | os.PathLike) -> list[Path]:
     """``ROOT/embodied*`` comparison folders, then those listed in ``ROOT/embodied_sources.txt``."""
     root = Path(root)
@@ -315,11 +347,12 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
         insts += pose_instruments(root / "pose")
     for d in _dense_folders(root):
         insts += dense_instruments(d)
-    extra = [r for d in embodied_folders(root) for r in embodied_rows(d)]
+    folders = embodied_folders(root)
+    extra = [r for d in folders for r in embodied_rows(d)]
     if not insts and not extra:
         raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
     sens = sensitivity_table(insts, n_boot=n_boot, extra=extra)
-    q = question_table(insts, sens, n_boot=n_boot)
+    q = question_table(insts, sens, n_boot=n_boot, extra=[r for d in folders for r in embodied_question_rows(d)])
     atomic_write_csv(root / "sensitivity.csv", sens)
     atomic_write_csv(root / "question.csv", q)
     atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)) + rows_markdown(root))
