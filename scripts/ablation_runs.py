@@ -9,12 +9,14 @@ and the ``sup-depth`` positive control trained on the same data at the same budg
 the dense probes on the instrument's 1000-scene probe set (``spa_lite.probe.dense.INSTRUMENT_DATA``, which no
 point trains on), beside the constant control and the zoo's positive controls. ``--pretrain-only`` runs the
 pre-training alone (two processes can share the points; the run folders are keyed by configuration), and a
-later call without it probes what is trained. Results: ``results/ablations/dense_<name>/``.
+later call without it probes what is trained. Results: ``results/ablations/dense_<name>/``; the probe rows of all
+three ablations in ``results/ablations/dense_rows/`` (a point the ablations share is probed once).
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 BUDGET = dict(steps=1000, scenes=96, views=4, size=64, batch_size=2, seed=0)
 POSITIVE = ("zoo:sup-depth-2k", "zoo:sup-depth-5k")  # the zoo's positive controls, drawn as reference lines
@@ -50,7 +52,7 @@ def main(argv=None) -> int:
     df = ablations.run_ablation(a.ablation, out, steps=b["steps"], scenes=b["scenes"], views=b["views"], size=b["size"],
                                 batch_size=b["batch_size"], seed=b["seed"], points=a.points, controls=True,
                                 instrument="dense", dense_data=dense, positive_controls=list(POSITIVE),
-                                runs_dir=a.runs_dir, progress=True)
+                                runs_dir=a.runs_dir, dense_dir=f"{Path(out).parent}/dense_rows", progress=True)
     print(ablations.paper_table(df, a.ablation).to_string())
     print(ablations.dense_calibration(df))
     save_figure(ablations.plot_ablation(df, a.ablation, reference=ablations.read_reference(out)),

@@ -241,7 +241,8 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                  embodied_options: dict | None = None, probe_protocol: str = "controlled",
                  mixes: dict[str, str] | None = None, instrument: str = "pose", dense_data: Any = None,
                  dense_options: dict | None = None, positive_controls: tuple | list = DENSE_POSITIVE,
-                 n_boot: int = 2000, controls: bool = False, progress: bool = True) -> pd.DataFrame:
+                 n_boot: int = 2000, controls: bool = False, dense_dir: str | Path | None = None,
+                 progress: bool = True) -> pd.DataFrame:
     """Run (or resume) ablation ``name``; write and return ``<out_dir>/ablation_<name>.csv``'s frame.
 
     ``probe_protocol``: the camera-pose probe's protocol (``spa_lite.probe.protocol``: "controlled" —
@@ -257,7 +258,9 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     (:class:`~spa_lite.probe.dense.DenseProbeConfig` fields). The constant control and
     ``positive_controls`` are probed on the same images (``<out_dir>/dense_reference.csv``), and every
     point and reference is paired against the ``random`` point over held-out scenes (``n_boot``
-    resamples), Holm over the ablation's comparisons (``<out_dir>/dense/differences.csv``).
+    resamples), Holm over the ablation's comparisons (``<out_dir>/dense_differences.csv``). The probe rows live
+    in ``dense_dir`` (default ``<out_dir>/dense``), one folder per (row, task, head) named for the row: ablations
+    that share points (the baselines, ``mr0.50-CDS``, the control) can share it, and each row is probed once.
     """
     from spa_lite.data import build_dataset, load_dataset
     from spa_lite.probe import ProbeConfig, run_probe
@@ -275,6 +278,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                   probe_seeds=probe_seeds, seed=seed, embodied=embodied, embodied_options=emb_cfg,
                   batch_size=batch_size, lr=lr, preset=preset, probe_scenes=probe_scenes, probe_views=probe_views,
                   heldout_samples=heldout_samples, probe_protocol=probe_protocol)
+    dense_root = Path(dense_dir) if dense_dir is not None else out / "dense"
     if instrument == "dense":  # enters a point's identity only when set: pose points keep their records
         from spa_lite.probe.run import load_splits
 
@@ -317,7 +321,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
             pose = _pose_columns(probe, probe_protocol)
         else:
             pose = _pose_columns(None, probe_protocol)
-            pose.update(_dense_columns(_dense_results(str(run_dir), p.name, dense_path, out, dense_cfg, seed,
+            pose.update(_dense_columns(_dense_results(str(run_dir), p.name, dense_path, dense_root, dense_cfg, seed,
                                                       n_boot, progress)))
         held = {}
         if heldout_samples and p.method != "random":
@@ -343,11 +347,11 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         rows.append(row)
     df = pd.DataFrame(rows)
     if instrument == "dense":
-        refs = [_dense_results(r, _label(r), dense_path, out, dense_cfg, seed, n_boot, progress)
+        refs = [_dense_results(r, _label(r), dense_path, dense_root, dense_cfg, seed, n_boot, progress)
                 for r in ("control:constant", *positive_controls)]
         atomic_write_csv(out / "dense_reference.csv", pd.DataFrame([{"row": r[0]["row"], **_dense_columns(r)}
                                                                     for r in refs]))
-        df = _attach_dense_differences(df, out, refs, n_boot)
+        df = _attach_dense_differences(df, out, dense_root, refs, n_boot)
     df = attach_paper(df, name)
     atomic_write_csv(out / f"ablation_{name}.csv", df)
     return df
@@ -390,13 +394,13 @@ def _dense_config(options: dict | None):
         raise ValueError(f"dense_options={options!r}: {e}; allowed keys: {allowed}") from None
 
 
-def _dense_results(encoder, label: str, data, out: Path, cfg, seed: int, n_boot: int,
+def _dense_results(encoder, label: str, data, dense_root: Path, cfg, seed: int, n_boot: int,
                    progress: bool) -> list[dict]:
     """One row of the dense instrument: every readout of :data:`DENSE_READOUTS` (one feature extraction)."""
     from spa_lite.probe.dense import run_dense_probe
 
     shared: dict = {}
-    return [run_dense_probe(encoder, data, out / "dense" / f"{slug(label)}__{task}__{head}", task=task, head=head,
+    return [run_dense_probe(encoder, data, dense_root / f"{slug(label)}__{task}__{head}", task=task, head=head,
                             cfg=cfg, seed=seed, name=label, n_boot=n_boot, progress=progress, shared=shared)
             for task, head in DENSE_READOUTS]
 
@@ -414,10 +418,11 @@ def _dense_columns(results: list[dict]) -> dict:
     return cols
 
 
-def _attach_dense_differences(df: pd.DataFrame, out: Path, refs: list[list[dict]], n_boot: int) -> pd.DataFrame:
+def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, refs: list[list[dict]],
+                              n_boot: int) -> pd.DataFrame:
     """Each point − the ``random`` point on the dense readouts (paired over held-out scenes, Holm over every
     comparison of the ablation, references included): ``<task>_vs_random`` (positive: the point errs less),
-    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense/differences.csv``."""
+    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense_differences.csv``."""
     from spa_lite.probe.dense import PRIMARY
     from spa_lite.utils.io import read_json
 
@@ -426,12 +431,12 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, refs: list[list[dict]
         for task, _ in DENSE_READOUTS:
             df[f"{task}_vs_random"] = float("nan")
         return df
-    results = [read_json(out / "dense" / f"{slug(p)}__{t}__{h}" / "result.json")
+    results = [read_json(dense_root / f"{slug(p)}__{t}__{h}" / "result.json")
                for p in df["point"] for t, h in DENSE_READOUTS] + [r for ref in refs for r in ref]
     from spa_lite.probe.dense import dense_differences
 
-    diffs = dense_differences(out / "dense", results, against=["random"], n_boot=n_boot)
-    atomic_write_csv(out / "dense" / "differences.csv", diffs)
+    diffs = dense_differences(dense_root, results, against=["random"], n_boot=n_boot)
+    atomic_write_csv(out / "dense_differences.csv", diffs)
     for task, _ in DENSE_READOUTS:
         m = PRIMARY[task]
         vals = {}

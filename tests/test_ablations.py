@@ -207,7 +207,7 @@ def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_refer
     ref = A.read_reference(tmp_path / "out").set_index("row")
     assert list(ref.index) == ["control:constant", "_DepthTokens"]
     # every row is paired with random init on the same images: the difference is the difference of the means
-    diffs = pd.read_csv(tmp_path / "out" / "dense" / "differences.csv")
+    diffs = pd.read_csv(tmp_path / "out" / "dense_differences.csv")
     assert len(diffs) == 6 and (diffs["holm_m"] == 6).all()  # (point, constant, control) × (normals, depth)
     assert (diffs[["a", "b"]] == "random").any(axis=1).all()
     d = diffs[(diffs["task"] == "depth") & diffs[["a", "b"]].isin(["_DepthTokens"]).any(axis=1)].iloc[0]
@@ -247,3 +247,22 @@ def test_the_in_ablation_positive_control_shares_the_budget_and_decides_blindnes
     words = A.dense_calibration(df)
     assert "normals: sees its positive control" in words and "depth: BLIND at this budget" in words
     assert "not calibrated" in A.dense_calibration(df[df["method"] != "sup"])
+
+
+def test_ablations_sharing_points_share_their_dense_rows(tmp_path, monkeypatch):
+    from spa_lite.probe.synthetic import PaintedViews
+
+    monkeypatch.setenv("SPA_LITE_DATA", str(tmp_path / "data"))
+    dense = (PaintedViews(_depth_in_red, scenes=12, views=2, size=64, seed=0),
+             PaintedViews(_depth_in_red, scenes=4, views=2, size=64, seed=1))
+    kw = dict(steps=1, scenes=4, views=3, size=64, points=["mr0.50-CDS", "random"], instrument="dense",
+              dense_data=dense, dense_options={"epochs": 2}, positive_controls=[], n_boot=100, progress=False,
+              dense_dir=tmp_path / "shared", runs_dir=tmp_path / "runs")
+    a = A.run_ablation("loss", tmp_path / "loss", **kw)
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "shared").glob("*/result.json")}
+    assert len(stamps) == 2 * 2 + 2  # two points and the constant, two readouts each
+    b = A.run_ablation("mask_ratio", tmp_path / "mr", **kw)  # mr0.50-CDS and random are the same runs
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "shared").glob("*/result.json")} == stamps
+    cols = ["point", "normals_angle_deg", "depth_abs_rel", "normals_vs_random"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    assert (tmp_path / "loss" / "dense_differences.csv").is_file() and (tmp_path / "mr" / "dense_differences.csv").is_file()
