@@ -320,6 +320,109 @@ def fig6_section(root: Path) -> list[str]:
             md_table(pd.DataFrame(rows), index=False), "", *extra]
 
 
+def budget_curve_section(root: Path) -> list[str]:
+    """The dense instrument's budget curve: random init − each snapshot, per probe-set size and step."""
+    f = root / "data" / "reported" / "instruments" / "budget_curve.csv"
+    if not f.is_file():
+        return []
+    d = pd.read_csv(f)
+    steps = sorted(int(x) for x in d["steps"].unique())
+    rows = []
+    for (_, n, task, head, label), g in d.groupby(["folder", "heldout_scenes", "task", "head", "label"], sort=False):
+        digits = 1 if task == "normals" else 3
+        row = {"held-out scenes": int(n), "probe": f"{task} ({head})", "snapshots of": label}
+        seen = []
+        for st in steps:
+            r = g[g["steps"] == st]
+            if r.empty:
+                row[f"{st} steps"] = "-"
+                continue
+            r = r.iloc[0]
+            res = bool(r["resolved_holm"]) if pd.notna(r["resolved_holm"]) else False
+            mark = " *" if res and r["better_by"] > 0 else " ▼" if res else ""
+            row[f"{st} steps"] = _cell(r["better_by"], r["lo"], r["hi"], digits) + mark
+            if res and r["better_by"] > 0:
+                seen.append(st)
+        row["first seen at"] = f"{min(seen)} steps" if seen else "not seen"
+        rows.append(row)
+    return ["## When the dense instrument sees (`python -m spa_lite.probe.budget_curve data/reported/instruments`)", "",
+            "Random init − each snapshot of the same pre-training runs (positive: the snapshot errs less; normals in "
+            "degrees, depth in AbsRel), paired over held-out scenes; `*` better and `▼` worse than random init after "
+            "Holm over each probe set's table. The probe sets differ in size only (200 or 1000 scenes, 10 % held "
+            "out; `spa_lite.probe.dense.INSTRUMENT_DATA`) "
+            "([`figures/dense_budget_curve.png`](../figures/dense_budget_curve.png); from "
+            "`data/reported/instruments/budget_curve.csv`).", "",
+            md_table(pd.DataFrame(rows), index=False), ""]
+
+
+ABLATION_TITLES = {"mask_ratio": "mask ratio (tab:mr_loss rows 1–5)", "loss": "loss components (tab:mr_loss rows 3, 6–8)",
+                   "dataset": "pre-training data (tab:dataset-ablation)"}
+
+
+def _setting(r) -> str:
+    if r.method == "sup":
+        return "ground-truth depth (positive control)"
+    if r.method == "random":
+        return "-"
+    if r.ablation == "dataset":
+        opts = "" if str(r.data_options) in ("{}", "nan") else f" {r.data_options}"
+        return f"{r.mix}{opts}"
+    if r.method == "mae":
+        return f"MAE on {r.mix}"
+    losses = "".join(k[0].upper() for k in ("color", "depth", "semantic") if bool(getattr(r, f"{k}_loss")))
+    return f"mask {r.mask_ratio:.2f}, losses {losses or '-'}"
+
+
+def _vs_random(r, task: str, digits: int) -> str:
+    if r.method == "random":
+        return "(the baseline)"
+    v, lo, hi, ph = (getattr(r, f"{task}_vs_random{k}") for k in ("", "_lo", "_hi", "_p_holm"))
+    mark = ""
+    if pd.notna(ph) and ph < 0.05:
+        mark = " *" if v > 0 else " ▼"
+    return f"{_cell(v, lo, hi, digits)}{mark} (p {_num(ph, 3)})" if pd.notna(ph) else f"{_cell(v, lo, hi, digits)} (no verdict)"
+
+
+def ablations_section(root: Path) -> list[str]:
+    """The paper's three ablations on the dense instrument, with the in-ablation positive control."""
+    from spa_lite.ablations import dense_calibration
+
+    base = root / "data" / "reported" / "ablations"
+    found = [(n, base / f"dense_{n}" / f"ablation_{n}.csv") for n in ABLATION_TITLES]
+    found = [(n, f) for n, f in found if f.is_file()]
+    if not found:
+        return []
+    out = ["## The paper's ablations on the dense instrument (`scripts/ablation_runs.py`)", "",
+           "Every point pre-trained at one budget (the steps, scenes, batch and image size in each table's file), "
+           "MAE, random init and the `sup-depth` positive control on the same data and budget; each scored by the "
+           "dense normal and depth probes (DPT heads) on the 1000-scene probe set and paired with random init over "
+           "held-out scenes, Holm over each ablation (`*` better, `▼` worse than random init after Holm). The "
+           "paper's VC-1 Mean S.R. is its own number for the row's counterpart, a different metric. A readout whose "
+           "positive control does not beat random init is blind at this budget and no verdict is drawn from it.", ""]
+    for name, f in found:
+        d = pd.read_csv(f)
+        steps = sorted(set(int(x) for x in d["steps"]))
+        rows = [{"point": r.point, "setting": _setting(r),
+                 "normal angle [deg, 95 %]": _cell(r.normals_angle_deg, r.normals_angle_deg_lo, r.normals_angle_deg_hi),
+                 "normals: better than random by": _vs_random(r, "normals", 1),
+                 "depth AbsRel [95 %]": _cell(r.depth_abs_rel, r.depth_abs_rel_lo, r.depth_abs_rel_hi, 3),
+                 "depth: better than random by": _vs_random(r, "depth", 3),
+                 "paper: VC-1 Mean S.R.": _num(r.paper_mean_sr, 2)} for r in d.itertuples()]
+        ref = f.parent / "dense_reference.csv"
+        refs = []
+        if ref.is_file():
+            for r in pd.read_csv(ref).itertuples():
+                refs.append(f"`{r.row}`: normals {_cell(r.normals_angle_deg, r.normals_angle_deg_lo, r.normals_angle_deg_hi)}"
+                            f" deg, depth {_cell(r.depth_abs_rel, r.depth_abs_rel_lo, r.depth_abs_rel_hi, 3)}")
+        out += [f"### {ABLATION_TITLES[name]}: `data/reported/ablations/dense_{name}/` ({', '.join(map(str, steps))} "
+                f"steps; [figure](../figures/ablation_{name}_dense.png))", "",
+                f"Calibration at this budget: {dense_calibration(d)}.", "",
+                md_table(pd.DataFrame(rows), index=False), ""]
+        if refs:
+            out += ["Reference rows on the same images: " + "; ".join(refs) + ".", ""]
+    return out
+
+
 def _iv_only(iv: dict | None) -> str:
     return "" if not iv else f"[{_num(iv['lo'], 2)}, {_num(iv['hi'], 2)}]"
 
@@ -350,7 +453,7 @@ def results_markdown(root: Path = REPO_ROOT) -> str:
              "These are small-budget measurements on a 2-core CPU machine, not the paper's claims; the paper's own "
              "numbers live apart in `data/paper/`. 95 % intervals throughout; an interval bound within 1e-9 of 0 "
              "counts as touching it.", ""]
-    for section in (instruments_section, embodied_section, kitchen_ceiling_section, vc1_section, fig6_section,
+    for section in (instruments_section, budget_curve_section, ablations_section, embodied_section, kitchen_ceiling_section, vc1_section, fig6_section,
                     releases_section, experts_section, decoding_section, cost_section):
         parts += section(root)
     return "\n".join(parts).rstrip() + "\n"
