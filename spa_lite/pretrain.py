@@ -32,13 +32,13 @@ import dataclasses
 import io
 import json
 import os
-import re
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import torch
 
+from spa_lite.utils.tyro_cli import one_line as _one_line
 from spa_lite.configs import METHODS, PRESETS as CONFIG_PRESETS, SIZES, PretrainConfig, make_config, to_dict
 from spa_lite.model.encoder import ViTEncoder, freeze
 from spa_lite.model.build import fresh_model
@@ -234,11 +234,6 @@ def _flat_flag_hint(argv: list[str]) -> str | None:
     return None
 
 
-def _one_line(boxed: str) -> str:
-    """tyro's framed error message as one line (frame and the closing help pointer dropped)."""
-    text = re.sub(r"[│╭╮╰╯─]+", " ", boxed)
-    text = re.split(r"For full helptext", text)[0]
-    return re.sub(r"\s+", " ", text).strip()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -190,7 +190,7 @@ def parse(argv: list[str]) -> tuple[str, EvalArgs]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from spa_lite.pretrain import _one_line
+    from spa_lite.utils.tyro_cli import one_line as _one_line
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     argv = list(sys.argv[1:] if argv is None else argv)

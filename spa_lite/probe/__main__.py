@@ -15,8 +15,11 @@ finished seeds.
 """
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass
+from typing import Annotated
+
+import tyro
 
 from spa_lite.probe.dense import DENSE_CONTROLS, HEADS, TASKS as DENSE_TASKS
 from spa_lite.probe.features import POOLINGS
@@ -26,47 +29,72 @@ from spa_lite.probe.tables import paired_differences, probe_table
 from spa_lite.probe.train import ProbeConfig
 
 
-def _list(values: list[str]) -> list[str]:
+def _list(values) -> list[str]:
     return [v.strip() for arg in values for v in arg.split(",") if v.strip()]
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m spa_lite.probe", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--encoder", action="append", default=[],
-                   help="run folder, checkpoint file or random:<preset>[:<seed>]; repeat or comma-separate")
-    p.add_argument("--data", required=True, help="dataset folder from spa_lite.data.build_dataset (train/val splits)")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--protocol", default=DEFAULT_PROTOCOL,
-                   help=f"one of {list(PROTOCOLS)} (default {DEFAULT_PROTOCOL}: early stopping on the last 10 %% of "
-                        f"training scenes; paper: Appendix F, all epochs)")
-    p.add_argument("--seeds", type=int, default=3, help="number of probe seeds (default 3, as the paper)")
-    p.add_argument("--seed", type=int, default=0, help="first probe seed")
-    p.add_argument("--epochs", type=int, default=100, help="probe epochs (paper: 100; the cap with early stopping)")
-    p.add_argument("--batch-size", type=int, default=64, help="pairs per step")
-    p.add_argument("--lr", type=float, default=1e-3, help="OneCycle max learning rate (paper: 1e-3)")
-    p.add_argument("--pooling", "--readout", dest="pooling", action="append", default=[],
-                   help=f"readout(s) / feature pooling(s): {list(POOLINGS)}, grid:K or attn[:H] (a learned "
-                        f"attentive pooling of the patch tokens, trained with the probe); repeat or comma-separate "
-                        f"(default cls, the paper's)")
-    p.add_argument("--controls", action="append", default=[],
-                   help="control rows: constant, noise, pixels8, pose:<sigma>; repeat or comma-separate")
-    p.add_argument("--image-size", type=int, default=None, help="resize views to this side before encoding")
-    p.add_argument("--translation-norm", default="mean", help="mean (divide by train mean |t|) or none")
-    p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples of held-out scenes (intervals)")
-    p.add_argument("--device", default="auto",
-                   help="auto (cuda when available) | cpu | cuda: where the frozen encoder and the probe run")
-    p.add_argument("--any-family", action="store_true",
-                   help="probe a dataset of another family than objects (or a mix); the protocols are defined on "
-                        "objects scenes, so this is refused without the flag")
-    p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
-    p.add_argument("--task", action="append", default=[],
-                   help=f"pose (default: the camera-pose probe) or the dense probes {list(DENSE_TASKS)}; "
-                        f"repeat or comma-separate (pose and dense tasks are run separately)")
-    p.add_argument("--head", action="append", default=[],
-                   help=f"dense probes' head(s) from {list(HEADS)} (default linear); repeat or comma-separate")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    return p.parse_args(argv)
+@dataclass
+class ProbeArgs:
+    """Probe frozen encoders: the zero-shot camera-pose probe (``--task pose``, the default) or the dense depth /
+    normal probes (``--task depth,normals``), with their control rows and paired scene-bootstrap intervals."""
+
+    data: str
+    """dataset folder from spa_lite.data.build_dataset (train/val splits)"""
+    out: str
+    """output folder"""
+    encoder: tuple[str, ...] = ()
+    """run folder, checkpoint file, zoo:NAME, timm:NAME or random:<preset>[:<seed>]; repeat or comma-separate"""
+    protocol: str = DEFAULT_PROTOCOL
+    """controlled (early stopping on the last 10 % of training scenes) or paper (Appendix F, all epochs)"""
+    seeds: int = 3
+    """number of probe seeds (3, as the paper)"""
+    seed: int = 0
+    """first probe seed"""
+    epochs: int = 100
+    """probe epochs (paper: 100; the cap with early stopping)"""
+    batch_size: int = 64
+    """pairs per step"""
+    lr: float = 1e-3
+    """OneCycle max learning rate (paper: 1e-3)"""
+    pooling: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--readout",))] = ()
+    """readout(s) / feature pooling(s): cls (the paper's; the default), mean, grid2x2, grid:K or attn[:H] (a learned
+    attentive pooling of the patch tokens, trained with the probe); repeat or comma-separate"""
+    controls: tuple[str, ...] = ()
+    """control rows: constant, noise, pixels8, pose:<sigma> (dense: constant, noise, pixels); repeat or comma-separate"""
+    image_size: int | None = None
+    """resize views to this side before encoding"""
+    translation_norm: str = "mean"
+    """mean (divide by the training pairs' mean |t|) or none"""
+    n_boot: int = 2000
+    """bootstrap resamples of held-out scenes (intervals)"""
+    device: str = "auto"
+    """auto (cuda when available) | cpu | cuda: where the frozen encoder and the probe run"""
+    any_family: bool = False
+    """probe a dataset of another family than objects (or a mix); the pose protocols are defined on objects
+    scenes, so this is refused without the flag"""
+    no_cache: bool = False
+    """do not read or write the feature cache"""
+    task: tuple[str, ...] = ()
+    """pose (the camera-pose probe; the default) or the dense probes depth, normals; repeat or comma-separate
+    (pose and dense tasks are run separately)"""
+    head: tuple[str, ...] = ()
+    """the dense probes' head(s): linear (the default), dpt; repeat or comma-separate"""
+    quiet: bool = False
+    """no progress bars"""
+
+
+# the help's lists are written out (tyro reads literal docstrings); they must stay the code's
+assert set(POOLINGS) >= {"cls", "mean"} and tuple(DENSE_TASKS) == ("depth", "normals") and tuple(HEADS) == ("linear", "dpt")
+assert set(PROTOCOLS) == {"controlled", "paper"}
+
+
+def parse_args(argv=None) -> ProbeArgs | int:
+    """The command line as :class:`ProbeArgs` (tyro), or the exit code of a refused one / of ``--help``."""
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    args, code = parse_cli(ProbeArgs, argv, prog="python -m spa_lite.probe", description=__doc__,
+                           config=(tyro.conf.UseAppendAction,))
+    return code if args is None else args
 
 
 def _dense_main(a, tasks: list[str]) -> int:
@@ -98,6 +126,8 @@ def main(argv=None) -> int:
     from spa_lite.utils.validate import check_out_dir
 
     a = parse_args(argv)
+    if isinstance(a, int):
+        return a
     try:
         check_out_dir("out", a.out)
     except ValueError as e:
