@@ -11,15 +11,78 @@ is allowed; ``info`` verifies every checksum and exits 1 if a sample is missing 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from dataclasses import dataclass
+from typing import Annotated, Union
+
+import tyro
+
+
+@dataclass
+class Build:
+    """build (or reuse / resume) a dataset folder"""
+
+    family: str | None = None
+    """rooms | tabletop | objects | metaworld, or a real folder: scannet:<dir> | nerfstudio:<dir>"""
+    mix: str | None = None
+    """e.g. rooms:0.5,tabletop:0.5 or rooms:0.5,scannet:<dir>:0.5 (instead of --family)"""
+    scenes: int = 8
+    """number of scenes (≥ 1)"""
+    views: int = 4
+    """views per sample (1–8)"""
+    size: int = 64
+    """image side in px (64–224, multiple of patch size)"""
+    seed: int = 0
+    """seed of the scenes, cameras and renders"""
+    out: str | None = None
+    """folder (default data/<family|mix>_<hash>)"""
+    frames: int | None = None
+    """trajectory length per scene (default 32)"""
+    interval: int | None = None
+    """frame interval between views (default per family)"""
+    view_sampling: str = "interval"
+    """interval (App. E.1: random start, fixed frame interval) or window (distinct random frames inside --window
+    consecutive frames)"""
+    window: int | None = None
+    """frames of the window for --view-sampling window (default frames // 4 + 1: a quarter of the trajectory, 90°
+    of the objects orbit)"""
+    samples_per_scene: int = 1
+    """samples drawn per scene"""
+    patch_size: int = 8
+    """the encoder's patch side the image size must be a multiple of"""
+    option: tuple[str, ...] = ()
+    """family option key=value (e.g. diversity=low, ceiling=false); repeatable"""
+
+
+@dataclass
+class Info:
+    """describe and verify a dataset folder"""
+
+    path: tyro.conf.Positional[str]
+    """a dataset folder"""
+
+
+@dataclass
+class Export:
+    """write a dataset folder in ScanNet's or nerfstudio's layout"""
+
+    path: tyro.conf.Positional[str]
+    """a dataset folder (spa_lite.data build)"""
+    format: str
+    """scannet | nerfstudio"""
+    out: str
+    """a new or empty folder"""
+
+
+Command = Union[Annotated[Build, tyro.conf.subcommand("build")], Annotated[Info, tyro.conf.subcommand("info")],
+                Annotated[Export, tyro.conf.subcommand("export")]]
 
 
 def _option(text: str):
     key, sep, value = text.partition("=")
     if not sep or not key:
-        raise argparse.ArgumentTypeError(f"--option {text!r} must look like key=value")
+        raise ValueError(f"option={text!r} must look like key=value (e.g. --option diversity=low)")
     try:
         return key, json.loads(value)
     except json.JSONDecodeError:
@@ -27,54 +90,27 @@ def _option(text: str):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.data", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    b = sub.add_parser("build", help="build (or reuse / resume) a dataset folder")
-    b.add_argument("--family", default=None, help="rooms | tabletop | objects | metaworld, or a real folder: "
-                                                  "scannet:<dir> | nerfstudio:<dir>")
-    b.add_argument("--mix", default=None, help="e.g. rooms:0.5,tabletop:0.5 or rooms:0.5,scannet:<dir>:0.5 "
-                                               "(instead of --family)")
-    b.add_argument("--scenes", type=int, default=8, help="number of scenes (≥ 1)")
-    b.add_argument("--views", type=int, default=4, help="views per sample (1–8)")
-    b.add_argument("--size", type=int, default=64, help="image side in px (64–224, multiple of patch size)")
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--out", default=None, help="folder (default data/<family|mix>_<hash>)")
-    b.add_argument("--frames", type=int, default=None, help="trajectory length per scene (default 32)")
-    b.add_argument("--interval", type=int, default=None, help="frame interval between views (default per family)")
-    b.add_argument("--view-sampling", default="interval",
-                   help="interval (App. E.1: random start, fixed frame interval) or window (distinct random "
-                        "frames inside --window consecutive frames)")
-    b.add_argument("--window", type=int, default=None,
-                   help="frames of the window for --view-sampling window (default frames // 4 + 1: a quarter "
-                        "of the trajectory, 90° of the objects orbit)")
-    b.add_argument("--samples-per-scene", type=int, default=1)
-    b.add_argument("--patch-size", type=int, default=8)
-    b.add_argument("--option", type=_option, action="append", default=[],
-                   help="family option key=value (e.g. diversity=low, ceiling=false); repeatable")
-    i = sub.add_parser("info", help="describe and verify a dataset folder")
-    i.add_argument("path")
-    e = sub.add_parser("export", help="write a dataset folder in ScanNet's or nerfstudio's layout")
-    e.add_argument("path", help="a dataset folder (spa_lite.data build)")
-    e.add_argument("--format", required=True, help="scannet | nerfstudio")
-    e.add_argument("--out", required=True, help="a new or empty folder")
-    args = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
 
+    args, code = parse_cli(Command, argv, prog="python -m spa_lite.data", description=__doc__,
+                           config=(tyro.conf.UseAppendAction,))
+    if args is None:
+        return code
     from spa_lite.data import build_dataset, verify
     from spa_lite.data.store import read_manifest
 
     try:
-        if args.cmd == "build":
+        if isinstance(args, Build):
             if args.family is None and args.mix is None:
                 raise ValueError("family=None and mix=None; allowed: --family F or --mix F:share,...")
             path = build_dataset(family=args.family, scenes=args.scenes, views=args.views, size=args.size,
                                  seed=args.seed, out=args.out, mix=args.mix, frames=args.frames,
                                  interval=args.interval, samples_per_scene=args.samples_per_scene,
                                  patch_size=args.patch_size, view_sampling=args.view_sampling,
-                                 window=args.window, **dict(args.option))
+                                 window=args.window, **dict(_option(o) for o in args.option))
             print(path)
             return 0
-        if args.cmd == "export":
+        if isinstance(args, Export):
             from spa_lite.data.folders import export_dataset
             from spa_lite.utils.validate import check_out_dir
 
