@@ -16,11 +16,13 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Union
 
 import numpy as np
 import torch
+import tyro
 
 
 # the catalogue (where releases live, their cards, the manifest), re-exported: spa_lite.zoo is the one name
@@ -294,30 +296,70 @@ def export_timm(name: str, out: str | Path, root: str | Path | None = None) -> P
     return out
 
 
+@dataclass
+class ListCmd:
+    """the shipped releases with their steps, CPU-hours and size"""
+
+
+@dataclass
+class ReleaseCmd:
+    """release a recipe's snapshot into data/encoders"""
+
+    recipe: tyro.conf.Positional[str]
+    """a recipe of spa_lite.zoo.RECIPES"""
+    step: tyro.conf.Positional[int]
+    """the snapshot's step"""
+    root: str = "results/zoo"
+    """where the recipes' run folders live"""
+    heldout: str | None = None
+    """held-out dataset folder for the card's report"""
+    max_samples: int = 16
+    """held-out samples the card's report scores"""
+
+
+@dataclass
+class VerifyCmd:
+    """check sha256 and reference features of releases (default all)"""
+
+    names: tyro.conf.Positional[tuple[str, ...]] = ()
+    """releases to check (none: all)"""
+
+
+@dataclass
+class RegenerateCmd:
+    """print the commands that rebuild a release"""
+
+    name: tyro.conf.Positional[str]
+    """a release"""
+
+
+@dataclass
+class ExportTimmCmd:
+    """write a release as a timm VisionTransformer state dict (.safetensors)"""
+
+    name: tyro.conf.Positional[str]
+    """a release"""
+    out: str
+    """the .safetensors file to write"""
+
+
+ZooCommand = Union[Annotated[ListCmd, tyro.conf.subcommand("list")], Annotated[ReleaseCmd, tyro.conf.subcommand("release")],
+                   Annotated[VerifyCmd, tyro.conf.subcommand("verify")],
+                   Annotated[RegenerateCmd, tyro.conf.subcommand("regenerate")],
+                   Annotated[ExportTimmCmd, tyro.conf.subcommand("export-timm")]]
+
+
 def main(argv: list[str] | None = None) -> int:
-    import argparse
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.zoo", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    sub.add_parser("list", help="the shipped releases with their steps, CPU-hours and size")
-    r = sub.add_parser("release", help="release a recipe's snapshot into data/encoders")
-    r.add_argument("recipe", choices=list(RECIPES))
-    r.add_argument("step", type=int)
-    r.add_argument("--root", default="results/zoo")
-    r.add_argument("--heldout", default=None, help="held-out dataset folder for the card's report")
-    r.add_argument("--max-samples", type=int, default=16)
-    v = sub.add_parser("verify", help="check sha256 and reference features of releases (default all)")
-    v.add_argument("names", nargs="*")
-    g = sub.add_parser("regenerate", help="print the commands that rebuild a release")
-    g.add_argument("name")
-    x = sub.add_parser("export-timm", help="write a release as a timm VisionTransformer state dict (.safetensors)")
-    x.add_argument("name")
-    x.add_argument("--out", required=True, help="the .safetensors file to write")
-    a = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+    from spa_lite.utils.validate import check_choice
+
+    a, code = parse_cli(ZooCommand, argv, prog="python -m spa_lite.zoo", description=__doc__)
+    if a is None:
+        return code
     try:
-        if a.cmd == "list":
+        if isinstance(a, ListCmd):
             broken = 0
             for n in list_releases():
                 try:
@@ -329,9 +371,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{n:24s} {c['method']:4s} step={c['step']:6d} cpu_h={c['cpu_hours']:.2f} "
                       f"{c['size_bytes'] / 1e6:.1f} MB sha256={c['sha256'][:12]}")
             return 1 if broken else 0
-        elif a.cmd == "release":
+        elif isinstance(a, ReleaseCmd):
+            check_choice("recipe", a.recipe, list(RECIPES))
             print(release(a.recipe, a.step, root=a.root, heldout=a.heldout, max_samples=a.max_samples))
-        elif a.cmd == "verify":
+        elif isinstance(a, VerifyCmd):
             bad = 0
             failed = 0
             for n in a.names or list_releases():
@@ -345,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
                 bad += not ok
                 print(f"{n:24s} {'ok' if ok else 'MISMATCH'} " + " ".join(f"{k}={x:.2e}" for k, x in agree.items()))
             return 2 if failed else 1 if bad else 0
-        elif a.cmd == "export-timm":
+        elif isinstance(a, ExportTimmCmd):
             from spa_lite.utils.validate import check_out_dir
 
             check_out_dir("out", Path(a.out).parent)
