@@ -23,11 +23,13 @@ failing cell and its error, and the path of the executed notebook, which keeps t
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+import tyro
 
 from spa_lite.sweep import KERNEL, check_parameters, error_line, execute_point
 from spa_lite.utils.env import environment_info
@@ -193,25 +195,50 @@ def estimate_table(budget: str = "paper", recount: bool = False, mfu: float | No
     return pd.DataFrame(rows)
 
 
+@dataclass
+class StudyArgs:
+    """Run (or resume) the main study: every stage's notebook at one budget, then its report."""
+
+    budget: str = "default"
+    """smoke | default | paper"""
+    out: str | None = None
+    """study folder (default results/study/<budget>)"""
+    only: tuple[str, ...] = ()
+    """run only this stage (repeatable); see --list"""
+    list_stages: Annotated[bool, tyro.conf.arg(name="list")] = False
+    """list the stages and their parameters"""
+    kernel: str = KERNEL
+    """Jupyter kernel"""
+    estimate: bool = False
+    """print the GPU-hours of every pre-training point of --budget from counted FLOPs, exit"""
+    recount: bool = False
+    """with --estimate: count the FLOPs now (paper: ~2 min, 10 GB on CPU) instead of the recorded ones"""
+    mfu: float | None = None
+    """with --estimate: assumed sustained share of the GPU's bf16 peak (default 0.3)"""
+
+
+@dataclass
+class ReportArgs:
+    """Write <out>/report.md and report.html from an existing study folder."""
+
+    out: str
+    """study folder (e.g. results/study/default)"""
+    n_boot: int = 2000
+    """bootstrap resamples of the verdicts' intervals"""
+
+
+PROG = "python -m spa_lite.study"
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.study", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--budget", default="default", help=f"one of {list(BUDGETS)} (default: default)")
-    ap.add_argument("--out", default=None, help="study folder (default results/study/<budget>)")
-    ap.add_argument("--only", action="append", default=None, metavar="STAGE",
-                    help="run only this stage (repeatable); see --list")
-    ap.add_argument("--list", action="store_true", help="list the stages and their parameters")
-    ap.add_argument("--kernel", default=KERNEL)
-    ap.add_argument("--estimate", action="store_true",
-                    help="print the GPU-hours of every pre-training point of --budget from counted FLOPs, exit")
-    ap.add_argument("--recount", action="store_true",
-                    help="with --estimate: count the FLOPs now (paper: ~2 min, 10 GB on CPU) instead of the recorded ones")
-    ap.add_argument("--mfu", type=float, default=None,
-                    help="with --estimate: assumed sustained share of the GPU's bf16 peak (default 0.3)")
+    from spa_lite.utils.tyro_cli import parse_cli
+
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["report"]:
         return report_main(argv[1:])
-    args = ap.parse_args(argv)
+    args, code = parse_cli(StudyArgs, argv, prog=PROG, description=__doc__, config=(tyro.conf.UseAppendAction,))
+    if args is None:
+        return code
     try:
         if args.budget not in BUDGETS:
             raise ValueError(f"budget={args.budget!r} is not allowed; choose one of {list(BUDGETS)}")
@@ -231,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
             hcols = [c for c in table.columns if c.endswith(" h @ " + f"{mfu:.0%}")]
             print("total GPU-hours: " + ", ".join(f"{c.split()[0]} {table[c].sum():.3g}" for c in hcols))
             return 0
-        if args.list:
+        if args.list_stages:
             out = Path(args.out or ROOT / "results" / "study" / args.budget)
             for s in STAGES:
                 print(f"{s.name:24s} {s.notebook:30s} " + (str(stage_parameters(s, args.budget, out))
@@ -241,11 +268,12 @@ def main(argv: list[str] | None = None) -> int:
         from spa_lite.utils.validate import check_out_dir
 
         check_out_dir("out", args.out)
-        records = run_study(args.budget, args.out, args.only, kernel=args.kernel)
+        records = run_study(args.budget, args.out, list(args.only) or None, kernel=args.kernel)
     except ValueError as e:  # one line, no usage: the message names the parameter and what is allowed
-        ap.exit(2, f"{ap.prog}: error: {e}\n")
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
     except StageFailed as e:
-        print(f"{ap.prog}: {e}", file=sys.stderr)
+        print(f"{PROG}: {e}", file=sys.stderr)
         return 1
     for r in records:
         print(f"{r['status']:8s} {r['seconds']:8.1f}s  {r['stage']}")
@@ -254,17 +282,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def report_main(argv: list[str]) -> int:
     """``python -m spa_lite.study report --out DIR``: rewrite DIR/report.md and report.html only."""
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.study report",
-                                 description="Write <out>/report.md and report.html from an existing study folder.")
-    ap.add_argument("--out", required=True, help="study folder (e.g. results/study/default)")
-    ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples of the verdicts' intervals")
-    args = ap.parse_args(argv)
     from spa_lite.study_report import write_report
+    from spa_lite.utils.tyro_cli import parse_cli
 
+    args, code = parse_cli(ReportArgs, argv, prog=f"{PROG} report")
+    if args is None:
+        return code
     try:
         paths = write_report(args.out, n_boot=args.n_boot)
     except ValueError as e:
-        ap.exit(2, f"{ap.prog}: error: {e}\n")
+        print(f"{PROG} report: error: {e}", file=sys.stderr)
+        return 2
     print(paths["md"])
     return 0
 

@@ -99,5 +99,4 @@ def test_gpu_hours_match_a_hand_computation_and_the_estimate_table(capsys):
     assert main(["--budget", "paper", "--estimate"]) == 0
     printed = capsys.readouterr().out
     assert "total GPU-hours" in printed and "h100 989 TFLOP/s" in printed
-    with pt.raises(SystemExit):
-        main(["--budget", "huge", "--estimate"])
+    assert main(["--budget", "huge", "--estimate"]) == 2  # refused with one line, as every CLI

@@ -118,8 +118,7 @@ def test_missing_stages_read_not_run_and_the_report_still_writes(tmp_path):
     assert study_main(["report", "--out", str(tmp_path)]) == 0
     md = (tmp_path / "report.md").read_text()
     assert md.count("**not run**") == len(vs) and (tmp_path / "report.html").is_file()
-    with pytest.raises(SystemExit):
-        study_main(["report", "--out", str(tmp_path / "nope")])
+    assert study_main(["report", "--out", str(tmp_path / "nope")]) == 2  # refused with one line
 
 
 def test_report_lines_links_and_html(tmp_path):
