@@ -24,7 +24,6 @@ Exit status: 0 when every point is done, 1 when a point failed (or still runs el
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import socket
@@ -33,7 +32,9 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Literal
+
+import tyro
 
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json, read_json
@@ -426,15 +427,61 @@ def sweep_status(out: str | os.PathLike) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- CLI
+@dataclass
+class StatusArgs:
+    """done / running / failed / pending per point of a sweep folder"""
+
+    out: tyro.conf.Positional[str]
+    """the sweep folder (its sweep.json and point folders)"""
+
+
+@dataclass
+class SweepArgs:
+    """Sweep a notebook over a parameter grid with papermill, one resumable folder per point."""
+
+    notebook: tyro.conf.Positional[str]
+    """the notebook to execute (its parameters cell is checked)"""
+    out: str
+    """sweep folder; one sub-folder per point"""
+    grid: tuple[str, ...] = ()
+    """NAME=V1,V2,...: a swept parameter and its values (repeatable; the grid is the product)"""
+    set: tuple[str, ...] = ()
+    """NAME=VALUE: a fixed parameter for every point (repeatable); {out_dir} in it is the point's folder"""
+    kernel: str = KERNEL
+    """Jupyter kernel"""
+    jobs: int | None = None
+    """points at once: local processes with cores//N threads each (default 1); with --executor submitit, the
+    most jobs running at once (default: no cap)"""
+    executor: Literal[EXECUTORS] = "local"
+    """local processes, or one submitit job per point"""
+    slurm_partition: str | None = None
+    """submitit: partition (default: the cluster's)"""
+    slurm_time: int | None = None
+    """submitit: minutes per point (240)"""
+    slurm_cpus: int | None = None
+    """submitit: CPU cores per point (4)"""
+    slurm_gpus: int | None = None
+    """submitit: GPUs per point (0)"""
+    slurm_mem: float | None = None
+    """submitit: memory per point in GB"""
+    submitit_cluster: Literal[CLUSTERS] | None = None
+    """submitit: slurm (default), local (subprocesses, no Slurm) or debug (in this process)"""
+
+
+PROG = "python -m spa_lite.sweep"
+
+
 def status_main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.sweep status",
-                                 description="done / running / failed / pending per point of a sweep folder")
-    ap.add_argument("out", help="the sweep folder (its sweep.json and point folders)")
-    args = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    args, code = parse_cli(StatusArgs, argv, prog=f"{PROG} status")
+    if args is None:
+        return code
     try:
         points = sweep_status(args.out)
     except ValueError as e:
-        ap.exit(2, f"{ap.prog}: error: {e}\n")
+        print(f"{PROG} status: error: {e}", file=sys.stderr)
+        return 2
     width = max(len(p["name"]) for p in points)
     for p in points:
         print(f"{p['state']:8s} {p['name']:{width}s}  {p['detail']}".rstrip())
@@ -444,32 +491,14 @@ def status_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from spa_lite.utils.tyro_cli import parse_cli
+
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["status"]:
         return status_main(argv[1:])
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.sweep", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("notebook", help="the notebook to execute (its parameters cell is checked)")
-    ap.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
-                    help="a swept parameter and its values (repeatable; the grid is the product)")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="a fixed parameter for every point (repeatable); {out_dir} in it is the point's folder")
-    ap.add_argument("--out", required=True, help="sweep folder; one sub-folder per point")
-    ap.add_argument("--kernel", default=KERNEL, help=f"Jupyter kernel (default {KERNEL})")
-    ap.add_argument("--jobs", type=int, default=None, metavar="N",
-                    help="points at once: local processes with cores//N threads each (default 1); "
-                         "with --executor submitit, the most jobs running at once (default: no cap)")
-    ap.add_argument("--executor", default="local", choices=EXECUTORS,
-                    help="local processes (default) or one submitit job per point")
-    slurm = ap.add_argument_group("submitit jobs (with --executor submitit)")
-    slurm.add_argument("--slurm-partition", default=None, metavar="NAME", help="partition (default: the cluster's)")
-    slurm.add_argument("--slurm-time", type=int, default=None, metavar="MIN", help="minutes per point (240)")
-    slurm.add_argument("--slurm-cpus", type=int, default=None, metavar="N", help="CPU cores per point (4)")
-    slurm.add_argument("--slurm-gpus", type=int, default=None, metavar="N", help="GPUs per point (0)")
-    slurm.add_argument("--slurm-mem", type=float, default=None, metavar="GB", help="memory per point")
-    slurm.add_argument("--submitit-cluster", default=None, choices=CLUSTERS,
-                       help="slurm (default), local (subprocesses, no Slurm) or debug (in this process)")
-    args = ap.parse_args(argv)
+    args, code = parse_cli(SweepArgs, argv, prog=PROG, description=__doc__, config=(tyro.conf.UseAppendAction,))
+    if args is None:
+        return code
     given = {k: v for k, v in dict(partition=args.slurm_partition, time_min=args.slurm_time, cpus=args.slurm_cpus,
                                    gpus=args.slurm_gpus, mem_gb=args.slurm_mem,
                                    cluster=args.submitit_cluster).items() if v is not None}
@@ -483,7 +512,8 @@ def main(argv: list[str] | None = None) -> int:
                             base=parse_assignments(args.set, multi=False), kernel=args.kernel, jobs=args.jobs,
                             executor=args.executor, slurm=SlurmOptions(**given))
     except ValueError as e:  # one line, no usage: the message names the parameter and what is allowed
-        ap.exit(2, f"{ap.prog}: error: {e}\n")
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
     for r in records:
         note = r.get("error") or r.get("detail") or ""
         print(f"{r['status']:8s} {r['folder']}  {note}".rstrip())

@@ -239,9 +239,7 @@ def test_malformed_grid_fails_before_anything_runs(tmp_path, monkeypatch, capsys
         SlurmOptions(cluster="pbs")
     for argv, msg in [(["--grid", "x="], "--grid x has no values"), (["--grid", "x=1", "--slurm-cpus", "2"],
                                                                       "need --executor submitit")]:
-        with pytest.raises(SystemExit) as e:
-            main([str(nb), *argv, "--out", str(out)])
-        assert e.value.code == 2 and msg in capsys.readouterr().err
+        assert main([str(nb), *argv, "--out", str(out)]) == 2 and msg in capsys.readouterr().err
     assert not out.exists()
 
 
