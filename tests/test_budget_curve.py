@@ -63,3 +63,11 @@ def test_a_folder_without_random_init_or_snapshots_is_refused(tmp_path):
     _row(tmp_path / "dense", "zoo:spa-tiny-5k", "normals", np.ones(8))
     with pytest.raises(ValueError, match="random init and zoo snapshots"):
         B.curve_frame(tmp_path)
+
+
+def test_the_cli_writes_the_csv_and_figure_and_refuses_an_empty_root(root, tmp_path, capsys):
+    assert B.main([str(root), "--csv", str(tmp_path / "c.csv"), "--figure", str(tmp_path / "fig")]) == 0
+    assert len(pd.read_csv(tmp_path / "c.csv")) == 8 and (tmp_path / "fig.png").is_file()
+    assert "first_seen" in capsys.readouterr().out
+    (tmp_path / "empty").mkdir()
+    assert B.main([str(tmp_path / "empty")]) == 2 and "no dense probe folder" in capsys.readouterr().err

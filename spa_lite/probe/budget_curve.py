@@ -13,13 +13,14 @@ figure; both are generated from the probe folders and nothing else.
 """
 from __future__ import annotations
 
-import argparse
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import tyro
 
 from spa_lite.probe.sensitivity import BASELINE, _compare, _dense_folders, dense_instruments
 from spa_lite.stats import add_holm
@@ -115,16 +116,26 @@ def plot_curve(df: pd.DataFrame):
     return fig
 
 
+@dataclass
+class CurveArgs:
+    """Write the dense instrument's budget curve (CSV and figure) from ROOT's dense probe folders."""
+
+    root: tyro.conf.Positional[str]
+    """folder holding dense/ and dense_<N>/ probe folders"""
+    csv: str | None = None
+    """default: ROOT/budget_curve.csv"""
+    figure: str = "figures/dense_budget_curve"
+    """PNG + PDF path without suffix"""
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.probe.budget_curve", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("root", help="folder holding dense/ and dense_<N>/ probe folders")
-    ap.add_argument("--csv", default=None, help="default: ROOT/budget_curve.csv")
-    ap.add_argument("--figure", default="figures/dense_budget_curve", help="PNG + PDF path without suffix")
-    a = ap.parse_args(argv)
     from spa_lite.plots import save_figure
     from spa_lite.utils.io import atomic_write_csv
+    from spa_lite.utils.tyro_cli import parse_cli
 
+    a, code = parse_cli(CurveArgs, argv, prog="python -m spa_lite.probe.budget_curve", description=__doc__)
+    if a is None:
+        return code
     try:
         df = curve_frame(a.root)
     except ValueError as e:
