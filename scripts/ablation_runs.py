@@ -19,7 +19,10 @@ import sys
 from pathlib import Path
 
 BUDGET = dict(steps=1000, scenes=96, views=4, size=64, batch_size=2, seed=0)
-POSITIVE = ("zoo:sup-depth-2k", "zoo:sup-depth-5k")  # the zoo's positive controls, drawn as reference lines
+POSITIVE = ("zoo:sup-depth-2k",)  # the zoo's positive control, drawn as a reference line
+# one learning rate instead of the instrument's grid (1e-3, 1e-2): on the 1000-scene set 1e-3 won every row of the
+# instrument's table, and 1e-2 left the depth probe at the constant; every row of an ablation uses the same probe
+DENSE_OPTIONS = {"lr_grid": [1e-3]}
 
 
 def main(argv=None) -> int:
@@ -52,6 +55,7 @@ def main(argv=None) -> int:
     df = ablations.run_ablation(a.ablation, out, steps=b["steps"], scenes=b["scenes"], views=b["views"], size=b["size"],
                                 batch_size=b["batch_size"], seed=b["seed"], points=a.points, controls=True,
                                 instrument="dense", dense_data=dense, positive_controls=list(POSITIVE),
+                                dense_options=DENSE_OPTIONS,
                                 runs_dir=a.runs_dir, dense_dir=f"{Path(out).parent}/dense_rows", progress=True)
     print(ablations.paper_table(df, a.ablation).to_string())
     print(ablations.dense_calibration(df))
