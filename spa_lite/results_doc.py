@@ -480,15 +480,20 @@ def headline_markdown(root: Path = REPO_ROOT) -> str:
         best = g.sort_values("a_better_by", ascending=False).iloc[0]
         qq = q[(q.instrument == inst) & (q.readout == ro)]
 
+        sees = status_words(best.status) == "**sees**"
+
         def verdict(a, b):
             v = qq[(qq.a == a) & (qq.b == b)]
-            return v.verdict.iloc[0] if len(v) else "no verdict: blind at this budget"
+            if len(v):
+                return v.verdict.iloc[0]
+            return "not measured on this instrument" if sees else "no verdict: blind at this budget"
         digits = 1 if "bc" in inst else 3
         rows.append({"instrument (readout)": f"{inst} ({ro})",
                      "best positive control − random init [95 %]":
                          f"{best.a} {_cell(best.a_better_by, best.lo, best.hi, digits)}",
                      "status": status_words(best.status),
                      "SPA-5k vs MAE-5k": verdict("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"),
+                     "MAE→SPA-2k vs its MAE-2k start": verdict("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
                      "MAE→SPA-2k vs random init": verdict("zoo:spa-tiny-maeinit-2k", "random:tiny")})
     table = md_table(pd.DataFrame(rows), index=False)
     return "\n".join([HEAD_BEGIN, "", table, "", "Every table, with its source file: "
