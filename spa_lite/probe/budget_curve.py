@@ -83,36 +83,48 @@ def first_seen(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def plot_curve(df: pd.DataFrame):
-    """One panel per (task, head): random init − snapshot against pre-training steps, one line per recipe
-    and probe-set size (solid: the larger set), 95 % intervals; filled markers are resolved after Holm."""
+    """A grid of panels (rows: task, columns: head): random init − snapshot against pre-training steps, one line
+    per recipe and probe-set size (solid: the larger set), 95 % intervals; filled markers are better than random
+    init after Holm. One legend for the figure, below the panels."""
     import matplotlib.pyplot as plt
 
-    panels = list(dict.fromkeys(zip(df["task"], df["head"])))
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
+    tasks, heads = list(dict.fromkeys(df["task"])), list(dict.fromkeys(df["head"]))
+    fig, axes = plt.subplots(len(tasks), len(heads), figsize=(5.8 * len(heads), 3.9 * len(tasks) + 0.9),
+                             squeeze=False)
     colors = {"sup-depth": "C2", "sup-xyz": "C4", "spa-tiny": "C0", "mae-tiny": "C1"}
     sizes = sorted(df["heldout_scenes"].unique())
-    for ax, (task, head) in zip(axes[0], panels):
-        sub = df[(df["task"] == task) & (df["head"] == head)]
-        for (recipe, n), g in sub.groupby(["recipe", "heldout_scenes"], sort=False):
-            g = g.sort_values("steps")
-            ls = "-" if n == max(sizes) else "--"
-            off = (sizes.index(n) - (len(sizes) - 1) / 2) * 60  # side by side at each step
-            x = g["steps"].to_numpy(float) + off
-            y = g["better_by"].to_numpy(float)
-            err = np.vstack([y - g["lo"].to_numpy(float), g["hi"].to_numpy(float) - y])
-            ax.errorbar(x, y, yerr=err, color=colors.get(recipe, "k"), ls=ls, marker="o", mfc="none", capsize=3,
-                        lw=1.2, label=f"{RECIPES[recipe][0]}, {n} held-out scenes")
-            res = g["resolved_holm"].fillna(False).astype(bool).to_numpy() & (y > 0)
-            ax.plot(x[res], y[res], "o", color=colors.get(recipe, "k"))
-        ax.axhline(0, color="0.3", lw=0.8)
-        unit = "deg" if task == "normals" else "AbsRel"
-        ax.set_xlabel("pre-training steps (batch 2, 64 px; the zoo's runs)")
-        ax.set_ylabel(f"random init − snapshot [{unit}] (> 0: better)")
-        ax.set_title(f"{task}, {head} probe (filled: resolved after Holm)", fontsize=9)
-        ax.legend(fontsize=6.5, ncol=2)
-    fig.suptitle("When does the dense instrument see its positive control? (95 % paired scene-bootstrap intervals)",
-                 fontsize=10)
-    fig.tight_layout()
+    steps = sorted(df["steps"].unique())
+    legend = {}
+    for i, task in enumerate(tasks):
+        for j, head in enumerate(heads):
+            ax = axes[i][j]
+            sub = df[(df["task"] == task) & (df["head"] == head)]
+            if sub.empty:
+                ax.set_visible(False)
+                continue
+            for (recipe, n), g in sub.groupby(["recipe", "heldout_scenes"], sort=False):
+                g = g.sort_values("steps")
+                big = n == max(sizes)
+                off = (sizes.index(n) - (len(sizes) - 1) / 2) * 70  # side by side at each step
+                x = g["steps"].to_numpy(float) + off
+                y = g["better_by"].to_numpy(float)
+                err = np.vstack([y - g["lo"].to_numpy(float), g["hi"].to_numpy(float) - y])
+                line = ax.errorbar(x, y, yerr=err, color=colors.get(recipe, "k"), ls="-" if big else "--",
+                                   marker="o" if big else "s", mfc="none", capsize=3, lw=1.4 if big else 1.0)
+                legend.setdefault(f"{RECIPES[recipe][0]}, {n} held-out scenes", line)
+                res = g["resolved_holm"].fillna(False).astype(bool).to_numpy() & (y > 0)
+                ax.plot(x[res], y[res], "o" if big else "s", color=colors.get(recipe, "k"))
+            ax.axhline(0, color="0.3", lw=0.8)
+            unit = "deg" if task == "normals" else "AbsRel"
+            ax.set_xticks(steps)
+            ax.set_xlabel("pre-training steps (batch 2, 64 px; the zoo's runs)")
+            ax.set_ylabel(f"random init − snapshot [{unit}]\n(> 0: the snapshot is better)")
+            ax.set_title(f"{task}, {head} probe", fontsize=10)
+    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=min(4, len(legend)), fontsize=8,
+               frameon=False)
+    fig.suptitle("When does the dense instrument see its positive control? (95 % paired scene-bootstrap intervals; "
+                 "filled: better than random init after Holm)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(legend) // 4), 1, 1))
     return fig
 
 
