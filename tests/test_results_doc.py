@@ -73,3 +73,35 @@ def test_every_section_is_written():
     # every shipped release and expert has its row
     for card in (rd.REPO_ROOT / "data" / "encoders").glob("*/card.json"):
         assert f"`{card.parent.name}`" in text, card.parent.name
+
+
+def test_the_ablation_and_budget_curve_sections_read_their_csvs(tmp_path):
+    import pandas as pd
+
+    folder = tmp_path / "data" / "reported" / "ablations" / "dense_loss"
+    folder.mkdir(parents=True)
+    base = dict(ablation="loss", steps=1000, mix="rooms:1.0", data_options="{}", mask_ratio=0.5, color_loss=True,
+                depth_loss=True, semantic_loss=True, paper_mean_sr=float("nan"))
+    rows = []
+    for point, method, n_vs, n_p in (("mr0.50-CDS", "spa", -0.5, 0.6), ("random", "random", 0.0, None),
+                                     ("sup-depth", "sup", 4.0, 0.001)):
+        rows.append({**base, "point": point, "method": method, "normals_angle_deg": 30.0, "normals_angle_deg_lo": 29.0,
+                     "normals_angle_deg_hi": 31.0, "normals_vs_random": n_vs, "normals_vs_random_lo": n_vs - 1,
+                     "normals_vs_random_hi": n_vs + 1, "normals_vs_random_p_holm": n_p, "depth_abs_rel": 0.2,
+                     "depth_abs_rel_lo": 0.19, "depth_abs_rel_hi": 0.21, "depth_vs_random": 0.0,
+                     "depth_vs_random_lo": -0.01, "depth_vs_random_hi": 0.01, "depth_vs_random_p_holm": 0.9 if n_p else None})
+    pd.DataFrame(rows).to_csv(folder / "ablation_loss.csv", index=False)
+    text = "\n".join(rd.ablations_section(tmp_path))
+    assert "normals: sees its positive control; depth: BLIND at this budget (no verdict)" in text
+    assert "| sup-depth | ground-truth depth (positive control) |" in text and "4.0 [3.0, 5.0] * (p 0.001)" in text
+    assert "-0.5 [-1.5, 0.5] (p 0.600)" in text and "(the baseline)" in text
+    assert rd.ablations_section(tmp_path / "nothing") == []
+    inst = tmp_path / "data" / "reported" / "instruments"
+    inst.mkdir(parents=True)
+    pd.DataFrame([{"folder": f, "heldout_scenes": n, "task": "normals", "head": "dpt", "label": "sup-depth (positive control)",
+                   "steps": st, "better_by": b, "lo": b - 1, "hi": b + 1, "resolved_holm": b > 2}
+                  for f, n in (("dense", 20), ("dense_1000", 100)) for st, b in ((2000, 1.0 if n == 20 else 3.0), (5000, 6.0))]
+                 ).to_csv(inst / "budget_curve.csv", index=False)
+    text = "\n".join(rd.budget_curve_section(tmp_path))
+    assert "| 20 | normals (dpt) | sup-depth (positive control) | 1.0 [0.0, 2.0] | 6.0 [5.0, 7.0] * | 5000 steps |" in text
+    assert "| 100 | normals (dpt) | sup-depth (positive control) | 3.0 [2.0, 4.0] * | 6.0 [5.0, 7.0] * | 2000 steps |" in text
