@@ -422,7 +422,8 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
                               n_boot: int) -> pd.DataFrame:
     """Each point − the ``random`` point on the dense readouts (paired over held-out scenes, Holm over every
     comparison of the ablation, references included): ``<task>_vs_random`` (positive: the point errs less),
-    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense_differences.csv``."""
+    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense_differences.csv``; every pair of the
+    ablation's points, in a Holm family of its own, to ``<out>/dense_pairwise.csv``."""
     from spa_lite.probe.dense import PRIMARY
     from spa_lite.utils.io import read_json
 
@@ -437,6 +438,10 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
 
     diffs = dense_differences(dense_root, results, against=["random"], n_boot=n_boot)
     atomic_write_csv(out / "dense_differences.csv", diffs)
+    # the ablation's own question: do its points differ from one another? Every pair of points (references left
+    # out), its own Holm family
+    own = results[:len(df) * len(DENSE_READOUTS)]
+    atomic_write_csv(out / "dense_pairwise.csv", dense_differences(dense_root, own, n_boot=n_boot))
     for task, _ in DENSE_READOUTS:
         m = PRIMARY[task]
         vals = {}

@@ -420,7 +420,28 @@ def ablations_section(root: Path) -> list[str]:
                 md_table(pd.DataFrame(rows), index=False), ""]
         if refs:
             out += ["Reference rows on the same images: " + "; ".join(refs) + ".", ""]
+        out += _pairwise_lines(f.parent / "dense_pairwise.csv", d)
     return out
+
+
+def _pairwise_lines(path: Path, d: pd.DataFrame) -> list[str]:
+    """The ablation's own question, from its every-pair table (own Holm family): which of its SPA points
+    differ from one another."""
+    if not path.is_file():
+        return []
+    pw = pd.read_csv(path)
+    spa = set(d.loc[d["method"] == "spa", "point"])
+    pw = pw[pw["a"].isin(spa) & pw["b"].isin(spa)]
+    if pw.empty:
+        return []
+    lines = []
+    for task, g in pw.groupby("task", sort=False):
+        digits = 1 if task == "normals" else 3
+        res = g[g["resolved_holm"] == True]  # noqa: E712 (None-aware)
+        cells = [f"{r.a} − {r.b} {_cell(r.difference, r.lo, r.hi, digits)}" for r in res.itertuples()]
+        lines.append(f"{task}: {len(res)} of {len(g)} pairs of SPA points resolved after Holm (over every pair of "
+                     f"points, `dense_pairwise.csv`; lower is better)" + (": " + "; ".join(cells) if cells else ""))
+    return ["Between the SPA points — " + ". ".join(lines) + ".", ""]
 
 
 def _iv_only(iv: dict | None) -> str:

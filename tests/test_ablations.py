@@ -210,6 +210,9 @@ def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_refer
     diffs = pd.read_csv(tmp_path / "out" / "dense_differences.csv")
     assert len(diffs) == 6 and (diffs["holm_m"] == 6).all()  # (point, constant, control) × (normals, depth)
     assert (diffs[["a", "b"]] == "random").any(axis=1).all()
+    pairwise = pd.read_csv(tmp_path / "out" / "dense_pairwise.csv")  # the points among themselves, their own family
+    assert len(pairwise) == 2 and set(pairwise[["a", "b"]].values.ravel()) == {"mr0.50-CDS", "random"}
+    assert (pairwise["holm_m"] == 2).all()
     d = diffs[(diffs["task"] == "depth") & diffs[["a", "b"]].isin(["_DepthTokens"]).any(axis=1)].iloc[0]
     value = {"random": r.loc["random", "depth_abs_rel"], "_DepthTokens": ref.loc["_DepthTokens", "depth_abs_rel"]}
     assert d["difference"] == pytest.approx(value[d["a"]] - value[d["b"]], abs=1e-9)
