@@ -576,37 +576,42 @@ def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(1, 3, figsize=(14.5, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(15.0, 5.0))
     x = np.arange(len(df))
     rand = df[df["point"] == "random"]
+    handles: dict = {}
     for ax, (task, metric, label, title) in zip(axes[:2], _DENSE_LABELS):
         col = f"{task}_{metric}"
         v, lo, hi = df[col].to_numpy(float), df[f"{col}_lo"].to_numpy(float), df[f"{col}_hi"].to_numpy(float)
-        colors = ["C0" if m == "spa" else "C2" if m == "sup" else "0.6" for m in df["method"]]
-        ax.bar(x, v, color=colors, yerr=np.vstack([v - lo, hi - v]), capsize=3, ecolor="k")
+        roles = [("C0", "SPA points (ours)") if m == "spa" else
+                 ("C2", "sup-depth: positive control (same data and budget)") if m == "sup" else
+                 ("0.45", "MAE / random init (same budget)") for m in df["method"]]
+        for i, (c, lab) in enumerate(roles):  # points with their intervals: an axis cut to the data, not bars
+            h = ax.errorbar(x[i], v[i], yerr=[[v[i] - lo[i]], [hi[i] - v[i]]], fmt="o", color=c, capsize=4, ms=6)
+            handles.setdefault(lab, h)
         if f"{task}_vs_random_p_holm" in df:  # mark the points Holm separates from random init
             for i, (ph, d) in enumerate(zip(df[f"{task}_vs_random_p_holm"], df[f"{task}_vs_random"])):
                 if ph is not None and ph == ph and ph < 0.05:
-                    ax.annotate("▲" if d > 0 else "▼", (i, hi[i]), ha="center", va="bottom", fontsize=8)
-        handles = [_patch(c, l) for c, l in (("C0", "SPA points (ours)"), ("0.6", "MAE / random (same budget)"))]
-        if (df["method"] == "sup").any():
-            handles.append(_patch("C2", "sup-depth: positive control (same data and budget)"))
+                    ax.annotate("▲" if d > 0 else "▼", (i, hi[i]), xytext=(0, 3), textcoords="offset points",
+                                ha="center", va="bottom", fontsize=9)
+        lines = []
         if len(rand):
-            ax.axhline(float(rand[col].iloc[0]), color="0.3", ls="--", lw=1)
-            handles.append(Line2D([], [], color="0.3", ls="--", label="random init (same budget)"))
+            lines.append((float(rand[col].iloc[0]), "0.3", "--", "random init (same budget)"))
         if reference is not None and col in reference:
             for (_, r), c in zip(reference.iterrows(), ("k", "C2", "C4", "C5")):
                 lab = "constant map (control)" if r["row"] == "control:constant" else f"{r['row']} (positive control)"
-                ax.axhline(float(r[col]), color=c, ls="-." if c == "k" else ":", lw=1.2)
-                handles.append(Line2D([], [], color=c, ls="-." if c == "k" else ":", label=lab))
+                lines.append((float(r[col]), c, "-." if c == "k" else ":", lab))
+        for y, c, ls, lab in lines:
+            ax.axhline(y, color=c, ls=ls, lw=1.2)
+            handles.setdefault(lab, Line2D([], [], color=c, ls=ls))
         ax.set_xticks(x, df["point"], rotation=35, ha="right", fontsize=8)
         ax.set_xlabel("ablation point")
-        ax.set_ylabel(f"held-out {label}")
+        ax.set_ylabel(f"held-out {label} (axis cut)")
         ax.set_title(f"ours: {title} (lower is better; 95 % CI)", fontsize=9)
-        top = np.nanmax(np.concatenate([hi, reference[col].to_numpy(float)]) if reference is not None and col in reference
-                        else hi)
-        ax.set_ylim(0, top * 1.12)
-        ax.legend(handles=handles, fontsize=6.5, loc="lower right")
+        ys = np.concatenate([lo, hi, [y for y, *_ in lines]])
+        span = np.nanmax(ys) - np.nanmin(ys)
+        ax.set_ylim(np.nanmin(ys) - 0.08 * span, np.nanmax(ys) + 0.12 * span)
+        ax.grid(axis="y", alpha=0.3)
     ax = axes[2]
     has = df[df["paper_mean_sr"].notna()]
     ax.bar(np.arange(len(has)), has["paper_mean_sr"], color="C3", label="paper row (our analogue)")
@@ -618,11 +623,13 @@ def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
     ax.set_ylabel("VC-1 Mean S.R. [%] (paper)")
     ax.set_title(f"paper: tab:{PAPER_TABLE[name].replace('_ablation', '-ablation')}", fontsize=9)
     ax.legend(fontsize=7)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=3, fontsize=8, frameon=False)
     steps = sorted(set(df["steps"]))
     fig.suptitle(f"Ablation '{name}' at {steps[0] if len(steps) == 1 else steps} pre-training steps: our dense probes "
-                 f"(▲/▼: differs from random init after Holm) vs the paper's VC-1 success\n"
+                 f"vs the paper's VC-1 success (error bars: each row's 95 % CI; ▲/▼: its paired difference from "
+                 f"random init, resolved after Holm)\n"
                  f"{dense_calibration(df)}", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     return fig
 
 
