@@ -222,7 +222,7 @@ def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_refer
     table = A.paper_table(df, "loss")
     assert "ours: depth better than random by (Holm p)" in table.columns and table.loc["random"].iloc[-1] == "—"
     fig = A.plot_ablation(df, "loss", reference=A.read_reference(tmp_path / "out"))
-    labels = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]  # one legend for the figure
     assert "_DepthTokens (positive control)" in labels and "constant map (control)" in labels
     # a rerun reads every point and reference back
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "out" / "dense").glob("*/result.json")}
