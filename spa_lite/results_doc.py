@@ -380,7 +380,9 @@ def _vs_random(r, task: str, digits: int) -> str:
     mark = ""
     if pd.notna(ph) and ph < 0.05:
         mark = " *" if v > 0 else " ▼"
-    return f"{_cell(v, lo, hi, digits)}{mark} (p {_num(ph, 3)})" if pd.notna(ph) else f"{_cell(v, lo, hi, digits)} (no verdict)"
+    if pd.isna(ph):
+        return f"{_cell(v, lo, hi, digits)} (no verdict)"
+    return f"{_cell(v, lo, hi, digits)}{mark} (p {'< 1/B' if ph == 0 else _num(ph, 3)})"  # 0: no resample crossed 0
 
 
 def ablations_section(root: Path) -> list[str]:
@@ -514,6 +516,7 @@ def headline_markdown(root: Path = REPO_ROOT) -> str:
                          f"{best.a} {_cell(best.a_better_by, best.lo, best.hi, digits)}",
                      "status": status_words(best.status),
                      "SPA-5k vs MAE-5k": verdict("zoo:spa-tiny-5k", "zoo:mae-tiny-5k"),
+                     "SPA-5k vs random init": verdict("zoo:spa-tiny-5k", "random:tiny"),
                      "MAE→SPA-2k vs its MAE-2k start": verdict("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k"),
                      "MAE→SPA-2k vs random init": verdict("zoo:spa-tiny-maeinit-2k", "random:tiny")})
     table = md_table(pd.DataFrame(rows), index=False)

@@ -147,6 +147,10 @@ def test_the_committed_sensitivity_document_is_what_the_data_gives(tmp_path):
     src = REPO_ROOT / "data" / "reported" / "instruments"
     dst = tmp_path / "instruments"
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns("sensitivity.*", "question.csv"))
+    for line in (src / "embodied_sources.txt").read_text().splitlines():  # the comparisons it lists, beside it
+        line = line.split("#", 1)[0].strip()
+        if line:
+            shutil.copytree(src / line, dst / line)
     write_report(dst)
     body = lambda p: p.read_text().split("\n", 1)[1]  # noqa: E731  (the first line names the folder)
     assert body(dst / "sensitivity.md") == body(src / "sensitivity.md")
