@@ -30,6 +30,7 @@ def root(tmp_path):
         _row(f, "zoo:spa-tiny-5k", "normals", base + np.resize([1.5, -1.5], n))  # none: ±1.5 within each scene
         _row(f, "zoo:mae-tiny-5k", "normals", base + 4.0 + rng.normal(0, 1.5, n), fit="failed")
         _row(f, "someone:else", "normals", base - 9.0)  # not a zoo snapshot: not on the curve
+        _row(f, "random:tiny:1", "normals", base + np.resize([0.5, -0.5], n))  # another seed, no difference
     return tmp_path
 
 
@@ -38,6 +39,7 @@ def test_release_names_parse_to_recipe_and_steps():
     assert B.parse_release("zoo:sup-depth-5k") == ("sup-depth", 5000)
     assert B.parse_release("zoo:spa-tiny-maeinit-2k") is None  # not a curve recipe
     assert B.parse_release("random:tiny") is None and B.parse_release("zoo:spa-tiny") is None
+    assert B.parse_release("random:tiny:2") == ("random", 0)  # another random seed: the floor at step 0
 
 
 def test_curve_is_random_minus_snapshot_with_holm_per_probe_set(root):
@@ -49,7 +51,9 @@ def test_curve_is_random_minus_snapshot_with_holm_per_probe_set(root):
     assert (df["lo"] <= df["better_by"]).all() and (df["better_by"] <= df["hi"]).all()
     # a failed fit takes no part in the correction; Holm counts the others of its own probe set only
     assert big.loc[("mae-tiny", 5000), "failed_fit"] and pd.isna(big.loc[("mae-tiny", 5000), "p_holm"])
-    assert (df.groupby("folder")["holm_m"].first() == 3).all()
+    assert (df.groupby("folder")["holm_m"].first() == 4).all()
+    floor = big.loc[("random-1", 0)]
+    assert floor["label"].startswith("random init, seed 1") and floor["better_by"] == pytest.approx(0.0, abs=1e-9)
     seen = B.first_seen(df).set_index(["folder", "recipe"])["first_seen"]
     # the small gain at 2k steps is seen on 5x the scenes only: more scenes, an earlier budget
     assert seen[("dense_1000", "sup-depth")] == 2000 and seen[("dense", "sup-depth")] == 5000
@@ -67,7 +71,7 @@ def test_a_folder_without_random_init_or_snapshots_is_refused(tmp_path):
 
 def test_the_cli_writes_the_csv_and_figure_and_refuses_an_empty_root(root, tmp_path, capsys):
     assert B.main([str(root), "--csv", str(tmp_path / "c.csv"), "--figure", str(tmp_path / "fig")]) == 0
-    assert len(pd.read_csv(tmp_path / "c.csv")) == 8 and (tmp_path / "fig.png").is_file()
+    assert len(pd.read_csv(tmp_path / "c.csv")) == 10 and (tmp_path / "fig.png").is_file()
     assert "first_seen" in capsys.readouterr().out
     (tmp_path / "empty").mkdir()
     assert B.main([str(tmp_path / "empty")]) == 2 and "no dense probe folder" in capsys.readouterr().err

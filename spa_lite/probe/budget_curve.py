@@ -26,14 +26,21 @@ from spa_lite.probe.sensitivity import BASELINE, _compare, _dense_folders, dense
 from spa_lite.stats import add_holm
 
 # recipe of a zoo release → (label, role); the step count is read from the release name
-RECIPES = {"sup-depth": ("sup-depth (positive control)", "control"),
+RECIPES = {"random": ("random init, another seed (the seed-to-seed floor)", "floor"),
+           "sup-depth": ("sup-depth (positive control)", "control"),
            "sup-xyz": ("sup-xyz (positive control)", "control"),
            "spa-tiny": ("SPA", "method"), "mae-tiny": ("MAE", "method")}
 _RELEASE = re.compile(r"^zoo:(?P<recipe>.+)-(?P<k>\d+)k$")
 
 
+_RANDOM = re.compile(r"^random:tiny:(?P<seed>[1-9]\d*)$")
+
+
 def parse_release(spec: str) -> tuple[str, int] | None:
-    """``zoo:spa-tiny-2k`` → (``spa-tiny``, 2000); None for anything that is not a recipe's snapshot."""
+    """``zoo:spa-tiny-2k`` → (``spa-tiny``, 2000); ``random:tiny:1`` (random init, another seed than the
+    baseline's) → (``random``, 0); None for anything else."""
+    if _RANDOM.match(spec):
+        return "random", 0
     m = _RELEASE.match(spec)
     if not m or m["recipe"] not in RECIPES:
         return None
@@ -57,8 +64,12 @@ def curve_frame(root: str | Path, n_boot: int = 2000) -> pd.DataFrame:
                 c = _compare(inst, spec, BASELINE, n_boot)
                 failed = c["failed_fit"] is not None and spec in c["failed_fit"]
                 head = inst.readout.split(" (")[0]
+                recipe, label = rec[0], RECIPES[rec[0]][0]
+                if recipe == "random":  # one row per seed: each is its own line of the table
+                    seed = spec.rsplit(":", 1)[1]
+                    recipe, label = f"random-{seed}", f"random init, seed {seed} (the seed-to-seed floor)"
                 table.append({"folder": folder.name, "heldout_scenes": c["n_scenes"], "task": inst.name,
-                              "head": head, "metric": inst.metric, "recipe": rec[0], "label": RECIPES[rec[0]][0],
+                              "head": head, "metric": inst.metric, "recipe": recipe, "label": label,
                               "role": RECIPES[rec[0]][1], "steps": rec[1], "better_by": c["a_better_by"],
                               "lo": c["lo"], "hi": c["hi"], "p_value": None if failed else c["p_value"],
                               "failed_fit": failed})
@@ -91,7 +102,7 @@ def plot_curve(df: pd.DataFrame):
     tasks, heads = list(dict.fromkeys(df["task"])), list(dict.fromkeys(df["head"]))
     fig, axes = plt.subplots(len(tasks), len(heads), figsize=(5.8 * len(heads), 3.9 * len(tasks) + 0.9),
                              squeeze=False)
-    colors = {"sup-depth": "C2", "sup-xyz": "C4", "spa-tiny": "C0", "mae-tiny": "C1"}
+    colors = {"sup-depth": "C2", "sup-xyz": "C4", "spa-tiny": "C0", "mae-tiny": "C1", "random": "0.4"}
     sizes = sorted(df["heldout_scenes"].unique())
     steps = sorted(df["steps"].unique())
     legend = {}
@@ -109,11 +120,12 @@ def plot_curve(df: pd.DataFrame):
                 x = g["steps"].to_numpy(float) + off
                 y = g["better_by"].to_numpy(float)
                 err = np.vstack([y - g["lo"].to_numpy(float), g["hi"].to_numpy(float) - y])
-                line = ax.errorbar(x, y, yerr=err, color=colors.get(recipe, "k"), ls="-" if big else "--",
+                color = colors.get("random" if recipe.startswith("random") else recipe, "k")
+                line = ax.errorbar(x, y, yerr=err, color=color, ls="-" if big else "--",
                                    marker="o" if big else "s", mfc="none", capsize=3, lw=1.4 if big else 1.0)
-                legend.setdefault(f"{RECIPES[recipe][0]}, {n} held-out scenes", line)
+                legend.setdefault(f"{g['label'].iloc[0]}, {n} held-out scenes", line)
                 res = g["resolved_holm"].fillna(False).astype(bool).to_numpy() & (y > 0)
-                ax.plot(x[res], y[res], "o" if big else "s", color=colors.get(recipe, "k"))
+                ax.plot(x[res], y[res], "o" if big else "s", color=color)
             ax.axhline(0, color="0.3", lw=0.8)
             unit = "deg" if task == "normals" else "AbsRel"
             ax.set_xticks(steps)
