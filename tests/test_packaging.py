@@ -118,9 +118,7 @@ def test_cli_lists_and_reaches_every_tool(capsys):
     assert cli.main([]) == 2  # no command: usage, non-zero
     assert cli.main(["nope"]) == 2
     assert "unknown command 'nope'; allowed: data, pretrain" in capsys.readouterr().err
-    # arguments reach the tool unchanged: its own argparse answers --help
-    with pytest.raises(SystemExit) as e:
-        cli.main(["data", "--help"])
-    assert e.value.code == 0 and "build" in capsys.readouterr().out
+    # arguments reach the tool unchanged: its own parser answers --help (exit status 0)
+    assert cli.main(["data", "--help"]) == 0 and "build" in capsys.readouterr().out
     # and its return code comes back (zoo list: the shipped encoders)
     assert cli.main(["zoo", "list"]) == 0 and "spa-tiny-1k" in capsys.readouterr().out
