@@ -12,10 +12,10 @@ fails when the committed document or the README's headline block is not what thi
 """
 from __future__ import annotations
 
-import argparse
 import math
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -531,11 +531,21 @@ def readme_with_headline(readme: str, root: Path = REPO_ROOT) -> str:
     return readme[:i] + headline_markdown(root) + readme[j + len(HEAD_END):]
 
 
+@dataclass
+class DocArgs:
+    """Write docs/results.md and the README's headline block from the committed results."""
+
+    check: bool = False
+    """only say whether docs/results.md and the README's headline block are what this module writes (exit 1 when
+    not)"""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.results_doc", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--check", action="store_true", help="only say whether docs/results.md and the README's "
-                    "headline block are what this module writes (exit 1 when not)")
-    a = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    a, code = parse_cli(DocArgs, argv, prog="python -m spa_lite.results_doc", description=__doc__.split("\n\n")[0])
+    if a is None:
+        return code
     doc, readme = results_markdown(), readme_with_headline(README.read_text())
     if a.check:
         stale = [str(p.relative_to(REPO_ROOT)) for p, text in ((DOC, doc), (README, readme))

@@ -105,3 +105,9 @@ def test_the_ablation_and_budget_curve_sections_read_their_csvs(tmp_path):
     text = "\n".join(rd.budget_curve_section(tmp_path))
     assert "| 20 | normals (dpt) | sup-depth (positive control) | 1.0 [0.0, 2.0] | 6.0 [5.0, 7.0] * | 5000 steps |" in text
     assert "| 100 | normals (dpt) | sup-depth (positive control) | 3.0 [2.0, 4.0] * | 6.0 [5.0, 7.0] * | 2000 steps |" in text
+
+
+def test_the_cli_checks_without_writing_and_refuses_an_unknown_flag(capsys):
+    before = rd.DOC.stat().st_mtime_ns
+    assert rd.main(["--check"]) == 0 and rd.DOC.stat().st_mtime_ns == before
+    assert rd.main(["--nope"]) == 2 and "--nope" in capsys.readouterr().err
