@@ -5,18 +5,33 @@ says why.
 """
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass
+from typing import Literal
+
+import tyro
 
 from spa_lite import kernels
 
 
+@dataclass
+class KernelArgs:
+    """Build the fused CPU kernels, or say which implementation is in use."""
+
+    command: tyro.conf.Positional[Literal["build", "info"]]
+    """build: compile (or reuse) the kernels; info: the mode, whether they load, and why not"""
+    verbose: bool = False
+    """show the compiler's output"""
+    strict: bool = False
+    """exit 1 when the build fails (default: report and fall back to the PyTorch paths)"""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.kernels", description=__doc__)
-    ap.add_argument("command", choices=["build", "info"])
-    ap.add_argument("--verbose", action="store_true")
-    ap.add_argument("--strict", action="store_true", help="exit 1 when the build fails")
-    args = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    args, code = parse_cli(KernelArgs, argv, prog="python -m spa_lite.kernels", description=__doc__)
+    if args is None:
+        return code
     if args.command == "build":
         try:
             path = kernels.build(verbose=args.verbose)

@@ -12,7 +12,7 @@ value_raw`` (mark = best / second / none from ``\\textbf`` / ``\\underline``).
 """
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -380,15 +380,25 @@ def extract_all(tex_path: str | Path = DEFAULT_TEX) -> dict[str, pd.DataFrame]:
     return {name: fn(tex) for name, (fn, _) in TABLES.items()}
 
 
+@dataclass
+class ExtractArgs:
+    """Extract the paper's tables from its LaTeX source into long-format CSVs."""
+
+    tex: str = str(DEFAULT_TEX)
+    """LaTeX source (the paper's, or data/paper/source/tables.tex)"""
+    out: str = str(DEFAULT_TEX.parents[1])
+    """output folder"""
+
+
 def main(argv: list[str] | None = None) -> int:
     import sys
 
+    from spa_lite.utils.tyro_cli import parse_cli
     from spa_lite.utils.validate import check_out_dir
 
-    ap = argparse.ArgumentParser(prog="spa-lite paper-extract", description=__doc__.splitlines()[0])
-    ap.add_argument("--tex", default=str(DEFAULT_TEX), help=f"LaTeX source (paper or tables.tex; default {DEFAULT_TEX})")
-    ap.add_argument("--out", default=str(DEFAULT_TEX.parents[1]), help=f"output folder (default {DEFAULT_TEX.parents[1]})")
-    a = ap.parse_args(argv)
+    a, code = parse_cli(ExtractArgs, argv, prog="spa-lite paper-extract", description=__doc__.splitlines()[0])
+    if a is None:
+        return code
     try:
         check_out_dir("out", a.out)
         tables = extract_all(a.tex)  # every table parsed before the first is written
