@@ -270,29 +270,49 @@ def vc1_chart(summary: dict, title: str | None = None):
     return fig
 
 
+@dataclass
+class VC1Args:
+    """The VC-1 summary of finished comparison folders (each with an ``episodes.csv``), written to ``OUT/vc1.json``
+    and a chart; a folder may name the tasks to take from it as ``DIR:task1,task2``."""
+
+    out: str
+    """output folder"""
+    adroit: tuple[str, ...] = ()
+    """finished Adroit comparison folder(s)"""
+    metaworld: tuple[str, ...] = ()
+    """finished Meta-World comparison folder(s)"""
+    dmc: tuple[str, ...] = ()
+    """finished DMControl comparison folder(s)"""
+    trifinger: tuple[str, ...] = ()
+    """finished TriFinger comparison folder(s)"""
+    methods: str | None = None
+    """comma-separated methods to keep (default: all)"""
+    n_boot: int = 2000
+    """bootstrap resamples"""
+    figure: str | None = None
+    """figure path without suffix (default: OUT/vc1)"""
+
+
+assert tuple(f for f in VC1Args.__dataclass_fields__ if f in SUITES) == SUITE_ORDER  # one flag per suite, in order
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m spa_lite.embodied.vc1 --metaworld DIR --dmc DIR [--adroit DIR] --out OUT``: the VC-1 summary of
-    finished comparison folders (each with an ``episodes.csv``), written to ``OUT/vc1.json`` + the chart."""
-    import argparse
+    """``python -m spa_lite.embodied.vc1 --metaworld DIR --dmc DIR [--adroit DIR] --out OUT``."""
     import sys
 
     from spa_lite.plots import save_figure
     from spa_lite.utils.io import atomic_write_json
+    from spa_lite.utils.tyro_cli import parse_cli
 
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.vc1", description=main.__doc__)
-    for n in SUITE_ORDER:
-        ap.add_argument(f"--{n}", nargs="+", default=None, help=f"finished {n} comparison folder(s)")
-    ap.add_argument("--methods", default=None, help="comma-separated methods to keep (default: all)")
-    ap.add_argument("--n-boot", type=int, default=2000)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--figure", default=None, help="figure path without suffix (default: OUT/vc1)")
-    a = ap.parse_args(argv)
+    a, code = parse_cli(VC1Args, argv, prog="python -m spa_lite.embodied.vc1", description=VC1Args.__doc__)
+    if a is None:
+        return code
     try:
         from spa_lite.utils.validate import check_out_dir, check_range
 
         check_out_dir("out", a.out)
         check_range("n_boot", a.n_boot, 1, integer=True)
-        folders = {n: getattr(a, n) for n in SUITE_ORDER if getattr(a, n)}
+        folders = {n: list(getattr(a, n)) for n in SUITE_ORDER if getattr(a, n)}
         scores = load_suite_episodes(folders)
         if a.methods:
             keep = [m.strip() for m in a.methods.split(",") if m.strip()]
