@@ -30,14 +30,16 @@ the number the protocol scores.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Union
 
 import numpy as np
+import tyro
 
 # the shipped experts' folder and their actor (read by the suites too), re-exported
 from spa_lite.embodied.expert_actor import DEFAULT_OUT, ExpertActor, load_actor  # noqa: F401
@@ -474,32 +476,67 @@ def _version(metadata, p: str):
 
 # ----------------------------------------------------------------------------- CLI
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m spa_lite.embodied.experts", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    for name in ("train", "ship", "evaluate"):
-        s = sub.add_parser(name)
-        s.add_argument("--suite", default="dmc", help=f"one of {list(SUITES)}")
-        s.add_argument("--task", required=True, help="a task of the suite (e.g. walker-walk)")
-        s.add_argument("--out", default=str(DEFAULT_OUT), help="where shipped experts live (default data/experts)")
-        s.add_argument("--no-progress", action="store_true")
-        if name in ("train", "ship"):
-            s.add_argument("--work", default=str(DEFAULT_WORK), help="checkpoints and replay buffers (results/experts)")
-        if name == "train":
-            s.add_argument("--steps", type=int, default=None, help=f"policy steps in all (default per task: {DEFAULT_STEPS})")
-            s.add_argument("--seed", type=int, default=0)
-            s.add_argument("--eval-every", type=int, default=10_000)
-        s.add_argument("--episodes", type=int, default=MIN_SHIP_EPISODES,
-                       help=f"evaluation episodes (>= {MIN_SHIP_EPISODES} for a card)")
-    sub.add_parser("list")
-    return p
+@dataclass
+class _ExpertArgs:
+    suite: str = "dmc"
+    """dmc | adroit"""
+    task: str = ""
+    """a task of the suite (e.g. walker-walk)"""
+    out: str = str(DEFAULT_OUT)
+    """where shipped experts live"""
+    no_progress: bool = False
+    """no progress bars"""
+    episodes: int = MIN_SHIP_EPISODES
+    """evaluation episodes (at least MIN_SHIP_EPISODES = 20 for a card)"""
+
+
+@dataclass
+class TrainCmd(_ExpertArgs):
+    """train (or resume) a SAC expert, then evaluate and ship it"""
+
+    work: str = str(DEFAULT_WORK)
+    """checkpoints and replay buffers"""
+    steps: int | None = None
+    """policy steps in all (default per task: DEFAULT_STEPS)"""
+    seed: int = 0
+    """SAC seed"""
+    eval_every: int = 10_000
+    """policy steps between the learning curve's evaluations"""
+
+
+@dataclass
+class ShipCmd(_ExpertArgs):
+    """evaluate a trained expert and write its card and actor"""
+
+    work: str = str(DEFAULT_WORK)
+    """checkpoints and replay buffers"""
+
+
+@dataclass
+class EvaluateCmd(_ExpertArgs):
+    """evaluate a shipped expert"""
+
+
+@dataclass
+class ListCmd:
+    """the shipped experts with their returns"""
+
+
+ExpertCommand = Union[Annotated[TrainCmd, tyro.conf.subcommand("train")], Annotated[ShipCmd, tyro.conf.subcommand("ship")],
+                      Annotated[EvaluateCmd, tyro.conf.subcommand("evaluate")],
+                      Annotated[ListCmd, tyro.conf.subcommand("list")]]
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    args, code = parse_cli(ExpertCommand, argv, prog="python -m spa_lite.embodied.experts",
+                           description=__doc__.split("\n\n")[0])
+    if args is None:
+        return code
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
-        if args.command == "list":
+        if isinstance(args, ListCmd):
             for suite in SUITES:
                 for t in _tasks(suite):
                     d = expert_dir(suite, t)
@@ -513,15 +550,18 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"{suite} {t:<13} (no SAC expert shipped)")
             return 0
         check_choice("suite", args.suite, SUITES)
+        if not args.task:
+            raise ValueError(f"task={args.task!r}: --task is required (a task of suite {args.suite!r})")
         _resolve(args.suite, args.task)
-        check_range("episodes", args.episodes, MIN_SHIP_EPISODES if args.command != "evaluate" else 1, integer=True)
-        if args.command == "train":
+        check_range("episodes", args.episodes, MIN_SHIP_EPISODES if not isinstance(args, EvaluateCmd) else 1,
+                    integer=True)
+        if isinstance(args, TrainCmd):
             if args.steps is not None:
                 check_range("steps", args.steps, 1, integer=True)
             check_range("eval_every", args.eval_every, 1, integer=True)
             card = train(args.suite, args.task, args.steps, args.seed, args.eval_every, args.work, args.out,
                          args.episodes, progress=not args.no_progress)
-        elif args.command == "ship":
+        elif isinstance(args, ShipCmd):
             card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
         else:
             actor = load_expert(args.suite, args.task, args.out)
