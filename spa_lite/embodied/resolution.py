@@ -20,13 +20,14 @@ CLI::
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+import tyro
 
 from spa_lite.embodied.budgets import budget_power, power_line
 from spa_lite.embodied.demos import DEMO_ROOT
@@ -184,26 +185,51 @@ def resolution_table(summary: dict, decimals: int = 1) -> pd.DataFrame:
     return tab
 
 
+@dataclass
+class ResolutionArgs:
+    """Meta-World BC success against the render side, per encoder (which image size the evaluations use)."""
+
+    out: str
+    """output folder"""
+    encoder: tuple[str, ...] = ()
+    """encoder spec; repeat (none: random:tiny)"""
+    sizes: str = ",".join(map(str, DEFAULT_SIZES))
+    """render sides in px, comma-separated"""
+    tasks: str = ",".join(DEFAULT_TASKS)
+    """Meta-World tasks, comma-separated"""
+    budget: str = "default"
+    """named budget for demos / episodes / seeds / epochs / horizon"""
+    demos: int | None = None
+    """demos per task (unset: the budget's)"""
+    episodes: int | None = None
+    """episodes per (task, seed) (unset: the budget's)"""
+    epochs: int | None = None
+    """BC epochs (unset: the budget's)"""
+    horizon: int | None = None
+    """steps per episode (unset: the budget's)"""
+    seeds: str | None = None
+    """training seeds, comma-separated (unset: the budget's)"""
+    workers: int = 2
+    """rollout processes"""
+    n_boot: int = 2000
+    """bootstrap resamples"""
+    demo_root: str = "data/demos"
+    """demonstration cache"""
+    fig: str | None = None
+    """also save the figure here (PNG + PDF)"""
+
+
 def main(argv: list[str] | None = None) -> int:
+    from spa_lite.utils.tyro_cli import parse_cli
+
     os.environ.setdefault("MUJOCO_GL", "egl")
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.resolution", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--encoder", action="append", default=None, help="encoder spec; repeat (default random:tiny)")
-    ap.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)), help="render sides in px")
-    ap.add_argument("--tasks", default=",".join(DEFAULT_TASKS), help="Meta-World tasks")
-    ap.add_argument("--budget", default="default", help="named budget for demos/episodes/seeds/epochs/horizon")
-    for k in ("demos", "episodes", "epochs", "horizon"):
-        ap.add_argument(f"--{k}", type=int, default=None, help=f"{k} (default: the budget's)")
-    ap.add_argument("--seeds", default=None, help="training seeds (default: the budget's)")
-    ap.add_argument("--workers", type=int, default=2, help="rollout processes")
-    ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples")
-    ap.add_argument("--out", required=True, help="output folder")
-    ap.add_argument("--demo-root", default="data/demos", help="demonstration cache")
-    ap.add_argument("--fig", default=None, help="also save the figure here (PNG + PDF)")
-    a = ap.parse_args(argv)
+    a, code = parse_cli(ResolutionArgs, argv, prog="python -m spa_lite.embodied.resolution", description=__doc__,
+                        config=(tyro.conf.UseAppendAction,))
+    if a is None:
+        return code
     sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon") if getattr(a, k) is not None}
     try:
-        summary = run_resolution(a.encoder or ["random:tiny"], a.out, sizes=a.sizes, tasks=a.tasks, budget=a.budget,
+        summary = run_resolution(list(a.encoder) or ["random:tiny"], a.out, sizes=a.sizes, tasks=a.tasks, budget=a.budget,
                                  demo_root=a.demo_root, n_boot=a.n_boot, workers=a.workers, **sized)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
