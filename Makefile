@@ -44,13 +44,15 @@ test: setup
 	$(NBVAL_ENV) $(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
 	  --nbval-sanitize-with tests/nbval_sanitize.cfg --nbval-cell-timeout 600 notebooks
 
-# The paper's three ablations (mask ratio, loss components, dataset mix) on equal budgets;
-# several hours on 2 cores at this budget; resumable (finished points are skipped).
+# The paper's three ablations (mask ratio, loss components, dataset mix) on equal budgets, scored by the dense
+# probes (the instrument that sees) beside the sup-depth positive control trained at the same budget;
+# several hours on 2 cores at this budget; resumable (finished points are skipped). The committed run:
+# scripts/ablation_runs.py (docs/instruments.md).
 ABL_STEPS ?= 1000
 ablations: setup
 	$(PY) -m spa_lite.sweep notebooks/06_ablations.ipynb --grid ablation=mask_ratio,loss,dataset \
-	  --set steps=$(ABL_STEPS) --set scenes=16 --set batch_size=2 --set probe_scenes=40 --set probe_epochs=50 \
-	  --set probe_seeds=3 --set heldout_samples=2 --set runs_dir=results/ablations/runs \
+	  --set steps=$(ABL_STEPS) --set scenes=16 --set batch_size=2 --set probe_scenes=200 \
+	  --set instrument=dense --set controls=true --set runs_dir=results/ablations/runs \
 	  --set fig_dir=results/ablations/figures --out results/ablations
 
 # docs/results.md and the README's headline table, regenerated from the committed results (a test checks them).

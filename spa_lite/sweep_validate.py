@@ -456,7 +456,8 @@ def _ablations(p: dict[str, Any]) -> None:
         probe_seeds=p["probe_seeds"], seed=p["seed"], embodied=p["embodied"], points=p["points"],
         baselines=p["baselines"], batch_size=p["batch_size"], probe_scenes=p["probe_scenes"],
         heldout_samples=p["heldout_samples"], embodied_options=p["embodied_options"], mixes=p.get("mixes") or None,
-        instrument=p.get("instrument", "pose"), dense_options=p.get("dense_options") or None)[0]
+        instrument=p.get("instrument", "pose"), dense_options=p.get("dense_options") or None,
+        controls=p.get("controls", False))[0]
     # the pre-training run folders (named by configuration, as run_ablation names them): the baselines
     # and e.g. mr0.50-CDS recur across ablations, and two processes training one folder would corrupt it
     runs = repo_path(p["runs_dir"])
