@@ -280,14 +280,14 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
                   heldout_samples=heldout_samples, probe_protocol=probe_protocol)
     dense_root = Path(dense_dir) if dense_dir is not None else out / "dense"
     if instrument == "dense":  # enters a point's identity only when set: pose points keep their records
-        from spa_lite.probe.run import load_splits
-
         from spa_lite.probe.dense import INSTRUMENT_DATA
+        from spa_lite.probe.run import load_splits
 
         dense_path = (build_dataset(mix=INSTRUMENT_DATA["mix"], scenes=probe_scenes, views=probe_views, size=size,
                                     seed=seed + DENSE_SEED_OFFSET, progress=False) if dense_data is None
                       else dense_data)
-        params.update(instrument="dense", dense_data=load_splits(dense_path)[2], dense_options=dense_cfg.to_dict(),
+        splits = load_splits(dense_path)  # opened and fingerprinted once, for every row of the ablation
+        params.update(instrument="dense", dense_data=splits[2], dense_options=dense_cfg.to_dict(),
                       positive_controls=[_label(c) for c in positive_controls], n_boot=n_boot)
     atomic_write_json(out / "params.json", {**params, "points": [p["point"].name for p in plans],
                                             "runs_dir": str(runs)})
@@ -321,7 +321,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
             pose = _pose_columns(probe, probe_protocol)
         else:
             pose = _pose_columns(None, probe_protocol)
-            pose.update(_dense_columns(_dense_results(str(run_dir), p.name, dense_path, dense_root, dense_cfg, seed,
+            pose.update(_dense_columns(_dense_results(str(run_dir), p.name, splits, dense_root, dense_cfg, seed,
                                                       n_boot, progress)))
         held = {}
         if heldout_samples and p.method != "random":
@@ -347,7 +347,7 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
         rows.append(row)
     df = pd.DataFrame(rows)
     if instrument == "dense":
-        refs = [_dense_results(r, _label(r), dense_path, dense_root, dense_cfg, seed, n_boot, progress)
+        refs = [_dense_results(r, _label(r), splits, dense_root, dense_cfg, seed, n_boot, progress)
                 for r in ("control:constant", *positive_controls)]
         atomic_write_csv(out / "dense_reference.csv", pd.DataFrame([{"row": r[0]["row"], **_dense_columns(r)}
                                                                     for r in refs]))
@@ -394,13 +394,14 @@ def _dense_config(options: dict | None):
         raise ValueError(f"dense_options={options!r}: {e}; allowed keys: {allowed}") from None
 
 
-def _dense_results(encoder, label: str, data, dense_root: Path, cfg, seed: int, n_boot: int,
+def _dense_results(encoder, label: str, splits: tuple, dense_root: Path, cfg, seed: int, n_boot: int,
                    progress: bool) -> list[dict]:
-    """One row of the dense instrument: every readout of :data:`DENSE_READOUTS` (one feature extraction)."""
+    """One row of the dense instrument: every readout of :data:`DENSE_READOUTS` (one feature extraction), on
+    ``splits`` (:func:`spa_lite.probe.run.load_splits` of the probe set, made once per ablation)."""
     from spa_lite.probe.dense import run_dense_probe
 
-    shared: dict = {}
-    return [run_dense_probe(encoder, data, dense_root / f"{slug(label)}__{task}__{head}", task=task, head=head,
+    shared: dict = {"splits": splits}
+    return [run_dense_probe(encoder, splits[:2], dense_root / f"{slug(label)}__{task}__{head}", task=task, head=head,
                             cfg=cfg, seed=seed, name=label, n_boot=n_boot, progress=progress, shared=shared)
             for task, head in DENSE_READOUTS]
 
@@ -424,7 +425,7 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
     comparison of the ablation, references included): ``<task>_vs_random`` (positive: the point errs less),
     ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense_differences.csv``; every pair of the
     ablation's points, in a Holm family of its own, to ``<out>/dense_pairwise.csv``."""
-    from spa_lite.probe.dense import PRIMARY
+    from spa_lite.probe.dense import PRIMARY, dense_differences
     from spa_lite.utils.io import read_json
 
     df = df.copy()
@@ -434,8 +435,6 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
         return df
     results = [read_json(dense_root / f"{slug(p)}__{t}__{h}" / "result.json")
                for p in df["point"] for t, h in DENSE_READOUTS] + [r for ref in refs for r in ref]
-    from spa_lite.probe.dense import dense_differences
-
     diffs = dense_differences(dense_root, results, against=["random"], n_boot=n_boot)
     atomic_write_csv(out / "dense_differences.csv", diffs)
     # the ablation's own question: do its points differ from one another? Every pair of points (references left
