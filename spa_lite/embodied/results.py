@@ -150,11 +150,12 @@ def random_of(methods) -> str | None:
 
 
 def paired_of(cmp: dict, a: str, b: str) -> dict | None:
-    """The paired difference a − b from the recorded differences (either orientation)."""
+    """The paired difference a − b from the recorded differences (either orientation); what does not depend on
+    the orientation (``p_value``, ``n_units``, ``level``, ...) is kept."""
     for d in cmp["differences"]:
         if (d["a"], d["b"]) == (a, b):
             return d["difference"]
         if (d["a"], d["b"]) == (b, a):
             iv = d["difference"]
-            return {"estimate": -iv["estimate"], "lo": -iv["hi"], "hi": -iv["lo"]}
+            return {**iv, "estimate": -iv["estimate"], "lo": -iv["hi"], "hi": -iv["lo"]}
     return None

@@ -277,14 +277,20 @@ EMBODIED_BASELINE = "random-tiny"
 EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
 
-def embodied_rows(folder: str | os.PathLike) -> list[dict]:
-    """Sensitivity rows of an embodied comparison folder (either schema: Meta-World / kitchen / diffusion's
-    or the CortexBench suites'; :func:`spa_lite.embodied.results.read_comparison`): positive control −
-    random init in points of the mean score, with the comparison's paired two-level interval, its
-    resolvable difference (from the interval when the file does not record one) and p-value."""
-    from spa_lite.embodied.results import paired_of, read_comparison
+def _comparison(folder_or_cmp) -> dict:
+    from spa_lite.embodied.results import read_comparison
 
-    cmp = read_comparison(folder)
+    return folder_or_cmp if isinstance(folder_or_cmp, dict) else read_comparison(folder_or_cmp)
+
+
+def embodied_rows(folder_or_cmp) -> list[dict]:
+    """Sensitivity rows of an embodied comparison (a folder, or its :func:`spa_lite.embodied.results.read_comparison`
+    already read; either schema: Meta-World / kitchen / diffusion's or the CortexBench suites'): positive control −
+    random init in points of the mean score, with the comparison's paired two-level interval, its resolvable
+    difference (from the interval when the file does not record one) and p-value."""
+    from spa_lite.embodied.results import paired_of
+
+    cmp = _comparison(folder_or_cmp)
     rows = []
     for suite, pc in EMBODIED_POSITIVE.items():
         if pc not in cmp["methods"] or EMBODIED_BASELINE not in cmp["methods"]:
@@ -292,9 +298,8 @@ def embodied_rows(folder: str | os.PathLike) -> list[dict]:
         iv = paired_of(cmp, pc, EMBODIED_BASELINE)
         if iv is None:
             continue
-        full = next((d for d in cmp["differences"] if {d["a"], d["b"]} == {pc, EMBODIED_BASELINE}), {})
-        src = full.get("difference", {})
-        resolvable = full.get("resolvable_difference")
+        resolvable = next((d.get("resolvable_difference") for d in cmp["differences"]
+                           if {d["a"], d["b"]} == {pc, EMBODIED_BASELINE}), None)
         if resolvable is None:
             resolvable = (z_quantile(0.975) + z_quantile(0.8)) * (iv["hi"] - iv["lo"]) / (2 * z_quantile(0.975))
         tasks = sorted(cmp["methods"][pc]["tasks"])
@@ -302,19 +307,19 @@ def embodied_rows(folder: str | os.PathLike) -> list[dict]:
         rows.append({"instrument": f"{suite}-bc ({cmp['budget']} budget)", "readout": "cls",
                      "metric": f"{what} (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
                      "b": EMBODIED_BASELINE, "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
-                     "n_scenes": src.get("n_units"), "resolvable": resolvable, "p_value": src.get("p_value"),
+                     "n_scenes": iv.get("n_units"), "resolvable": resolvable, "p_value": iv.get("p_value"),
                      "failed_fit": None})
     return rows
 
 
-def embodied_question_rows(folder: str | os.PathLike, pairs=QUESTION) -> list[dict]:
+def embodied_question_rows(folder_or_cmp, pairs=QUESTION) -> list[dict]:
     """The paper's pairs (:data:`QUESTION`, encoder specs) as an embodied comparison measured them: each
     pair both of whose methods it holds (a spec's method name there: ``zoo:x`` → ``zoo-x``), on the
     instrument its positive control names, with the comparison's paired interval and p-value."""
-    from spa_lite.embodied.results import paired_of, read_comparison
+    from spa_lite.embodied.results import paired_of
 
-    cmp = read_comparison(folder)
-    inst = next((r["instrument"] for r in embodied_rows(folder)), None)
+    cmp = _comparison(folder_or_cmp)
+    inst = next((r["instrument"] for r in embodied_rows(cmp)), None)
     if inst is None:  # no positive control: not an instrument
         return []
     rows = []
@@ -323,11 +328,9 @@ def embodied_question_rows(folder: str | os.PathLike, pairs=QUESTION) -> list[di
         iv = paired_of(cmp, ma, mb) if ma in cmp["methods"] and mb in cmp["methods"] else None
         if iv is None:
             continue
-        full = next((d for d in cmp["differences"] if {d["a"], d["b"]} == {ma, mb}), {})
         rows.append({"instrument": inst, "readout": "cls", "metric": "score (points)", "a": a, "b": b,
-                     "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
-                     "n_scenes": full.get("difference", {}).get("n_units"),
-                     "p_value": full.get("difference", {}).get("p_value")})
+                     "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"], "n_scenes": iv.get("n_units"),
+                     "p_value": iv.get("p_value")})
     return rows
 
 
@@ -355,12 +358,14 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
         insts += pose_instruments(root / "pose")
     for d in _dense_folders(root):
         insts += dense_instruments(d)
-    folders = embodied_folders(root)
-    extra = [r for d in folders for r in embodied_rows(d)]
+    from spa_lite.embodied.results import read_comparison
+
+    comparisons = [read_comparison(d) for d in embodied_folders(root)]  # each read once
+    extra = [r for c in comparisons for r in embodied_rows(c)]
     if not insts and not extra:
         raise ValueError(f"root={str(root)!r} holds neither pose/ nor dense/ probe results nor an embodied/ comparison")
     sens = sensitivity_table(insts, n_boot=n_boot, extra=extra)
-    q = question_table(insts, sens, n_boot=n_boot, extra=[r for d in folders for r in embodied_question_rows(d)])
+    q = question_table(insts, sens, n_boot=n_boot, extra=[r for c in comparisons for r in embodied_question_rows(c)])
     atomic_write_csv(root / "sensitivity.csv", sens)
     atomic_write_csv(root / "question.csv", q)
     atomic_write_text(root / "sensitivity.md", markdown(sens, q, str(root)) + rows_markdown(root))
