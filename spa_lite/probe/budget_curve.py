@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 import tyro
 
-from spa_lite.probe.sensitivity import BASELINE, _compare, _dense_folders, dense_instruments
+from spa_lite.probe.sensitivity import BASELINE, compare_rows, dense_folders, dense_instruments
 from spa_lite.stats import add_holm
 
 # recipe of a zoo release → (label, role); the step count is read from the release name
@@ -52,7 +52,7 @@ def curve_frame(root: str | Path, n_boot: int = 2000) -> pd.DataFrame:
     (over that probe set's rows). Columns: scenes, heldout_scenes, task, head, metric, recipe, label, role,
     steps, better_by, lo, hi, p_value, p_holm, resolved_holm, failed_fit."""
     rows = []
-    for folder in _dense_folders(Path(root)):
+    for folder in dense_folders(Path(root)):
         table = []
         for inst in dense_instruments(folder):
             if BASELINE not in inst.values:
@@ -61,7 +61,7 @@ def curve_frame(root: str | Path, n_boot: int = 2000) -> pd.DataFrame:
                 rec = parse_release(spec)
                 if rec is None:
                     continue
-                c = _compare(inst, spec, BASELINE, n_boot)
+                c = compare_rows(inst, spec, BASELINE, n_boot)
                 failed = c["failed_fit"] is not None and spec in c["failed_fit"]
                 head = inst.readout.split(" (")[0]
                 recipe, label = rec[0], RECIPES[rec[0]][0]

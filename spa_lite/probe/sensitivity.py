@@ -121,7 +121,7 @@ def dense_instruments(folder: str | os.PathLike) -> list[Instrument]:
     return list(out.values())
 
 
-def _compare(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
+def compare_rows(inst: Instrument, a: str, b: str, n_boot: int) -> dict:
     """a − b on the instrument's shared units, oriented so that a positive difference means a is better;
     ``failed_fit`` names the rows whose fit failed (the callers decide which of them withhold the p-value)."""
     va, vb = inst.values[a], inst.values[b]
@@ -153,7 +153,7 @@ def sensitivity_table(instruments: list[Instrument], positive: dict[str, tuple[s
                              "b": baseline, "p_value": None, "designated": k == 0,
                              "status": "not measured (positive control or random init missing)"})
                 continue
-            row = _compare(inst, pc, baseline, n_boot)
+            row = compare_rows(inst, pc, baseline, n_boot)
             if inst.fits.get(pc) == "failed":  # a failed baseline is still a calibration (it sits at the constant)
                 row["p_value"] = None
             rows.append({**row, "designated": k == 0})
@@ -217,7 +217,7 @@ def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pai
                 rows.append({"instrument": inst.name, "readout": inst.readout, "metric": inst.metric, "a": a, "b": b,
                              "p_value": None, "verdict": f"no verdict: {why}"})
                 continue
-            row = _compare(inst, a, b, n_boot)
+            row = compare_rows(inst, a, b, n_boot)
             if row["failed_fit"]:  # a verdict needs both fits
                 row["p_value"] = None
             rows.append(row)
@@ -356,7 +356,7 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
     insts = []
     if (root / "pose").is_dir():
         insts += pose_instruments(root / "pose")
-    for d in _dense_folders(root):
+    for d in dense_folders(root):
         insts += dense_instruments(d)
     from spa_lite.embodied.results import read_comparison
 
@@ -372,7 +372,7 @@ def write_report(root: str | os.PathLike, n_boot: int = 2000) -> dict[str, pd.Da
     return {"sensitivity": sens, "question": q}
 
 
-def _dense_folders(root: Path) -> list[Path]:
+def dense_folders(root: Path) -> list[Path]:
     """``dense`` first, then every ``dense_*`` folder (another budget of the same probes)."""
     return sorted((d for d in root.glob("dense*") if d.is_dir()), key=lambda d: (d.name != "dense", d.name))
 
@@ -388,7 +388,7 @@ def rows_markdown(root: Path) -> str:
 
         parts += ["", "## Every pose-probe row (held-out error [95 % CI over scenes], train error, fit, collapse)", "",
                   md_table(probe_table(read_results(root / "pose")), index=False)]
-    for d in _dense_folders(root):
+    for d in dense_folders(root):
         from spa_lite.probe.dense import dense_table
 
         res = [read_json(p) for p in sorted(d.glob("*/result.json"))]
@@ -412,7 +412,7 @@ def main(argv=None) -> int:
     return 0 if len(out["sensitivity"]) else 1
 
 
-__all__ = ["Instrument", "POSITIVE", "instrument_status", "BASELINE", "QUESTION", "pose_instruments", "dense_instruments",
+__all__ = ["Instrument", "POSITIVE", "instrument_status", "BASELINE", "QUESTION", "pose_instruments", "dense_instruments", "compare_rows", "dense_folders", "dense_label",
            "sensitivity_table", "question_table", "write_report", "markdown"]
 
 if __name__ == "__main__":
