@@ -423,7 +423,7 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
                               n_boot: int) -> pd.DataFrame:
     """Each point − the ``random`` point on the dense readouts (paired over held-out scenes, Holm over every
     comparison of the ablation, references included): ``<task>_vs_random`` (positive: the point errs less),
-    ``_lo``, ``_hi``, ``_p_holm`` and ``_verdict``. Written to ``<out>/dense_differences.csv``; every pair of the
+    ``_lo``, ``_hi``, ``_p_holm``, ``_resolved`` (Holm's verdict, :func:`spa_lite.stats.add_holm`) and ``_verdict``. Written to ``<out>/dense_differences.csv``; every pair of the
     ablation's points, in a Holm family of its own, to ``<out>/dense_pairwise.csv``."""
     from spa_lite.probe.dense import PRIMARY, dense_differences
     from spa_lite.utils.io import read_json
@@ -447,9 +447,9 @@ def _attach_dense_differences(df: pd.DataFrame, out: Path, dense_root: Path, ref
         for _, d in diffs[(diffs["task"] == task) & (diffs["metric"] == m)].iterrows():
             other, sign = (d["a"], -1.0) if d["b"] == "random" else (d["b"], 1.0)  # report random − point
             lo, hi = sorted((sign * d["lo"], sign * d["hi"]))
-            vals[other] = (sign * d["difference"], lo, hi, d["p_holm"], d["verdict"])
-        empty = (0.0, 0.0, 0.0, None, "the baseline itself")
-        for i, key in enumerate(("", "_lo", "_hi", "_p_holm", "_verdict")):
+            vals[other] = (sign * d["difference"], lo, hi, d["p_holm"], d["resolved_holm"] == True, d["verdict"])  # noqa: E712
+        empty = (0.0, 0.0, 0.0, None, False, "the baseline itself")
+        for i, key in enumerate(("", "_lo", "_hi", "_p_holm", "_resolved", "_verdict")):
             df[f"{task}_vs_random{key}"] = [vals.get(p, empty)[i] for p in df["point"]]
     return df
 
@@ -588,9 +588,9 @@ def _plot_dense(df: pd.DataFrame, name: str, reference: pd.DataFrame | None):
         for i, (c, lab) in enumerate(roles):  # points with their intervals: an axis cut to the data, not bars
             h = ax.errorbar(x[i], v[i], yerr=[[v[i] - lo[i]], [hi[i] - v[i]]], fmt="o", color=c, capsize=4, ms=6)
             handles.setdefault(lab, h)
-        if f"{task}_vs_random_p_holm" in df:  # mark the points Holm separates from random init
-            for i, (ph, d) in enumerate(zip(df[f"{task}_vs_random_p_holm"], df[f"{task}_vs_random"])):
-                if ph is not None and ph == ph and ph < 0.05:
+        if f"{task}_vs_random_resolved" in df:  # mark the points Holm separates from random init
+            for i, (res, d) in enumerate(zip(df[f"{task}_vs_random_resolved"], df[f"{task}_vs_random"])):
+                if res == True:  # noqa: E712 (a CSV's missing value reads as NaN, which is truthy)
                     ax.annotate("▲" if d > 0 else "▼", (i, hi[i]), xytext=(0, 3), textcoords="offset points",
                                 ha="center", va="bottom", fontsize=9)
         lines = []
@@ -640,8 +640,7 @@ def dense_calibration(df: pd.DataFrame) -> str:
         return "no in-ablation positive control: the instrument is not calibrated at this budget"
     words = []
     for task, _ in DENSE_READOUTS:
-        seen = [(ph is not None and ph == ph and ph < 0.05 and d > 0)
-                for ph, d in zip(sup[f"{task}_vs_random_p_holm"], sup[f"{task}_vs_random"])]
+        seen = [res == True and d > 0 for res, d in zip(sup[f"{task}_vs_random_resolved"], sup[f"{task}_vs_random"])]  # noqa: E712
         words.append(f"{task}: {'sees its positive control' if any(seen) else 'BLIND at this budget (no verdict)'}")
     return "; ".join(words)
 

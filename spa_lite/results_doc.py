@@ -376,10 +376,8 @@ def _setting(r) -> str:
 def _vs_random(r, task: str, digits: int) -> str:
     if r.method == "random":
         return "(the baseline)"
-    v, lo, hi, ph = (getattr(r, f"{task}_vs_random{k}") for k in ("", "_lo", "_hi", "_p_holm"))
-    mark = ""
-    if pd.notna(ph) and ph < 0.05:
-        mark = " *" if v > 0 else " ▼"
+    v, lo, hi, ph, res = (getattr(r, f"{task}_vs_random{k}") for k in ("", "_lo", "_hi", "_p_holm", "_resolved"))
+    mark = (" *" if v > 0 else " ▼") if res == True else ""  # noqa: E712 (numpy bools and NaN alike)
     if pd.isna(ph):
         return f"{_cell(v, lo, hi, digits)} (no verdict)"
     return f"{_cell(v, lo, hi, digits)}{mark} (p {'< 1/B' if ph == 0 else _num(ph, 3)})"  # 0: no resample crossed 0

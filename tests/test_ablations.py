@@ -216,6 +216,10 @@ def test_dense_instrument_pairs_every_point_with_random_init_and_draws_the_refer
     d = diffs[(diffs["task"] == "depth") & diffs[["a", "b"]].isin(["_DepthTokens"]).any(axis=1)].iloc[0]
     value = {"random": r.loc["random", "depth_abs_rel"], "_DepthTokens": ref.loc["_DepthTokens", "depth_abs_rel"]}
     assert d["difference"] == pytest.approx(value[d["a"]] - value[d["b"]], abs=1e-9)
+    # the row carries Holm's own verdict for its pair with random init (not a re-derived threshold)
+    point = diffs[(diffs["task"] == "depth") & diffs[["a", "b"]].isin(["mr0.50-CDS"]).any(axis=1)].iloc[0]
+    assert bool(r.loc["mr0.50-CDS", "depth_vs_random_resolved"]) == bool(point["resolved_holm"])
+    assert not r.loc["random", "depth_vs_random_resolved"]
     point_minus = r.loc["random", "depth_abs_rel"] - r.loc["mr0.50-CDS", "depth_abs_rel"]
     assert r.loc["mr0.50-CDS", "depth_vs_random"] == pytest.approx(point_minus, abs=1e-9)
     assert r.loc["mr0.50-CDS", "depth_vs_random_lo"] <= r.loc["mr0.50-CDS", "depth_vs_random_hi"]
@@ -246,7 +250,9 @@ def test_the_in_ablation_positive_control_shares_the_budget_and_decides_blindnes
     # the calibration line: seen only when the control beats random init after Holm
     df = pd.DataFrame({"point": ["mr0.50-CDS", "random", "sup-depth"], "method": ["spa", "random", "sup"],
                        "normals_vs_random": [0.1, 0.0, 3.0], "normals_vs_random_p_holm": [0.9, None, 0.01],
-                       "depth_vs_random": [0.0, 0.0, -0.02], "depth_vs_random_p_holm": [0.9, None, 0.01]})
+                       "normals_vs_random_resolved": [False, False, True],
+                       "depth_vs_random": [0.0, 0.0, -0.02], "depth_vs_random_p_holm": [0.9, None, 0.01],
+                       "depth_vs_random_resolved": [False, False, True]})
     words = A.dense_calibration(df)
     assert "normals: sees its positive control" in words and "depth: BLIND at this budget" in words
     assert "not calibrated" in A.dense_calibration(df[df["method"] != "sup"])

@@ -87,9 +87,11 @@ def test_the_ablation_and_budget_curve_sections_read_their_csvs(tmp_path):
                                      ("sup-depth", "sup", 4.0, 0.001)):
         rows.append({**base, "point": point, "method": method, "normals_angle_deg": 30.0, "normals_angle_deg_lo": 29.0,
                      "normals_angle_deg_hi": 31.0, "normals_vs_random": n_vs, "normals_vs_random_lo": n_vs - 1,
-                     "normals_vs_random_hi": n_vs + 1, "normals_vs_random_p_holm": n_p, "depth_abs_rel": 0.2,
+                     "normals_vs_random_hi": n_vs + 1, "normals_vs_random_p_holm": n_p,
+                     "normals_vs_random_resolved": n_p is not None and n_p < 0.05, "depth_abs_rel": 0.2,
                      "depth_abs_rel_lo": 0.19, "depth_abs_rel_hi": 0.21, "depth_vs_random": 0.0,
-                     "depth_vs_random_lo": -0.01, "depth_vs_random_hi": 0.01, "depth_vs_random_p_holm": 0.9 if n_p else None})
+                     "depth_vs_random_lo": -0.01, "depth_vs_random_hi": 0.01, "depth_vs_random_p_holm": 0.9 if n_p else None,
+                     "depth_vs_random_resolved": False})
     pd.DataFrame(rows).to_csv(folder / "ablation_loss.csv", index=False)
     text = "\n".join(rd.ablations_section(tmp_path))
     assert "normals: sees its positive control; depth: BLIND at this budget (no verdict)" in text
