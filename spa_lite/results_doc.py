@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from spa_lite.embodied.results import comparison_file, paired_of, random_of, result_schema, read_comparison
-from spa_lite.stats import ZERO_TOL
+from spa_lite.stats import ZERO_TOL, p_text
 from spa_lite.utils.io import atomic_write_text, read_json
 from spa_lite.utils.markdown import md_table
 from spa_lite.utils.paths import REPO_ROOT
@@ -380,7 +380,7 @@ def _vs_random(r, task: str, digits: int) -> str:
     mark = (" *" if v > 0 else " ▼") if res == True else ""  # noqa: E712 (numpy bools and NaN alike)
     if pd.isna(ph):
         return f"{_cell(v, lo, hi, digits)} (no verdict)"
-    return f"{_cell(v, lo, hi, digits)}{mark} (p {'< 1/B' if ph == 0 else _num(ph, 3)})"  # 0: no resample crossed 0
+    return f"{_cell(v, lo, hi, digits)}{mark} (p {p_text(ph, lambda x: _num(x, 3))})"
 
 
 def ablations_section(root: Path) -> list[str]:

@@ -147,6 +147,14 @@ def bootstrap_p_value(replicates, value: float = 0.0, tol: float = ZERO_TOL) -> 
     return float(min(1.0, 2.0 * min(below, above)))
 
 
+def p_text(p, fmt=lambda x: f"{x:.3g}") -> str:
+    """A bootstrap p-value in words: ``-`` when absent, ``< 1/B`` when 0 (no resample crossed the tested value,
+    :func:`bootstrap_p_value`), else ``fmt(p)``."""
+    if p is None or not np.isfinite(float(p)):
+        return "-"
+    return "< 1/B" if p == 0 else fmt(float(p))
+
+
 def holm_adjust(p_values) -> np.ndarray:
     """Holm's (1979) step-down adjusted p-values, in the input order: sort ascending, multiply the
     k-th smallest (0-based) by m − k, take the running maximum, cap at 1. Rejecting where the adjusted
@@ -238,5 +246,5 @@ def binomial_power(rates: Sequence[float], episodes: int | None = None, delta: f
     return out
 
 
-__all__ = ["Interval", "ZERO_TOL", "MIN_UNITS", "bootstrap_ci", "paired_difference", "verdict", "binomial_power", "z_quantile",
+__all__ = ["Interval", "ZERO_TOL", "p_text", "MIN_UNITS", "bootstrap_ci", "paired_difference", "verdict", "binomial_power", "z_quantile",
            "bootstrap_p_value", "holm_adjust", "add_holm"]

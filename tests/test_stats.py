@@ -89,3 +89,10 @@ def test_one_unit_gives_no_interval_and_resolves_nothing():
     assert bootstrap_ci([0.0, 1.0], groups=[0, 1], n_boot=200).excludes(5.0)
     strata = np.repeat(np.arange(5), [4, 4, 4, 4, 1])
     assert np.isnan(bootstrap_ci(np.arange(17.0), strata=strata, n_boot=200).lo)
+
+
+def test_p_text_says_below_resolution_for_a_zero_bootstrap_p():
+    from spa_lite.stats import p_text
+
+    assert p_text(0.0) == "< 1/B" and p_text(0.01234) == "0.0123" and p_text(None) == "-"
+    assert p_text(float("nan")) == "-" and p_text(0.5, lambda x: f"{x:.3f}") == "0.500"
