@@ -34,17 +34,14 @@ def main(argv=None) -> int:
     ap.add_argument("--runs-dir", default="results/ablations/runs")
     ap.add_argument("--dense-scenes", type=int, default=1000, help="scenes of the dense probe set (200 or 1000)")
     a = ap.parse_args(argv)
-    from spa_lite import ablations, pretrain
+    from spa_lite import ablations
     from spa_lite.data import build_dataset
 
     if a.pretrain_only:
         b = BUDGET
         for pl in ablations.plan(a.ablation, b["steps"], b["scenes"], b["views"], b["size"], seed=b["seed"],
                                  batch_size=b["batch_size"], points=a.points, controls=True):
-            p = pl["point"]
-            data = build_dataset(**pl["data"], progress=False) if pl["data"] is not None else None
-            pretrain.run(method=p.method, preset="tiny", data=data, out=f"{a.runs_dir}/{p.method}_{pl['key']}",
-                         steps=b["steps"], seed=b["seed"], progress=True, **pl["overrides"])
+            ablations.pretrain_point(pl, a.runs_dir)  # the run folder run_ablation uses
         return 0
     from spa_lite.probe.dense import INSTRUMENT_DATA
     from spa_lite.plots import save_figure

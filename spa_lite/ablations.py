@@ -305,13 +305,9 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
             rows.append(read_json(ppath)["row"])
             continue
         t0 = time.time()
-        run_dir = runs / f"{p.method}_{pl['key']}"
-        data_path, train_scenes = None, 0
-        if pl["data"] is not None:
-            data_path = build_dataset(**pl["data"], progress=False)
-            train_scenes = len({s["scene_id"] for s in load_dataset(data_path, split="train").samples})
-        pretrain.run(method=p.method, preset=preset, data=data_path, out=run_dir, steps=steps, seed=seed,
-                     progress=progress, **pl["overrides"])
+        run_dir, data_path = pretrain_point(pl, runs, preset, progress)
+        train_scenes = (0 if data_path is None else
+                        len({s["scene_id"] for s in load_dataset(data_path, split="train").samples}))
         metrics = pd.read_csv(run_dir / "metrics.csv")
         if instrument == "pose":
             probe = run_probe(str(run_dir), probe_data,
@@ -355,6 +351,19 @@ def run_ablation(name: str, out_dir: str | Path, steps: int = 8, scenes: int = 4
     df = attach_paper(df, name)
     atomic_write_csv(out / f"ablation_{name}.csv", df)
     return df
+
+
+def pretrain_point(pl: dict, runs_dir: str | Path, preset: str = "tiny", progress: bool = True) -> tuple[Path, Path | None]:
+    """Pre-train (or resume) one point of :func:`plan` into its run folder ``<runs_dir>/<method>_<key>`` (the
+    folder every ablation sharing the configuration uses); returns (run folder, its dataset folder or None)."""
+    from spa_lite.data import build_dataset
+
+    p, train = pl["point"], pl["configs"]["train"]
+    run_dir = Path(runs_dir) / f"{p.method}_{pl['key']}"
+    data_path = build_dataset(**pl["data"], progress=False) if pl["data"] is not None else None
+    pretrain.run(method=p.method, preset=preset, data=data_path, out=run_dir, steps=train.steps, seed=train.seed,
+                 progress=progress, **pl["overrides"])
+    return run_dir, data_path
 
 
 def _pose_columns(probe: dict | None, protocol: str) -> dict:
@@ -652,4 +661,4 @@ def _patch(color: str, label: str):
 
 
 __all__ = ["Point", "ABLATIONS", "BASELINES", "CONTROLS", "INSTRUMENTS", "DENSE_READOUTS", "DENSE_POSITIVE", "points_of", "plan",
-           "run_ablation", "attach_paper", "paper_table", "plot_ablation", "read_reference", "dense_calibration", "PAPER_COL"]
+           "run_ablation", "pretrain_point", "attach_paper", "paper_table", "plot_ablation", "read_reference", "dense_calibration", "PAPER_COL"]
