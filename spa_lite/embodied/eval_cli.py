@@ -15,9 +15,7 @@ every suite. The older per-suite commands (``spa-lite embodied``, ``dmc``, ``adr
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import os
 import sys
 from dataclasses import dataclass
@@ -177,31 +175,35 @@ def _print_table(out: Path) -> None:
     print(comparison_frame(cmp).to_string(index=False))
 
 
-def parse(argv: list[str]) -> tuple[str, EvalArgs]:
-    """``(suite, args)`` of a command line; a usage error raises SystemExit with tyro's message on stderr."""
+def _tree():
+    """The config tree: one :class:`EvalArgs` subcommand per suite, and tyro's settings for it."""
     import tyro
 
     names = tuple(adapters())
     tree = tyro.extras.subcommand_type_from_defaults({n: EvalArgs() for n in names},
                                                      descriptions={n: f"the {n} suite" for n in names})
-    args = tyro.cli(Annotated[tree, tyro.conf.arg(name="")], args=argv, prog="spa-lite eval",
-                    config=(tyro.conf.UseAppendAction, tyro.conf.OmitArgPrefixes))
+    return names, Annotated[tree, tyro.conf.arg(name="")], (tyro.conf.UseAppendAction, tyro.conf.OmitArgPrefixes)
+
+
+def parse(argv: list[str]) -> tuple[str, EvalArgs]:
+    """``(suite, args)`` of a command line; a usage error raises SystemExit with tyro's message on stderr."""
+    import tyro
+
+    names, tree, config = _tree()
+    args = tyro.cli(tree, args=argv, prog="spa-lite eval", config=config)
     return next(a for a in argv if a in names), args
 
 
 def main(argv: list[str] | None = None) -> int:
-    from spa_lite.utils.tyro_cli import one_line as _one_line
+    from spa_lite.utils.tyro_cli import parse_cli
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     argv = list(sys.argv[1:] if argv is None else argv)
-    err = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(err):
-            suite, args = parse(argv)
-    except SystemExit as e:
-        if err.getvalue().strip():
-            print(f"error: {_one_line(err.getvalue())}", file=sys.stderr)
-        return e.code if isinstance(e.code, int) else 2
+    names, tree, config = _tree()
+    args, code = parse_cli(tree, argv, prog="spa-lite eval", config=config)
+    if args is None:
+        return code
+    suite = next(a for a in argv if a in names)
     try:
         out = run(suite, args)
     except (ValueError, FileNotFoundError) as e:
