@@ -27,9 +27,7 @@ Python API (for notebooks; overrides by dotted path or a leaf's unique bare name
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import json
 import os
 import sys
@@ -38,7 +36,7 @@ from typing import Annotated, Any, Literal, Union
 
 import torch
 
-from spa_lite.utils.tyro_cli import one_line as _one_line
+from spa_lite.utils.tyro_cli import parse_cli
 from spa_lite.configs import METHODS, PRESETS as CONFIG_PRESETS, SIZES, PretrainConfig, make_config, to_dict
 from spa_lite.model.encoder import ViTEncoder, freeze
 from spa_lite.model.build import fresh_model
@@ -265,16 +263,11 @@ def main(argv: list[str] | None = None) -> int:
             help="when --out holds a run of another config: raise, or restart (old folder moved to <out>.stale-<n>)")],
         "print_config": Annotated[bool, tyro.conf.arg(help="print the resolved config tree as JSON and exit")],
     }
-    err = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(err):
-            cfg, data, out, stop_after, quiet, if_changed, print_config = tyro.cli(
-                command, args=argv, prog="python -m spa_lite.pretrain",
-                config=(tyro.conf.AvoidSubcommands, tyro.conf.CascadeSubcommandArgs))
-    except SystemExit as e:  # a usage error: tyro's boxed message, as one line
-        if err.getvalue().strip():
-            print(f"error: {_one_line(err.getvalue())}", file=sys.stderr)
-        return e.code if isinstance(e.code, int) else 2
+    parsed, code = parse_cli(command, argv, prog="python -m spa_lite.pretrain",
+                             config=(tyro.conf.AvoidSubcommands, tyro.conf.CascadeSubcommandArgs))
+    if parsed is None:  # a usage error (tyro's boxed message, as one line) or --help
+        return code
+    cfg, data, out, stop_after, quiet, if_changed, print_config = parsed
     if print_config:
         print(json.dumps(to_dict(cfg), indent=2))
         return 0
