@@ -18,19 +18,76 @@ cannot run here is named with the reason.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
+from dataclasses import dataclass
 
 
 def _encoders(a) -> list[str]:
     """The encoder specs with ``--readout`` applied (controls have no tokens: they keep their feature)."""
     from spa_lite.embodied.controls import readout_specs
 
-    return readout_specs(a.encoder or ["random:tiny"], a.readout)
+    return readout_specs(list(a.encoder) or ["random:tiny"], a.readout)
 
 
 SMOKE_TASK = "button-press-topdown"  # the smoke budget's default task (Meta-World)
+
+
+@dataclass
+class EmbodiedCLIArgs:
+    """The flags of ``python -m spa_lite.embodied`` (``spa-lite embodied``); each size left unset is the budget's."""
+
+    encoder: tuple[str, ...] = ()
+    """run folder, checkpoint, zoo:NAME, timm:NAME, random:<preset>[:<seed>] or control:pixels8; repeat the flag for
+    several (none: random:tiny)"""
+    readout: str = "cls"
+    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
+    their feature"""
+    budget: str = "default"
+    """named budget: smoke | default | paper"""
+    power: bool = False
+    """print what every budget (or the given sizes) resolves, and exit"""
+    no_ceiling: bool = False
+    """skip the privileged-state policy (the ceiling)"""
+    suite: str = "metaworld"
+    """metaworld | dmc | adroit | trifinger | vc1-all (comma-separated)"""
+    tasks: str | None = None
+    """comma-separated tasks of the suite ('vc1' = Meta-World's five; 'vc1-all' = --suite vc1-all); unset: vc1
+    (button-press-topdown for the smoke budget)"""
+    demos: int | None = None
+    """expert demonstrations per task (unset: the budget's)"""
+    episodes: int | None = None
+    """evaluation episodes per (task, seed) (unset: the budget's)"""
+    seeds: str | None = None
+    """training seeds, comma-separated (unset: the budget's)"""
+    epochs: int | None = None
+    """BC epochs (unset: the budget's)"""
+    horizon: int | None = None
+    """steps per episode, <= 500 (unset: the budget's)"""
+    size: int | None = None
+    """render size in px (unset: the encoder's img_size)"""
+    camera: str | None = None
+    """Meta-World camera name (unset: top_cap2)"""
+    history: int | None = None
+    """frame history, flare fusion (unset: 3; TriFinger's protocol 1)"""
+    no_proprio: bool = False
+    """do not append obs[:4]"""
+    success: str | None = None
+    """Meta-World success rule: final (VC-1; unset) | any"""
+    eval_every: int = 0
+    """also evaluate every N epochs (VC-1: 5)"""
+    score: str = "last"
+    """last (last epoch) | max (VC-1's running max over evaluations)"""
+    workers: int = 2
+    """rollout processes"""
+    device: str = "auto"
+    """auto (cuda when available) | cpu | cuda: where the frozen encoder and the BC policy run"""
+    n_boot: int = 2000
+    """bootstrap resamples for the intervals"""
+    out: str | None = None
+    """output folder (required unless --power)"""
+    demo_root: str = "data/demos"
+    """demonstration cache folder"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,42 +100,14 @@ def main(argv: list[str] | None = None) -> int:
     from spa_lite.embodied.vc1 import parse_suites
     from spa_lite.utils.validate import check_out_dir, check_range
 
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--encoder", action="append", default=None,
-                    help="run folder, checkpoint, random:<preset>[:<seed>] or control:pixels8; repeat for several "
-                         "(default: random:tiny)")
-    from spa_lite.embodied.controls import READOUT_HELP
+    import tyro
 
-    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"named budget: {list(BUDGETS)} (default: default)")
-    ap.add_argument("--power", action="store_true", help="print what every budget (or the given sizes) resolves, exit")
-    ap.add_argument("--no-ceiling", action="store_true", help="skip the privileged-state policy (the ceiling)")
-    ap.add_argument("--suite", default="metaworld",
-                    help="metaworld | dmc | adroit | trifinger | vc1-all (comma-separated; default metaworld)")
-    ap.add_argument("--tasks", default=None, help="comma-separated tasks of the suite ('vc1' = Meta-World's five; "
-                                                 f"'vc1-all' = --suite vc1-all); default: vc1 ({SMOKE_TASK} for the "
-                                                 f"smoke budget)")
-    ap.add_argument("--demos", type=int, default=None, help="expert demonstrations per task (default: budget's)")
-    ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per (task, seed) (budget's)")
-    ap.add_argument("--seeds", default=None, help="training seeds, comma-separated (budget's)")
-    ap.add_argument("--epochs", type=int, default=None, help="BC epochs (budget's)")
-    ap.add_argument("--horizon", type=int, default=None, help="steps per episode, <= 500 (budget's)")
-    ap.add_argument("--size", type=int, default=None, help="render size in px (default: encoder's img_size)")
-    ap.add_argument("--camera", default=None, help="Meta-World camera name (default top_cap2)")
-    ap.add_argument("--history", type=int, default=None,
-                    help="frame history (flare fusion; default 3, TriFinger's protocol 1)")
-    ap.add_argument("--no-proprio", action="store_true", help="do not append obs[:4]")
-    ap.add_argument("--success", default=None, help="Meta-World success rule: final (VC-1; default) | any")
-    ap.add_argument("--eval-every", type=int, default=0, help="also evaluate every N epochs (VC-1: 5)")
-    ap.add_argument("--score", default="last", help="last (last epoch) | max (VC-1's running max over evaluations)")
-    ap.add_argument("--workers", type=int, default=2, help="rollout processes")
-    ap.add_argument("--device", default="auto",
-                    help="auto (cuda when available) | cpu | cuda: where the frozen encoder and the BC policy run")
-    ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples for the intervals")
-    ap.add_argument("--out", default=None, help="output folder (required unless --power)")
-    ap.add_argument("--demo-root", default="data/demos", help="demonstration cache folder")
-    a = ap.parse_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    a, code = parse_cli(EmbodiedCLIArgs, argv, prog="python -m spa_lite.embodied", description=__doc__,
+                        config=(tyro.conf.FlagCreatePairsOff, tyro.conf.UseAppendAction))
+    if a is None:
+        return code
     try:
         if a.power:
             if a.episodes is not None or a.seeds is not None:

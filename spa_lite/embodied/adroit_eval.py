@@ -76,9 +76,8 @@ def run_adroit_comparison(encoders, out_dir, budget: str = "default", ceiling: b
 
 def main(argv: list[str] | None = None) -> int:
     return suite_main(argv, "python -m spa_lite.embodied.adroit_eval",
-                      "Adroit (CortexBench protocol) on frozen encoders + the state ceiling", ADROIT_BUDGETS,
-                      run_adroit_comparison, f"comma-separated, from {list(EXPERT_TASKS)} (budget's"
-                                             f"{'' if 'pen' in EXPERT_TASKS else '; pen has no expert shipped'})", "results/adroit/default")
+                      "Adroit (CortexBench protocol) on frozen encoders + the state ceiling", run_adroit_comparison,
+                      "results/adroit/default")
 
 
 __all__ = ["BENCHMARK", "SUITE", "ADROIT_BUDGETS", "get_adroit_budget", "AdroitEvalConfig", "run_adroit",

@@ -470,45 +470,77 @@ def run_suite_comparison(cls, budgets, encoders, out_dir: str | Path, budget: st
     return summary
 
 
-def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison: Callable, tasks_help: str,
-               default_out: str, extra=None) -> int:
-    """The shared CLI of :mod:`spa_lite.embodied.dmc_eval` and :mod:`spa_lite.embodied.adroit_eval`."""
-    import argparse
-    import os
+@dataclass
+class SuiteCLIArgs:
+    """The flags of one CortexBench suite's CLI (``python -m spa_lite.embodied.dmc_eval`` / ``adroit_eval`` /
+    ``trifinger_eval``): the same tree for every suite; each size left unset is the budget's."""
+
+    encoders: tuple[str, ...] = ("random:tiny",)
+    """encoder specs (run folder, zoo:NAME, timm:NAME, random:PRESET, control:pixels8, ...), space-separated"""
+    readout: str = "cls"
+    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
+    their feature"""
+    budget: str = "default"
+    """named budget: smoke | default | paper"""
+    out: str | None = None
+    """output folder (unset: results/SUITE/default)"""
+    tasks: str | None = None
+    """comma-separated tasks of the suite (unset: the budget's)"""
+    demos: int | None = None
+    """expert demonstrations per task (unset: the budget's)"""
+    episodes: int | None = None
+    """evaluation episodes per (task, seed) (unset: the budget's)"""
+    epochs: int | None = None
+    """BC epochs (unset: the budget's)"""
+    eval_every: int | None = None
+    """evaluate every N epochs, 0 = the last only (unset: the budget's)"""
+    horizon: int | None = None
+    """policy steps per episode (unset: the budget's)"""
+    size: int | None = None
+    """render size in px (unset: the encoder's img_size)"""
+    seeds: str | None = None
+    """training seeds, comma-separated (unset: the budget's)"""
+    score: str | None = None
+    """last (last epoch) | max (running max over periodic evaluations) (unset: the budget's)"""
+    demo_min_return: float | None = None
+    """DMControl: keep only demos with at least this return (unset: all, as CortexBench)"""
+    no_ceiling: bool = False
+    """leave out the privileged-state policy (the ceiling)"""
+    workers: int = 2
+    """rollout processes"""
+    device: str = "auto"
+    """auto (cuda when available) | cpu | cuda"""
+    demo_root: str = str(DEMO_ROOT)
+    """demonstration cache folder"""
+    experts: str | None = None
+    """shipped experts folder (unset: data/experts)"""
+
+
+@dataclass
+class AnySuiteCLIArgs(SuiteCLIArgs):
+    """:class:`SuiteCLIArgs` with the suite named (``python -m spa_lite.embodied.cortexbench_eval``)."""
+
+    suite: str = "dmc"
+    """a registered suite (spa_lite.embodied.suites): dmc | adroit | trifinger | ..."""
+
+
+SIZE_FLAGS = ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "size", "seeds", "score",
+              "demo_min_return")
+
+
+def run_suite_cli(a: SuiteCLIArgs, run_comparison: Callable, default_out: str) -> int:
+    """Run parsed flags through ``run_comparison``; prints the per-task table and each pair's verdict."""
     import sys
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    ap = argparse.ArgumentParser(prog=prog, description=description)
-    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
+    from spa_lite.embodied.controls import readout_specs
+    from spa_lite.utils.validate import check_out_dir
 
-    ap.add_argument("--encoders", nargs="*", default=["random:tiny"], help="encoder specs (default random:tiny)")
-    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(budgets)} (default: default)")
-    ap.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
-    ap.add_argument("--tasks", help=tasks_help)
-    for k, what in (("demos", "expert demonstrations per task"), ("episodes", "evaluation episodes per (task, seed)"),
-                    ("epochs", "BC epochs"), ("eval_every", "evaluate every N epochs (0: last only)"),
-                    ("horizon", "steps per episode"), ("size", "render size in px (default: the encoder's img_size)")):
-        ap.add_argument(f"--{k.replace('_', '-')}", type=int, help=what if k == "size" else f"{what} (budget's)")
-    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
-    ap.add_argument("--score", help="last (last epoch) | max (running max over evaluations) (budget's)")
-    if extra is not None:
-        extra(ap)
-    ap.add_argument("--no-ceiling", action="store_true", help="leave out the privileged-state policy (the ceiling)")
-    ap.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
-    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
-    ap.add_argument("--experts", default=None, help="shipped experts folder (default data/experts)")
-    a = ap.parse_args(argv)
-    kw = {k: getattr(a, k) for k in ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "size",
-                                     "seeds", "score", "demo_min_return") if getattr(a, k, None) is not None}
+    kw = {k: getattr(a, k) for k in SIZE_FLAGS if getattr(a, k) is not None}
+    out = a.out if a.out is not None else default_out
     try:
-        from spa_lite.utils.validate import check_out_dir
-
-        check_out_dir("out", a.out)
-        s = run_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling,
-                           demo_root=a.demo_root,
-                           experts=a.experts, workers=a.workers, device=a.device, **kw)
+        check_out_dir("out", out)
+        s = run_comparison(readout_specs(list(a.encoders), a.readout), out, a.budget, ceiling=not a.no_ceiling,
+                           demo_root=a.demo_root, experts=a.experts, workers=a.workers, device=a.device, **kw)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         return 2
@@ -518,6 +550,26 @@ def suite_main(argv, prog: str, description: str, budgets: dict, run_comparison:
     for d in s["intervals"]["differences"]:
         print(d["verdict"])
     return 0
+
+
+def _cli_config() -> tuple:
+    import tyro
+
+    return (tyro.conf.FlagCreatePairsOff,)
+
+
+def suite_main(argv, prog: str, description: str, run_comparison: Callable, default_out: str) -> int:
+    """The shared CLI of :mod:`spa_lite.embodied.dmc_eval`, ``adroit_eval`` and ``trifinger_eval``: the
+    :class:`SuiteCLIArgs` tree parsed by tyro (a refused command line: one ``error:`` line, status 2)."""
+    import os
+
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    a, code = parse_cli(SuiteCLIArgs, argv, prog=prog, description=description, config=_cli_config())
+    if a is None:
+        return code
+    return run_suite_cli(a, run_comparison, default_out)
 
 
 # ----------------------------------------------------------------------------- any registered suite by name
@@ -548,34 +600,30 @@ def compare(suite: str, encoders, out_dir: str | Path, budget: str = "default", 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.cortexbench_eval --suite NAME [the suite CLI's flags]``."""
-    import argparse
     import functools
+    import os
     import sys
 
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--suite", default="dmc")
-    a, rest = pre.parse_known_args(argv)
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    a, code = parse_cli(AnySuiteCLIArgs, argv, prog="python -m spa_lite.embodied.cortexbench_eval",
+                        description="any registered suite (CortexBench protocol) on frozen encoders + the state ceiling",
+                        config=_cli_config())
+    if a is None:
+        return code
     try:
         s = get_suite(a.suite)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-
-    def extra(ap):
-        ap.add_argument("--suite", default=a.suite, help=f"one of {list(suite_names())} (default dmc)")
-        if s.name == "dmc":
-            ap.add_argument("--demo-min-return", type=float, help="keep only demos with at least this return "
-                                                                  "(default: all)")
-
-    return suite_main(rest + ["--suite", a.suite], "python -m spa_lite.embodied.cortexbench_eval",
-                      f"{s.name} (CortexBench protocol) on frozen encoders + the state ceiling", s.budgets,
-                      functools.partial(compare, s.name), f"comma-separated, from {list(s.runnable)} (budget's)",
-                      f"results/{s.name}/default", extra)
+    return run_suite_cli(a, functools.partial(compare, s.name), f"results/{s.name}/default")
 
 
 __all__ = ["config_factory", "suite_config", "compare", "main", "Suite", "get_suite", "parse_suite_tasks", "SuiteBudget", "SuiteEvalConfig", "config_from_budget",
            "suite_dataset", "SuiteRolloutSpec", "run_suite_episode", "run_suite", "episode_frame", "suite_configs",
-           "score_intervals", "run_suite_comparison", "close_cached_envs", "suite_main", "CEILING", "OBS_MODES"]
+           "score_intervals", "run_suite_comparison", "close_cached_envs", "suite_main", "run_suite_cli", "SuiteCLIArgs",
+           "AnySuiteCLIArgs", "CEILING", "OBS_MODES"]
 
 
 if __name__ == "__main__":

@@ -558,57 +558,82 @@ def run_dp_comparison(encoders, out_dir: str | Path = "results/dp_metaworld", bu
     return Comparison(df, ep, summary)
 
 
+@dataclass
+class DPCLIArgs:
+    """The flags of ``python -m spa_lite.embodied.diffusion``; each size left unset is the budget's."""
+
+    encoder: str | None = None
+    """one encoder spec (unset: random:tiny); or --encoders"""
+    encoders: tuple[str, ...] | None = None
+    """several encoder specs, space-separated: a paired comparison, each into OUT/<method>"""
+    no_ceiling: bool = False
+    """with --encoders: leave out the state ceiling"""
+    readout: str = "cls"
+    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
+    their feature"""
+    budget: str = "default"
+    """named budget: smoke | default | paper"""
+    tasks: str | None = None
+    """comma-separated tasks, 'dp48' or 'dp-default' (unset: the budget's)"""
+    out: str | None = None
+    """output folder (unset: results/dp_metaworld/BUDGET)"""
+    demos: int | None = None
+    """expert demonstrations per task (unset: the budget's)"""
+    episodes: int | None = None
+    """evaluation episodes per (task, seed) (unset: the budget's)"""
+    seeds: str | None = None
+    """training seeds, comma-separated (unset: the budget's)"""
+    epochs: int | None = None
+    """policy training epochs (unset: the budget's)"""
+    horizon: int | None = None
+    """steps per episode (unset: the budget's)"""
+    size: int | None = None
+    """render size in px (unset: the encoder's img_size)"""
+    workers: int = 1
+    """rollout processes"""
+    device: str = "auto"
+    """auto (cuda when available) | cpu | cuda"""
+    demo_root: str = str(DEMO_ROOT)
+    """demonstration cache folder"""
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.diffusion --encoder random:tiny --budget default --out OUT``."""
-    import argparse
+    import sys
+
+    import tyro
+
+    from spa_lite.embodied.controls import readout_specs
+    from spa_lite.utils.tyro_cli import parse_cli
+    from spa_lite.utils.validate import check_out_dir
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.diffusion",
-                                 description="Meta-World with a Diffusion Policy on frozen [CLS] features")
-    ap.add_argument("--encoder", default=None, help="one encoder spec (default random:tiny); or --encoders")
-    ap.add_argument("--encoders", nargs="+", help="several encoders: a paired comparison, each into OUT/<method>")
-    ap.add_argument("--no-ceiling", action="store_true", help="with --encoders: leave out the state ceiling")
-    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
-
-    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(DP_BUDGETS)} (default: default)")
-    ap.add_argument("--tasks", default=None, help="comma-separated tasks, 'dp48' or 'dp-default' (budget's)")
-    ap.add_argument("--out", default=None, help="output folder (default results/dp_metaworld/<budget>)")
-    ap.add_argument("--demos", type=int, help="expert demonstrations per task (budget's)")
-    ap.add_argument("--episodes", type=int, help="evaluation episodes per (task, seed) (budget's)")
-    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
-    ap.add_argument("--epochs", type=int, help="policy training epochs (budget's)")
-    ap.add_argument("--horizon", type=int, help="steps per episode (budget's)")
-    ap.add_argument("--size", type=int, help="render size in px (default: the encoder's img_size)")
-    ap.add_argument("--workers", type=int, default=1, help="rollout processes (default 1)")
-    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
-    a = ap.parse_args(argv)
+    a, code = parse_cli(DPCLIArgs, argv, prog="python -m spa_lite.embodied.diffusion",
+                        description="Meta-World with a Diffusion Policy on frozen [CLS] features",
+                        config=(tyro.conf.FlagCreatePairsOff,))
+    if a is None:
+        return code
     kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
           if getattr(a, k) is not None}
     try:
-        from spa_lite.utils.validate import check_out_dir
-
         if a.encoder is not None and a.encoders:
-            raise ValueError(f"encoder={a.encoder!r} and encoders={a.encoders}: give one of --encoder (one encoder) "
-                             f"or --encoders (a paired comparison), not both")
-        a.out = a.out if a.out is not None else f"results/dp_metaworld/{a.budget}"
-        check_out_dir("out", a.out)
-        a.encoders = readout_specs(a.encoders, a.readout) if a.encoders else a.encoders
-        a.encoder = readout_specs([a.encoder or "random:tiny"], a.readout)[0]
-        if a.encoders:
+            raise ValueError(f"encoder={a.encoder!r} and encoders={list(a.encoders)}: give one of --encoder (one "
+                             f"encoder) or --encoders (a paired comparison), not both")
+        out = a.out if a.out is not None else f"results/dp_metaworld/{a.budget}"
+        check_out_dir("out", out)
+        encoders = readout_specs(list(a.encoders), a.readout) if a.encoders else None
+        encoder = readout_specs([a.encoder or "random:tiny"], a.readout)[0]
+        if encoders:
             from spa_lite.embodied.compare import comparison_table, difference_table
 
-            cmp = run_dp_comparison(a.encoders, a.out, a.budget, a.tasks, demo_root=a.demo_root, workers=a.workers,
+            cmp = run_dp_comparison(encoders, out, a.budget, a.tasks, demo_root=a.demo_root, workers=a.workers,
                                     device=a.device, ceiling=not a.no_ceiling, **kw)
             print(comparison_table(cmp.summary).to_string())
             print(difference_table(cmp.summary).to_string(index=False))
             return 0
-        df = run_dp_metaworld(a.encoder, a.tasks, a.out, a.budget, demo_root=a.demo_root, workers=a.workers,
+        df = run_dp_metaworld(encoder, a.tasks, out, a.budget, demo_root=a.demo_root, workers=a.workers,
                               device=a.device, **kw)
     except ValueError as e:
-        import sys
-
         print(f"error: {e}", file=sys.stderr, flush=True)
         return 2
     print(task_means(df).to_string(index=False))
@@ -620,7 +645,7 @@ __all__ = ["DP_METAWORLD_TASKS", "DP_DEFAULT_TASKS", "DIFFICULTY", "DP_BUDGETS",
            "Normalizer", "window_indices", "cut_windows", "episode_observations", "dp_dataset",
            "train_diffusion_policy", "ema_decay", "policy_state", "policy_from_state", "rollout_dp_episode",
            "DPRolloutSpec", "run_dp_one", "run_dp_episodes", "close_dp_cached", "DPEvalConfig", "run_dp",
-           "run_dp_metaworld", "run_dp_comparison", "paper_dp_means", "STATE", "DP_CEILING", "paper_task_name", "SUITE", "DP_HORIZON", "main"]
+           "run_dp_metaworld", "run_dp_comparison", "paper_dp_means", "STATE", "DP_CEILING", "paper_task_name", "SUITE", "DP_HORIZON", "DPCLIArgs", "main"]
 
 if __name__ == "__main__":
     import sys

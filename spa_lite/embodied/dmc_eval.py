@@ -108,13 +108,9 @@ close_dmc_cached = close_cached_envs
 
 
 def main(argv: list[str] | None = None) -> int:
-    def extra(ap):
-        ap.add_argument("--demo-min-return", type=float, help="keep only demos with at least this return (default: all)")
-
     return suite_main(argv, "python -m spa_lite.embodied.dmc_eval",
-                      "DMControl (CortexBench protocol) on frozen encoders + the state ceiling", DMC_BUDGETS,
-                      run_dmc_comparison, f"comma-separated, from {list(DMC_TASKS)} (budget's)", "results/dmc/default",
-                      extra)
+                      "DMControl (CortexBench protocol) on frozen encoders + the state ceiling", run_dmc_comparison,
+                      "results/dmc/default")
 
 
 __all__ = ["BENCHMARK", "SUITE", "CEILING", "DMC_BUDGETS", "DMCBudget", "get_dmc_budget", "DMCEvalConfig",

@@ -561,45 +561,77 @@ def run_kitchen_comparison(encoders, out_dir: str | Path, budget: str = "default
     return Comparison(df, units, summary)
 
 
+@dataclass
+class KitchenCLIArgs:
+    """The flags of ``python -m spa_lite.embodied.kitchen_eval``; each size left unset is the budget's."""
+
+    encoders: tuple[str, ...] = ("random:tiny",)
+    """encoder specs (run folder, zoo:NAME, timm:NAME, random:PRESET, control:pixels8, ...), space-separated"""
+    readout: str = "cls"
+    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
+    their feature"""
+    budget: str = "default"
+    """named budget: smoke | default | paper"""
+    out: str | None = None
+    """output folder (unset: results/kitchen/BUDGET)"""
+    tasks: str | None = None
+    """comma-separated tasks (unset: the budget's)"""
+    views: str | None = None
+    """comma-separated camera views (unset: the budget's)"""
+    demos: int | None = None
+    """expert demonstrations per task (unset: the budget's)"""
+    episodes: int | None = None
+    """evaluation episodes per (task, seed) (unset: the budget's)"""
+    steps: int | None = None
+    """policy training steps (unset: the budget's)"""
+    eval_every: int | None = None
+    """evaluate every N steps, 0 = the last only (unset: the budget's)"""
+    horizon: int | None = None
+    """policy steps per episode (unset: the budget's)"""
+    size: int | None = None
+    """render size in px (unset: the encoder's img_size)"""
+    seeds: str | None = None
+    """training seeds, comma-separated (unset: the budget's)"""
+    score: Literal["last", "max"] | None = None
+    """last epoch, or the running maximum over periodic evaluations (unset: the budget's)"""
+    success: str | None = None
+    """the success rule, one of SUCCESS_KEYS (unset: the budget's)"""
+    no_ceiling: bool = False
+    """leave out the privileged-state policy (the ceiling)"""
+    no_blind: bool = False
+    """leave out the proprio-only (blind) control"""
+    workers: int = 2
+    """rollout processes"""
+    device: str = "auto"
+    """auto (cuda when available) | cpu | cuda"""
+    demo_root: str = str(DEMO_ROOT)
+    """demonstration cache folder"""
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.kitchen_eval --encoders random:tiny zoo:mae-tiny-2k --budget default``."""
-    import argparse
     import os
     import sys
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    ap = argparse.ArgumentParser(prog="python -m spa_lite.embodied.kitchen_eval",
-                                 description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling")
-    from spa_lite.embodied.controls import READOUT_HELP, readout_specs
+    import tyro
 
-    ap.add_argument("--encoders", nargs="+", default=["random:tiny"], help="encoder specs (default random:tiny)")
-    ap.add_argument("--readout", default="cls", help=READOUT_HELP)
-    ap.add_argument("--budget", default="default", help=f"one of {list(KITCHEN_BUDGETS)} (default: default)")
-    ap.add_argument("--out", default=None, help="output folder (default results/kitchen/<budget>)")
-    ap.add_argument("--tasks", help=f"comma-separated, from {list(KITCHEN_TASKS)} (budget's)")
-    ap.add_argument("--views", help=f"comma-separated, from {list(KITCHEN_VIEWS)} (budget's)")
-    for k, what in (("demos", "expert demonstrations per task"), ("episodes", "evaluation episodes per (task, seed)"),
-                    ("steps", "policy training steps"), ("eval_every", "evaluate every N steps (0: last only)"),
-                    ("horizon", "steps per episode"), ("size", "render size in px (default: the encoder's img_size)")):
-        ap.add_argument(f"--{k.replace('_', '-')}", type=int, help=what if k == "size" else f"{what} (budget's)")
-    ap.add_argument("--seeds", help="training seeds, comma-separated (budget's)")
-    ap.add_argument("--score", choices=("last", "max"), help="last | max (budget's)")
-    ap.add_argument("--success", choices=tuple(SUCCESS_KEYS), help="the success rule (budget's)")
-    ap.add_argument("--no-ceiling", action="store_true", help="leave out the privileged-state policy (the ceiling)")
-    ap.add_argument("--no-blind", action="store_true", help="leave out the proprio-only (blind) control")
-    ap.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
-    ap.add_argument("--device", default="auto", help="auto (cuda when available) | cpu | cuda (default auto)")
-    ap.add_argument("--demo-root", default=str(DEMO_ROOT), help=f"demonstration cache folder (default {DEMO_ROOT})")
-    a = ap.parse_args(argv)
+    from spa_lite.embodied.controls import readout_specs
+    from spa_lite.utils.tyro_cli import parse_cli
+    from spa_lite.utils.validate import check_out_dir
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    a, code = parse_cli(KitchenCLIArgs, argv, prog="python -m spa_lite.embodied.kitchen_eval",
+                        description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling",
+                        config=(tyro.conf.FlagCreatePairsOff,))
+    if a is None:
+        return code
     kw = {k: getattr(a, k) for k in ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size",
                                      "seeds", "score", "success") if getattr(a, k) is not None}
     try:
-        from spa_lite.utils.validate import check_out_dir
-
-        a.out = a.out if a.out is not None else f"results/kitchen/{a.budget}"
-        check_out_dir("out", a.out)
-        cmp = run_kitchen_comparison(readout_specs(a.encoders, a.readout), a.out, a.budget, ceiling=not a.no_ceiling, blind=not a.no_blind,
-                                     demo_root=a.demo_root,
+        out = a.out if a.out is not None else f"results/kitchen/{a.budget}"
+        check_out_dir("out", out)
+        cmp = run_kitchen_comparison(readout_specs(list(a.encoders), a.readout), out, a.budget,
+                                     ceiling=not a.no_ceiling, blind=not a.no_blind, demo_root=a.demo_root,
                                      workers=a.workers, device=a.device, **kw)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
@@ -614,7 +646,7 @@ __all__ = ["BENCHMARK", "SUITE", "VIEW_LABEL", "CEILING", "BLIND", "OBS_MODES", 
            "KitchenEvalConfig", "parse_kitchen_tasks", "parse_views", "kitchen_demos", "kitchen_dataset", "time_feature",
            "KitchenRolloutSpec", "run_kitchen_one", "run_kitchen", "kitchen_episode_frame", "as_units",
            "episode_seeds", "close_kitchen_cached", "kitchen_configs", "paper_kitchen_means", "run_kitchen_comparison",
-           "main"]
+           "KitchenCLIArgs", "main"]
 
 if __name__ == "__main__":
     import sys

@@ -85,9 +85,8 @@ def run_trifinger_comparison(encoders, out_dir, budget: str = "default", ceiling
 
 def main(argv: list[str] | None = None) -> int:
     return suite_main(argv, "python -m spa_lite.embodied.trifinger_eval",
-                      "TriFinger (CortexBench protocol) on frozen encoders + the state ceiling", TRIFINGER_BUDGETS,
-                      run_trifinger_comparison, f"comma-separated, from {list(TASKS)} (budget's)",
-                      "results/trifinger/default")
+                      "TriFinger (CortexBench protocol) on frozen encoders + the state ceiling",
+                      run_trifinger_comparison, "results/trifinger/default")
 
 
 __all__ = ["BENCHMARK", "SUITE", "TASKS", "TRIFINGER_BUDGETS", "get_trifinger_budget", "TriFingerEvalConfig",
