@@ -79,7 +79,7 @@ def benchmark_frames(budget: str) -> list[Frames]:
 
 def probe_frames() -> list[Frames]:
     """The probes' images (notebook 02's defaults: the pose probe's and the dense probes' datasets)."""
-    from spa_lite.sweep_validate import notebook_defaults
+    from spa_lite.sweep_grid import notebook_defaults
 
     d = notebook_defaults(REPO_ROOT / "notebooks" / "02_camera_pose_probe.ipynb")
     out = [Frames("pose probe (notebook 02)", "default", d["scenes"] * d["views"], 0)]

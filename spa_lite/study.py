@@ -17,7 +17,7 @@ parameters, the environment and a verdict per testable finding of the paper);
 ``python -m spa_lite.study report --out DIR`` rewrites only the report of an existing study folder.
 
 Before the first stage runs, every stage's parameters are checked as a sweep checks its points
-(names and values, :mod:`spa_lite.sweep_validate`) and the kernel must be installed; bad input exits 2
+(names and values, :mod:`spa_lite.sweep_grid`) and the kernel must be installed; bad input exits 2
 with one line. A stage whose notebook fails stops the study with one line (exit 1): the stage, the
 failing cell and its error, and the path of the executed notebook, which keeps the whole traceback.
 """
@@ -71,7 +71,7 @@ def effective_parameters(stage: Stage, budget: str, out: Path) -> dict[str, Any]
     """The notebook's own defaults (its ``parameters`` cell) overlaid by the budget's parameters."""
     import ast
 
-    from spa_lite.sweep_validate import notebook_parameters
+    from spa_lite.sweep_grid import notebook_parameters
 
     defaults = {}
     for name, p in notebook_parameters(NOTEBOOKS / stage.notebook).items():
@@ -89,8 +89,8 @@ class StageFailed(RuntimeError):
 def check_stages(stages: list[Stage], budget: str, out: Path) -> list[tuple[Stage, Path, dict[str, Any]]]:
     """(stage, notebook, parameters) of every stage, each checked as a sweep checks its points — names
     against the notebook's parameters cell, values by the library's own checks
-    (:func:`spa_lite.sweep_validate.validate_point`) — before the first one runs."""
-    from spa_lite.sweep_validate import validate_point
+    (:func:`spa_lite.sweep_grid.validate_point`) — before the first one runs."""
+    from spa_lite.sweep_grid import validate_point
 
     plans, errors = [], []
     for s in stages:

@@ -8,7 +8,7 @@ the plan and the summary (one record per point, totals). A rerun skips done poin
 failed, interrupted and missing ones again; the notebooks' own caches make a re-executed point
 cheap where it had got far. Every point's parameters are checked before the first one starts:
 names against the notebook's ``parameters`` cell, values by the library's own checks
-(:mod:`spa_lite.sweep_validate`), and the kernel must be installed. ``{out_dir}`` in a ``--set`` value
+(:mod:`spa_lite.sweep_grid`), and the kernel must be installed. ``{out_dir}`` in a ``--set`` value
 stands for the point's folder. A failed point is summarised in one line: the failing cell, its error and
 the executed notebook's path.
 
@@ -39,8 +39,8 @@ import tyro
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json, read_json
 from spa_lite.utils.validate import check_choice, check_kernel, check_range
-# the grid and its checks live in sweep_validate; re-exported here (spa_lite.study imports them from here)
-from spa_lite.sweep_validate import (check_parameters, grid_points, notebook_parameters, parse_assignments,  # noqa: F401
+# the grid and its checks live in sweep_grid; re-exported here (spa_lite.study imports them from here)
+from spa_lite.sweep_grid import (check_parameters, grid_points, notebook_parameters, parse_assignments,  # noqa: F401
                                      parse_value, plan_sweep, point_name)
 
 KERNEL = "spa-lite"

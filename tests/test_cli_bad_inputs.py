@@ -262,11 +262,11 @@ def test_accepted_inputs_the_checks_must_not_refuse(data, tmp_path, capsys):
     assert rc == 0, err
     assert (out / "checkpoint.pt").is_file() and json.loads((out / "config.json").read_text())["method"] == "random"
     # the protocol's own checks accept the notebook's defaults (family objects) and a matching img_size
-    from spa_lite import sweep_validate
+    from spa_lite import sweep_grid
 
-    sweep_validate.validate_point(NB / "02_camera_pose_probe.ipynb", {})
-    sweep_validate.validate_point(NB / "01_pretrain.ipynb", {"options": {"img_size": 64}})
-    sweep_validate.validate_point(NB / "01_pretrain.ipynb", {"method": "random", "steps": 0})
+    sweep_grid.validate_point(NB / "02_camera_pose_probe.ipynb", {})
+    sweep_grid.validate_point(NB / "01_pretrain.ipynb", {"options": {"img_size": 64}})
+    sweep_grid.validate_point(NB / "01_pretrain.ipynb", {"method": "random", "steps": 0})
 
 
 def test_probe_records_the_family_and_probes_another_with_the_override(data, tmp_path, capsys, monkeypatch):
@@ -315,7 +315,7 @@ def test_a_bad_study_stage_value_is_refused_before_the_first_stage(data, tmp_pat
 def test_probe_notebook_any_family_overrides_the_family_check():
     """Notebook 02's any_family parameter, checked as the sweep checks a point: rooms is refused unless it is
     set, and it must be a bool."""
-    from spa_lite.sweep_validate import validate_point
+    from spa_lite.sweep_grid import validate_point
 
     nb = NB / "02_camera_pose_probe.ipynb"
     with pytest.raises(ValueError, match="family='rooms' holds 'rooms' scenes.*any_family=True"):

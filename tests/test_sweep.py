@@ -11,7 +11,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from spa_lite import sweep_validate
+from spa_lite import sweep_grid
 from spa_lite.sweep import (SlurmOptions, cores, grid_points, main, notebook_parameters, parse_assignments,
                             pid_alive, point_name, point_state, run_sweep, submitit_executor, sweep_status)
 from spa_lite.utils.paths import REPO_ROOT
@@ -215,16 +215,16 @@ def test_malformed_grid_fails_before_anything_runs(tmp_path, monkeypatch, capsys
         if p["x"] > 2:
             raise ValueError(f"x={p['x']} is out of range; allowed: x <= 2")
 
-    monkeypatch.setitem(sweep_validate.VALIDATORS, "nb", check)
+    monkeypatch.setitem(sweep_grid.VALIDATORS, "nb", check)
     with pytest.raises(ValueError, match=r"grid point 'x=3': x=3 is out of range"):
         run_sweep(nb, {"x": [1, 3]}, out, progress=False)
     assert not out.exists()  # not even the valid first point ran
     # points that write one shared folder may run in turn, never at once
-    monkeypatch.setitem(sweep_validate.VALIDATORS, "nb", lambda p: [str(tmp_path / "shared_run")])
+    monkeypatch.setitem(sweep_grid.VALIDATORS, "nb", lambda p: [str(tmp_path / "shared_run")])
     for kw in (dict(jobs=2), dict(executor="submitit", slurm=SlurmOptions(cluster="local"))):
         with pytest.raises(ValueError, match=r"points \['x=1', 'x=2'\] would write .*shared_run at the same time"):
             run_sweep(nb, {"x": [1, 2]}, out, progress=False, **kw)
-    monkeypatch.setitem(sweep_validate.VALIDATORS, "nb", check)
+    monkeypatch.setitem(sweep_grid.VALIDATORS, "nb", check)
     with pytest.raises(ValueError, match=r"parameters \['z'\] are not declared"):
         run_sweep(nb, {"z": [1]}, out, progress=False)
     with pytest.raises(ValueError, match="non-empty list"):
@@ -245,10 +245,10 @@ def test_malformed_grid_fails_before_anything_runs(tmp_path, monkeypatch, capsys
 
 def test_validators_accept_the_notebooks_defaults_and_name_a_bad_value(tmp_path):
     # every registered validator still reads its notebook (names drift otherwise) and accepts its defaults
-    for stem in sweep_validate.VALIDATORS:
+    for stem in sweep_grid.VALIDATORS:
         nb = REPO_ROOT / "notebooks" / f"{stem}.ipynb"
         assert nb.is_file(), stem
-        sweep_validate.validate_point(nb, {})
+        sweep_grid.validate_point(nb, {})
     bad = {"01_pretrain": [({"mask_ratio": 1.5}, "mask_ratio=1.5"), ({"options": {"nope": 1}}, "'nope'"),
                            ({"size": 60}, "size=60"), ({"heldout_seed": 0}, "heldout_seed=0")],
            "00_data_tour": [({"families": ["moon"]}, "families")],
@@ -260,10 +260,10 @@ def test_validators_accept_the_notebooks_defaults_and_name_a_bad_value(tmp_path)
     for stem, cases in bad.items():
         for params, msg in cases:
             with pytest.raises(ValueError, match=msg):
-                sweep_validate.validate_point(REPO_ROOT / "notebooks" / f"{stem}.ipynb", params)
+                sweep_grid.validate_point(REPO_ROOT / "notebooks" / f"{stem}.ipynb", params)
     # 06_ablations' points share pre-training runs (the baselines, mr0.50-CDS): refused in parallel
     abl = REPO_ROOT / "notebooks" / "06_ablations.ipynb"
-    loss, mr = (set(sweep_validate.validate_point(abl, {"ablation": a})) for a in ("loss", "mask_ratio"))
+    loss, mr = (set(sweep_grid.validate_point(abl, {"ablation": a})) for a in ("loss", "mask_ratio"))
     assert len(loss & mr) == 3 and loss != mr  # MAE, random, SPA at mask ratio 0.5 with all losses
     with pytest.raises(ValueError, match="would write"):
         run_sweep(abl, {"ablation": ["loss", "mask_ratio"]}, tmp_path / "abl", jobs=2, progress=False)
