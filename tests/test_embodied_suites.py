@@ -13,7 +13,8 @@ import pytest
 from spa_lite.embodied import suites
 from spa_lite.embodied.cortexbench_eval import (SuiteEvalConfig, compare, config_factory, run_suite,
                                                 suite_config)
-from spa_lite.embodied.suites import Suite, SuiteBudget, get_suite
+from spa_lite.embodied.budgets import Budget
+from spa_lite.embodied.suites import Suite, get_suite
 
 HORIZON = 12
 
@@ -76,7 +77,8 @@ def toy_suite() -> Suite:
         demo_summary=lambda demos: {"n": len(demos)}, score_name="success %",
         episode_outcome=lambda env, ret: {"success": bool(env.success()), "score": 100.0 * bool(env.success())},
         episode_columns=("success",), raw=lambda eps: f"{100 * np.mean([e['success'] for e in eps]):.1f}",
-        budgets={"smoke": SuiteBudget("smoke", ("reach",), 20, 8, (100, 200), 60, 0, "last", "the toy's")},
+        budgets={"smoke": Budget("smoke", tasks=("reach",), demos=20, episodes=8, seeds=(100, 200), epochs=60,
+                                 eval_every=0, score="last", purpose="the toy's")},
         defaults={"episodes": 8, "batch_size": 64})
 
 

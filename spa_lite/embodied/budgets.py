@@ -25,7 +25,7 @@ Budgets (wall times measured on the 2-core machine, see docs/speed.md):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 from spa_lite.stats import binomial_power
 from spa_lite.utils.validate import check_choice, check_range
@@ -72,26 +72,73 @@ def check_seed_spacing(seeds, episodes: int) -> None:
                          f"{episodes} apart (e.g. 100, 200, 300)")
 
 
-@dataclass(frozen=True)
+# the sizes a budget may set, in the order its config() lists them
+SIZE_ORDER = ("tasks", "views", "demos", "episodes", "seeds", "epochs", "steps", "eval_every", "score", "horizon",
+              "network")
+
+
 class Budget:
-    """How much evaluation an embodied comparison gets."""
+    """A named protocol size of an embodied evaluation, one concept for every suite (issue 28).
 
-    name: str  # "smoke" | "default" | "paper" | "custom"
-    demos: int  # expert demonstrations per task
-    episodes: int  # evaluation episodes per (task, seed)
-    seeds: tuple[int, ...]  # training seeds
-    epochs: int  # BC epochs
-    horizon: int  # steps per episode
-    purpose: str = ""  # what the budget is for
+    ``demos``, ``episodes`` and ``seeds`` every suite has; the other sizes are the suite's own: ``tasks`` (the
+    CortexBench suites, Kitchen, the diffusion policy), ``views`` (Kitchen), ``epochs`` (BC epochs; None: the
+    suite protocol's per-task epochs), ``steps`` (Kitchen's BC steps), ``eval_every`` (0: the last epoch only;
+    None: the protocol's period), ``score`` (last | max), ``horizon`` and ``network`` (the diffusion policy's).
+    :meth:`config` gives exactly the evaluation-config fields the budget sets, so a config built from it (and
+    its records' hashes) is what each suite's own budget class gave before they were merged.
 
-    def __post_init__(self) -> None:
-        check_range("demos", self.demos, 1, integer=True)
-        check_range("episodes", self.episodes, 1, integer=True)
-        check_range("epochs", self.epochs, 1, integer=True)
-        check_range("horizon", self.horizon, 1, 500, integer=True)
-        if not self.seeds:
-            raise ValueError(f"seeds={self.seeds!r} must name at least one training seed")
-        check_seed_spacing(self.seeds, self.episodes)
+        Budget("default", demos=10, episodes=5, seeds=(100, 200, 300), epochs=100, horizon=500, purpose="...")
+    """
+
+    __slots__ = ("name", "purpose", "_sizes")
+
+    def __init__(self, name: str, *, demos: int, episodes: int, seeds, purpose: str = "", **sizes):
+        unknown = sorted(set(sizes) - set(SIZE_ORDER))
+        if unknown:
+            raise ValueError(f"{unknown[0]}={sizes[unknown[0]]!r} is not a budget size; allowed: {', '.join(SIZE_ORDER)}")
+        check_range("demos", demos, 1, integer=True)
+        check_range("episodes", episodes, 1, integer=True)
+        for k in ("epochs", "steps", "horizon"):
+            if sizes.get(k) is not None:
+                check_range(k, sizes[k], 1, integer=True)
+        if sizes.get("eval_every") is not None:
+            check_range("eval_every", sizes["eval_every"], 0, integer=True)
+        if sizes.get("score") is not None:
+            check_choice("score", sizes["score"], ("last", "max"))
+        for k in ("tasks", "views"):
+            if k in sizes and (not sizes[k] or not all(isinstance(t, str) and t for t in sizes[k])):
+                raise ValueError(f"{k}={sizes[k]!r} must be a non-empty tuple of names")
+        seeds = tuple(int(x) for x in seeds)
+        check_seed_spacing(seeds, episodes)
+        given = {**sizes, "demos": demos, "episodes": episodes, "seeds": seeds}
+        object.__setattr__(self, "name", name)
+        object.__setattr__(self, "purpose", purpose)
+        object.__setattr__(self, "_sizes", {k: tuple(given[k]) if k in ("tasks", "views") else given[k]
+                                            for k in SIZE_ORDER if k in given})
+
+    def __getattr__(self, k: str):
+        sizes = object.__getattribute__(self, "_sizes")
+        if k in sizes:
+            return sizes[k]
+        raise AttributeError(f"budget {self.name!r} has no size {k!r}; it sets {', '.join(sizes)}")
+
+    def __setattr__(self, k, v):
+        raise AttributeError("a Budget is immutable")
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Budget) and (self.name, self.purpose, self._sizes) == \
+            (other.name, other.purpose, other._sizes)
+
+    def __hash__(self) -> int:
+        return hash((self.name, tuple(self._sizes)))
+
+    def __repr__(self) -> str:
+        return f"Budget({self.name!r}, " + ", ".join(f"{k}={v!r}" for k, v in self._sizes.items()) + ")"
+
+    @property
+    def sizes(self) -> tuple[str, ...]:
+        """The names of the sizes this budget sets."""
+        return tuple(self._sizes)
 
     @property
     def trials(self) -> int:
@@ -99,15 +146,11 @@ class Budget:
         return self.episodes * len(self.seeds)
 
     def config(self) -> dict:
-        """The :class:`~spa_lite.embodied.runner.EmbodiedConfig` fields this budget sets."""
-        return {"demos": self.demos, "episodes": self.episodes, "seeds": list(self.seeds), "epochs": self.epochs,
-                "horizon": self.horizon}
+        """The evaluation-config fields this budget sets (tuples as lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self._sizes.items()}
 
     def as_dict(self) -> dict:
-        d = asdict(self)
-        d["seeds"] = list(self.seeds)
-        d["trials"] = self.trials
-        return d
+        return {"name": self.name, **self.config(), "purpose": self.purpose, "trials": self.trials}
 
 
 BUDGETS: dict[str, Budget] = {
@@ -184,6 +227,6 @@ def power_table(tasks: int = 5, rates=None) -> list[dict]:
     return [budget_power(name, tasks=tasks, rates=rates) for name in BUDGETS]
 
 
-__all__ = ["Budget", "record_params", "score_rule_text", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table",
+__all__ = ["Budget", "SIZE_ORDER", "record_params", "score_rule_text", "check_seed_spacing", "BUDGETS", "get_budget", "budget_power", "power_line", "power_table",
            "ALPHA", "POWER",
            "TARGET_DELTA"]

@@ -68,7 +68,7 @@ import pandas as pd
 import torch
 
 from spa_lite.embodied.bc import demo_embeddings, encoder_fingerprint
-from spa_lite.embodied.budgets import budget_power, check_seed_spacing
+from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS, PixelRenderer, frames_to_tensor, reset_env
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
@@ -237,52 +237,25 @@ def close_dp_cached() -> None:
 
 # ---------------------------------------------------------------------------------------------------------- budgets
 
-@dataclass(frozen=True)
-class DPBudget:
-    """How much a Diffusion-Policy Meta-World evaluation gets."""
-
-    name: str
-    tasks: tuple[str, ...]
-    demos: int  # demonstrations per task
-    episodes: int  # evaluation rollouts per (task, seed)
-    seeds: tuple[int, ...]  # training seeds
-    epochs: int  # DP training epochs
-    horizon: int  # steps per demo and per evaluation episode
-    network: str = "unet"  # the policy network ("unet": Diffusion Policy's; "mlp": the CPU-sized one)
-    purpose: str = ""
-
-    def __post_init__(self) -> None:
-        if not self.tasks or not all(isinstance(t, str) and t for t in self.tasks):
-            raise ValueError(f"tasks={self.tasks!r} must be a non-empty tuple of Meta-World task names")
-        check_range("demos", self.demos, 1, integer=True)
-        check_range("episodes", self.episodes, 1, integer=True)
-        check_range("epochs", self.epochs, 1, integer=True)
-        check_range("horizon", self.horizon, 1, MAX_PATH_LENGTH, integer=True)
-        check_choice("network", self.network, NETWORKS)
-        check_seed_spacing(self.seeds, self.episodes)
-
-    def config(self) -> dict:
-        return {"tasks": list(self.tasks), "demos": self.demos, "episodes": self.episodes, "seeds": list(self.seeds),
-                "epochs": self.epochs, "horizon": self.horizon, "network": self.network}
+DPBudget = Budget  # the one budget concept (spa_lite.embodied.budgets); NETWORKS and the horizon are checked by
+# DPEvalConfig / the DP config a budget builds
 
 
-DP_BUDGETS: dict[str, DPBudget] = {
-    "smoke": DPBudget("smoke", tasks=("reach",), demos=2, episodes=2, seeds=(100,), epochs=3, horizon=80,
-                      network="mlp", purpose="checks that the pipeline runs (well under a minute); resolves nothing"),
-    "default": DPBudget("default", tasks=DP_DEFAULT_TASKS, demos=10, episodes=10, seeds=PAPER_SEEDS, epochs=100,
-                        horizon=DP_HORIZON, network="mlp",
-                        purpose="8 tasks across the easy/medium/hard/very-hard groups with the paper's 10 demos and "
-                                "seeds, 10 rollouts, the conditional MLP and 100 epochs: measured 50-95 s per (task, "
-                                "seed) + 40-80 s of demos per task on the shared 2-core machine, so ~25-50 min"),
-    "paper": DPBudget("paper", tasks=DP_METAWORLD_TASKS, demos=10, episodes=20, seeds=PAPER_SEEDS, epochs=3000,
-                      horizon=DP_HORIZON, network="unet",
-                      purpose="the paper's 48 tasks, 10 demos, 20 rollouts, seeds 100/200/300 with Diffusion Policy's "
-                              "U-Net and DP3's 3000 epochs (GPU-sized: days on a CPU core)"),
+DP_BUDGETS: dict[str, Budget] = {
+    "smoke": Budget("smoke", tasks=("reach",), demos=2, episodes=2, seeds=(100,), epochs=3, horizon=80, network="mlp",
+                    purpose="checks that the pipeline runs (well under a minute); resolves nothing"),
+    "default": Budget("default", tasks=DP_DEFAULT_TASKS, demos=10, episodes=10, seeds=PAPER_SEEDS, epochs=100, horizon=DP_HORIZON, network="mlp",
+                      purpose="8 tasks across the easy/medium/hard/very-hard groups with the paper's 10 demos and "
+                              "seeds, 10 rollouts, the conditional MLP and 100 epochs: measured 50-95 s per (task, "
+                              "seed) + 40-80 s of demos per task on the shared 2-core machine, so ~25-50 min"),
+    "paper": Budget("paper", tasks=DP_METAWORLD_TASKS, demos=10, episodes=20, seeds=PAPER_SEEDS, epochs=3000, horizon=DP_HORIZON, network="unet",
+                    purpose="the paper's 48 tasks, 10 demos, 20 rollouts, seeds 100/200/300 with Diffusion Policy's "
+                            "U-Net and DP3's 3000 epochs (GPU-sized: days on a CPU core)"),
 }
 
 
-def get_dp_budget(budget: str | DPBudget) -> DPBudget:
-    if isinstance(budget, DPBudget):
+def get_dp_budget(budget: str | Budget) -> Budget:
+    if isinstance(budget, Budget):
         return budget
     check_choice("budget", budget, list(DP_BUDGETS))
     return DP_BUDGETS[budget]
@@ -455,7 +428,7 @@ def run_dp(cfg: DPEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_
 
 
 def run_dp_metaworld(encoder: str = "random:tiny", tasks=None, out: str | Path = "results/dp_metaworld",
-                     budget: str | DPBudget = "default", demo_root: str | Path = DEMO_ROOT, progress: bool = True,
+                     budget: str | Budget = "default", demo_root: str | Path = DEMO_ROOT, progress: bool = True,
                      **overrides) -> pd.DataFrame:
     """The paper's Meta-World Diffusion-Policy benchmark for one frozen ``encoder`` into ``out``.
 

@@ -60,7 +60,7 @@ import pandas as pd
 import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
-from spa_lite.embodied.budgets import budget_power, check_seed_spacing, power_line, record_params, score_rule_text
+from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing, power_line, record_params, score_rule_text
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON, KitchenEnv, check_horizon,
@@ -114,38 +114,21 @@ def parse_views(views) -> list[str]:
     return items
 
 
-@dataclass(frozen=True)
-class KitchenBudget:
-    """How much Franka Kitchen evaluation a comparison gets."""
-
-    name: str
-    tasks: tuple[str, ...]
-    views: tuple[str, ...]
-    demos: int
-    episodes: int
-    seeds: tuple[int, ...]
-    steps: int
-    eval_every: int
-    score: str
-    description: str
-
-    def config(self) -> dict:
-        return dict(tasks=list(self.tasks), views=list(self.views), demos=self.demos, episodes=self.episodes,
-                    seeds=list(self.seeds), steps=self.steps, eval_every=self.eval_every, score=self.score)
+KitchenBudget = Budget  # the one budget concept (spa_lite.embodied.budgets)
 
 
-KITCHEN_BUDGETS: dict[str, KitchenBudget] = {b.name: b for b in (
-    KitchenBudget("smoke", ("slide-door",), ("left_cap2",), 2, 2, (100,), 100, 0, "last",
-                  "one task and view, 2 demos, 2 episodes, 100 BC steps: seconds; resolves nothing"),
-    KitchenBudget("default", tuple(KITCHEN_TASKS), KITCHEN_VIEWS, 25, 10, (100, 200, 300), 5000, 0, "last",
-                  "the paper's 5 tasks x 2 views x 3 seeds and 25 demos; 10 episodes per (task, view, seed) "
-                  "and 5,000 BC steps scored at the last step (CPU-sized)"),
-    KitchenBudget("paper", tuple(KITCHEN_TASKS), KITCHEN_VIEWS, 25, 50, (100, 200, 300), 20000, 1000, "max",
-                  "R3M's: 20,000 BC steps, 50 rollouts every 1,000 steps, the maximum reported"),
+KITCHEN_BUDGETS: dict[str, Budget] = {b.name: b for b in (
+    Budget("smoke", tasks=("slide-door",), views=("left_cap2",), demos=2, episodes=2, seeds=(100,), steps=100, eval_every=0, score="last",
+           purpose="one task and view, 2 demos, 2 episodes, 100 BC steps: seconds; resolves nothing"),
+    Budget("default", tasks=tuple(KITCHEN_TASKS), views=KITCHEN_VIEWS, demos=25, episodes=10, seeds=(100, 200, 300), steps=5000, eval_every=0, score="last",
+           purpose="the paper's 5 tasks x 2 views x 3 seeds and 25 demos; 10 episodes per (task, view, seed) "
+                   "and 5,000 BC steps scored at the last step (CPU-sized)"),
+    Budget("paper", tasks=tuple(KITCHEN_TASKS), views=KITCHEN_VIEWS, demos=25, episodes=50, seeds=(100, 200, 300), steps=20000, eval_every=1000, score="max",
+           purpose="R3M's: 20,000 BC steps, 50 rollouts every 1,000 steps, the maximum reported"),
 )}
 
 
-def get_kitchen_budget(name: str) -> KitchenBudget:
+def get_kitchen_budget(name: str) -> Budget:
     check_choice("budget", name, tuple(KITCHEN_BUDGETS))
     return KITCHEN_BUDGETS[name]
 

@@ -3,22 +3,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from spa_lite.embodied.suites.base import Suite, SuiteBudget
+from spa_lite.embodied.suites.base import Suite, Budget
 from spa_lite.utils.seed import PAPER_SEEDS
 
 
 DEFAULTS = {"episodes": 25}  # CortexBench's Adroit episodes (SuiteEvalConfig field values; AdroitEvalConfig's too)
 
 
-def budgets(tasks: tuple[str, ...]) -> dict[str, SuiteBudget]:
+def budgets(tasks: tuple[str, ...]) -> dict[str, Budget]:
     return {b.name: b for b in (
-        SuiteBudget("smoke", ("relocate",), 2, 1, (100,), 2, 0, "last",
-                    "relocate, 2 demos, 1 episode, 2 epochs: seconds; resolves nothing"),
-        SuiteBudget("default", tasks, 100, 10, PAPER_SEEDS, 100, 0, "last",
-                    "the tasks with an expert x 3 seeds x 10 episodes, CortexBench's 100 demos (its ceiling needs them), "
-                    "10 episodes (CortexBench: 25) and the last epoch scored (CPU-sized)"),
-        SuiteBudget("paper", tasks, 100, 25, PAPER_SEEDS, 100, 5, "max",
-                    "CortexBench's: 100 demos, 25 episodes every 5 epochs, the running maximum reported"),
+        Budget("smoke", tasks=("relocate",), demos=2, episodes=1, seeds=(100,), epochs=2, eval_every=0, score="last",
+               purpose="relocate, 2 demos, 1 episode, 2 epochs: seconds; resolves nothing"),
+        Budget("default", tasks=tasks, demos=100, episodes=10, seeds=PAPER_SEEDS, epochs=100, eval_every=0, score="last",
+               purpose="the tasks with an expert x 3 seeds x 10 episodes, CortexBench's 100 demos (its ceiling needs them), "
+                       "10 episodes (CortexBench: 25) and the last epoch scored (CPU-sized)"),
+        Budget("paper", tasks=tasks, demos=100, episodes=25, seeds=PAPER_SEEDS, epochs=100, eval_every=5, score="max",
+               purpose="CortexBench's: 100 demos, 25 episodes every 5 epochs, the running maximum reported"),
     )}
 
 

@@ -5,24 +5,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-
-@dataclass(frozen=True)
-class SuiteBudget:
-    """A named protocol size: which tasks, how many demos, episodes, training seeds and epochs, and the score rule."""
-
-    name: str
-    tasks: tuple[str, ...]
-    demos: int
-    episodes: int
-    seeds: tuple[int, ...]
-    epochs: int | None  # None: the suite protocol's per-task epochs
-    eval_every: int | None  # 0: the last epoch only; None: the protocol's period
-    score: str
-    description: str
-
-    def config(self) -> dict:
-        return dict(tasks=list(self.tasks), demos=self.demos, episodes=self.episodes, seeds=list(self.seeds),
-                    epochs=self.epochs, eval_every=self.eval_every, score=self.score)
+from spa_lite.embodied.budgets import Budget
 
 
 @dataclass(frozen=True)
@@ -46,7 +29,7 @@ class Suite:
     episode_outcome: Callable[[Any, float], dict]  # (env at the episode's end, return) → {score, ...}
     episode_columns: tuple[str, ...]  # the outcome's columns in episodes.csv, besides score
     raw: Callable[[list], str]  # a (task, seed)'s episodes → the value_raw column
-    budgets: dict[str, SuiteBudget] = field(default_factory=dict)  # smoke / default / paper
+    budgets: dict[str, Budget] = field(default_factory=dict)  # smoke / default / paper
     defaults: dict = field(default_factory=dict)  # the suite's protocol values of SuiteEvalConfig's fields
     note: str = "success %"  # what a results row's value is, in its note
     # the suite's own protocol where it is not mujoco_vc's (TriFinger): the BC policy and optimiser (BCConfig fields),
@@ -59,4 +42,6 @@ class Suite:
     goal_frame: Callable[..., Any] | None = None
 
 
-__all__ = ["Suite", "SuiteBudget"]
+SuiteBudget = Budget  # the one budget concept (spa_lite.embodied.budgets)
+
+__all__ = ["Suite", "SuiteBudget", "Budget"]

@@ -3,19 +3,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from spa_lite.embodied.suites.base import Suite, SuiteBudget
+from spa_lite.embodied.suites.base import Suite, Budget
 from spa_lite.utils.seed import PAPER_SEEDS
 
 
-def budgets(tasks: tuple[str, ...]) -> dict[str, SuiteBudget]:
+def budgets(tasks: tuple[str, ...]) -> dict[str, Budget]:
     return {b.name: b for b in (
-        SuiteBudget("smoke", ("reacher-easy",), 2, 1, (100,), 2, 0, "last",
-                    "one task, 2 demos, 1 episode, 2 epochs: seconds; resolves nothing"),
-        SuiteBudget("default", tasks, 25, 10, PAPER_SEEDS, 100, 0, "last",
-                    "the 5 tasks x 3 seeds x 10 episodes of CortexBench, 25 demos (not 100) and the last epoch scored "
-                    "(CPU-sized)"),
-        SuiteBudget("paper", tasks, 100, 10, PAPER_SEEDS, 100, 5, "max",
-                    "CortexBench's: 100 demos, 10 episodes every 5 epochs, the running maximum reported"),
+        Budget("smoke", tasks=("reacher-easy",), demos=2, episodes=1, seeds=(100,), epochs=2, eval_every=0, score="last",
+               purpose="one task, 2 demos, 1 episode, 2 epochs: seconds; resolves nothing"),
+        Budget("default", tasks=tasks, demos=25, episodes=10, seeds=PAPER_SEEDS, epochs=100, eval_every=0, score="last",
+               purpose="the 5 tasks x 3 seeds x 10 episodes of CortexBench, 25 demos (not 100) and the last epoch scored "
+                       "(CPU-sized)"),
+        Budget("paper", tasks=tasks, demos=100, episodes=10, seeds=PAPER_SEEDS, epochs=100, eval_every=5, score="max",
+               purpose="CortexBench's: 100 demos, 10 episodes every 5 epochs, the running maximum reported"),
     )}
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spa_lite.embodied.suites.base import Suite, SuiteBudget
+from spa_lite.embodied.suites.base import Suite, Budget
 from spa_lite.utils.seed import PAPER_SEEDS
 
 
@@ -14,16 +14,16 @@ DEFAULTS = {"episodes": 25, "epochs": None, "eval_every": None, "score": "max", 
             "history": 1}
 
 
-def budgets(tasks: tuple[str, ...]) -> dict[str, SuiteBudget]:
+def budgets(tasks: tuple[str, ...]) -> dict[str, Budget]:
     return {b.name: b for b in (
-        SuiteBudget("smoke", ("reach-cube",), 4, 2, (100,), 2, 0, "last",
-                    "reach-cube, 4 demos, 2 episodes, 2 epochs: seconds; resolves nothing"),
-        SuiteBudget("default", tasks, 100, 25, PAPER_SEEDS, 100, 0, "last",
-                    "both tasks x 3 seeds x 25 episodes, 100 demos (CortexBench's counts), 100 epochs for both (move: "
-                    "1000 in CortexBench) and the last epoch scored (CPU-sized)"),
-        SuiteBudget("paper", tasks, 100, 25, PAPER_SEEDS, None, None, "max",
-                    "CortexBench's: 100 demos, 25 episodes, reach 100 epochs evaluated every 5, move 1000 every 25, "
-                    "the running maximum reported"),
+        Budget("smoke", tasks=("reach-cube",), demos=4, episodes=2, seeds=(100,), epochs=2, eval_every=0, score="last",
+               purpose="reach-cube, 4 demos, 2 episodes, 2 epochs: seconds; resolves nothing"),
+        Budget("default", tasks=tasks, demos=100, episodes=25, seeds=PAPER_SEEDS, epochs=100, eval_every=0, score="last",
+               purpose="both tasks x 3 seeds x 25 episodes, 100 demos (CortexBench's counts), 100 epochs for both (move: "
+                       "1000 in CortexBench) and the last epoch scored (CPU-sized)"),
+        Budget("paper", tasks=tasks, demos=100, episodes=25, seeds=PAPER_SEEDS, epochs=None, eval_every=None, score="max",
+               purpose="CortexBench's: 100 demos, 25 episodes, reach 100 epochs evaluated every 5, move 1000 every 25, "
+                       "the running maximum reported"),
     )}
 
 
