@@ -32,7 +32,7 @@ import torch  # noqa: E402
 
 from spa_lite import load_encoder  # noqa: E402
 from spa_lite.embodied.bc import BCConfig, train_snapshots  # noqa: E402
-from spa_lite.embodied.budgets import BUDGETS  # noqa: E402
+from spa_lite.embodied.budgets import BUDGETS, Budget  # noqa: E402
 from spa_lite.embodied.envs import PixelRenderer, frames_to_tensor, make_env, reset_env  # noqa: E402
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig  # noqa: E402
 from spa_lite.embodied.tasks import VC1_METAWORLD_TASKS  # noqa: E402
@@ -93,16 +93,19 @@ def bc_seconds(demos: int, horizon: int, in_dim: int, epochs: int = 100, act_dim
     return (time.perf_counter() - t0) / 2 * epochs
 
 
-def projection(budget, r: dict, state: dict, encoders: int, workers: int, bc_pix: float, bc_state: float) -> dict:
+def projection(budget, r: dict, state: dict, encoders: int, workers: int, bc_pix: float, bc_state: float,
+               evals: int = 1) -> dict:
+    """Minutes of a Meta-World budget; ``evals``: evaluations per (task, seed) (VC-1's running max: every 5 of 100
+    epochs = 20; the kit's Meta-World budgets evaluate once, after the last epoch)."""
     tasks, seeds = len(VC1_METAWORLD_TASKS), len(budget.seeds)
     steps = budget.demos * budget.horizon
     demo_s = tasks * steps * (r["render_ms"] + r["physics_ms"]) / 1e3 + tasks * steps * state["physics_ms"] / 1e3
     feat_s = encoders * tasks * steps * r["encoder_batched_ms_per_frame"] / 1e3
-    trials = tasks * seeds * budget.episodes * budget.horizon
+    trials = tasks * seeds * budget.episodes * budget.horizon * evals
     roll_s = (encoders * trials * r["total_ms"] + trials * state["total_ms"]) / 1e3 / workers
     bc_s = float(tasks * np.ceil(seeds / workers) * (encoders * bc_pix + bc_state))
     return {"budget": budget.name, "tasks": tasks, "demos": budget.demos, "seeds": seeds, "episodes": budget.episodes,
-            "horizon": budget.horizon, "encoders": encoders, "ceiling": True, "workers": workers,
+            "horizon": budget.horizon, "evaluations": evals, "encoders": encoders, "ceiling": True, "workers": workers,
             "demo_collection_min": round(demo_s / 60, 1), "demo_features_min": round(feat_s / 60, 2),
             "bc_training_min": round(float(bc_s) / 60, 1), "rollouts_min": round(roll_s / 60, 1),
             "total_min": round((demo_s + feat_s + roll_s + bc_s) / 60, 1)}
@@ -413,6 +416,17 @@ def main() -> None:
                 p = projection(b, out["per_step"][f"{size}px"], state, a.encoders, a.workers, bc_pix, bc_state)
                 out["projection"][f"{b.name}@{size}px"] = p
                 print(p)
+        # issue 30: `default` at CortexBench's 25 demos, and with its running max (every 5 of 100 epochs)
+        d = BUDGETS["default"]
+        cb = Budget("default, CortexBench's 25 demos", demos=25, episodes=d.episodes, seeds=d.seeds,
+                    epochs=d.epochs, horizon=d.horizon)
+        bc_pix = bc_seconds(cb.demos, cb.horizon, 3 * enc.embed_dim + 4, cb.epochs)
+        bc_state = bc_seconds(cb.demos, cb.horizon, 39, cb.epochs)
+        r0 = out["per_step"][f"{sizes[0]}px"]
+        for key, evals in (("default-25demos", 1), ("default-25demos-runningmax", cb.epochs // 5)):
+            out["projection"][f"{key}@{sizes[0]}px"] = p = projection(cb, r0, state, a.encoders, a.workers, bc_pix,
+                                                                       bc_state, evals=evals)
+            print(key, p)
     if "kitchen" in suites:
         from spa_lite.embodied.kitchen_eval import KITCHEN_BUDGETS
 
@@ -432,10 +446,15 @@ def main() -> None:
         m["per_step"]["64px"] = mpix = dmc_step_times(64, a.steps, enc)
         m["per_step"]["state"] = mstate = dmc_step_times(None, a.steps, enc)
         print("dmc", m["per_step"])
-        for b in DMC_BUDGETS.values():
-            m["projection"][f"{b.name}@64px"] = p = dmc_projection(b, mpix, mstate, a.encoders, a.workers,
-                                                                  3 * enc.embed_dim)
-            print(p)
+        d = DMC_BUDGETS["default"]
+        variants = {"default-100demos": Budget("default, CortexBench's 100 demos", **{**d.config(), "demos": 100}),
+                    "default-100demos-runningmax": Budget("default, 100 demos, running max every 5 epochs",
+                                                          **{**d.config(), "demos": 100, "eval_every": 5,
+                                                             "score": "max"})}
+        for key, b in {**{b.name: b for b in DMC_BUDGETS.values()}, **variants}.items():
+            m["projection"][f"{key}@64px"] = p = dmc_projection(b, mpix, mstate, a.encoders, a.workers,
+                                                               3 * enc.embed_dim)
+            print(key, p)
     if "adroit" in suites:
         from spa_lite.embodied.adroit import ADROIT_TASKS
 

@@ -461,7 +461,43 @@ def cost_section(root: Path) -> list[str]:
             "from per-step timings measured by `python benchmarks/bench_embodied.py --suites metaworld,dmc,adroit,"
             f"trifinger --steps 50 --sizes 64` (`data/reported/bench_embodied_vc1/embodied.json`; "
             f"{b['vc1']['default'].get('missing', '')}).", "", md_table(pd.DataFrame(rows), index=False), "",
-            "The projected GPU cost of the encoder's share for any encoder: [`encoder_costs.md`](encoder_costs.md).", ""]
+            "The projected GPU cost of the encoder's share for any encoder: [`encoder_costs.md`](encoder_costs.md).", ""] \
+        + protocol_cost_lines(root)
+
+
+PROTOCOL_ROWS = (  # (suite, projection key, what it is) of benchmarks/bench_embodied.py's protocol variants
+    ("metaworld", "default@64px", "`default`: 10 demos, last epoch"),
+    ("metaworld", "default-25demos@64px", "`default` at CortexBench's 25 demos, last epoch"),
+    ("metaworld", "default-25demos-runningmax@64px", "… and CortexBench's running max (evaluated every 5 of 100 epochs)"),
+    ("dmc", "default@64px", "`default`: 25 demos, last epoch"),
+    ("dmc", "default-100demos@64px", "`default` at CortexBench's 100 demos, last epoch"),
+    ("dmc", "default-100demos-runningmax@64px", "… and CortexBench's running max (evaluated every 5 of 100 epochs)"),
+)
+
+
+def protocol_cost_lines(root: Path) -> list[str]:
+    """What `default` would cost at CortexBench's demo counts and with its running maximum (issue 30)."""
+    f = root / "data" / "reported" / "bench_embodied_cortexbench_demos" / "embodied.json"
+    if not f.is_file():
+        return []
+    b = read_json(f)
+    rows = []
+    for suite, key, what in PROTOCOL_ROWS:
+        p = (b["projection"] if suite == "metaworld" else b[suite]["projection"]).get(key)
+        if p is None:
+            continue
+        rows.append({"suite": suite, "protocol": what, "demos": p["demos"], "evaluations per run": p["evaluations"],
+                     "BC training (min)": _num(p["bc_training_min"], 0), "rollouts (min)": _num(p["rollouts_min"], 0),
+                     "total (min)": _num(p["total_min"], 0)})
+    env = b.get("environment", {})
+    return ["### `default` at CortexBench's settings", "",
+            "Projected minutes of one suite's comparison (3 encoders + the state ceiling, 2 workers, 64 px) from "
+            "`python benchmarks/bench_embodied.py --suites metaworld,dmc --sizes 64 --steps 100` "
+            f"(`data/reported/bench_embodied_cortexbench_demos/embodied.json`, {env.get('time_utc', '')[:16]} UTC, "
+            "measured while two SAC trainings held both cores: upper bounds). Neither setting fits the hour a "
+            "`default` comparison is sized for, so `default` keeps 10 / 25 demos and the last epoch, and every table "
+            "labels its score rule; the `paper` budgets carry CortexBench's counts and the running max.", "",
+            md_table(pd.DataFrame(rows), index=False), ""]
 
 
 # ----------------------------------------------------------------------------- the documents

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from spa_lite.embodied.budgets import score_rule_text
 from spa_lite.utils.io import read_json
 
 BENCHMARK = "metaworld"
@@ -139,6 +140,10 @@ def read_comparison(folder: str | Path, r: dict | None = None) -> dict:
                           for m in r["per_task"]}
         out["ceiling"] = next((m for m in out["methods"] if m in CEILINGS), None)
         out["score"] = r.get("score", "-")
+        rules = {score_rule_text(q.get("score", "last"), q.get("eval_every", 0)) for q in r.get("params", {}).values()
+                 if isinstance(q, dict)}
+        if len(rules) == 1:  # which evaluation the numbers are: the last epoch, or the running max (issue 30)
+            out["score"] += f"; {rules.pop()}"
         out["differences"] = r["intervals"].get("differences", [])
     else:
         raise ValueError(f"folder={str(folder)!r}: {p.name} is neither a comparison nor a CortexBench result")
