@@ -52,6 +52,11 @@ and ``result.json``. Budgets (:data:`DP_BUDGETS`): ``smoke`` (reach, 2 demos, 2 
 ``default`` (:data:`DP_DEFAULT_TASKS`: 8 tasks spanning Seo et al.'s easy / medium / hard / very-hard groups;
 10 demos, 10 rollouts, seeds 100/200/300, MLP, 100 epochs; ~25–50 min on the shared 2-core machine) and
 ``paper`` (the 48 tasks, 10 demos, 20 rollouts, seeds 100/200/300, U-Net, 3000 epochs; GPU-sized).
+
+Layout (issue 28, by concern): the tasks, their groups and the paper's numbers in :mod:`spa_lite.embodied.dp_tasks`;
+the policy (config, data windows, networks, training) in :mod:`spa_lite.embodied.policies.diffusion`; rolling a
+trained policy out in :mod:`spa_lite.embodied.dp_rollout`; here the budgets, the evaluation of one encoder, the
+comparison and the CLI (every name of the three re-exported).
 """
 from __future__ import annotations
 
@@ -61,178 +66,35 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
 
-import numpy as np
 import pandas as pd
-import torch
 
 from spa_lite.embodied.bc import demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
-from spa_lite.embodied.envs import CAMERAS, PixelRenderer, frames_to_tensor, reset_env
+from spa_lite.embodied.envs import CAMERAS
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
-from spa_lite.embodied.rollout import cached_encoder, cached_env, close_cached, make_pool, map_episodes
+from spa_lite.embodied.rollout import make_pool
 from spa_lite.embodied.engine import PairStore
 from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, frozen_encoder, method_name, parse_seeds
 from spa_lite.embodied.stats import method_intervals
-from spa_lite.embodied.tasks import parse_tasks
-from spa_lite.utils.device import module_device, resolve_device
+from spa_lite.utils.device import resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
 from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_bool, check_choice, check_range
 
-# ---------------------------------------------------------------------------------------------------------- tasks
-
-# The paper's 48 Meta-World tasks (Appendix, "Meta-World"), in the paper's order.
-DP_METAWORLD_TASKS: tuple[str, ...] = (
-    "button-press-wall", "door-close", "door-unlock", "drawer-close", "drawer-open", "faucet-close", "plate-slide",
-    "plate-slide-back", "plate-slide-side", "window-close", "basketball", "bin-picking", "box-close", "coffee-push",
-    "assembly", "disassemble", "push-wall", "shelf-place", "door-open", "button-press", "sweep-into", "door-lock",
-    "reach-wall", "hammer", "stick-push", "button-press-topdown", "handle-press-side", "plate-slide-back-side",
-    "sweep", "button-press-topdown-wall", "handle-press", "push", "coffee-pull", "dial-turn", "reach",
-    "coffee-button", "pick-place-wall", "stick-pull", "hand-insert", "peg-insert-side", "pick-place",
-    "faucet-open", "push-back", "lever-pull", "handle-pull", "soccer", "window-open", "pick-out-of-hole",
-)
-
-# Difficulty groups of Seo et al. 2022 (Masked World Models), as DP3 reports Meta-World (easy 28, medium 11,
-# hard 6, very hard 5 of the 50 tasks); the paper's 48 leave out handle-pull-side and peg-unplug-side (easy).
-_GROUPS = {
-    "easy": ("button-press", "button-press-topdown", "button-press-topdown-wall", "button-press-wall",
-             "coffee-button", "dial-turn", "door-close", "door-lock", "door-open", "door-unlock", "drawer-close",
-             "drawer-open", "faucet-close", "faucet-open", "handle-press", "handle-press-side", "handle-pull",
-             "handle-pull-side", "lever-pull", "plate-slide", "plate-slide-back", "plate-slide-back-side",
-             "plate-slide-side", "reach", "reach-wall", "window-close", "window-open", "peg-unplug-side"),
-    "medium": ("basketball", "bin-picking", "box-close", "coffee-pull", "coffee-push", "hammer", "peg-insert-side",
-               "push-wall", "soccer", "sweep", "sweep-into"),
-    "hard": ("assembly", "hand-insert", "pick-out-of-hole", "pick-place", "push", "push-back"),
-    "very-hard": ("shelf-place", "disassemble", "stick-pull", "stick-push", "pick-place-wall"),
-}
-DIFFICULTY: dict[str, str] = {t: g for g, ts in _GROUPS.items() for t in ts}
-
-# The default budget's subset: the paper's VC-1 five (button-press-topdown, drawer-open, bin-picking, hammer,
-# assembly) plus reach, push and stick-push, so that every difficulty group has at least one task.
-DP_DEFAULT_TASKS: tuple[str, ...] = ("button-press-topdown", "drawer-open", "reach", "bin-picking", "hammer",
-                                     "assembly", "push", "stick-push")
-TASK_ALIASES = {"dp48": DP_METAWORLD_TASKS, "dp-default": DP_DEFAULT_TASKS}
-
-SUITE = "metaworld-dp"  # the results' suite column (the VC-1 MLP evaluation is "metaworld-lite")
-STATE = "state"  # the encoder spec of the privileged-state ceiling (39-D Meta-World state, no image)
-DP_CEILING = "dp-state-oracle"
-DP_HORIZON = 200  # DP3's MetaWorldEnv episode_length
-
-
-def parse_dp_tasks(tasks) -> list[str]:
-    """:func:`spa_lite.embodied.tasks.parse_tasks` plus the aliases ``"dp48"`` (the paper's 48) and
-    ``"dp-default"`` (the default budget's 8); unknown names fail at once, listing the valid ones."""
-    items = [t.strip() for t in tasks.split(",") if t.strip()] if isinstance(tasks, str) else tasks
-    if isinstance(items, (list, tuple)):
-        expanded: list = []
-        for t in items:
-            expanded += list(TASK_ALIASES[t]) if isinstance(t, str) and t in TASK_ALIASES else [t]
-        items = expanded
-    return parse_tasks(items)
-
-
-# The policy itself (config, data windows, networks, training) lives in spa_lite.embodied.policies.diffusion.
+# the tasks and the paper's numbers (dp_tasks), the policy (policies.diffusion) and its rollouts (dp_rollout); re-exported
+from spa_lite.embodied.dp_tasks import (  # noqa: F401  (re-exported)
+    DIFFICULTY, DIFFICULTY_GROUPS, DP_CEILING, DP_DEFAULT_TASKS, DP_HORIZON, DP_METAWORLD_TASKS, STATE, SUITE, TASK_ALIASES,
+    paper_dp_means, paper_task_name, parse_dp_tasks)
 from spa_lite.embodied.policies.diffusion import (  # noqa: F401  (re-exported)
     NETWORKS, DiffusionPolicyConfig, window_indices, cut_windows, episode_observations, dp_dataset, Normalizer,
     ConditionalUnet1D, ConditionalMLP, DiffusionPolicy, ema_decay, train_diffusion_policy, policy_state, policy_from_state)
 
 
-# ---------------------------------------------------------------------------------------------------------- rollouts
-
-def rollout_dp_episode(policy: DiffusionPolicy, env, renderer: PixelRenderer | None, encoder, episode_seed: int,
-                       horizon: int = DP_HORIZON, proprio: bool = True, stop_on_success: bool = True,
-                       generator: torch.Generator | None = None) -> dict[str, Any]:
-    """One receding-horizon episode: plan ``pred_horizon`` actions from the last ``obs_horizon`` observations,
-    execute ``action_horizon`` of them, re-plan. Observations before the episode start repeat the first
-    (Diffusion Policy's MultiStepWrapper). ``renderer``/``encoder`` None → the 39-D state is the observation.
-
-    Success: ``info['success']`` at any step (DP3). With ``stop_on_success`` the episode ends at its first
-    success (the any-step score cannot change after it); ``success_final`` is then None.
-    """
-    cfg = policy.cfg
-    gen = generator if generator is not None else torch.Generator().manual_seed(int(episode_seed))
-    obs = reset_env(env, episode_seed)
-
-    @torch.no_grad()
-    def observe(o: np.ndarray) -> torch.Tensor:
-        if encoder is None:
-            return torch.as_tensor(o, dtype=torch.float32)
-        img = frames_to_tensor(renderer.render(env.data)[None]).to(module_device(encoder))
-        e = encoder.forward_features(img)["cls"][0].float().cpu()
-        return episode_observations(e[None], o[None], proprio)[0]
-
-    first = observe(obs)
-    hist = [first] * cfg.obs_horizon
-    succ: list[bool] = []
-    plans = 0
-    t0 = time.time()
-    while len(succ) < horizon and not (stop_on_success and any(succ)):
-        actions = policy.act(torch.stack(hist), gen).numpy()  # [Ta, A]
-        plans += 1
-        ta = len(actions)
-        for k, a in enumerate(actions):
-            obs, _, _, _, info = env.step(np.clip(a, -1.0, 1.0).astype(np.float32))
-            succ.append(bool(info["success"]))
-            if len(succ) >= horizon or (stop_on_success and succ[-1]):
-                break
-            if ta - 1 - k < cfg.obs_horizon:  # only the last obs_horizon observations of a chunk are needed
-                hist = hist[1:] + [observe(obs)]
-    return {"episode_seed": int(episode_seed), "success_any": any(succ),
-            "success_final": None if len(succ) < horizon else succ[-1],
-            "first_success_step": int(np.argmax(succ)) if any(succ) else -1, "steps": len(succ), "plans": plans,
-            "wall_s": round(time.time() - t0, 3)}
-
-
-@dataclass
-class DPRolloutSpec:
-    """What a worker needs to roll out one trained policy (picklable)."""
-
-    task: str
-    policy: dict  # policy_state(...)
-    encoder: str | None  # spec for load_feature_encoder; None → 39-D state observations
-    size: int = 64
-    camera: str = "top_cap2"
-    horizon: int = DP_HORIZON
-    proprio: bool = True
-    stop_on_success: bool = True
-    fast_render: bool = True
-    device: str = "cpu"  # where the frozen encoder runs
-
-
-_DP_POLICIES: dict[int, tuple] = {}
-
-
-def run_dp_one(spec: DPRolloutSpec, episode_seed: int) -> dict[str, Any]:
-    """Roll out one episode of ``spec`` (in a worker or in-process; one torch thread either way)."""
-    env, ren = cached_env(spec.task, spec.camera, spec.size, spec.fast_render, spec.encoder is not None)
-    encoder = None if spec.encoder is None else cached_encoder(spec.encoder, spec.device, spec.size)
-    key = id(spec.policy)
-    if key not in _DP_POLICIES or _DP_POLICIES[key][0] is not spec.policy:
-        _DP_POLICIES.clear()
-        _DP_POLICIES[key] = (spec.policy, policy_from_state(spec.policy))
-    policy = _DP_POLICIES[key][1]
-    return rollout_dp_episode(policy, env, ren, encoder, episode_seed, spec.horizon, spec.proprio,
-                              spec.stop_on_success)
-
-
-def _dp_job(job: tuple[DPRolloutSpec, int]) -> dict[str, Any]:
-    return run_dp_one(*job)
-
-
-def run_dp_episodes(spec: DPRolloutSpec, seeds: Sequence[int], pool=None, progress: bool = False,
-                    desc: str = "dp rollouts") -> list[dict[str, Any]]:
-    """Roll ``spec`` out from each episode seed (over ``pool``'s workers when given); results in seed order."""
-    return map_episodes(_dp_job, spec, seeds, pool, progress, desc)
-
-
-def close_dp_cached() -> None:
-    """Close the envs/renderers cached in this process (shared with the VC-1 rollouts) and drop the policies."""
-    close_cached()
-    _DP_POLICIES.clear()
+from spa_lite.embodied.dp_rollout import (  # noqa: F401  (re-exported)
+    DPRolloutSpec, close_dp_cached, rollout_dp_episode, run_dp_episodes, run_dp_one)
 
 
 # ---------------------------------------------------------------------------------------------------------- budgets
@@ -410,7 +272,7 @@ def run_dp(cfg: DPEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_
     means = task_means(df)
     iv = method_intervals(eps)[cfg.method]
     groups = {g: float(df[df["task"].map(DIFFICULTY) == g]["value"].mean())
-              for g in _GROUPS if (df["task"].map(DIFFICULTY) == g).any()}
+              for g in DIFFICULTY_GROUPS if (df["task"].map(DIFFICULTY) == g).any()}
     atomic_write_json(out / "result.json", {
         "method": cfg.method, "suite": SUITE, "budget": cfg.budget, "score_rule": "success at any step; last epoch",
         "params": {**store.params(), "tasks": cfg.tasks, "seeds": cfg.seeds, "workers": cfg.workers, "device": cfg.device},
@@ -465,28 +327,6 @@ def run_dp_metaworld(encoder: str = "random:tiny", tasks=None, out: str | Path =
     if tasks is not None:
         kw["tasks"] = tasks
     return run_dp(DPEvalConfig(**kw), out, demo_root=demo_root, progress=progress)
-
-
-def paper_task_name(task: str) -> str:
-    """Our Meta-World name → the paper's table name (``"button-press-topdown"`` → ``"ButtonPressTopdown"``)."""
-    return "".join(p.capitalize() for p in str(task).split("-"))
-
-
-def paper_dp_means(tasks=None, paper_dir: str | Path | None = None) -> pd.DataFrame:
-    """The paper's Diffusion-Policy Meta-World mean ± std (over its 3 seeds) per method, over ``tasks`` (ours, by
-    name; default all 48) from its per-task table ``data/paper/appx_mw.csv`` by
-    :func:`spa_lite.paper.metrics.benchmark_means` — so a subset of ours reads beside the paper's same subset."""
-    from spa_lite.paper.metrics import benchmark_means
-    from spa_lite.utils.paths import repo_path
-
-    df = pd.read_csv((Path(paper_dir) if paper_dir is not None else repo_path("data/paper")) / "appx_mw.csv")
-    if tasks is not None:
-        names = {paper_task_name(t) for t in parse_dp_tasks(tasks)}
-        missing = sorted(names - set(df["task"]))
-        if missing:
-            raise ValueError(f"tasks={tasks!r}: {missing} are not in the paper's Meta-World table")
-        df = df[df["task"].isin(names)]
-    return benchmark_means(df)[["method", "n_tasks", "n_seeds", "mean", "std"]]
 
 
 def run_dp_comparison(encoders, out_dir: str | Path = "results/dp_metaworld", budget: str = "default",
