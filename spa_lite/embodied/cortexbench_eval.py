@@ -42,8 +42,8 @@ from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
 from spa_lite.embodied.results import COLUMNS
 from spa_lite.embodied.rollout import cached_encoder, close_process_cached, make_pool, map_episodes, process_cached
-from spa_lite.embodied.engine import PairStore
-from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.embodied.engine import PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.utils.seed import PAPER_SEEDS
 from spa_lite.embodied.suites import Suite, SuiteBudget, get_suite, suite_names
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info

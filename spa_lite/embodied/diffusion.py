@@ -75,8 +75,8 @@ from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load
 from spa_lite.embodied.envs import CAMERAS
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
 from spa_lite.embodied.rollout import make_pool
-from spa_lite.embodied.engine import PairStore
-from spa_lite.embodied.runner import PAPER_SEEDS, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.embodied.engine import PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.utils.seed import PAPER_SEEDS
 from spa_lite.embodied.stats import method_intervals
 from spa_lite.utils.device import resolve_device
 from spa_lite.utils.env import environment_info

@@ -11,12 +11,18 @@ A record holds the parameters it depends on (``params``) and their :func:`~spa_l
 parameters stops the run, naming the folder, rather than mixing two experiments in one table. The parameters
 may differ per task (a CortexBench record depends on its own task's expert only, so adding a task to a finished
 run resumes it).
+
+Beside the store, what every engine shares: the training seeds (:func:`parse_seeds`), VC-1's episode seeds
+(:func:`episode_seeds`), a method's name from its encoder spec (:func:`method_name`) and the frozen encoder with
+its render size and weight fingerprint (:func:`frozen_encoder`).
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable, Iterable
 
+from spa_lite.embodied.bc import check_image_size, encoder_fingerprint
+from spa_lite.embodied.envs import check_gl
 from spa_lite.utils.hashing import params_hash
 from spa_lite.utils.io import atomic_write_json, read_json
 
@@ -85,4 +91,54 @@ class PairStore:
         return record
 
 
-__all__ = ["PairStore"]
+# ----------------------------------------------------------------------------- what every engine shares
+
+def parse_seeds(seeds) -> list[int]:
+    """``"100,200,300"`` or a list of ints → list of distinct non-negative ints."""
+    if isinstance(seeds, str):
+        try:
+            items = [int(s) for s in seeds.split(",") if s.strip()]
+        except ValueError:
+            raise ValueError(f"seeds={seeds!r} must be comma-separated integers, e.g. '100,200,300'") from None
+    elif isinstance(seeds, int) and not isinstance(seeds, bool):
+        items = [seeds]
+    elif isinstance(seeds, (list, tuple)) and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        items = list(seeds)
+    else:
+        raise ValueError(f"seeds={seeds!r} must be comma-separated integers or a list of ints, e.g. [100, 200, 300]")
+    if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
+        raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct non-negative integers")
+    return items
+
+
+def method_name(encoder: str) -> str:
+    """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``;
+    ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name); a readout suffix
+    stays in the name: ``"zoo:mae-tiny-5k@grid:2"`` → ``"zoo-mae-tiny-5k@grid2"``."""
+    from spa_lite.model.registry import method_name as name_of
+
+    return name_of(encoder)
+
+
+def frozen_encoder(spec: str | None, device: str, size: int | None) -> tuple:
+    """An evaluation's frozen feature encoder, its render size and its weight fingerprint:
+    ``(encoder, size, fingerprint)``. Checks the GL backend and that ``size`` (default: the encoder's
+    ``img_size``) is a multiple of its patch. ``spec=None`` (a policy without images: the state ceiling,
+    a blind control) → ``(None, size or 64, None)``."""
+    if spec is None:
+        return None, size or 64, None
+    from spa_lite.embodied.controls import load_feature_encoder
+
+    check_gl()
+    encoder = load_feature_encoder(spec).to(device)
+    size = size or encoder.config.img_size
+    check_image_size(encoder, size)
+    return encoder, size, encoder_fingerprint(encoder)
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """VC-1: episode ``e`` of training seed ``seed`` starts from episode seed ``seed + e``."""
+    return [seed + e for e in range(episodes)]
+
+
+__all__ = ["PairStore", "parse_seeds", "method_name", "frozen_encoder", "episode_seeds"]

@@ -68,8 +68,7 @@ from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON
 from spa_lite.embodied.policy import BCPolicy, PolicyConfig
 from spa_lite.embodied.results import COLUMNS
 from spa_lite.embodied.rollout import cached_encoder, close_process_cached, make_pool, map_episodes, process_cached
-from spa_lite.embodied.engine import PairStore
-from spa_lite.embodied.runner import episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.embodied.engine import PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
 from spa_lite.embodied.stats import EPISODE_COLUMNS
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info

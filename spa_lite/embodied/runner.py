@@ -38,11 +38,12 @@ from typing import Literal
 import pandas as pd
 from spa_lite.utils.progress import progress as tqdm
 
-from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, check_image_size, demo_embeddings, state_scale,
+from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, demo_embeddings, state_scale,
                                   encoder_fingerprint, policy_from, train_policies)
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
-from spa_lite.embodied.envs import CAMERAS, check_gl
-from spa_lite.embodied.engine import PairStore
+from spa_lite.embodied.envs import CAMERAS
+from spa_lite.embodied.engine import (PairStore, episode_seeds, frozen_encoder, method_name,  # noqa: F401
+                                      parse_seeds)  # (the shared helpers: re-exported here)
 from spa_lite.embodied.budgets import check_seed_spacing, get_budget, record_params, score_rule_text
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
 from spa_lite.embodied.stats import method_intervals
@@ -54,33 +55,6 @@ from spa_lite.utils.hashing import params_hash
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json
 from spa_lite.utils.seed import PAPER_SEEDS
 from spa_lite.utils.validate import check_choice, check_range
-
-
-def parse_seeds(seeds) -> list[int]:
-    """``"100,200,300"`` or a list of ints → list of distinct non-negative ints."""
-    if isinstance(seeds, str):
-        try:
-            items = [int(s) for s in seeds.split(",") if s.strip()]
-        except ValueError:
-            raise ValueError(f"seeds={seeds!r} must be comma-separated integers, e.g. '100,200,300'") from None
-    elif isinstance(seeds, int) and not isinstance(seeds, bool):
-        items = [seeds]
-    elif isinstance(seeds, (list, tuple)) and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-        items = list(seeds)
-    else:
-        raise ValueError(f"seeds={seeds!r} must be comma-separated integers or a list of ints, e.g. [100, 200, 300]")
-    if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
-        raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct non-negative integers")
-    return items
-
-
-def method_name(encoder: str) -> str:
-    """``"random:tiny"`` → ``"random-tiny"``; ``runs/spa_tiny`` → ``"spa_tiny"``;
-    ``"control:pixels8"`` → ``"control-pixels8"`` (as the probe's control of that name); a readout suffix
-    stays in the name: ``"zoo:mae-tiny-5k@grid:2"`` → ``"zoo-mae-tiny-5k@grid2"``."""
-    from spa_lite.model.registry import method_name as name_of
-
-    return name_of(encoder)
 
 
 @dataclass
@@ -212,22 +186,6 @@ def check_expert_demos(dcfgs: list[DemoConfig], demo_root: str | Path = DEMO_ROO
             raise ValueError(_demos_failed(dcfg, demo_root)) from None
 
 
-def frozen_encoder(spec: str | None, device: str, size: int | None) -> tuple:
-    """An evaluation's frozen feature encoder, its render size and its weight fingerprint:
-    ``(encoder, size, fingerprint)``. Checks the GL backend and that ``size`` (default: the encoder's
-    ``img_size``) is a multiple of its patch. ``spec=None`` (a policy without images: the state ceiling,
-    a blind control) → ``(None, size or 64, None)``."""
-    if spec is None:
-        return None, size or 64, None
-    from spa_lite.embodied.controls import load_feature_encoder
-
-    check_gl()
-    encoder = load_feature_encoder(spec).to(device)
-    size = size or encoder.config.img_size
-    check_image_size(encoder, size)
-    return encoder, size, encoder_fingerprint(encoder)
-
-
 def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path = DEMO_ROOT,
                  progress: bool = True) -> pd.DataFrame:
     """Evaluate ``cfg`` into ``out_dir`` (resumable); returns the long-format results frame.
@@ -340,11 +298,6 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
         "encoder_fingerprint": fp_before, "encoder_unchanged": unchanged, "timings": timings,
         "environment": environment_info()})
     return df
-
-
-def episode_seeds(seed: int, episodes: int) -> list[int]:
-    """VC-1: episode ``e`` of training seed ``seed`` starts from episode seed ``seed + e``."""
-    return [seed + e for e in range(episodes)]
 
 
 def load_episodes(out_dir: str | Path) -> pd.DataFrame:
