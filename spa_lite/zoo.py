@@ -75,9 +75,14 @@ RECIPES: dict[str, dict[str, Any]] = {
     "sup-state-dmc-reacher": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
                                   overrides={"model.target": "state", "model.state_dim": 6}, data="dmc-demos",
                                   tasks=("reacher-easy",), demos=300),
+    # the same on cheetah-run (17-D state) behind frames of its retrained SAC expert (issue 30): the control of the
+    # cheetah-run BC instrument, whose expert now runs at the task's usual level
+    "sup-state-dmc-cheetah": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
+                                  overrides={"model.target": "state", "model.state_dim": 17}, data="dmc-demos",
+                                  tasks=("cheetah-run",), demos=300),
 }
 POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld", "sup-state-metaworld-30",
-                     "sup-state-dmc-reacher")  # calibrators
+                     "sup-state-dmc-reacher", "sup-state-dmc-cheetah")  # calibrators
 
 
 def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):

@@ -93,7 +93,7 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
 
     from spa_lite.probe.sensitivity import EMBODIED_POSITIVE, embodied_rows
 
-    pc = EMBODIED_POSITIVE["metaworld"]
+    (pc,) = EMBODIED_POSITIVE["metaworld"]
     diff = {"estimate": -30.0, "lo": -45.0, "hi": -12.0, "level": 0.95, "n_units": 30, "n_boot": 100, "p_value": 0.001}
     iv = {"estimate": 50.0, "lo": 40.0, "hi": 60.0}
     method = {"mean": iv, "tasks": {"assembly": iv, "hammer": iv}}
@@ -109,7 +109,7 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
     assert sens.iloc[0]["status"] == "seen"
     assert write_report(tmp_path)["sensitivity"].iloc[0]["instrument"] == "metaworld-bc (default budget)"
     # a CortexBench-schema comparison elsewhere, listed in embodied_sources.txt: DMC's row, resolvable from its interval
-    dmc = EMBODIED_POSITIVE["dmc"]
+    dmc = EMBODIED_POSITIVE["dmc"][0]  # reacher-easy's
     spa, mae = "zoo-spa-tiny-maeinit-2k", "zoo-mae-tiny-2k"
     cb = {"per_task": {m: {"reacher-easy": {"mean": 8.0}} for m in (dmc, "random-tiny", spa, mae)},
           "intervals": {"methods": {m: iv for m in (dmc, "random-tiny", spa, mae)},
@@ -125,7 +125,7 @@ def test_the_embodied_positive_control_row_is_read_from_a_comparison(tmp_path):
     (root / "embodied_sources.txt").write_text("# more comparisons\n../dmc_cmp\n")
     out = write_report(root)
     (row,) = out["sensitivity"].to_dict("records")
-    assert row["instrument"] == "dmc-bc (default budget)" and row["a_better_by"] == 7.0
+    assert row["instrument"] == "dmc-bc reacher-easy (default budget)" and row["a_better_by"] == 7.0
     # the paper's question on it, the comparison's own interval re-oriented to the question's (a, b)
     (q,) = out["question"].to_dict("records")
     assert (q["a"], q["b"]) == ("zoo:spa-tiny-maeinit-2k", "zoo:mae-tiny-2k") and q["a_better_by"] == 3.0

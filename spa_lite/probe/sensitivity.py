@@ -264,8 +264,10 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-# suite → its BC instrument's positive control (the method name in a comparison's result.json)
-EMBODIED_POSITIVE = {"metaworld": "zoo-sup-state-metaworld-5k", "dmc": "zoo-sup-state-dmc-reacher-5k"}
+# suite → its BC instrument's positive controls (method names in a comparison's result.json); DMC's are one a task
+# (a task's state has its own width), so a DMC instrument is named by its task
+EMBODIED_POSITIVE = {"metaworld": ("zoo-sup-state-metaworld-5k",),
+                     "dmc": ("zoo-sup-state-dmc-reacher-5k", "zoo-sup-state-dmc-cheetah-5k")}
 EMBODIED_BASELINE = "random-tiny"
 EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
@@ -285,7 +287,7 @@ def embodied_rows(folder_or_cmp) -> list[dict]:
 
     cmp = _comparison(folder_or_cmp)
     rows = []
-    for suite, pc in EMBODIED_POSITIVE.items():
+    for suite, pc in ((s, c) for s, cs in EMBODIED_POSITIVE.items() for c in cs):
         if pc not in cmp["methods"] or EMBODIED_BASELINE not in cmp["methods"]:
             continue
         iv = paired_of(cmp, pc, EMBODIED_BASELINE)
@@ -297,7 +299,8 @@ def embodied_rows(folder_or_cmp) -> list[dict]:
             resolvable = (z_quantile(0.975) + z_quantile(0.8)) * (iv["hi"] - iv["lo"]) / (2 * z_quantile(0.975))
         tasks = sorted(cmp["methods"][pc]["tasks"])
         what = "success" if suite == "metaworld" else "score"
-        rows.append({"instrument": f"{suite}-bc ({cmp['budget']} budget)", "readout": "cls",
+        task = "" if suite == "metaworld" else f" {', '.join(tasks)}"  # a DMC control is its task's
+        rows.append({"instrument": f"{suite}-bc{task} ({cmp['budget']} budget)", "readout": "cls",
                      "metric": f"{what} (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
                      "b": EMBODIED_BASELINE, "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
                      "n_scenes": iv.get("n_units"), "resolvable": resolvable, "p_value": iv.get("p_value"),
