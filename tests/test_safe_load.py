@@ -276,3 +276,32 @@ def test_sac_experts_resume_from_tensors_and_arrays_only(tmp_path, monkeypatch):
     import gc
 
     gc.collect()  # free the environments' GL contexts now, not at interpreter exit (EGL is gone by then)
+
+
+def test_a_gradient_steps_change_is_a_recorded_segment_that_later_resumes_keep(tmp_path, monkeypatch):
+    from spa_lite.embodied import experts
+
+    monkeypatch.setattr(experts, "CURVE_EPISODES", 1)
+    monkeypatch.setattr(experts, "ship", lambda *a, **k: {})
+    work, out = tmp_path / "work", tmp_path / "out"
+    with pytest.raises(ValueError, match="gradient_steps=0"):
+        experts.train("dmc", "reacher-easy", steps=100, work=work, out=out, progress=False, gradient_steps=0)
+    experts.train("dmc", "reacher-easy", steps=100, eval_every=100, work=work, out=out, progress=False)
+    wd = experts.work_dir("dmc", "reacher-easy", work)
+    assert json.loads((wd / "meta.json").read_text())["segments"] == []
+    experts.train("dmc", "reacher-easy", steps=200, eval_every=100, work=work, out=out, progress=False,
+                  gradient_steps=2)
+    seen = []
+    real_learn = experts._load_sac
+
+    def spy(*a, **k):  # the model a plain resume trains
+        m = real_learn(*a, **k)
+        seen.append(m)
+        return m
+
+    monkeypatch.setattr(experts, "_load_sac", spy)
+    experts.train("dmc", "reacher-easy", steps=300, eval_every=100, work=work, out=out, progress=False)
+    meta = json.loads((wd / "meta.json").read_text())
+    assert meta["segments"] == [{"from_step": 100, "gradient_steps": 2}] and meta["steps"] == 300
+    assert seen and seen[0].gradient_steps == 2  # the plain resume kept the recorded change
+    assert meta["sac"]["gradient_steps"] == experts.SAC_PARAMS["gradient_steps"]  # the run's start, unchanged

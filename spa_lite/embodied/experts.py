@@ -287,8 +287,13 @@ def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
 
 
 def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_every: int = 10_000,
-          work=DEFAULT_WORK, out=DEFAULT_OUT, ship_episodes: int = MIN_SHIP_EPISODES, progress: bool = True) -> dict:
-    """Train (or resume) the SAC expert of ``task`` up to ``steps`` policy steps; then :func:`ship` it."""
+          work=DEFAULT_WORK, out=DEFAULT_OUT, ship_episodes: int = MIN_SHIP_EPISODES, progress: bool = True,
+          gradient_steps: int | None = None) -> dict:
+    """Train (or resume) the SAC expert of ``task`` up to ``steps`` policy steps; then :func:`ship` it.
+
+    ``gradient_steps``: SAC gradient steps per ``train_freq`` env steps from this segment on (None: the run's own,
+    :data:`SAC_PARAMS` or the last recorded change); a change is recorded in ``meta["segments"]`` (and the card)
+    with the step it starts at, and a later resume keeps it."""
     import pandas as pd
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -302,6 +307,8 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     check_range("seed", seed, 0, integer=True)
     check_range("eval_every", eval_every, 1, integer=True)
     check_range("ship_episodes", ship_episodes, MIN_SHIP_EPISODES, integer=True)
+    if gradient_steps is not None:
+        check_range("gradient_steps", gradient_steps, 1, 16, integer=True)
     torch.set_num_threads(1)
     wd = work_dir(suite, t.name, work)
     wd.mkdir(parents=True, exist_ok=True)
@@ -336,6 +343,12 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
     done = int(model.num_timesteps)
     if resumed:
         meta["resumes"] += 1
+    segments = meta.setdefault("segments", [])
+    current = segments[-1]["gradient_steps"] if segments else meta["sac"]["gradient_steps"]
+    if gradient_steps is not None and gradient_steps != current:
+        segments.append({"from_step": done, "gradient_steps": int(gradient_steps)})
+        current = gradient_steps
+    model.gradient_steps = int(current)
     cpu0, wall0, base_cpu, base_wall = time.process_time(), time.time(), meta["cpu_s"], meta["wall_s"]
 
     def checkpoint(model) -> None:
@@ -445,7 +458,8 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     card = {
         "suite": suite, "task": t.name, "cortexbench_env": t.cortexbench, "algorithm": "SAC (stable-baselines3)",
         **env_fields, "steps": int(meta["steps"]),
-        "seed": meta["seed"], "sac": meta["sac"], "net_arch": meta["net_arch"], "resumes": meta["resumes"],
+        "seed": meta["seed"], "sac": meta["sac"], **({"sac_segments": meta["segments"]} if meta.get("segments") else {}),
+        "net_arch": meta["net_arch"], "resumes": meta["resumes"],
         "cpu_s": round(float(meta["cpu_s"]), 1), "wall_s": round(float(meta["wall_s"]), 1),
         "evaluation": dict(evaluation, cpu_s=round(time.process_time() - t0, 1)),
         "versions": versions, "python": env.get("python"), "platform": env.get("platform"),
@@ -502,6 +516,8 @@ class TrainCmd(_ExpertArgs):
     """SAC seed"""
     eval_every: int = 10_000
     """policy steps between the learning curve's evaluations"""
+    gradient_steps: int | None = None
+    """SAC gradient steps per train_freq env steps from here on (unset: the run's own); recorded in the card"""
 
 
 @dataclass
@@ -560,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
                 check_range("steps", args.steps, 1, integer=True)
             check_range("eval_every", args.eval_every, 1, integer=True)
             card = train(args.suite, args.task, args.steps, args.seed, args.eval_every, args.work, args.out,
-                         args.episodes, progress=not args.no_progress)
+                         args.episodes, progress=not args.no_progress, gradient_steps=args.gradient_steps)
         elif isinstance(args, ShipCmd):
             card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
         else:
