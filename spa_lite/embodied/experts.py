@@ -36,7 +36,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Union
+from typing import Annotated, Any, Callable, Union
 
 import numpy as np
 import tyro
@@ -72,26 +72,70 @@ DEFAULT_STEPS = {"reacher-easy": 300_000, "walker-stand": 80_000, "finger-spin":
                  "cheetah-run": 200_000, "walker-walk": 150_000, "pen": 350_000}
 
 
-def _tasks(suite: str):
+@dataclass(frozen=True)
+class ExpertSuite:
+    """What training, evaluating and shipping a SAC expert needs to know about one suite (issue 28: one entry
+    here, not a branch per suite in every function)."""
+
+    name: str
+    tasks: dict  # name → the suite's task record
+    resolve: Callable[[str], Any]  # a name → its task (raises listing the valid ones)
+    make_gym_env: Callable[..., Any]  # (task, seed=) → the gymnasium env SAC trains on
+    make_env: Callable[..., Any]  # (task, horizon) → the protocol's env the evaluation runs
+    env_fields: Callable[[Any, dict, dict], dict]  # (task, actor meta, run meta) → the card's env fields
+    curve_episodes: int  # episodes a learning-curve point averages
+    xlabel: str
+    ylabel: str  # may hold {episodes}
+    figsize: tuple = (5, 3.4)
+    ylim: tuple | None = None
+    curve_counts_episodes: bool = False  # the curve has an episodes column (its evaluation size changed once)
+    success_label: str = "success %"  # the curve's success axis (suites whose tasks score success)
+
+
+def _dmc_suite() -> ExpertSuite:
+    from spa_lite.embodied import dmc
+
+    def env_fields(t, ameta, meta):
+        return {"state": "dm_control observation dict, flattened in its order (spa_lite.embodied.dmc.flat_observation)",
+                "action_repeat": dmc.ACTION_REPEAT, "horizon": dmc.HORIZON, "camera_id": dmc.CAMERA_ID,
+                "env_steps_dm_control": int(meta["steps"]) * dmc.ACTION_REPEAT}
+
+    return ExpertSuite("dmc", dmc.DMC_TASKS, dmc.resolve_dmc_task, dmc.make_gym_env,
+                       lambda task, horizon: dmc.DMCEnv(task, horizon=horizon or dmc.HORIZON), env_fields,
+                       CURVE_EPISODES, "policy steps (action repeat 2: ×2 dm_control steps)",
+                       "evaluation return ({episodes} episodes, 0–1000)", ylim=(0, 1000))
+
+
+def _adroit_suite() -> ExpertSuite:
+    from spa_lite.embodied import adroit
+
+    def env_fields(t, ameta, meta):
+        return {"gym_id": t.gym_id, "state": f"gymnasium-robotics {t.gym_id} observation ({ameta['state_dim']}-D), "
+                f"float32", "reward": "v1 dense reward and time structure in training (a drop costs -5 a step, never "
+                                      "terminates); the evaluation ends an episode at the drop (v0)",
+                "horizon": t.horizon, "camera": adroit.CAMERA, "success_rule": f"goal held > {t.success_steps} steps"}
+
+    return ExpertSuite("adroit", adroit.ADROIT_TASKS, adroit.resolve_adroit_task, adroit.make_gym_env,
+                       lambda task, horizon: adroit.AdroitEnv(task, horizon=horizon), env_fields,
+                       CURVE_EPISODES_SUITE["adroit"], "policy steps (frame skip 5)",
+                       "evaluation return ({episodes} episodes a point, v1 dense)", figsize=(6.4, 3.8),
+                       curve_counts_episodes=True, success_label="success % (goal held > 20 steps)")
+
+
+EXPERT_SUITES: dict[str, Callable[[], ExpertSuite]] = {"dmc": _dmc_suite, "adroit": _adroit_suite}
+
+
+def expert_suite(suite: str) -> ExpertSuite:
     check_choice("suite", suite, SUITES)
-    if suite == "adroit":
-        from spa_lite.embodied.adroit import ADROIT_TASKS
+    return EXPERT_SUITES[suite]()
 
-        return ADROIT_TASKS
-    from spa_lite.embodied.dmc import DMC_TASKS
 
-    return DMC_TASKS
+def _tasks(suite: str):
+    return expert_suite(suite).tasks
 
 
 def _resolve(suite: str, task: str):
-    _tasks(suite)
-    if suite == "adroit":
-        from spa_lite.embodied.adroit import resolve_adroit_task
-
-        return resolve_adroit_task(task)
-    from spa_lite.embodied.dmc import resolve_dmc_task
-
-    return resolve_dmc_task(task)
+    return expert_suite(suite).resolve(task)
 
 
 def _suite_of(task) -> str:
@@ -139,14 +183,7 @@ def evaluate_episodes(policy, task, episodes: int = 20, seed_base: int = EVAL_SE
     from spa_lite.utils.progress import progress as tqdm
 
     check_range("episodes", episodes, 1, integer=True)
-    if _suite_of(task) == "adroit":
-        from spa_lite.embodied.adroit import AdroitEnv
-
-        env = AdroitEnv(task, horizon=horizon)
-    else:
-        from spa_lite.embodied.dmc import HORIZON, DMCEnv
-
-        env = DMCEnv(task, horizon=horizon or HORIZON)
+    env = expert_suite(_suite_of(task)).make_env(task, horizon)
     rets, succ, drop = [], [], []
     with env:
         for k in tqdm(range(episodes), desc=f"evaluate {env.task.name}", disable=not progress, leave=False):
@@ -245,37 +282,40 @@ def _sb3_actor(model, suite: str, task, steps: int) -> tuple[dict, dict]:
     return state, meta
 
 
-def _curve_figure(curve, path: Path, title: str, suite: str = "dmc") -> None:
+def _curve_figure(curve, path: Path, title: str, suite: str = "dmc", segments=()) -> None:
+    """The learning curve; ``segments``: the run's recorded SAC changes (``meta["segments"]``), each marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.8) if suite == "adroit" else (5, 3.4))
+    spec = expert_suite(suite)
+    fig, ax = plt.subplots(figsize=spec.figsize)
     x, m, s = curve["step"].to_numpy(), curve["return_mean"].to_numpy(), curve["return_std"].to_numpy()
     ax.plot(x, m, marker="o", ms=3, label="return")
     ax.fill_between(x, m - s, m + s, alpha=0.25)
-    if suite == "adroit":
-        ax.set_xlabel("policy steps (frame skip 5)")
-        n_ep = sorted(set(curve["episodes"].dropna().astype(int))) if "episodes" in curve else [CURVE_EPISODES]
-        ax.set_ylabel(f"evaluation return ({' or '.join(map(str, n_ep))} episodes a point, v1 dense)", fontsize=8)
-        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:.0f}k"))
-        if "episodes" in curve and curve["episodes"].nunique() > 1:  # the evaluation changed size: mark where
-            ep = curve["episodes"].to_numpy()
-            for i in range(1, len(ep)):
-                if ep[i] != ep[i - 1]:
-                    ax.axvline((x[i] + x[i - 1]) / 2, color="0.5", ls=":", lw=1)
-                    ax.text((x[i] + x[i - 1]) / 2, ax.get_ylim()[1], f" {ep[i - 1]} → {ep[i]} starts", fontsize=7,
-                            va="top", color="0.35")
-        if "success_rate" in curve:
-            ax2 = ax.twinx()
-            ax2.plot(x, 100 * curve["success_rate"].to_numpy(), color="#c0392b", marker="s", ms=3, label="success")
-            ax2.set_ylabel("success % (goal held > 20 steps)", color="#c0392b")
-            ax2.set_ylim(-3, 103)
-    else:
-        ax.set_xlabel("policy steps (action repeat 2: ×2 dm_control steps)")
-        ax.set_ylabel(f"evaluation return ({CURVE_EPISODES} episodes, 0–1000)")
-        ax.set_ylim(0, 1000)
+    ax.set_xlabel(spec.xlabel)
+    n_ep = sorted(set(curve["episodes"].dropna().astype(int))) if "episodes" in curve else [spec.curve_episodes]
+    ax.set_ylabel(spec.ylabel.format(episodes=" or ".join(map(str, n_ep))), fontsize=8 if len(n_ep) > 1 else None)
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:.0f}k"))
+    if spec.ylim is not None:
+        ax.set_ylim(*spec.ylim)
+    if "episodes" in curve and curve["episodes"].nunique() > 1:  # the evaluation changed size: mark where
+        ep = curve["episodes"].to_numpy()
+        for i in range(1, len(ep)):
+            if ep[i] != ep[i - 1]:
+                ax.axvline((x[i] + x[i - 1]) / 2, color="0.5", ls=":", lw=1)
+                ax.text((x[i] + x[i - 1]) / 2, ax.get_ylim()[1], f" {ep[i - 1]} → {ep[i]} starts", fontsize=7,
+                        va="top", color="0.35")
+    for seg in segments or ():
+        ax.axvline(seg["from_step"], color="#8e44ad", ls="--", lw=1)
+        ax.text(seg["from_step"], ax.get_ylim()[0], f" {seg['gradient_steps']} gradient steps / {SAC_PARAMS['train_freq']} "
+                f"env steps from here", fontsize=7, va="bottom", color="#8e44ad", rotation=90)
+    if "success_rate" in curve:
+        ax2 = ax.twinx()
+        ax2.plot(x, 100 * curve["success_rate"].to_numpy(), color="#c0392b", marker="s", ms=3, label="success")
+        ax2.set_ylabel(spec.success_label, color="#c0392b")
+        ax2.set_ylim(-3, 103)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -317,11 +357,7 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
         raise ValueError(f"work={str(work)!r}: {wd / 'replay.pkl'} is a pickled replay buffer, which spa-lite no "
                          f"longer reads (a pickle can run code); allowed: delete it to resume with an empty buffer, "
                          f"or move {wd} away to start afresh")
-    if suite == "adroit":
-        from spa_lite.embodied.adroit import make_gym_env
-    else:
-        from spa_lite.embodied.dmc import make_gym_env
-    env = make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * seed)
+    env = expert_suite(suite).make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * seed)
     if model_p.exists() and meta_p.exists():
         meta = read_json(meta_p)
         if meta["seed"] != seed:
@@ -353,7 +389,7 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
 
     def checkpoint(model) -> None:
         nonlocal curve
-        n_curve = CURVE_EPISODES_SUITE.get(suite, CURVE_EPISODES)
+        n_curve = expert_suite(suite).curve_episodes
         ev = evaluate_episodes(lambda s: model.predict(s, deterministic=True)[0], t.name, n_curve,
                                CURVE_SEED_BASE, progress=False)
         rets = ev["returns"]
@@ -362,7 +398,7 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
                     next_episode_seed=env._next_seed)
         row = {"step": n, "return_mean": float(rets.mean()), "return_std": float(rets.std()),
                "cpu_s": round(meta["cpu_s"], 1), "wall_s": round(meta["wall_s"], 1)}
-        if suite != "dmc":
+        if expert_suite(suite).curve_counts_episodes:
             row["episodes"] = n_curve
         if "success" in ev:
             row.update(success_rate=float(ev["success"].mean()), drop_rate=float(ev["dropped"].mean()))
@@ -372,7 +408,7 @@ def train(suite: str, task: str, steps: int | None = None, seed: int = 0, eval_e
         _save_replay(model, buf_p)
         atomic_write_csv(curve_p, curve)
         atomic_write_json(meta_p, meta)  # last: the counters never run ahead of the model they describe
-        _curve_figure(curve, wd / "curve.png", f"SAC expert, {suite} {t.name}", suite)
+        _curve_figure(curve, wd / "curve.png", f"SAC expert, {suite} {t.name}", suite, meta.get("segments"))
         extra = f", success {row['success_rate']:.0%}, dropped {row['drop_rate']:.0%}" if "success_rate" in row else ""
         print(f"[experts] {t.name} step {n}: return {rets.mean():.1f} ± {rets.std():.1f}{extra} "
               f"(cpu {meta['cpu_s']:.0f} s)", flush=True)
@@ -415,11 +451,8 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
         raise FileNotFoundError(f"no checkpoint for task={t.name!r} in {wd} (train it first)")
     torch.set_num_threads(1)
     meta = read_json(wd / "meta.json")
-    if suite == "adroit":
-        from spa_lite.embodied.adroit import make_gym_env
-    else:
-        from spa_lite.embodied.dmc import make_gym_env
-    env = make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * meta["seed"])
+    spec = expert_suite(suite)
+    env = spec.make_gym_env(t.name, seed=TRAIN_SEED_BASE + 10_000 * meta["seed"])
     model = _load_sac(wd / "model.zip", env, meta["seed"], meta["steps"])  # the last checkpoint, as meta.json counts
     env.close()
     state, ameta = _sb3_actor(model, suite, t, meta["steps"])
@@ -434,20 +467,7 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
 
     versions = {p: _version(metadata, p) for p in ("dm-control", "mujoco", "stable-baselines3", "torch", "numpy",
                                                    "gymnasium", "gymnasium-robotics")}
-    if suite == "adroit":
-        from spa_lite.embodied.adroit import CAMERA
-
-        env_fields = {"gym_id": t.gym_id, "state": f"gymnasium-robotics {t.gym_id} observation ({ameta['state_dim']}-D), "
-                      f"float32", "reward": "v1 dense reward and time structure in training (a drop costs -5 a step, never "
-                                "terminates); the evaluation ends an episode at the drop (v0)",
-                      "horizon": t.horizon, "camera": CAMERA, "success_rule": f"goal held > {t.success_steps} steps"}
-    else:
-        from spa_lite.embodied.dmc import ACTION_REPEAT, CAMERA_ID, HORIZON
-
-        env_fields = {"state": "dm_control observation dict, flattened in its order "
-                               "(spa_lite.embodied.dmc.flat_observation)",
-                      "action_repeat": ACTION_REPEAT, "horizon": HORIZON, "camera_id": CAMERA_ID,
-                      "env_steps_dm_control": int(meta["steps"]) * ACTION_REPEAT}
+    env_fields = spec.env_fields(t, ameta, meta)
     evaluation = {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "deterministic": True,
                   "return_mean": round(float(rets.mean()), 2), "return_std": round(float(rets.std()), 2),
                   "return_min": round(float(rets.min()), 2), "return_max": round(float(rets.max()), 2),
@@ -475,7 +495,7 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
         sr = f", success {evaluation['success_rate']:.0%}" if "success_rate" in evaluation else ""
         _curve_figure(curve, od / "curve.png", f"SAC expert, {suite} {t.name}: {meta['steps']} steps\n"
                                                f"shipped: {rets.mean():.0f} ± {rets.std():.0f}{sr} over {episodes} "
-                                               f"episodes", suite)
+                                               f"episodes", suite, meta.get("segments"))
     print(f"[experts] shipped {t.name} at step {meta['steps']}: return {rets.mean():.1f} ± {rets.std():.1f} "
           f"{evaluation.get('success_rate', '')} over {episodes} episodes → {od}", flush=True)
     return card
