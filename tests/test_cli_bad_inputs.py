@@ -323,3 +323,8 @@ def test_probe_notebook_any_family_overrides_the_family_check():
     validate_point(nb, {"family": "rooms", "any_family": True})  # no error: probed anyway
     with pytest.raises(ValueError, match="any_family='yes' must be a bool"):
         validate_point(nb, {"family": "rooms", "any_family": "yes"})
+
+
+def test_the_diffusion_cli_refuses_an_empty_encoders_list(capsys):
+    rc, err = _run("diffusion", ["--encoders"], capsys)
+    assert rc == 2 and len(err) == 1 and "encoders=[]" in err[0]

@@ -140,3 +140,20 @@ def test_bad_input_names_the_parameter():
         paired_success_difference(df, "m", "m")
     with pytest.raises(ValueError, match="strata has shape"):
         hierarchical_bootstrap([1.0, 2.0], [0], [0, 0])
+
+
+def test_a_budget_survives_pickle_and_copy_equal_and_still_immutable():
+    import copy
+    import pickle
+
+    from spa_lite.embodied.dmc_eval import DMC_BUDGETS
+
+    for b in (BUDGETS["default"], DMC_BUDGETS["paper"]):
+        for again in (pickle.loads(pickle.dumps(b)), copy.copy(b), copy.deepcopy(b)):
+            assert again == b and again.config() == b.config() and again.purpose == b.purpose
+    with pytest.raises(AttributeError, match="immutable"):
+        BUDGETS["default"].demos = 3
+    with pytest.raises(ValueError, match="views="):
+        Budget("x", demos=1, episodes=1, seeds=(100,), views=())
+    with pytest.raises(ValueError, match="colour"):
+        Budget("x", demos=1, episodes=1, seeds=(100,), colour=3)

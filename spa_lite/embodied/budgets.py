@@ -125,6 +125,9 @@ class Budget:
     def __setattr__(self, k, v):
         raise AttributeError("a Budget is immutable")
 
+    def __reduce__(self):  # pickle / copy rebuild it through __init__ (its __setattr__ refuses)
+        return (_rebuild_budget, (self.name, self.purpose, dict(self._sizes)))
+
     def __eq__(self, other) -> bool:
         return isinstance(other, Budget) and (self.name, self.purpose, self._sizes) == \
             (other.name, other.purpose, other._sizes)
@@ -151,6 +154,10 @@ class Budget:
 
     def as_dict(self) -> dict:
         return {"name": self.name, **self.config(), "purpose": self.purpose, "trials": self.trials}
+
+
+def _rebuild_budget(name: str, purpose: str, sizes: dict) -> Budget:
+    return Budget(name, purpose=purpose, **sizes)
 
 
 BUDGETS: dict[str, Budget] = {

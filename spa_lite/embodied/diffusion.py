@@ -429,6 +429,8 @@ def main(argv: list[str] | None = None) -> int:
     kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
           if getattr(a, k) is not None}
     try:
+        if a.encoders is not None and not a.encoders:
+            raise ValueError("encoders=[]: --encoders needs at least one encoder spec (or give --encoder for one)")
         if a.encoder is not None and a.encoders:
             raise ValueError(f"encoder={a.encoder!r} and encoders={list(a.encoders)}: give one of --encoder (one "
                              f"encoder) or --encoders (a paired comparison), not both")

@@ -268,6 +268,8 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
 # (a task's state has its own width), so a DMC instrument is named by its task
 EMBODIED_POSITIVE = {"metaworld": ("zoo-sup-state-metaworld-5k",),
                      "dmc": ("zoo-sup-state-dmc-reacher-5k", "zoo-sup-state-dmc-cheetah-5k")}
+# a DMC control's own task: its row is read only from a comparison of that task alone (its mean is the task's)
+CONTROL_TASK = {"zoo-sup-state-dmc-reacher-5k": "reacher-easy", "zoo-sup-state-dmc-cheetah-5k": "cheetah-run"}
 EMBODIED_BASELINE = "random-tiny"
 EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
@@ -298,6 +300,8 @@ def embodied_rows(folder_or_cmp) -> list[dict]:
         if resolvable is None:
             resolvable = (z_quantile(0.975) + z_quantile(0.8)) * (iv["hi"] - iv["lo"]) / (2 * z_quantile(0.975))
         tasks = sorted(cmp["methods"][pc]["tasks"])
+        if pc in CONTROL_TASK and tasks != [CONTROL_TASK[pc]]:  # its mean would hold tasks it was not trained for
+            continue
         what = "success" if suite == "metaworld" else "score"
         task = "" if suite == "metaworld" else f" {', '.join(tasks)}"  # a DMC control is its task's
         rows.append({"instrument": f"{suite}-bc{task} ({cmp['budget']} budget)", "readout": "cls",
