@@ -69,7 +69,7 @@ NET_ARCH = [256, 256]
 # policy steps (= 2 dm_control steps each) each task is trained to by default: the shipped experts' budgets
 # (trained here in resumed segments, e.g. 30k → 55k → 80k; each card says how many resumes)
 DEFAULT_STEPS = {"reacher-easy": 300_000, "walker-stand": 80_000, "finger-spin": 400_000,
-                 "cheetah-run": 200_000, "walker-walk": 150_000, "pen": 350_000}
+                 "cheetah-run": 600_000, "walker-walk": 150_000, "pen": 350_000}
 
 
 @dataclass(frozen=True)
