@@ -61,3 +61,29 @@ def test_a_registered_suite_is_a_subcommand(tmp_path, capsys):
         assert (tmp_path / "toy" / "result.json").is_file()
     finally:
         suites.unregister("toy")
+
+
+def test_every_embodied_cli_declares_the_shared_flags_once():
+    """The five embodied CLIs extend one set of shared flags (cli_flags): same names, types and defaults; the
+    diffusion policy re-declares only its one-process default."""
+    import dataclasses
+    import typing
+
+    from spa_lite.embodied.__main__ import EmbodiedCLIArgs
+    from spa_lite.embodied.cli_flags import SHARED_FLAGS, ReadoutFlags, RunFlags, SizeFlags
+    from spa_lite.embodied.cortexbench_eval import SuiteCLIArgs
+    from spa_lite.embodied.demos import DEMO_ROOT
+    from spa_lite.embodied.diffusion import DPCLIArgs
+    from spa_lite.embodied.kitchen_eval import KitchenCLIArgs
+
+    base = {f.name: f for b in (ReadoutFlags, SizeFlags, RunFlags) for f in dataclasses.fields(b)}
+    assert set(base) == set(SHARED_FLAGS)
+    base_hints = {k: v for b in (ReadoutFlags, SizeFlags, RunFlags) for k, v in typing.get_type_hints(b).items()}
+    assert base["demo_root"].default == str(DEMO_ROOT)
+    for cls in (EvalArgs, EmbodiedCLIArgs, SuiteCLIArgs, KitchenCLIArgs, DPCLIArgs):
+        assert issubclass(cls, (ReadoutFlags, SizeFlags, RunFlags)), cls
+        fields, hints = {f.name: f for f in dataclasses.fields(cls)}, typing.get_type_hints(cls)
+        for name in SHARED_FLAGS:
+            assert hints[name] == base_hints[name], (cls, name, hints[name])
+            expected = 1 if (cls is DPCLIArgs and name == "workers") else base[name].default
+            assert fields[name].default == expected, (cls, name, fields[name].default)

@@ -22,6 +22,8 @@ import os
 import sys
 from dataclasses import dataclass
 
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags
+
 
 def _encoders(a) -> list[str]:
     """The encoder specs with ``--readout`` applied (controls have no tokens: they keep their feature)."""
@@ -34,17 +36,13 @@ SMOKE_TASK = "button-press-topdown"  # the smoke budget's default task (Meta-Wor
 
 
 @dataclass
-class EmbodiedCLIArgs:
-    """The flags of ``python -m spa_lite.embodied`` (``spa-lite embodied``); each size left unset is the budget's."""
+class EmbodiedCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
+    """The flags of ``python -m spa_lite.embodied`` (``spa-lite embodied``): the shared embodied flags
+    (:mod:`spa_lite.embodied.cli_flags`) and Meta-World's own; each size left unset is the budget's."""
 
     encoder: tuple[str, ...] = ()
     """run folder, checkpoint, zoo:NAME, timm:NAME, random:<preset>[:<seed>] or control:pixels8; repeat the flag for
     several (none: random:tiny)"""
-    readout: str = "cls"
-    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
-    their feature"""
-    budget: str = "default"
-    """named budget: smoke | default | paper"""
     power: bool = False
     """print what every budget (or the given sizes) resolves, and exit"""
     no_ceiling: bool = False
@@ -54,18 +52,10 @@ class EmbodiedCLIArgs:
     tasks: str | None = None
     """comma-separated tasks of the suite ('vc1' = Meta-World's five; 'vc1-all' = --suite vc1-all); unset: vc1
     (button-press-topdown for the smoke budget)"""
-    demos: int | None = None
-    """expert demonstrations per task (unset: the budget's)"""
-    episodes: int | None = None
-    """evaluation episodes per (task, seed) (unset: the budget's)"""
-    seeds: str | None = None
-    """training seeds, comma-separated (unset: the budget's)"""
-    epochs: int | None = None
-    """BC epochs (unset: the budget's)"""
     horizon: int | None = None
     """steps per episode, <= 500 (unset: the budget's)"""
-    size: int | None = None
-    """render size in px (unset: the encoder's img_size)"""
+    epochs: int | None = None
+    """BC epochs (unset: the budget's)"""
     camera: str | None = None
     """Meta-World camera name (unset: top_cap2)"""
     history: int | None = None
@@ -78,16 +68,10 @@ class EmbodiedCLIArgs:
     """also evaluate every N epochs (VC-1: 5)"""
     score: str = "last"
     """last (last epoch) | max (VC-1's running max over evaluations)"""
-    workers: int = 2
-    """rollout processes"""
-    device: str = "auto"
-    """auto (cuda when available) | cpu | cuda: where the frozen encoder and the BC policy run"""
     n_boot: int = 2000
     """bootstrap resamples for the intervals"""
     out: str | None = None
     """output folder (required unless --power)"""
-    demo_root: str = "data/demos"
-    """demonstration cache folder"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,10 +86,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import tyro
 
+    from spa_lite.embodied.cli_flags import cli_config
     from spa_lite.utils.tyro_cli import parse_cli
 
     a, code = parse_cli(EmbodiedCLIArgs, argv, prog="python -m spa_lite.embodied", description=__doc__,
-                        config=(tyro.conf.FlagCreatePairsOff, tyro.conf.UseAppendAction))
+                        config=cli_config(tyro.conf.UseAppendAction))
     if a is None:
         return code
     try:

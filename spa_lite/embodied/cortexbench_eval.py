@@ -37,6 +37,7 @@ import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
 from spa_lite.embodied.budgets import check_seed_spacing, record_params, score_rule_text
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
@@ -471,47 +472,25 @@ def run_suite_comparison(cls, budgets, encoders, out_dir: str | Path, budget: st
 
 
 @dataclass
-class SuiteCLIArgs:
+class SuiteCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
     """The flags of one CortexBench suite's CLI (``python -m spa_lite.embodied.dmc_eval`` / ``adroit_eval`` /
-    ``trifinger_eval``): the same tree for every suite; each size left unset is the budget's."""
+    ``trifinger_eval``): the shared embodied flags (:mod:`spa_lite.embodied.cli_flags`) and the suites' own; each
+    size left unset is the budget's."""
 
     encoders: tuple[str, ...] = ("random:tiny",)
     """encoder specs (run folder, zoo:NAME, timm:NAME, random:PRESET, control:pixels8, ...), space-separated"""
-    readout: str = "cls"
-    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
-    their feature"""
-    budget: str = "default"
-    """named budget: smoke | default | paper"""
     out: str | None = None
     """output folder (unset: results/SUITE/default)"""
-    tasks: str | None = None
-    """comma-separated tasks of the suite (unset: the budget's)"""
-    demos: int | None = None
-    """expert demonstrations per task (unset: the budget's)"""
-    episodes: int | None = None
-    """evaluation episodes per (task, seed) (unset: the budget's)"""
     epochs: int | None = None
     """BC epochs (unset: the budget's)"""
     eval_every: int | None = None
     """evaluate every N epochs, 0 = the last only (unset: the budget's)"""
-    horizon: int | None = None
-    """policy steps per episode (unset: the budget's)"""
-    size: int | None = None
-    """render size in px (unset: the encoder's img_size)"""
-    seeds: str | None = None
-    """training seeds, comma-separated (unset: the budget's)"""
     score: str | None = None
     """last (last epoch) | max (running max over periodic evaluations) (unset: the budget's)"""
     demo_min_return: float | None = None
     """DMControl: keep only demos with at least this return (unset: all, as CortexBench)"""
     no_ceiling: bool = False
     """leave out the privileged-state policy (the ceiling)"""
-    workers: int = 2
-    """rollout processes"""
-    device: str = "auto"
-    """auto (cuda when available) | cpu | cuda"""
-    demo_root: str = str(DEMO_ROOT)
-    """demonstration cache folder"""
     experts: str | None = None
     """shipped experts folder (unset: data/experts)"""
 
@@ -552,12 +531,6 @@ def run_suite_cli(a: SuiteCLIArgs, run_comparison: Callable, default_out: str) -
     return 0
 
 
-def _cli_config() -> tuple:
-    import tyro
-
-    return (tyro.conf.FlagCreatePairsOff,)
-
-
 def suite_main(argv, prog: str, description: str, run_comparison: Callable, default_out: str) -> int:
     """The shared CLI of :mod:`spa_lite.embodied.dmc_eval`, ``adroit_eval`` and ``trifinger_eval``: the
     :class:`SuiteCLIArgs` tree parsed by tyro (a refused command line: one ``error:`` line, status 2)."""
@@ -566,7 +539,7 @@ def suite_main(argv, prog: str, description: str, run_comparison: Callable, defa
     from spa_lite.utils.tyro_cli import parse_cli
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    a, code = parse_cli(SuiteCLIArgs, argv, prog=prog, description=description, config=_cli_config())
+    a, code = parse_cli(SuiteCLIArgs, argv, prog=prog, description=description, config=cli_config())
     if a is None:
         return code
     return run_suite_cli(a, run_comparison, default_out)
@@ -609,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     a, code = parse_cli(AnySuiteCLIArgs, argv, prog="python -m spa_lite.embodied.cortexbench_eval",
                         description="any registered suite (CortexBench protocol) on frozen encoders + the state ceiling",
-                        config=_cli_config())
+                        config=cli_config())
     if a is None:
         return code
     try:

@@ -31,13 +31,14 @@ from typing import Literal
 import numpy as np
 from spa_lite.utils.progress import progress as tqdm
 
+from spa_lite.embodied.cli_flags import DEMO_ROOT as _DEMO_ROOT
 from spa_lite.embodied.envs import CAMERAS, PixelRenderer, make_env, reset_env
 from spa_lite.embodied.tasks import resolve_task, short_name
 from spa_lite.utils.io import atomic_write_bytes, atomic_write_json
 from spa_lite.utils.hashing import json_digest
 from spa_lite.utils.validate import check_choice, check_range
 
-DEMO_ROOT = Path("data/demos")
+DEMO_ROOT = Path(_DEMO_ROOT)  # one home: spa_lite.embodied.cli_flags (the CLIs' --demo-root default)
 DEMO_SEED_BASE = 1_000_000  # demo episode seeds start here (evaluation uses 100..~1300)
 MAX_PATH_LENGTH = 500  # metaworld v3 truncates at 500 steps and raises past it
 Success = Literal["final", "any"]

@@ -71,6 +71,7 @@ import pandas as pd
 
 from spa_lite.embodied.bc import demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
@@ -372,8 +373,9 @@ def run_dp_comparison(encoders, out_dir: str | Path = "results/dp_metaworld", bu
 
 
 @dataclass
-class DPCLIArgs:
-    """The flags of ``python -m spa_lite.embodied.diffusion``; each size left unset is the budget's."""
+class DPCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
+    """The flags of ``python -m spa_lite.embodied.diffusion``: the shared embodied flags
+    (:mod:`spa_lite.embodied.cli_flags`) and the diffusion policy's own; each size left unset is the budget's."""
 
     encoder: str | None = None
     """one encoder spec (unset: random:tiny); or --encoders"""
@@ -381,40 +383,20 @@ class DPCLIArgs:
     """several encoder specs, space-separated: a paired comparison, each into OUT/<method>"""
     no_ceiling: bool = False
     """with --encoders: leave out the state ceiling"""
-    readout: str = "cls"
-    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
-    their feature"""
-    budget: str = "default"
-    """named budget: smoke | default | paper"""
     tasks: str | None = None
     """comma-separated tasks, 'dp48' or 'dp-default' (unset: the budget's)"""
     out: str | None = None
     """output folder (unset: results/dp_metaworld/BUDGET)"""
-    demos: int | None = None
-    """expert demonstrations per task (unset: the budget's)"""
-    episodes: int | None = None
-    """evaluation episodes per (task, seed) (unset: the budget's)"""
-    seeds: str | None = None
-    """training seeds, comma-separated (unset: the budget's)"""
     epochs: int | None = None
     """policy training epochs (unset: the budget's)"""
-    horizon: int | None = None
-    """steps per episode (unset: the budget's)"""
-    size: int | None = None
-    """render size in px (unset: the encoder's img_size)"""
     workers: int = 1
-    """rollout processes"""
-    device: str = "auto"
-    """auto (cuda when available) | cpu | cuda"""
-    demo_root: str = str(DEMO_ROOT)
-    """demonstration cache folder"""
+    """rollout processes (one: the denoising loop is the cost, not the simulator)"""
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.diffusion --encoder random:tiny --budget default --out OUT``."""
     import sys
 
-    import tyro
 
     from spa_lite.embodied.controls import readout_specs
     from spa_lite.utils.tyro_cli import parse_cli
@@ -423,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     a, code = parse_cli(DPCLIArgs, argv, prog="python -m spa_lite.embodied.diffusion",
                         description="Meta-World with a Diffusion Policy on frozen [CLS] features",
-                        config=(tyro.conf.FlagCreatePairsOff,))
+                        config=cli_config())
     if a is None:
         return code
     kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")

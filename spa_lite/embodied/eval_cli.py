@@ -22,50 +22,31 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Callable, Literal
 
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags
+
 SIZES = ("tasks", "demos", "episodes", "seeds", "epochs", "eval_every", "score", "horizon", "size", "history")
 
 
 @dataclass
-class EvalArgs:
-    """Evaluate frozen encoders on one embodied suite, beside its controls and state ceiling."""
+class EvalArgs(RunFlags, SizeFlags, ReadoutFlags):
+    """Evaluate frozen encoders on one embodied suite, beside its controls and state ceiling (the shared embodied
+    flags, :mod:`spa_lite.embodied.cli_flags`, and the sizes some suites lack)."""
 
     encoder: tuple[str, ...] = ()
     """encoder spec (run folder, zoo:NAME, timm:NAME, random:PRESET, control:pixels8, ...); repeat for several;
     none given: random:tiny"""
-    readout: str = "cls"
-    """how a ViT's tokens become the policy's feature: cls | mean | grid:K (controls keep their own)"""
-    budget: str = "default"
-    """named budget of the suite: smoke | default | paper"""
     out: str | None = None
     """output folder (default results/eval/SUITE/BUDGET)"""
-    tasks: str | None = None
-    """comma-separated tasks (unset: the budget's)"""
-    demos: int | None = None
-    """expert demonstrations per task (unset: the budget's)"""
-    episodes: int | None = None
-    """evaluation episodes per (task, seed) (unset: the budget's)"""
-    seeds: str | None = None
-    """training seeds, comma-separated (unset: the budget's)"""
     epochs: int | None = None
     """BC epochs (unset: the budget's)"""
     eval_every: int | None = None
     """evaluate every N epochs, 0 = after the last only (unset: the budget's)"""
     score: Literal["last", "max"] | None = None
     """last epoch, or the running maximum over periodic evaluations (unset: the budget's)"""
-    horizon: int | None = None
-    """policy steps per episode (unset: the protocol's)"""
-    size: int | None = None
-    """render size in px (unset: the encoder's input size)"""
     history: int | None = None
     """frames fused per policy input (unset: the protocol's)"""
     ceiling: bool = True
     """evaluate the privileged-state policy (the ceiling) beside the encoders"""
-    workers: int = 2
-    """rollout processes"""
-    device: str = "auto"
-    """auto (cuda when available) | cpu | cuda"""
-    demo_root: str = "data/demos"
-    """demonstration cache folder"""
     quiet: bool = False
     """no progress bars"""
 

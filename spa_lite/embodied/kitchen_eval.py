@@ -61,6 +61,7 @@ import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing, power_line, record_params, score_rule_text
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON, KitchenEnv, check_horizon,
@@ -544,36 +545,20 @@ def run_kitchen_comparison(encoders, out_dir: str | Path, budget: str = "default
 
 
 @dataclass
-class KitchenCLIArgs:
-    """The flags of ``python -m spa_lite.embodied.kitchen_eval``; each size left unset is the budget's."""
+class KitchenCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
+    """The flags of ``python -m spa_lite.embodied.kitchen_eval``: the shared embodied flags
+    (:mod:`spa_lite.embodied.cli_flags`) and Kitchen's own; each size left unset is the budget's."""
 
     encoders: tuple[str, ...] = ("random:tiny",)
     """encoder specs (run folder, zoo:NAME, timm:NAME, random:PRESET, control:pixels8, ...), space-separated"""
-    readout: str = "cls"
-    """what the policy reads from each encoder: cls | mean | grid:K, as the suffix ENCODER@READOUT; controls keep
-    their feature"""
-    budget: str = "default"
-    """named budget: smoke | default | paper"""
     out: str | None = None
     """output folder (unset: results/kitchen/BUDGET)"""
-    tasks: str | None = None
-    """comma-separated tasks (unset: the budget's)"""
     views: str | None = None
     """comma-separated camera views (unset: the budget's)"""
-    demos: int | None = None
-    """expert demonstrations per task (unset: the budget's)"""
-    episodes: int | None = None
-    """evaluation episodes per (task, seed) (unset: the budget's)"""
     steps: int | None = None
     """policy training steps (unset: the budget's)"""
     eval_every: int | None = None
     """evaluate every N steps, 0 = the last only (unset: the budget's)"""
-    horizon: int | None = None
-    """policy steps per episode (unset: the budget's)"""
-    size: int | None = None
-    """render size in px (unset: the encoder's img_size)"""
-    seeds: str | None = None
-    """training seeds, comma-separated (unset: the budget's)"""
     score: Literal["last", "max"] | None = None
     """last epoch, or the running maximum over periodic evaluations (unset: the budget's)"""
     success: str | None = None
@@ -582,12 +567,6 @@ class KitchenCLIArgs:
     """leave out the privileged-state policy (the ceiling)"""
     no_blind: bool = False
     """leave out the proprio-only (blind) control"""
-    workers: int = 2
-    """rollout processes"""
-    device: str = "auto"
-    """auto (cuda when available) | cpu | cuda"""
-    demo_root: str = str(DEMO_ROOT)
-    """demonstration cache folder"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -595,7 +574,6 @@ def main(argv: list[str] | None = None) -> int:
     import os
     import sys
 
-    import tyro
 
     from spa_lite.embodied.controls import readout_specs
     from spa_lite.utils.tyro_cli import parse_cli
@@ -604,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     a, code = parse_cli(KitchenCLIArgs, argv, prog="python -m spa_lite.embodied.kitchen_eval",
                         description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling",
-                        config=(tyro.conf.FlagCreatePairsOff,))
+                        config=cli_config())
     if a is None:
         return code
     kw = {k: getattr(a, k) for k in ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size",
