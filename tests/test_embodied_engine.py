@@ -60,3 +60,57 @@ def test_committed_fig6_records_resume(method, encoder):
     for task in cfg.tasks:
         done, todo = st.split(task, cfg.seeds)
         assert todo == [] and len(done) == len(cfg.seeds)
+
+
+def test_snapshot_epochs_are_vc1s_periodic_evaluations():
+    from spa_lite.embodied.engine import snapshot_epochs
+
+    assert snapshot_epochs(100, 5) == list(range(5, 100, 5)) and 100 not in snapshot_epochs(100, 5)
+    assert snapshot_epochs(100, 0) == []
+    assert snapshot_epochs(10, 20) == []  # a period past the last epoch: the last epoch only
+
+
+def test_score_snapshots_picks_the_last_or_the_first_highest_and_seeds_the_episodes():
+    from spa_lite.embodied.engine import score_snapshots
+
+    # two seeds; snapshots at epochs 5, 10 and the last (15); the value of a snapshot is set by its state
+    trained = [{"policy_config": "cfg", "states": {15: 1.0, 5: 3.0, 10: 3.0}, "losses": [0.5]},
+               {"policy_config": "cfg", "states": {15: 2.0, 5: 0.0, 10: 1.0}, "losses": [0.4]}]
+    calls = []
+
+    def roll_out(policy_config, state, eps, desc):
+        calls.append((state, tuple(eps), desc))
+        return [{"ok": state} for _ in eps]
+
+    value = lambda res: sum(r["ok"] for r in res)  # noqa: E731
+    last = list(score_snapshots(trained, [100, 200], 2, roll_out, value, "last", "reach"))
+    assert [r["seed"] for r in last] == [100, 200]
+    assert [c["epoch"] for c in last[0]["curve"]] == [5, 10, 15]  # epoch order, the last epoch last
+    assert [r["best"]["epoch"] for r in last] == [15, 15] and [r["best"]["value"] for r in last] == [2.0, 4.0]
+    assert calls[0] == (3.0, (100, 101), "reach s100 ep5") and calls[3][1] == (200, 201)  # VC-1's episode seeds
+    best = list(score_snapshots(trained, [100, 200], 2, roll_out, value, "max", "reach"))
+    assert [r["best"]["epoch"] for r in best] == [5, 15]  # a tie goes to the earlier snapshot
+    assert best[0]["best"] is best[0]["curve"][0] and best[1]["best"] is best[1]["curve"][-1]
+    assert best[0]["train"] is trained[0]
+
+
+def test_lazy_pool_starts_no_processes_for_one_worker_or_until_asked(monkeypatch):
+    from spa_lite.embodied import engine, rollout
+
+    started = []
+
+    class FakePool:
+        def close(self):
+            started.append("closed")
+
+        def join(self):
+            started.append("joined")
+
+    monkeypatch.setattr(rollout, "make_pool", lambda n: started.append(n) or FakePool())
+    with engine.LazyPool(1) as w:
+        assert w.get() is None
+    with engine.LazyPool(2) as w:
+        assert started == []  # nothing until the first unit with work asks
+        p = w.get()
+        assert w.get() is p and started == [2]
+    assert started == [2, "closed", "joined"] and w.pool is None

@@ -75,8 +75,7 @@ from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_c
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
-from spa_lite.embodied.rollout import make_pool
-from spa_lite.embodied.engine import PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.embodied.engine import LazyPool, PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
 from spa_lite.utils.seed import PAPER_SEEDS
 from spa_lite.embodied.stats import method_intervals
 from spa_lite.utils.device import resolve_device
@@ -219,49 +218,45 @@ def run_dp(cfg: DPEvalConfig, out_dir: str | Path, demo_root: str | Path = DEMO_
             todo_tasks[task] = todo
     _check_dp_demos(cfg, list(todo_tasks), size, demo_root)
     out.mkdir(parents=True, exist_ok=True)
-    pool = None
     timings: dict[str, float] = {}
-    try:
-        for task in tqdm(list(todo_tasks), desc=f"dp tasks [{cfg.method}]", disable=not progress):
-            t0 = time.time()
-            dcfg = _demo_config(cfg, task, size, pixels=encoder is not None)
-            demos = load_demos(dcfg, root=demo_root, progress=progress)
-            emb = None
-            if encoder is not None:
-                cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
-                emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
-            data = dp_dataset(demos, emb, cfg.policy, proprio=cfg.proprio)
-            timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
-            if pool is None and cfg.workers > 1:
-                pool = make_pool(cfg.workers)
-            for seed in todo_tasks[task]:
-                t1 = time.time()
-                pcfg = dataclasses.replace(cfg.policy, seed=int(seed))
-                policy, losses = train_diffusion_policy(data, pcfg, progress=progress, device=cfg.device)
-                train_s = time.time() - t1
-                t2 = time.time()
-                spec = DPRolloutSpec(task=task, policy=policy_state(policy),
-                                     encoder=cfg.encoder if encoder is not None else None, size=size,
-                                     camera=cfg.camera, horizon=cfg.horizon, proprio=cfg.proprio,
-                                     stop_on_success=cfg.stop_on_success, fast_render=cfg.fast_render,
-                                     device=cfg.device if pool is None else "cpu")
-                eps = run_dp_episodes(spec, episode_seeds(seed, cfg.episodes), pool=pool, progress=progress,
-                                      desc=f"{task} s{seed}")
-                successes = sum(r["success_any"] for r in eps)
-                row = result_row(task, cfg.method, seed, successes, cfg.episodes, note=cfg.note())
-                row["suite"] = SUITE
-                record = {"row": row, **store.stamp(task), "difficulty": DIFFICULTY.get(task),
-                          "train_loss": losses, "episodes": eps, "train_s": round(train_s, 2),
-                          "rollout_s": round(time.time() - t2, 2), "windows": int(data["obs_windows"].shape[0]),
-                          "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
-                pairs[(task, seed)] = store.save(task, seed, record)
-                timings[f"{task}/seed{seed}_train_s"] = record["train_s"]
-                timings[f"{task}/seed{seed}_rollout_s"] = record["rollout_s"]
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        close_dp_cached()
+    with LazyPool(cfg.workers) as workers:
+        try:
+            for task in tqdm(list(todo_tasks), desc=f"dp tasks [{cfg.method}]", disable=not progress):
+                t0 = time.time()
+                dcfg = _demo_config(cfg, task, size, pixels=encoder is not None)
+                demos = load_demos(dcfg, root=demo_root, progress=progress)
+                emb = None
+                if encoder is not None:
+                    cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
+                    emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
+                data = dp_dataset(demos, emb, cfg.policy, proprio=cfg.proprio)
+                timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
+                pool = workers.get()
+                for seed in todo_tasks[task]:
+                    t1 = time.time()
+                    pcfg = dataclasses.replace(cfg.policy, seed=int(seed))
+                    policy, losses = train_diffusion_policy(data, pcfg, progress=progress, device=cfg.device)
+                    train_s = time.time() - t1
+                    t2 = time.time()
+                    spec = DPRolloutSpec(task=task, policy=policy_state(policy),
+                                         encoder=cfg.encoder if encoder is not None else None, size=size,
+                                         camera=cfg.camera, horizon=cfg.horizon, proprio=cfg.proprio,
+                                         stop_on_success=cfg.stop_on_success, fast_render=cfg.fast_render,
+                                         device=cfg.device if pool is None else "cpu")
+                    eps = run_dp_episodes(spec, episode_seeds(seed, cfg.episodes), pool=pool, progress=progress,
+                                          desc=f"{task} s{seed}")
+                    successes = sum(r["success_any"] for r in eps)
+                    row = result_row(task, cfg.method, seed, successes, cfg.episodes, note=cfg.note())
+                    row["suite"] = SUITE
+                    record = {"row": row, **store.stamp(task), "difficulty": DIFFICULTY.get(task),
+                              "train_loss": losses, "episodes": eps, "train_s": round(train_s, 2),
+                              "rollout_s": round(time.time() - t2, 2), "windows": int(data["obs_windows"].shape[0]),
+                              "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
+                    pairs[(task, seed)] = store.save(task, seed, record)
+                    timings[f"{task}/seed{seed}_train_s"] = record["train_s"]
+                    timings[f"{task}/seed{seed}_rollout_s"] = record["rollout_s"]
+        finally:
+            close_dp_cached()
     unchanged = encoder is None or encoder_fingerprint(encoder) == fp_before
     if not unchanged:
         raise RuntimeError("the encoder's weights changed during the evaluation (it must stay frozen)")

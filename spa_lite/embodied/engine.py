@@ -14,12 +14,16 @@ run resumes it).
 
 Beside the store, what every engine shares: the training seeds (:func:`parse_seeds`), VC-1's episode seeds
 (:func:`episode_seeds`), a method's name from its encoder spec (:func:`method_name`) and the frozen encoder with
-its render size and weight fingerprint (:func:`frozen_encoder`).
+its render size and weight fingerprint (:func:`frozen_encoder`), the rollout workers started on first use
+(:class:`LazyPool`), and the train-then-roll-out step of the behaviour-cloning engines: the epochs a policy is
+kept at (:func:`snapshot_epochs`) and the rollouts of each kept snapshot, scored by the last epoch or the running
+maximum (:func:`score_snapshots`; Meta-World, the CortexBench suites and Franka Kitchen).
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator
 
 from spa_lite.embodied.bc import check_image_size, encoder_fingerprint
 from spa_lite.embodied.envs import check_gl
@@ -141,4 +145,58 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed + e for e in range(episodes)]
 
 
-__all__ = ["PairStore", "parse_seeds", "method_name", "frozen_encoder", "episode_seeds"]
+class LazyPool:
+    """An evaluation's rollout (and BC training) workers: started by the first :meth:`get` (no processes while
+    every record is already finished), none at all for ``workers`` <= 1, closed and joined on exit."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = int(workers)
+        self.pool = None
+
+    def get(self):
+        """The worker pool (started now if it is not yet), or None for one process."""
+        if self.pool is None and self.workers > 1:
+            from spa_lite.embodied.rollout import make_pool
+
+            self.pool = make_pool(self.workers)
+        return self.pool
+
+    def __enter__(self) -> "LazyPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+            self.pool = None
+
+
+def snapshot_epochs(epochs: int, eval_every: int) -> list[int]:
+    """The epochs before the last at which a policy is kept for evaluation (VC-1: every 5); none for 0."""
+    return list(range(eval_every, epochs, eval_every)) if eval_every else []
+
+
+def score_snapshots(trained: list[dict], seeds: list[int], episodes: int, roll_out: Callable[..., list[dict]],
+                    value: Callable[[list[dict]], float], score: str, label: str) -> Iterator[dict[str, Any]]:
+    """Roll out every kept snapshot of each trained policy and pick the scored one, one training seed at a time.
+
+    ``trained``: :func:`~spa_lite.embodied.bc.train_policies`' output for ``seeds``; ``roll_out(policy_config,
+    policy_state, episode_seeds, desc)`` → the episodes' outcomes; ``value(outcomes)`` → the number the running
+    maximum compares (successes, mean score). Yields per seed, in order, ``{"seed", "train", "curve", "best",
+    "wall_s"}``: ``curve`` has one ``{"epoch", "value", "episodes"}`` per snapshot (epoch order, the last epoch
+    last), ``best`` is the last epoch's (``score="last"``) or the first of the highest (``"max"``), and
+    ``wall_s`` the rollouts' seconds. A caller writes each seed's record as it comes, so an interrupted run
+    keeps every finished seed."""
+    for seed, tr in zip(seeds, trained):
+        t0 = time.time()
+        eps = episode_seeds(seed, episodes)
+        curve = []
+        for epoch in sorted(tr["states"]):
+            res = roll_out(tr["policy_config"], tr["states"][epoch], eps, f"{label} s{seed} ep{epoch}")
+            curve.append({"epoch": epoch, "value": value(res), "episodes": res})
+        best = max(curve, key=lambda c: c["value"]) if score == "max" else curve[-1]
+        yield {"seed": seed, "train": tr, "curve": curve, "best": best, "wall_s": round(time.time() - t0, 2)}
+
+
+__all__ = ["PairStore", "parse_seeds", "method_name", "frozen_encoder", "episode_seeds", "LazyPool",
+           "snapshot_epochs", "score_snapshots"]

@@ -68,8 +68,9 @@ from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON
                                        collect_demos, demo_cache_path, resolve_kitchen_task)
 from spa_lite.embodied.policy import BCPolicy, PolicyConfig
 from spa_lite.embodied.results import COLUMNS
-from spa_lite.embodied.rollout import cached_encoder, close_process_cached, make_pool, map_episodes, process_cached
-from spa_lite.embodied.engine import PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds
+from spa_lite.embodied.rollout import cached_encoder, close_process_cached, map_episodes, process_cached
+from spa_lite.embodied.engine import (LazyPool, PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds,
+                                      score_snapshots)
 from spa_lite.embodied.stats import EPISODE_COLUMNS
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
@@ -361,65 +362,58 @@ def run_kitchen(cfg: KitchenEvalConfig, out_dir: str | Path, demo_root: str | Pa
     key = SUCCESS_KEYS[cfg.success]
     pairs: dict[tuple[str, str, int], dict] = {}
     timings: dict[str, float] = {}
-    pool = None
     out.mkdir(parents=True, exist_ok=True)
     # a unit of training: (task, view) for pixels; (task, None) without images, whose results go under every view
     units = [(t, v) for t in cfg.tasks for v in (cfg.views if encoder is not None else [None])]
-    try:
-        for task, view in tqdm(units, desc=f"kitchen [{cfg.method}]", disable=not progress):
-            views = [view] if view is not None else cfg.views
-            done, todo = store.split(task, cfg.seeds, views)
-            pairs.update(done)
-            if not todo:
-                continue
-            t0 = time.time()
-            demos = kitchen_demos(cfg, task, view, size, demo_root, progress)
-            embs = None
-            if encoder is not None:
-                cache = demo_cache_path(demo_root, task, view, size, cfg.demos, cfg.demo_seed, cfg.horizon_of(task),
-                                        cfg.demo_noise, cfg.randomize)
-                embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
-                                       progress=progress)
-            x, y = kitchen_dataset(demos, embs, cfg.proprio, cfg.obs_mode,
-                                   cfg.horizon_of(task) if cfg.time_input else None)
-            bcc, keep = cfg.bc_config(len(x))
-            if pool is None and cfg.workers > 1:
-                pool = make_pool(cfg.workers)
-            trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
-                                     desc=f"bc {task} {view or cfg.obs_mode}", device=cfg.device)
-            timings[f"{task}/{view or cfg.obs_mode}/demos_bc_s"] = round(time.time() - t0, 2)
-            for seed, tr in zip(todo, trained):
-                t1 = time.time()
-                eps = episode_seeds(seed, cfg.episodes)
-                curve = []
-                for epoch in sorted(tr["states"]):
+    with LazyPool(cfg.workers) as workers:
+        try:
+            for task, view in tqdm(units, desc=f"kitchen [{cfg.method}]", disable=not progress):
+                views = [view] if view is not None else cfg.views
+                done, todo = store.split(task, cfg.seeds, views)
+                pairs.update(done)
+                if not todo:
+                    continue
+                t0 = time.time()
+                demos = kitchen_demos(cfg, task, view, size, demo_root, progress)
+                embs = None
+                if encoder is not None:
+                    cache = demo_cache_path(demo_root, task, view, size, cfg.demos, cfg.demo_seed, cfg.horizon_of(task),
+                                            cfg.demo_noise, cfg.randomize)
+                    embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
+                                           progress=progress)
+                x, y = kitchen_dataset(demos, embs, cfg.proprio, cfg.obs_mode,
+                                       cfg.horizon_of(task) if cfg.time_input else None)
+                bcc, keep = cfg.bc_config(len(x))
+                pool = workers.get()
+                trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
+                                         desc=f"bc {task} {view or cfg.obs_mode}", device=cfg.device)
+                timings[f"{task}/{view or cfg.obs_mode}/demos_bc_s"] = round(time.time() - t0, 2)
+
+                def roll_out(policy_config, policy_state, eps, desc, task=task, view=view, pool=pool):
                     spec = KitchenRolloutSpec(task=task, view=view, size=size, horizon=cfg.eval_horizon_of(task),
-                                              policy_config=dataclasses.asdict(tr["policy_config"]),
-                                              policy_state=tr["states"][epoch], encoder=cfg.encoder if encoder else None,
+                                              policy_config=dataclasses.asdict(policy_config),
+                                              policy_state=policy_state, encoder=cfg.encoder if encoder else None,
                                               proprio=cfg.proprio, obs_mode=cfg.obs_mode, device=cfg.device,
                                               randomize=cfg.randomize,
                                               time_horizon=cfg.horizon_of(task) if cfg.time_input else None)
-                    res = map_episodes(_kitchen_job, spec, eps, pool=pool, progress=progress,
-                                       desc=f"{task} {view or cfg.obs_mode} s{seed} ep{epoch}")
-                    curve.append({"epoch": epoch, "successes": sum(r[key] for r in res), "episodes": res})
-                best = max(curve, key=lambda c: c["successes"]) if cfg.score == "max" else curve[-1]
+                    return map_episodes(_kitchen_job, spec, eps, pool=pool, progress=progress, desc=desc)
+
                 per_epoch = math.ceil(len(x) / bcc.batch_size)
-                for v in views:
-                    record = {"row": _row(cfg, task, v, seed, best["successes"]), **store.stamp(task),
-                              "bc": {"epochs": bcc.epochs, "steps": bcc.epochs * per_epoch, "samples": int(len(x)), "in_dim": int(x.shape[1]),
-                                     "loss": tr["losses"]},
-                              "curve": [{"epoch": c["epoch"], "steps": c["epoch"] * per_epoch,
-                                         "success_rate": 100.0 * c["successes"] / cfg.episodes} for c in curve],
-                              "scored_epoch": best["epoch"], "episodes": best["episodes"],
-                              "wall_s": round(time.time() - t1, 2),
-                              "demo_seeds": [int(d["episode_seed"]) for d in demos],
-                              "environment": environment_info()}
-                    pairs[(task, v, seed)] = store.save(task, seed, record, view=v)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        close_kitchen_cached()
+                for r in score_snapshots(trained, todo, cfg.episodes, roll_out, lambda res: sum(e[key] for e in res),
+                                         cfg.score, f"{task} {view or cfg.obs_mode}"):
+                    best, seed = r["best"], r["seed"]
+                    for v in views:
+                        record = {"row": _row(cfg, task, v, seed, best["value"]), **store.stamp(task),
+                                  "bc": {"epochs": bcc.epochs, "steps": bcc.epochs * per_epoch, "samples": int(len(x)),
+                                         "in_dim": int(x.shape[1]), "loss": r["train"]["losses"]},
+                                  "curve": [{"epoch": c["epoch"], "steps": c["epoch"] * per_epoch,
+                                             "success_rate": 100.0 * c["value"] / cfg.episodes} for c in r["curve"]],
+                                  "scored_epoch": best["epoch"], "episodes": best["episodes"], "wall_s": r["wall_s"],
+                                  "demo_seeds": [int(d["episode_seed"]) for d in demos],
+                                  "environment": environment_info()}
+                        pairs[(task, v, seed)] = store.save(task, seed, record, view=v)
+        finally:
+            close_kitchen_cached()
     if encoder is not None and encoder_fingerprint(encoder) != fp:
         raise RuntimeError("the encoder's weights changed during the kitchen evaluation (it must stay frozen)")
     order = [(t, v, s) for t in cfg.tasks for v in cfg.views for s in cfg.seeds]
