@@ -12,7 +12,10 @@ in one process). Parsed by tyro with :func:`cli_config`.
 """
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
+from typing import Any, Callable
 
 DEMO_ROOT = "data/demos"  # the demonstration cache of every suite (each suite's own DEMO_ROOT says the same)
 
@@ -70,4 +73,36 @@ def cli_config(*extra) -> tuple:
     return (tyro.conf.FlagCreatePairsOff, *extra)
 
 
-__all__ = ["DEMO_ROOT", "ReadoutFlags", "SizeFlags", "RunFlags", "SHARED_FLAGS", "cli_config"]
+def run_cli(type_, argv, prog: str, description: str, body: Callable[[Any], int | None], extra: tuple = ()) -> int:
+    """One embodied CLI: ``argv`` parsed into ``type_`` (tyro, :func:`cli_config` with ``extra``), then
+    ``body(args)`` → the exit code (None: 0). A refused command line, or a ValueError / FileNotFoundError from the
+    body, is one ``error: ...`` line on stderr and status 2. ``MUJOCO_GL`` defaults to ``egl`` (headless)."""
+    from spa_lite.utils.tyro_cli import parse_cli
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    a, code = parse_cli(type_, argv, prog=prog, description=description, config=cli_config(*extra))
+    if a is None:
+        return code
+    try:
+        return body(a) or 0
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
+
+
+def given(args, names) -> dict:
+    """The flags of ``names`` that were given (not None): the sizes that override a budget's."""
+    return {k: getattr(args, k) for k in names if getattr(args, k) is not None}
+
+
+def out_dir(args, default: str) -> str:
+    """``--out``, or ``default`` when unset; checked to be a writable folder path before any work."""
+    from spa_lite.utils.validate import check_out_dir
+
+    out = args.out if args.out is not None else default
+    check_out_dir("out", out)
+    return out
+
+
+__all__ = ["DEMO_ROOT", "ReadoutFlags", "SizeFlags", "RunFlags", "SHARED_FLAGS", "cli_config", "run_cli", "given",
+           "out_dir"]

@@ -37,7 +37,7 @@ import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
 from spa_lite.embodied.budgets import check_seed_spacing, record_params, score_rule_text
-from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, given, out_dir, run_cli
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
@@ -499,21 +499,14 @@ SIZE_FLAGS = ("tasks", "demos", "episodes", "epochs", "eval_every", "horizon", "
 
 
 def run_suite_cli(a: SuiteCLIArgs, run_comparison: Callable, default_out: str) -> int:
-    """Run parsed flags through ``run_comparison``; prints the per-task table and each pair's verdict."""
-    import sys
-
+    """Run parsed flags through ``run_comparison``; prints the per-task table and each pair's verdict (a
+    ValueError / FileNotFoundError propagates: :func:`~spa_lite.embodied.cli_flags.run_cli` reports it)."""
     from spa_lite.embodied.controls import readout_specs
-    from spa_lite.utils.validate import check_out_dir
 
-    kw = {k: getattr(a, k) for k in SIZE_FLAGS if getattr(a, k) is not None}
-    out = a.out if a.out is not None else default_out
-    try:
-        check_out_dir("out", out)
-        s = run_comparison(readout_specs(list(a.encoders), a.readout), out, a.budget, ceiling=not a.no_ceiling,
-                           demo_root=a.demo_root, experts=a.experts, workers=a.workers, device=a.device, **kw)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr, flush=True)
-        return 2
+    kw = given(a, SIZE_FLAGS)
+    s = run_comparison(readout_specs(list(a.encoders), a.readout), out_dir(a, default_out), a.budget,
+                       ceiling=not a.no_ceiling, demo_root=a.demo_root, experts=a.experts, workers=a.workers,
+                       device=a.device, **kw)
     rows = {m: {**{t: f"{v['mean']:.1f}" for t, v in per.items()}, "mean": f"{s['mean'][m]:.1f}"}
             for m, per in s["per_task"].items()}
     print(pd.DataFrame(rows).T.to_string())
@@ -525,15 +518,7 @@ def run_suite_cli(a: SuiteCLIArgs, run_comparison: Callable, default_out: str) -
 def suite_main(argv, prog: str, description: str, run_comparison: Callable, default_out: str) -> int:
     """The shared CLI of :mod:`spa_lite.embodied.dmc_eval`, ``adroit_eval`` and ``trifinger_eval``: the
     :class:`SuiteCLIArgs` tree parsed by tyro (a refused command line: one ``error:`` line, status 2)."""
-    import os
-
-    from spa_lite.utils.tyro_cli import parse_cli
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    a, code = parse_cli(SuiteCLIArgs, argv, prog=prog, description=description, config=cli_config())
-    if a is None:
-        return code
-    return run_suite_cli(a, run_comparison, default_out)
+    return run_cli(SuiteCLIArgs, argv, prog, description, lambda a: run_suite_cli(a, run_comparison, default_out))
 
 
 # ----------------------------------------------------------------------------- any registered suite by name
@@ -565,23 +550,13 @@ def compare(suite: str, encoders, out_dir: str | Path, budget: str = "default", 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.cortexbench_eval --suite NAME [the suite CLI's flags]``."""
     import functools
-    import os
-    import sys
 
-    from spa_lite.utils.tyro_cli import parse_cli
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    a, code = parse_cli(AnySuiteCLIArgs, argv, prog="python -m spa_lite.embodied.cortexbench_eval",
-                        description="any registered suite (CortexBench protocol) on frozen encoders + the state ceiling",
-                        config=cli_config())
-    if a is None:
-        return code
-    try:
+    def body(a: AnySuiteCLIArgs) -> int:
         s = get_suite(a.suite)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return run_suite_cli(a, functools.partial(compare, s.name), f"results/{s.name}/default")
+        return run_suite_cli(a, functools.partial(compare, s.name), f"results/{s.name}/default")
+
+    return run_cli(AnySuiteCLIArgs, argv, "python -m spa_lite.embodied.cortexbench_eval",
+                   "any registered suite (CortexBench protocol) on frozen encoders + the state ceiling", body)
 
 
 __all__ = ["config_factory", "suite_config", "compare", "main", "Suite", "get_suite", "parse_suite_tasks", "SuiteBudget", "SuiteEvalConfig", "config_from_budget",

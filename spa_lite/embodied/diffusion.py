@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,7 +70,7 @@ import pandas as pd
 
 from spa_lite.embodied.bc import demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing
-from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, given, out_dir, run_cli
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, load_demos
 from spa_lite.embodied.envs import CAMERAS
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
@@ -390,29 +389,17 @@ class DPCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.diffusion --encoder random:tiny --budget default --out OUT``."""
-    import sys
 
+    def body(a: DPCLIArgs) -> int:
+        from spa_lite.embodied.controls import readout_specs
 
-    from spa_lite.embodied.controls import readout_specs
-    from spa_lite.utils.tyro_cli import parse_cli
-    from spa_lite.utils.validate import check_out_dir
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    a, code = parse_cli(DPCLIArgs, argv, prog="python -m spa_lite.embodied.diffusion",
-                        description="Meta-World with a Diffusion Policy on frozen [CLS] features",
-                        config=cli_config())
-    if a is None:
-        return code
-    kw = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon", "size")
-          if getattr(a, k) is not None}
-    try:
+        kw = given(a, ("demos", "episodes", "seeds", "epochs", "horizon", "size"))
         if a.encoders is not None and not a.encoders:
             raise ValueError("encoders=[]: --encoders needs at least one encoder spec (or give --encoder for one)")
         if a.encoder is not None and a.encoders:
             raise ValueError(f"encoder={a.encoder!r} and encoders={list(a.encoders)}: give one of --encoder (one "
                              f"encoder) or --encoders (a paired comparison), not both")
-        out = a.out if a.out is not None else f"results/dp_metaworld/{a.budget}"
-        check_out_dir("out", out)
+        out = out_dir(a, f"results/dp_metaworld/{a.budget}")
         encoders = readout_specs(list(a.encoders), a.readout) if a.encoders else None
         encoder = readout_specs([a.encoder or "random:tiny"], a.readout)[0]
         if encoders:
@@ -425,11 +412,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         df = run_dp_metaworld(encoder, a.tasks, out, a.budget, demo_root=a.demo_root, workers=a.workers,
                               device=a.device, **kw)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr, flush=True)
-        return 2
-    print(task_means(df).to_string(index=False))
-    return 0
+        print(task_means(df).to_string(index=False))
+        return 0
+
+    return run_cli(DPCLIArgs, argv, "python -m spa_lite.embodied.diffusion",
+                   "Meta-World with a Diffusion Policy on frozen [CLS] features", body)
 
 
 __all__ = ["DP_METAWORLD_TASKS", "DP_DEFAULT_TASKS", "DIFFICULTY", "DP_BUDGETS", "DPBudget", "get_dp_budget",

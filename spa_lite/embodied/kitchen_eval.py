@@ -61,7 +61,7 @@ import torch
 
 from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing, power_line, record_params, score_rule_text
-from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, cli_config
+from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, given, out_dir, run_cli
 from spa_lite.embodied.demos import DEMO_ROOT
 from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON, KitchenEnv, check_horizon,
@@ -565,35 +565,21 @@ class KitchenCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.kitchen_eval --encoders random:tiny zoo:mae-tiny-2k --budget default``."""
-    import os
-    import sys
 
+    def body(a: KitchenCLIArgs) -> int:
+        from spa_lite.embodied.compare import comparison_table
+        from spa_lite.embodied.controls import readout_specs
 
-    from spa_lite.embodied.controls import readout_specs
-    from spa_lite.utils.tyro_cli import parse_cli
-    from spa_lite.utils.validate import check_out_dir
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    a, code = parse_cli(KitchenCLIArgs, argv, prog="python -m spa_lite.embodied.kitchen_eval",
-                        description="Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling",
-                        config=cli_config())
-    if a is None:
-        return code
-    kw = {k: getattr(a, k) for k in ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size",
-                                     "seeds", "score", "success") if getattr(a, k) is not None}
-    try:
-        out = a.out if a.out is not None else f"results/kitchen/{a.budget}"
-        check_out_dir("out", out)
-        cmp = run_kitchen_comparison(readout_specs(list(a.encoders), a.readout), out, a.budget,
-                                     ceiling=not a.no_ceiling, blind=not a.no_blind, demo_root=a.demo_root,
+        kw = given(a, ("tasks", "views", "demos", "episodes", "steps", "eval_every", "horizon", "size", "seeds",
+                       "score", "success"))
+        cmp = run_kitchen_comparison(readout_specs(list(a.encoders), a.readout), out_dir(a, f"results/kitchen/{a.budget}"),
+                                     a.budget, ceiling=not a.no_ceiling, blind=not a.no_blind, demo_root=a.demo_root,
                                      workers=a.workers, device=a.device, **kw)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr, flush=True)
-        return 2
-    from spa_lite.embodied.compare import comparison_table
+        print(comparison_table(cmp.summary).to_string())
+        return 0
 
-    print(comparison_table(cmp.summary).to_string())
-    return 0
+    return run_cli(KitchenCLIArgs, argv, "python -m spa_lite.embodied.kitchen_eval",
+                   "Franka Kitchen (R3M protocol, SPA paper) on frozen encoders + the state ceiling", body)
 
 
 __all__ = ["BENCHMARK", "SUITE", "VIEW_LABEL", "CEILING", "BLIND", "OBS_MODES", "KITCHEN_BUDGETS", "KitchenBudget", "get_kitchen_budget",
