@@ -213,11 +213,12 @@ def test_shipped_pen_expert_replays_its_card_and_beats_the_zero_action_floor():
 
 
 def test_relocate_expert_is_markov_in_the_observation():
-    """The action is a function of the 39-D observation only: no phase, timer or IK warm start carried over."""
-    from spa_lite.embodied.adroit import make_expert
+    """The script's action is a function of the 39-D observation only: no phase, timer or IK warm start carried
+    over (the DAgger student distilled from it is an MLP of the observation by construction)."""
+    from spa_lite.embodied.adroit import RelocateExpert
 
     with AdroitEnv("relocate") as a, AdroitEnv("relocate") as b, AdroitEnv("relocate") as c:
-        ea, eb, ec = make_expert(a), make_expert(b), make_expert(c)
+        ea, eb, ec = RelocateExpert(a), RelocateExpert(b), RelocateExpert(c)
         a.reset(1_000_002)
         for _ in range(70):  # well into the grasp: the fingers are closing
             a.step(ea())
@@ -280,22 +281,23 @@ def test_demos_carry_dart_noise_with_clean_labels(tmp_path):
     """DART: the env executes label + N(0, σ²) (drawn from the episode seed); the recorded label is the clean
     expert action of the recorded state; the σ is in the expert's id, the cache name and the demos' summary."""
     from spa_lite.embodied import adroit
-    from spa_lite.embodied.adroit import (RelocateScript, demo_cache_path, demo_stats, expert_id, make_expert,
-                                          run_expert_episode)
+    from spa_lite.embodied.adroit import (RelocateExpert, RelocateScript, demo_cache_path, demo_stats, expert_dart,
+                                          expert_id, run_expert_episode)
 
-    sigma = RelocateScript().dart
+    sigma = RelocateScript().dart  # the script's demos are DART demos (the shipped student's σ: expert_dart)
     assert 0 < sigma <= 0.1
     with AdroitEnv("relocate", horizon=30) as env:
-        expert = make_expert(env)
+        expert = RelocateExpert(env)
         ep = run_expert_episode(env, 1_000_003, None, expert)
-        again = run_expert_episode(env, 1_000_003, None, make_expert(env))
+        again = run_expert_episode(env, 1_000_003, None, RelocateExpert(env))
         clean = run_expert_episode(env, 1_000_003, None, _clean_expert(env))
         labels = np.stack([expert.act(s) for s in ep["state"]])
     np.testing.assert_array_equal(labels, ep["actions"])  # the labels: the expert at the visited states
     np.testing.assert_array_equal(again["state"], ep["state"])  # the noise is a function of the episode seed
     assert ep["dart"] == sigma and not np.allclose(clean["state"][-1], ep["state"][-1], atol=1e-3)
     path = demo_cache_path("/x", "relocate", None, 5, 0, expert_id("relocate"))
-    assert path.name.endswith(f"-dart{sigma:g}.npz")
+    assert path.name.endswith(f"-dart{expert_dart('relocate'):g}.npz")
+    assert demo_cache_path("/x", "relocate", None, 5, 0, "x", dart=sigma).name.endswith(f"-dart{sigma:g}.npz")
     stats = demo_stats([{**ep, "attempt": 3}, {**again, "attempt": 7}])
     assert stats["dart"] == sigma and stats["attempts"] == 8 and stats["kept_fraction"] == 0.25
     assert "dart" in adroit._DEMO_SCALARS

@@ -232,8 +232,46 @@ class PenExpert:
 
 
 def expert_dart(task) -> float:
-    """The DART σ of a task's demos (relocate: :attr:`RelocateScript.dart`, pen: :attr:`PenSettings.dart`)."""
-    return PenSettings().dart if resolve_adroit_task(task).name == "pen" else RelocateScript().dart
+    """The DART σ of a task's demos (pen: :attr:`PenSettings.dart`; relocate: :attr:`StudentSettings.dart` for the
+    shipped DAgger student, else :attr:`RelocateScript.dart`)."""
+    name = resolve_adroit_task(task).name
+    if name == "pen":
+        return PenSettings().dart
+    return StudentSettings().dart if relocate_student_shipped() else RelocateScript().dart
+
+
+def _relocate_actor_path(out=None) -> Path:
+    from spa_lite.embodied.expert_actor import actor_path
+
+    return actor_path("adroit", "relocate", out)
+
+
+def relocate_student_shipped() -> bool:
+    """Whether relocate's demos come from the shipped DAgger student (``data/experts/adroit/relocate/actor.pt``,
+    :mod:`spa_lite.embodied.distill`) rather than the script it was distilled from."""
+    return _relocate_actor_path().exists()
+
+
+@dataclass(frozen=True)
+class StudentSettings:
+    """The relocate DAgger student's demo settings (part of its id)."""
+
+    dart: float = 0.0  # DART σ on the normalised action executed in a demo (the label stays the clean action)
+
+
+class RelocateStudent(PenExpert):
+    """The shipped DAgger student of relocate (:func:`spa_lite.embodied.distill.distill`): an MLP of the 39-D
+    observation in the SAC actors' layout, distilled from :class:`RelocateExpert` — Markov, and a function the
+    state ceiling's own policy class can represent. Rolled out as pen's actor (:class:`PenExpert`)."""
+
+    def __init__(self, env: AdroitEnv, settings: StudentSettings = StudentSettings(), out=None) -> None:
+        from spa_lite.embodied.expert_actor import load_actor
+
+        if env.task.name != "relocate":
+            raise ValueError(f"RelocateStudent needs the relocate env, got task={env.task.name!r}")
+        self.env, self.s = env, settings
+        self.actor = load_actor("adroit", "relocate", out)
+        self.info: dict = {}
 
 
 @dataclass(frozen=True)
@@ -368,14 +406,20 @@ def expert_id(task) -> str:
     if t.name == "pen":
         src = source_text(PenExpert, run_expert_episode) + repr(asdict(PenSettings()))
         return hashlib.sha1(src.encode() + _pen_actor_path().read_bytes()).hexdigest()[:12]
+    if relocate_student_shipped():
+        src = source_text(PenExpert, RelocateStudent, run_expert_episode) + repr(asdict(StudentSettings()))
+        return hashlib.sha1(src.encode() + _relocate_actor_path().read_bytes()).hexdigest()[:12]
     src = source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
     src += repr(asdict(RelocateScript()))
     return hashlib.sha1(src.encode()).hexdigest()[:12]
 
 
 def make_expert(env: AdroitEnv):
+    """The task's demo expert: pen's SAC actor; relocate's DAgger student where shipped, else its script."""
     expert_id(env.task)  # refuses a task without an expert
-    return PenExpert(env) if env.task.name == "pen" else RelocateExpert(env)
+    if env.task.name == "pen":
+        return PenExpert(env)
+    return RelocateStudent(env) if relocate_student_shipped() else RelocateExpert(env)
 
 
 DEMO_SEED_BASE = 1_000_000  # as the other suites: demo k of seed s uses episode seed 1e6 + 1e4·s + k
@@ -498,6 +542,7 @@ source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
            "PEN_DROP_Z", "EXPERT_TASKS", "expert_tasks", "expert_dart", "PenSettings", "PenExpert", "RelocateScript",
+           "StudentSettings", "RelocateStudent", "relocate_student_shipped",
            "RelocateExpert", "expert_id", "make_expert",
            "run_expert_episode", "collect_demos", "demo_cache_path", "demo_stats", "DEMO_SEED_BASE", "PAPER_TASK_NAMES"]
 

@@ -10,6 +10,9 @@ import numpy as np
 from spa_lite.utils.paths import REPO_ROOT
 
 DEFAULT_OUT = REPO_ROOT / "data" / "experts"  # the shipped experts, wherever the process runs (notebooks: notebooks/)
+EVAL_SEED_BASE = 2_000_000  # a card's evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
+CURVE_SEED_BASE = 2_500_000  # a learning curve's (or a selection's) starts: the same episodes each time
+MIN_SHIP_EPISODES = 20  # a card evaluates at least this many episodes
 
 
 def actor_path(suite: str, task_name: str, out=None) -> Path:
@@ -57,4 +60,4 @@ def load_actor(suite: str, task_name: str, out=None) -> ExpertActor:
     return ExpertActor(blob["state_dict"], blob["meta"])
 
 
-__all__ = ["DEFAULT_OUT", "ExpertActor", "actor_path", "load_actor"]
+__all__ = ["DEFAULT_OUT", "EVAL_SEED_BASE", "CURVE_SEED_BASE", "MIN_SHIP_EPISODES", "ExpertActor", "actor_path", "load_actor"]

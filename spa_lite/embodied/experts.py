@@ -5,6 +5,7 @@
     python -m spa_lite.embodied.experts ship     --suite dmc --task reacher-easy   # a (partial) run → data/
     python -m spa_lite.embodied.experts evaluate --suite dmc --task reacher-easy [--episodes 20]
     python -m spa_lite.embodied.experts list
+    python -m spa_lite.embodied.experts distill  --suite adroit --task relocate   # DAgger: a learnable relocate expert
 
 CortexBench's DMC demonstrations came from DDPG experts (URLB) that cannot be downloaded, so the kit
 trains its own on the flat state (:class:`spa_lite.embodied.dmc.DMCEnv`, action repeat 2, 500 policy
@@ -41,20 +42,19 @@ from typing import Annotated, Any, Callable, Union
 import numpy as np
 import tyro
 
-# the shipped experts' folder and their actor (read by the suites too), re-exported
-from spa_lite.embodied.expert_actor import DEFAULT_OUT, ExpertActor, load_actor  # noqa: F401
+from spa_lite.embodied.distill import DaggerSettings
+# the shipped experts' folder, their actor (read by the suites too) and the seeds of every card, re-exported
+from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE,  # noqa: F401
+                                            MIN_SHIP_EPISODES, ExpertActor, load_actor)
 from spa_lite.utils.validate import check_choice, check_range
 
 SUITES = ("dmc", "adroit")
 DEFAULT_WORK = Path("results/experts")
-EVAL_SEED_BASE = 2_000_000  # expert evaluation: episode k uses seed 2e6 + k (disjoint from demos' 1e6 + ... and BC's 100 + k)
-CURVE_SEED_BASE = 2_500_000  # the learning curve's evaluations: the same 5 episodes each time
 TRAIN_SEED_BASE = 3_000_000  # training episodes: 3e6 + 10_000 · seed + i
 CURVE_EPISODES = 5
 # Adroit's curve uses 20 episodes: pen's success depends so much on the target that 5 fixed starts mislead (the pen
 # run's 5 starts stayed at 0 % while 20 other starts gave 35 % at 275k steps); rows record their episode count
 CURVE_EPISODES_SUITE = {"adroit": 20}
-MIN_SHIP_EPISODES = 20
 
 # stable-baselines3 SAC settings: its defaults except
 #   train_freq=2 (one gradient step per 2 env steps: the gradient step is the whole cost here),
@@ -554,12 +554,29 @@ class EvaluateCmd(_ExpertArgs):
 
 
 @dataclass
+class DistillCmd(_ExpertArgs):
+    """distil relocate's scripted expert into a learnable MLP of the state (DAgger), then evaluate and ship it"""
+
+    suite: str = "adroit"
+    """adroit"""
+    task: str = "relocate"
+    """relocate"""
+    work: str = str(DEFAULT_WORK)
+    """per-round checkpoints (labelled states, students)"""
+    episodes: int = 50
+    """evaluation starts of the card"""
+    dagger: DaggerSettings = DaggerSettings()
+    """the distillation (spa_lite.embodied.distill)"""
+
+
+@dataclass
 class ListCmd:
     """the shipped experts with their returns"""
 
 
 ExpertCommand = Union[Annotated[TrainCmd, tyro.conf.subcommand("train")], Annotated[ShipCmd, tyro.conf.subcommand("ship")],
                       Annotated[EvaluateCmd, tyro.conf.subcommand("evaluate")],
+                      Annotated[DistillCmd, tyro.conf.subcommand("distill")],
                       Annotated[ListCmd, tyro.conf.subcommand("list")]]
 
 
@@ -591,7 +608,12 @@ def main(argv: list[str] | None = None) -> int:
         _resolve(args.suite, args.task)
         check_range("episodes", args.episodes, MIN_SHIP_EPISODES if not isinstance(args, EvaluateCmd) else 1,
                     integer=True)
-        if isinstance(args, TrainCmd):
+        if isinstance(args, DistillCmd):
+            from spa_lite.embodied.distill import distill, ship_distilled
+
+            result = distill(args.task, args.dagger, args.work, progress=not args.no_progress)
+            card = ship_distilled(args.task, result, args.out, args.episodes, progress=not args.no_progress)
+        elif isinstance(args, TrainCmd):
             if args.steps is not None:
                 check_range("steps", args.steps, 1, integer=True)
             check_range("eval_every", args.eval_every, 1, integer=True)
