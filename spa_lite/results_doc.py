@@ -261,8 +261,10 @@ def experts_frame(root: Path) -> pd.DataFrame:
 
 def experts_section(root: Path) -> list[str]:
     return ["## Experts behind the demonstrations (`data/experts/**/card.json`)", "",
-            "SAC experts trained here (the suites without one use scripted experts; `spa_lite.embodied.experts`). "
-            "Each card's evaluation: deterministic episodes on seeds disjoint from the demos'.", "",
+            "Experts trained here (`spa_lite.embodied.experts`): SAC on DMControl and pen; relocate's a DAgger student "
+            "distilled from its script (`experts distill`; steps: the env steps of its DAgger episodes). The suites "
+            "without one use scripted experts. Each card's evaluation: deterministic episodes on seeds disjoint from "
+            "the demos'.", "",
             md_table(experts_frame(root), index=False), ""]
 
 

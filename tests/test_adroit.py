@@ -242,7 +242,8 @@ def test_relocate_expert_is_markov_in_the_observation():
 
 
 def test_privileged_state_bc_clearly_beats_a_random_policy():
-    """BC on the 39-D state from 20 DART demos of relocate (the suite's BC: BN MLP 256x3, 100 epochs) against
+    """BC on the 39-D state from 20 demos of relocate's expert (the shipped DAgger student; before it, the script's DART
+    demos, whose numbers are below) with the suite's BC (BN MLP 256x3, 100 epochs) against
     uniform random actions, 4 unseen starts each: BC keeps the palm at the ball (mean palm-ball distance under half
     random's) and lifts the ball in the hand (> 4 cm up, palm within 10 cm) on some steps, which random never does
     (measured: BC's mean distance 0.05-0.14 m and 51 / 103 held steps in 2 of 4 episodes, one a success; random

@@ -20,7 +20,13 @@ This module is the environment side of that protocol on gymnasium-robotics 1.4.2
     per episode by :func:`episode_success`.
 
 Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downloaded.
-  * **relocate**: a scripted, privileged, **Markov** expert (:class:`RelocateExpert`): its action is a pure,
+  * **relocate, since 2026-12-24**: a **DAgger student** (:class:`RelocateStudent`; ``python -m
+    spa_lite.embodied.experts distill``, :mod:`spa_lite.embodied.distill`), an MLP of the 39-D observation in the
+    SAC actors' layout distilled from the script below, shipped under ``data/experts/adroit/relocate/``: **46 of
+    50** evaluation starts (the script 44 of the same 50), 16 rounds, 0.24 CPU h. Its demos are its own episodes
+    without noise (:attr:`StudentSettings.dart` = 0), successful ones kept. Without the shipped actor, relocate
+    falls back to the script (and its DART demos), as before.
+  * **relocate's script** (the student's teacher): a scripted, privileged, **Markov** expert (:class:`RelocateExpert`): its action is a pure,
     smooth function of the 39-D observation (the state ceiling's own input; no phase, timer or IK memory).
     Forward kinematics of the observed joints gives the grasp site ``S_grasp`` and so the ball and the target;
     the arm aims 7 cm above the ball and descends as it comes over it, the fingers and thumb close as the grasp
