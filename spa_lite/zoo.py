@@ -80,22 +80,28 @@ RECIPES: dict[str, dict[str, Any]] = {
     "sup-state-dmc-cheetah": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
                                   overrides={"model.target": "state", "model.state_dim": 17}, data="dmc-demos",
                                   tasks=("cheetah-run",), demos=300),
+    # Adroit relocate's: [CLS] regresses the 39-D observation behind vil_camera frames of its DAgger student's demos
+    # (demo seed family 7; the BC demos are family 0; issue 30): the relocate BC instrument's positive control
+    "sup-state-adroit-relocate": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
+                                      overrides={"model.target": "state", "model.state_dim": 39}, data="adroit-demos",
+                                      tasks=("relocate",), demos=300),
 }
 POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld", "sup-state-metaworld-30",
-                     "sup-state-dmc-reacher", "sup-state-dmc-cheetah")  # calibrators
+                     "sup-state-dmc-reacher", "sup-state-dmc-cheetah", "sup-state-adroit-relocate")  # calibrators
 
 
 def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):
     """The data recipe ``name`` trains on (a dataset folder, or for ``sup-state-metaworld`` the demo frames);
     ``heldout=True``: the held-out counterpart its card is scored on (None where the release takes a folder)."""
     r = RECIPES[name]
-    if r.get("data") in ("metaworld-demos", "dmc-demos"):
+    if r.get("data") in ("metaworld-demos", "dmc-demos", "adroit-demos"):
         from spa_lite.embodied.state_frames import HELDOUT_SEED, TRAIN_SEED, DemoFrames
 
-        kw = dict(suite="dmc", tasks=r.get("tasks")) if r["data"] == "dmc-demos" else {}
+        suite = r["data"].split("-")[0]
+        kw = dict(suite=suite, tasks=r.get("tasks")) if suite != "metaworld" else {}
         train = DemoFrames(seed=TRAIN_SEED, demos=r.get("demos", 3), progress=progress, **kw)
         if heldout:  # DMC: 5 held-out episodes (one task; Meta-World's 1 a task over its five tasks)
-            n = 5 if r["data"] == "dmc-demos" else 1
+            n = 5 if suite != "metaworld" else 1
             return DemoFrames(seed=HELDOUT_SEED, demos=n, stats=train.stats, progress=progress, **kw)
         return train
     return None if heldout else zoo_dataset(progress)

@@ -192,3 +192,22 @@ def test_dmc_state_frames(tmp_path):
                    progress=False)
     with pytest.raises(ValueError, match="suite='gym'"):
         DemoFrames(suite="gym")
+
+
+def test_adroit_state_frames_are_the_demo_experts_frames_and_observations(tmp_path):
+    """The relocate state control's data: vil_camera frames of relocate's demos (family 7, not the BC demos' 0) with
+    the 39-D observation behind each frame; the frames are the demos' own, picked per sample."""
+    import numpy as np
+
+    from spa_lite.embodied import adroit
+    from spa_lite.embodied.state_frames import DemoFrames
+
+    ds = DemoFrames(suite="adroit", tasks=["relocate"], demos=1, size=16, seed=7, root=tmp_path, progress=False)
+    s = ds[0]
+    assert s["rgb"].shape == (4, 3, 16, 16) and s["state"].shape == (4, 39) and ds.tasks == ["relocate"]
+    demo = adroit.collect_demos("relocate", n=1, size=16, seed=7, root=tmp_path, progress=False)[0]
+    assert ds.episodes[0]["episode_seed"] == demo["episode_seed"] >= adroit.DEMO_SEED_BASE + 70_000
+    _, frames = ds.samples[0]
+    np.testing.assert_array_equal((s["rgb"].numpy() * 255).round().astype(np.uint8).transpose(0, 2, 3, 1),
+                                  demo["frames"][frames])
+    np.testing.assert_allclose(s["state"].numpy() * ds.stats[1] + ds.stats[0], demo["state"][frames], atol=1e-5)

@@ -25,7 +25,7 @@ from spa_lite.utils.validate import check_range
 TRAIN_SEED, HELDOUT_SEED = 7, 8  # demo seed families of the sup-state control (BC demos are seed 0)
 
 
-SUITES = ("metaworld", "dmc")
+SUITES = ("metaworld", "dmc", "adroit")
 
 
 class DemoFrames(Dataset):
@@ -34,7 +34,10 @@ class DemoFrames(Dataset):
     ``suite="metaworld"`` (default): the scripted experts' demos of the five VC-1 tasks (``camera``, ``horizon``),
     the 39-D observation. ``suite="dmc"``: the shipped SAC experts' demos (camera 0, the protocol's 500 policy
     steps; :func:`spa_lite.embodied.dmc.collect_demos`, cached under ``data/demos``), the flat dm_control state —
-    its width differs per task, so a DMC control takes one task (or tasks of one width)."""
+    its width differs per task, so a DMC control takes one task (or tasks of one width). ``suite="adroit"``: the
+    demo expert's successful episodes (relocate: the DAgger student; ``vil_camera``, the protocol's horizon;
+    :func:`spa_lite.embodied.adroit.collect_demos`, cached under ``data/demos``), the full observation (relocate
+    39-D, pen 45-D): one task a control."""
 
     def __init__(self, tasks: Sequence[str] | None = None, demos: int = 3, seed: int = TRAIN_SEED, views: int = 4,
                  stride: int = 1, size: int = 64, camera: str = "top_cap2", horizon: int = 500,
@@ -60,19 +63,24 @@ class DemoFrames(Dataset):
                     self.episodes.append({"task": t, "frames": d["frames"], "obs": d["obs"].astype(np.float32),
                                           "episode_seed": int(d["episode_seed"])})
         else:
-            from spa_lite.embodied import dmc
+            from spa_lite.embodied import adroit, dmc
             from spa_lite.embodied.demos import DEMO_ROOT
 
             root = DEMO_ROOT if root is None else root
-            self.tasks = [dmc.resolve_dmc_task(t).name for t in (tasks or ["reacher-easy"])]
+            if suite == "dmc":
+                self.tasks = [dmc.resolve_dmc_task(t).name for t in (tasks or ["reacher-easy"])]
+                collect = dmc.collect_demos
+            else:
+                self.tasks = [adroit.resolve_adroit_task(t).name for t in (tasks or ["relocate"])]
+                collect = adroit.collect_demos
             for t in self.tasks:
-                for d in dmc.collect_demos(t, n=demos, size=size, seed=seed, root=root, progress=progress):
+                for d in collect(t, n=demos, size=size, seed=seed, root=root, progress=progress):
                     self.episodes.append({"task": t, "frames": d["frames"], "obs": d["state"].astype(np.float32),
                                           "episode_seed": int(d["episode_seed"])})
             widths = {e["obs"].shape[1] for e in self.episodes}
             if len(widths) > 1:
                 raise ValueError(f"tasks={self.tasks!r} have states of widths {sorted(widths)}; allowed: tasks of "
-                                 f"one width (one DMC control per task)")
+                                 f"one width (one {suite} control per task)")
         if not self.episodes:
             raise ValueError(f"tasks={self.tasks!r}: no demonstrations")
         obs = np.concatenate([e["obs"] for e in self.episodes])

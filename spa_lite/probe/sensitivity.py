@@ -267,9 +267,11 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
 # suite → its BC instrument's positive controls (method names in a comparison's result.json); DMC's are one a task
 # (a task's state has its own width), so a DMC instrument is named by its task
 EMBODIED_POSITIVE = {"metaworld": ("zoo-sup-state-metaworld-5k",),
-                     "dmc": ("zoo-sup-state-dmc-reacher-5k", "zoo-sup-state-dmc-cheetah-5k")}
+                     "dmc": ("zoo-sup-state-dmc-reacher-5k", "zoo-sup-state-dmc-cheetah-5k"),
+                     "adroit": ("zoo-sup-state-adroit-relocate-5k",)}
 # a DMC control's own task: its row is read only from a comparison of that task alone (its mean is the task's)
-CONTROL_TASK = {"zoo-sup-state-dmc-reacher-5k": "reacher-easy", "zoo-sup-state-dmc-cheetah-5k": "cheetah-run"}
+CONTROL_TASK = {"zoo-sup-state-dmc-reacher-5k": "reacher-easy", "zoo-sup-state-dmc-cheetah-5k": "cheetah-run",
+                "zoo-sup-state-adroit-relocate-5k": "relocate"}
 EMBODIED_BASELINE = "random-tiny"
 EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
@@ -302,8 +304,8 @@ def embodied_rows(folder_or_cmp) -> list[dict]:
         tasks = sorted(cmp["methods"][pc]["tasks"])
         if pc in CONTROL_TASK and tasks != [CONTROL_TASK[pc]]:  # its mean would hold tasks it was not trained for
             continue
-        what = "success" if suite == "metaworld" else "score"
-        task = "" if suite == "metaworld" else f" {', '.join(tasks)}"  # a DMC control is its task's
+        what = "score" if suite == "dmc" else "success"
+        task = "" if suite == "metaworld" else f" {', '.join(tasks)}"  # a DMC or Adroit control is its task's
         rows.append({"instrument": f"{suite}-bc{task} ({cmp['budget']} budget)", "readout": "cls",
                      "metric": f"{what} (points; {len(tasks)} tasks: {', '.join(tasks)})", "a": pc,
                      "b": EMBODIED_BASELINE, "a_better_by": iv["estimate"], "lo": iv["lo"], "hi": iv["hi"],
