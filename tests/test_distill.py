@@ -69,7 +69,7 @@ def test_distill_resumes_round_by_round_and_refuses_other_settings(tmp_path):
 
 def test_a_shipped_student_has_a_card_and_replays_it(tmp_path):
     res = distill("relocate", TINY, tmp_path / "work", progress=False)
-    card = ship_distilled("relocate", res, tmp_path / "out", episodes=20, progress=False)
+    card = ship_distilled("relocate", res, tmp_path / "out", episodes=20)
     d = tmp_path / "out" / "adroit" / "relocate"
     assert {p.name for p in d.iterdir()} >= {"actor.pt", "card.json", "curve.csv", "curve.png"}
     ev = card["evaluation"]
@@ -101,3 +101,14 @@ def test_the_shipped_relocate_student_replays_its_card_and_is_relocates_demo_exp
         assert isinstance(adroit.make_expert(env), adroit.RelocateStudent)
     np.testing.assert_allclose(again["returns"], ev["returns"][:2], atol=0.05)
     assert adroit.expert_dart("relocate") == adroit.StudentSettings().dart
+
+
+def test_the_distill_cli_refuses_bad_input_naming_it(capsys):
+    from spa_lite.embodied import experts
+
+    for argv, expected in [(["distill", "--suite", "dmc", "--task", "reacher-easy"], "suite='dmc'"),
+                           (["distill", "--task", "pen"], "task='pen'"),
+                           (["distill", "--dagger.rounds", "0"], "rounds=0"),
+                           (["distill", "--episodes", "5"], "episodes=5")]:
+        assert experts.main(argv) == 2, argv
+        assert expected in capsys.readouterr().err, argv

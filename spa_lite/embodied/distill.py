@@ -212,7 +212,7 @@ def distill(task: str, settings: DaggerSettings = DaggerSettings(), work="result
     return {**blob, "rounds": rows, "best_round": int(best["round"]), "cpu_s": meta["cpu_s"], "settings": meta["settings"]}
 
 
-def ship_distilled(task: str, result: dict, out=None, episodes: int = 50, progress: bool = True) -> dict:
+def ship_distilled(task: str, result: dict, out=None, episodes: int = 50) -> dict:
     """Write the distilled student (``result`` of :func:`distill`) to ``<out>/adroit/<task>/``: ``actor.pt``,
     ``card.json`` (settings, every round, the evaluation over ``episodes`` starts seeded as every card's, and the
     teacher's own success on the same starts), ``curve.csv`` (the rounds) and ``curve.png``."""

@@ -611,8 +611,11 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(args, DistillCmd):
             from spa_lite.embodied.distill import distill, ship_distilled
 
+            if args.suite != "adroit":
+                raise ValueError(f"suite={args.suite!r}: distill serves Adroit relocate's script; allowed: 'adroit'")
+
             result = distill(args.task, args.dagger, args.work, progress=not args.no_progress)
-            card = ship_distilled(args.task, result, args.out, args.episodes, progress=not args.no_progress)
+            card = ship_distilled(args.task, result, args.out, args.episodes)
         elif isinstance(args, TrainCmd):
             if args.steps is not None:
                 check_range("steps", args.steps, 1, integer=True)
