@@ -18,7 +18,6 @@ cannot run here is named with the reason.
 """
 from __future__ import annotations
 
-import os
 import sys
 from dataclasses import dataclass
 
@@ -75,7 +74,16 @@ class EmbodiedCLIArgs(RunFlags, SizeFlags, ReadoutFlags):
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    import tyro
+
+    from spa_lite.embodied.cli_flags import run_cli
+
+    return run_cli(EmbodiedCLIArgs, argv, "python -m spa_lite.embodied", __doc__, _run,
+                   extra=(tyro.conf.UseAppendAction,))
+
+
+def _run(a: EmbodiedCLIArgs) -> int:
+    """The parsed command line, run (a ValueError / FileNotFoundError is reported by ``run_cli``)."""
     import pandas as pd
 
     from spa_lite.embodied.budgets import BUDGETS, budget_power, power_line
@@ -84,52 +92,38 @@ def main(argv: list[str] | None = None) -> int:
     from spa_lite.embodied.vc1 import parse_suites
     from spa_lite.utils.validate import check_out_dir, check_range
 
-    import tyro
-
-    from spa_lite.embodied.cli_flags import cli_config
-    from spa_lite.utils.tyro_cli import parse_cli
-
-    a, code = parse_cli(EmbodiedCLIArgs, argv, prog="python -m spa_lite.embodied", description=__doc__,
-                        config=cli_config(tyro.conf.UseAppendAction))
-    if a is None:
-        return code
-    try:
-        if a.power:
-            if a.episodes is not None or a.seeds is not None:
-                n_seeds = len(parse_seeds(a.seeds)) if a.seeds is not None else len(BUDGETS[a.budget].seeds)
-                episodes = a.episodes if a.episodes is not None else BUDGETS[a.budget].episodes
-                print(power_line(budget_power(episodes=episodes, seeds=n_seeds)))
-            else:
-                for name in BUDGETS:
-                    print(power_line(budget_power(name)))
-            return 0
-        if a.out is None:
-            raise ValueError("out=None: give --out OUT (the output folder)")
-        check_out_dir("out", a.out)
-        check_range("n_boot", a.n_boot, 1, integer=True)  # before any rollout, not after all of them
-        if a.tasks == "vc1-all":
-            a.suite, a.tasks = "vc1-all", None
-        suites = parse_suites(a.suite)
-        if suites != ["metaworld"]:
-            return _suites_main(a, suites)
-        # smoke checks that the pipeline runs, in seconds: one task whose expert succeeds within its 100 steps
-        # (as every other suite's smoke budget); bin-picking and assembly need VC-1's 500
-        a.tasks = a.tasks or (SMOKE_TASK if a.budget == "smoke" else "vc1")
-        sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon")
-                 if getattr(a, k) is not None}
-        encoders = _encoders(a)
-        opts = dict(tasks=a.tasks, size=a.size, camera=a.camera or "top_cap2", history=3 if a.history is None else a.history, proprio=not a.no_proprio,
-                    success=a.success or "final", eval_every=a.eval_every, score=a.score, workers=a.workers, device=a.device,
-                    **sized)
-        # before anything is printed, rendered or written: every config and encoder (--size against each
-        # encoder's patch size), and the expert's demos at this horizon (state-only, no rendering)
-        cfgs = comparison_configs(encoders, a.budget, not a.no_ceiling, **opts)
-        check_demos(cfgs[0], cfgs[0].tasks, a.demo_root)
-        cmp = run_comparison(encoders, a.out, budget=a.budget, ceiling=not a.no_ceiling,
-                             demo_root=a.demo_root, n_boot=a.n_boot, **opts)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.power:
+        if a.episodes is not None or a.seeds is not None:
+            n_seeds = len(parse_seeds(a.seeds)) if a.seeds is not None else len(BUDGETS[a.budget].seeds)
+            episodes = a.episodes if a.episodes is not None else BUDGETS[a.budget].episodes
+            print(power_line(budget_power(episodes=episodes, seeds=n_seeds)))
+        else:
+            for name in BUDGETS:
+                print(power_line(budget_power(name)))
+        return 0
+    if a.out is None:
+        raise ValueError("out=None: give --out OUT (the output folder)")
+    check_out_dir("out", a.out)
+    check_range("n_boot", a.n_boot, 1, integer=True)  # before any rollout, not after all of them
+    if a.tasks == "vc1-all":
+        a.suite, a.tasks = "vc1-all", None
+    suites = parse_suites(a.suite)
+    if suites != ["metaworld"]:
+        return _suites_main(a, suites)
+    # smoke checks that the pipeline runs, in seconds: one task whose expert succeeds within its 100 steps
+    # (as every other suite's smoke budget); bin-picking and assembly need VC-1's 500
+    a.tasks = a.tasks or (SMOKE_TASK if a.budget == "smoke" else "vc1")
+    sized = {k: getattr(a, k) for k in ("demos", "episodes", "seeds", "epochs", "horizon") if getattr(a, k) is not None}
+    encoders = _encoders(a)
+    opts = dict(tasks=a.tasks, size=a.size, camera=a.camera or "top_cap2", history=3 if a.history is None else a.history,
+                proprio=not a.no_proprio, success=a.success or "final", eval_every=a.eval_every, score=a.score,
+                workers=a.workers, device=a.device, **sized)
+    # before anything is printed, rendered or written: every config and encoder (--size against each
+    # encoder's patch size), and the expert's demos at this horizon (state-only, no rendering)
+    cfgs = comparison_configs(encoders, a.budget, not a.no_ceiling, **opts)
+    check_demos(cfgs[0], cfgs[0].tasks, a.demo_root)
+    cmp = run_comparison(encoders, a.out, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
+                         n_boot=a.n_boot, **opts)
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.max_colwidth", 120):
         print(f"success rate (%), 95 % interval; score: {cmp.summary['score_rule']}")
         print(comparison_table(cmp.summary).to_string())
