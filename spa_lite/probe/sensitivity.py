@@ -235,7 +235,8 @@ def question_table(instruments: list[Instrument], sensitivity: pd.DataFrame, pai
 
 
 def _fmt(x, digits=3) -> str:
-    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{digits}g}"
+    """``x`` to ``digits`` significant digits; a negative zero (a difference of two zeros) prints as 0."""
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x + 0.0:.{digits}g}"
 
 
 def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
