@@ -142,6 +142,30 @@ def embodied_section(root: Path) -> list[str]:
     return parts
 
 
+def vc1_share_frame(v: dict) -> pd.DataFrame | None:
+    """Methods × suites (and the paper's task mean): the share of the random-init-to-ceiling range each closes (issue
+    30's ratio), from a ``vc1.json``; None without both random init and the state ceiling."""
+    methods = v["methods"]
+    rnd, ceil = random_of(methods), "state-oracle"
+    if rnd is None or ceil not in methods:
+        return None
+
+    def share(x, lo, hi):
+        return _num((x - lo) / (hi - lo), 2) if abs(hi - lo) > 1e-12 else "-"
+
+    rows = []
+    for m, d in methods.items():
+        if m in (rnd, ceil):
+            continue
+        row = {"method": m, "Mean S.R. (tasks)": share(d["paper_mean"]["estimate"], methods[rnd]["paper_mean"]["estimate"],
+                                                        methods[ceil]["paper_mean"]["estimate"])}
+        for suite, x in d["per_suite"].items():
+            lo, hi = methods[rnd]["per_suite"].get(suite), methods[ceil]["per_suite"].get(suite)
+            row[suite] = share(x["mean"], lo["mean"], hi["mean"]) if lo and hi else "-"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def vc1_section(root: Path) -> list[str]:
     parts = ["## VC-1 means over the suites", "",
              "The paper's Mean S.R. (each task weighs 1) with its interval (tasks are strata of a two-level "
@@ -157,6 +181,11 @@ def vc1_section(root: Path) -> list[str]:
         n = max(len(d["tasks"]) for d in v["methods"].values())
         parts += [f"### `{f.parent.relative_to(root)}` ({n} of the {v['n_tasks_vc1']} VC-1 tasks)", "",
                   md_table(pd.DataFrame(rows), index=False), ""]
+        share = vc1_share_frame(v)
+        if share is not None:
+            parts += ["Share of the range closed, per suite and over the tasks: (method − random init) / (state "
+                      "ceiling − random init) of the means above; 0 at random init, 1 at the ceiling.", "",
+                      md_table(share, index=False), ""]
         if v.get("differences"):
             dd = [{"a − b": f"{d['a']} − {d['b']}", "difference [95 %]": _iv(d["difference"]),
                    "resolved": "yes" if _resolved(d["difference"]) else "no"} for d in v["differences"]]

@@ -113,3 +113,18 @@ def test_the_cli_checks_without_writing_and_refuses_an_unknown_flag(capsys):
     before = rd.DOC.stat().st_mtime_ns
     assert rd.main(["--check"]) == 0 and rd.DOC.stat().st_mtime_ns == before
     assert rd.main(["--nope"]) == 2 and "--nope" in capsys.readouterr().err
+
+
+def test_vc1_share_of_range_is_hand_computed():
+    """(method − random) / (ceiling − random) per suite and over the tasks; none without random init or a ceiling."""
+    from spa_lite.results_doc import vc1_share_frame
+
+    def m(mean, ad, dmc):
+        return {"paper_mean": {"estimate": mean}, "per_suite": {"adroit": {"mean": ad}, "dmc": {"mean": dmc}}}
+
+    v = {"methods": {"random-tiny": m(20.0, 10.0, 5.0), "state-oracle": m(70.0, 50.0, 5.0), "x": m(45.0, 0.0, 9.0)}}
+    f = vc1_share_frame(v)
+    assert list(f["method"]) == ["x"]
+    row = f.iloc[0]
+    assert row["Mean S.R. (tasks)"] == "0.50" and row["adroit"] == "-0.25" and row["dmc"] == "-"  # a zero range
+    assert vc1_share_frame({"methods": {"x": m(1, 1, 1), "state-oracle": m(2, 2, 2)}}) is None
