@@ -75,11 +75,10 @@ def test_a_shipped_student_has_a_card_and_replays_it(tmp_path):
     ev = card["evaluation"]
     assert ev["episodes"] == 20 and len(ev["returns"]) == 20 and 0 <= ev["teacher_success_rate"] <= 1
     assert card["best_round"] in (0, 1) and card["dagger"]["rounds"] == 2 and card["net_arch"] == [16, 16]
-    from spa_lite.embodied.expert_actor import load_actor
-    from spa_lite.embodied.distill import rollouts
+    from spa_lite.embodied.expert_actor import load_actor, run_policy
 
     with AdroitEnv("relocate") as env:
-        again = rollouts(env, load_actor("adroit", "relocate", tmp_path / "out"), [2_000_000, 2_000_001])
+        again = run_policy(env, load_actor("adroit", "relocate", tmp_path / "out"), [2_000_000, 2_000_001])
     np.testing.assert_allclose(again["returns"], ev["returns"][:2], atol=0.01)
 
 
@@ -88,8 +87,7 @@ def test_the_shipped_relocate_student_replays_its_card_and_is_relocates_demo_exp
     the rule on at least 80 % of the card's 50 starts (measured: 92 %, the script 88 % on the same starts), and is
     what relocate's demos now come from (its id names the actor's bytes)."""
     from spa_lite.embodied import adroit, experts
-    from spa_lite.embodied.distill import rollouts
-    from spa_lite.embodied.expert_actor import load_actor
+    from spa_lite.embodied.expert_actor import load_actor, run_policy
 
     assert adroit.relocate_student_shipped(), "no relocate student under data/experts/adroit/relocate"
     card = experts.read_card("adroit", "relocate")
@@ -97,7 +95,7 @@ def test_the_shipped_relocate_student_replays_its_card_and_is_relocates_demo_exp
     assert ev["episodes"] == 50 and ev["success_rate"] >= 0.8 and card["algorithm"].startswith("DAgger")
     assert len(card["rounds"]) == card["dagger"]["rounds"] and card["cpu_s"] > 0
     with AdroitEnv("relocate") as env:
-        again = rollouts(env, load_actor("adroit", "relocate"), [2_000_000 + k for k in range(2)])
+        again = run_policy(env, load_actor("adroit", "relocate"), [2_000_000 + k for k in range(2)])
         assert isinstance(adroit.make_expert(env), adroit.RelocateStudent)
     np.testing.assert_allclose(again["returns"], ev["returns"][:2], atol=0.05)
     assert adroit.expert_dart("relocate") == adroit.StudentSettings().dart

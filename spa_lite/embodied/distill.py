@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.expert_actor import CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE, MIN_SHIP_EPISODES, load_actor
+from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE, MIN_SHIP_EPISODES,
+                                            load_actor, run_policy)
 from spa_lite.utils.validate import check_range
 
 DAGGER_SEED_BASE = 3_500_000  # round r's episode k: seed 3.5e6 + 10_000·r + k (disjoint from demos, evaluation, SAC)
@@ -123,21 +124,9 @@ def _actor(blob: dict):
     return ExpertActor(blob["state_dict"], blob["meta"])
 
 
-def rollouts(env, policy, seeds) -> dict:
-    """``returns`` and ``success`` (CortexBench's rule) of ``policy`` (state → action) from each seed."""
-    rets, ok = [], []
-    for seed in seeds:
-        s, done, ret = env.reset(int(seed)), False, 0.0
-        while not done:
-            s, r, done, _ = env.step(policy(s))
-            ret += r
-        rets.append(ret)
-        ok.append(env.success())
-    return {"returns": np.array(rets), "success": np.array(ok, dtype=bool)}
-
-
 def success_rate(env, policy, seeds) -> float:
-    return float(rollouts(env, policy, seeds)["success"].mean())
+    """The share of ``seeds`` whose episode of ``policy`` meets the protocol's success rule."""
+    return float(run_policy(env, policy, seeds)["success"].mean())
 
 
 def distill(task: str, settings: DaggerSettings = DaggerSettings(), work="results/experts", progress: bool = True
@@ -219,7 +208,7 @@ def ship_distilled(task: str, result: dict, out=None, episodes: int = 50) -> dic
     import pandas as pd
 
     from spa_lite.embodied.adroit import AdroitEnv, RelocateExpert, resolve_adroit_task
-    from spa_lite.utils.env import environment_info
+    from spa_lite.utils.env import environment_info, package_versions
     from spa_lite.utils.io import atomic_torch_save, atomic_write_csv, atomic_write_json
 
     t = resolve_adroit_task(task)
@@ -231,11 +220,9 @@ def ship_distilled(task: str, result: dict, out=None, episodes: int = 50) -> dic
     t0 = time.process_time()
     starts = [EVAL_SEED_BASE + k for k in range(episodes)]
     with AdroitEnv(t) as env:
-        ev = rollouts(env, actor, starts)
+        ev = run_policy(env, actor, starts)
         teacher = success_rate(env, RelocateExpert(env).act, starts)
     rets, rows = ev["returns"], result["rounds"]
-    from importlib import metadata
-
     env = environment_info()
     card = {
         "suite": "adroit", "task": t.name, "cortexbench_env": t.cortexbench,
@@ -252,7 +239,7 @@ def ship_distilled(task: str, result: dict, out=None, episodes: int = 50) -> dic
                        "returns": [round(float(r), 2) for r in rets],
                        "success_rate": round(float(ev["success"].mean()), 4), "successes": int(ev["success"].sum()),
                        "teacher_success_rate": round(teacher, 4), "cpu_s": round(time.process_time() - t0, 1)},
-        "versions": {p: _version(metadata, p) for p in ("mujoco", "torch", "numpy", "gymnasium", "gymnasium-robotics")},
+        "versions": package_versions(("mujoco", "torch", "numpy", "gymnasium", "gymnasium-robotics")),
         "python": env.get("python"), "platform": env.get("platform"), "time_utc": env.get("time_utc"),
         "git_commit": env.get("git_commit"),
     }
@@ -294,13 +281,6 @@ def rounds_figure(curve, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def _version(metadata, p: str):
-    try:
-        return metadata.version(p)
-    except metadata.PackageNotFoundError:
-        return None
-
-
 def _jsonable(st: DaggerSettings) -> dict:
     d = asdict(st)
     d["hidden"] = [int(h) for h in d["hidden"]]
@@ -308,4 +288,4 @@ def _jsonable(st: DaggerSettings) -> dict:
 
 
 __all__ = ["DaggerSettings", "DAGGER_SEED_BASE", "labelled_episode", "fit_student", "success_rate", "distill",
-           "rollouts", "ship_distilled", "rounds_figure"]
+           "ship_distilled", "rounds_figure"]

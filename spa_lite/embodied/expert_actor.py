@@ -60,4 +60,27 @@ def load_actor(suite: str, task_name: str, out=None) -> ExpertActor:
     return ExpertActor(blob["state_dict"], blob["meta"])
 
 
-__all__ = ["DEFAULT_OUT", "EVAL_SEED_BASE", "CURVE_SEED_BASE", "MIN_SHIP_EPISODES", "ExpertActor", "actor_path", "load_actor"]
+def run_policy(env, policy, seeds, progress: bool = False, desc: str = "evaluate") -> dict:
+    """Deterministic episodes of ``policy`` (state → action) in ``env``, one from each seed: ``returns`` (float
+    [episodes]) and, where the env scores success (Adroit: CortexBench's rule), ``success`` and ``dropped`` (bool
+    [episodes], the last step's ``info["dropped"]``)."""
+    from spa_lite.utils.progress import progress as tqdm
+
+    rets, succ, drop = [], [], []
+    for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
+        s, done, ret, info = env.reset(int(seed)), False, 0.0, {}
+        while not done:
+            s, r, done, info = env.step(policy(s))
+            ret += r
+        rets.append(ret)
+        if hasattr(env, "success"):
+            succ.append(bool(env.success()))
+            drop.append(bool(info.get("dropped", False)))
+    out = {"returns": np.array(rets)}
+    if succ:
+        out.update(success=np.array(succ), dropped=np.array(drop))
+    return out
+
+
+__all__ = ["DEFAULT_OUT", "EVAL_SEED_BASE", "CURVE_SEED_BASE", "MIN_SHIP_EPISODES", "ExpertActor", "actor_path", "load_actor",
+           "run_policy"]

@@ -42,10 +42,10 @@ from typing import Annotated, Any, Callable, Union
 import numpy as np
 import tyro
 
-from spa_lite.embodied.distill import DaggerSettings
+from spa_lite.embodied.distill import DaggerSettings, distill, ship_distilled
 # the shipped experts' folder, their actor (read by the suites too) and the seeds of every card, re-exported
 from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE,  # noqa: F401
-                                            MIN_SHIP_EPISODES, ExpertActor, load_actor)
+                                            MIN_SHIP_EPISODES, ExpertActor, load_actor, run_policy)
 from spa_lite.utils.validate import check_choice, check_range
 
 SUITES = ("dmc", "adroit")
@@ -180,25 +180,10 @@ def evaluate_episodes(policy, task, episodes: int = 20, seed_base: int = EVAL_SE
                       progress: bool = True) -> dict:
     """``returns`` (float [episodes]) and, for Adroit, ``success`` (bool [episodes], CortexBench's rule) and
     ``dropped`` of ``policy`` (state → action) over episodes seeded ``seed_base + k``."""
-    from spa_lite.utils.progress import progress as tqdm
-
     check_range("episodes", episodes, 1, integer=True)
     env = expert_suite(_suite_of(task)).make_env(task, horizon)
-    rets, succ, drop = [], [], []
     with env:
-        for k in tqdm(range(episodes), desc=f"evaluate {env.task.name}", disable=not progress, leave=False):
-            s, done, ret, info = env.reset(seed_base + k), False, 0.0, {}
-            while not done:
-                s, r, done, info = env.step(policy(s))
-                ret += r
-            rets.append(ret)
-            if hasattr(env, "success"):
-                succ.append(bool(env.success()))
-                drop.append(bool(info.get("dropped", False)))
-    out = {"returns": np.array(rets)}
-    if succ:
-        out.update(success=np.array(succ), dropped=np.array(drop))
-    return out
+        return run_policy(env, policy, range(seed_base, seed_base + episodes), progress, f"evaluate {env.task.name}")
 
 
 # ----------------------------------------------------------------------------- training
@@ -441,7 +426,7 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     import pandas as pd
     import torch
 
-    from spa_lite.utils.env import environment_info
+    from spa_lite.utils.env import environment_info, package_versions
     from spa_lite.utils.io import atomic_torch_save, atomic_write_json, read_json
 
     t = _resolve(suite, task)
@@ -463,10 +448,8 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     ev = evaluate_episodes(actor, t.name, episodes, EVAL_SEED_BASE, progress=progress)
     rets = ev["returns"]
     env = environment_info()
-    from importlib import metadata
-
-    versions = {p: _version(metadata, p) for p in ("dm-control", "mujoco", "stable-baselines3", "torch", "numpy",
-                                                   "gymnasium", "gymnasium-robotics")}
+    versions = package_versions(("dm-control", "mujoco", "stable-baselines3", "torch", "numpy", "gymnasium",
+                                 "gymnasium-robotics"))
     env_fields = spec.env_fields(t, ameta, meta)
     evaluation = {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "deterministic": True,
                   "return_mean": round(float(rets.mean()), 2), "return_std": round(float(rets.std()), 2),
@@ -499,13 +482,6 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     print(f"[experts] shipped {t.name} at step {meta['steps']}: return {rets.mean():.1f} ± {rets.std():.1f} "
           f"{evaluation.get('success_rate', '')} over {episodes} episodes → {od}", flush=True)
     return card
-
-
-def _version(metadata, p: str):
-    try:
-        return metadata.version(p)
-    except metadata.PackageNotFoundError:
-        return None
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -609,11 +585,8 @@ def main(argv: list[str] | None = None) -> int:
         check_range("episodes", args.episodes, MIN_SHIP_EPISODES if not isinstance(args, EvaluateCmd) else 1,
                     integer=True)
         if isinstance(args, DistillCmd):
-            from spa_lite.embodied.distill import distill, ship_distilled
-
             if args.suite != "adroit":
                 raise ValueError(f"suite={args.suite!r}: distill serves Adroit relocate's script; allowed: 'adroit'")
-
             result = distill(args.task, args.dagger, args.work, progress=not args.no_progress)
             card = ship_distilled(args.task, result, args.out, args.episodes)
         elif isinstance(args, TrainCmd):

@@ -22,14 +22,20 @@ def _git_commit() -> str | None:
         return None
 
 
-def environment_info() -> dict:
-    """Python, platform, CPU count, torch threads, package versions, git commit, UTC time."""
+def package_versions(packages) -> dict:
+    """``{package: installed version or None}`` for each distribution name in ``packages``."""
     versions = {}
-    for p in PACKAGES:
+    for p in packages:
         try:
             versions[p] = metadata.version(p)
         except metadata.PackageNotFoundError:
             versions[p] = None
+    return versions
+
+
+def environment_info() -> dict:
+    """Python, platform, CPU count, torch threads, package versions, git commit, UTC time."""
+    versions = package_versions(PACKAGES)
     info = {
         "python": sys.version.split()[0],
         "platform": platform.platform(),
