@@ -135,3 +135,53 @@ def test_the_generic_config_is_the_suites_own(suite, cls_path):
         assert dataclasses.asdict(a) == dataclasses.asdict(b) and a.pair_params() == b.pair_params()
     assert dataclasses.asdict(config_factory(suite)(obs_mode="state")) == dataclasses.asdict(cls(obs_mode="state"))
     assert isinstance(config_factory(suite)(obs_mode="state"), SuiteEvalConfig)
+
+
+def test_every_suite_is_in_the_one_registry_with_its_engine(toy):
+    """Meta-World, Kitchen and the diffusion policy are named suites of the same registry as the CortexBench ones;
+    each resolves to an engine whose config class holds the suite's sizes."""
+    names = suites.suite_names()
+    assert names[:6] == ("metaworld", "dmc", "adroit", "trifinger", "kitchen", "diffusion") and "toy" in names
+    assert suites.cortexbench_names() == ("dmc", "adroit", "trifinger", "toy")
+    engines = {n: suites.get_engine(n).engine for n in ("metaworld", "kitchen", "diffusion", "toy")}
+    assert engines == {"metaworld": "spa_lite.embodied.runner", "kitchen": "spa_lite.embodied.kitchen_eval",
+                       "diffusion": "spa_lite.embodied.diffusion", "toy": "spa_lite.embodied.cortexbench_eval"}
+    assert suites.get_engine("metaworld").config().__name__ == "EmbodiedConfig"
+    assert suites.get_engine("toy").config() is SuiteEvalConfig
+    with pytest.raises(ValueError, match=r"suite='kitchen' runs its own engine \(spa_lite.embodied.kitchen_eval\)"):
+        get_suite("kitchen")
+    with pytest.raises(ValueError, match="suite='metaworld' runs its own engine"):
+        SuiteEvalConfig(suite="metaworld")
+    # one line each, without building a suite (no simulator imported for --help)
+    assert suites.describe("dmc").startswith("DMControl, CortexBench's protocol")
+    assert suites.describe("toy") == "the toy suite"
+
+
+def test_a_suite_with_its_own_engine_is_one_registration(tmp_path):
+    """A suite whose engine is its own (as Meta-World's and Kitchen's) registers an Engine; ``spa-lite eval``
+    then parses its sizes against its config class, refuses the sizes it lacks, and calls its comparison."""
+    from spa_lite.embodied import eval_cli
+    from spa_lite.embodied.suites.base import Engine
+
+    @dataclasses.dataclass
+    class OwnConfig:
+        tasks: list | None = None
+        episodes: int = 3
+
+    calls = []
+
+    def own():
+        """A suite with an engine of its own."""
+        return Engine("own", lambda: OwnConfig, lambda *a, **kw: calls.append((a, kw)), "tests")
+
+    suites.register("own", own)
+    try:
+        assert suites.describe("own") == "A suite with an engine of its own."
+        assert "own" not in suites.cortexbench_names()
+        out = eval_cli.run("own", eval_cli.parse(["own", "--episodes", "5", "--out", str(tmp_path / "o")])[1])
+        (encoders, folder, budget, ceiling, _, _), kw = calls[0]
+        assert folder == out == tmp_path / "o" and budget == "default" and kw["episodes"] == 5
+        with pytest.raises(ValueError, match="--demos=4 is not a size of suite 'own'; allowed: --tasks, --episodes"):
+            eval_cli.run("own", eval_cli.parse(["own", "--demos", "4", "--out", str(tmp_path / "p")])[1])
+    finally:
+        suites.unregister("own")

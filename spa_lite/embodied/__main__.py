@@ -22,6 +22,7 @@ import sys
 from dataclasses import dataclass
 
 from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags
+from spa_lite.embodied.suites.metaworld import SMOKE_TASK  # the smoke budget's task (re-exported here)
 
 
 def _encoders(a) -> list[str]:
@@ -29,9 +30,6 @@ def _encoders(a) -> list[str]:
     from spa_lite.embodied.controls import readout_specs
 
     return readout_specs(list(a.encoder) or ["random:tiny"], a.readout)
-
-
-SMOKE_TASK = "button-press-topdown"  # the smoke budget's default task (Meta-World)
 
 
 @dataclass
@@ -139,10 +137,8 @@ def _suites_main(a, suites: list[str]) -> int:
 
     import pandas as pd
 
-    from spa_lite.embodied.adroit_eval import run_adroit_comparison
     from spa_lite.embodied.compare import run_comparison
-    from spa_lite.embodied.dmc_eval import run_dmc_comparison
-    from spa_lite.embodied.trifinger_eval import run_trifinger_comparison
+    from spa_lite.embodied.suites import get_engine
     from spa_lite.embodied.vc1 import SUITES, check_runnable, load_suite_episodes, summary_table, vc1_summary
     from spa_lite.utils.io import atomic_write_json
 
@@ -174,14 +170,12 @@ def _suites_main(a, suites: list[str]) -> int:
                            n_boot=a.n_boot, camera=a.camera or "top_cap2", history=3 if a.history is None else a.history, proprio=not a.no_proprio,
                            success=a.success or "final", workers=a.workers, device=a.device, **kw)
         else:
-            run = {"dmc": run_dmc_comparison, "adroit": run_adroit_comparison,
-                   "trifinger": run_trifinger_comparison}[s]
             if a.history is not None:
                 kw["history"] = a.history
             elif s != "trifinger":
                 kw["history"] = 3
-            run(encoders, out / s, budget=a.budget, ceiling=not a.no_ceiling, demo_root=a.demo_root,
-                workers=a.workers, device="cpu" if a.device == "auto" else a.device, **kw)
+            get_engine(s).compare(encoders, out / s, a.budget, not a.no_ceiling, a.demo_root, True,
+                                  workers=a.workers, device="cpu" if a.device == "auto" else a.device, **kw)
         folders[s] = out / s
     summary = vc1_summary(load_suite_episodes(folders), n_boot=a.n_boot)
     summary["suites_run"] = runnable

@@ -46,7 +46,7 @@ from spa_lite.embodied.rollout import cached_encoder, close_process_cached, map_
 from spa_lite.embodied.engine import (LazyPool, PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds,
                                       score_snapshots, snapshot_epochs)
 from spa_lite.utils.seed import PAPER_SEEDS
-from spa_lite.embodied.suites import Suite, SuiteBudget, get_suite, suite_names
+from spa_lite.embodied.suites import Engine, Suite, SuiteBudget, cortexbench_names, get_suite
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json
@@ -233,7 +233,7 @@ def _env(suite: str, task: str, horizon: int):
 
 
 def close_cached_envs() -> None:
-    for s in suite_names():
+    for s in cortexbench_names():
         close_process_cached(s)
 
 
@@ -547,6 +547,17 @@ def compare(suite: str, encoders, out_dir: str | Path, budget: str = "default", 
                                 demo_root, progress, experts, **overrides)
 
 
+def engine(suite: str) -> Engine:
+    """How ``spa-lite eval`` runs a suite of this engine (:func:`spa_lite.embodied.suites.get_engine`)."""
+    s = get_suite(suite)
+
+    def run(encoders, out, budget, ceiling, demo_root, progress, **sizes):
+        return compare(s.name, encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress,
+                       **sizes)
+
+    return Engine(s.name, lambda: SuiteEvalConfig, run, __name__)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m spa_lite.embodied.cortexbench_eval --suite NAME [the suite CLI's flags]``."""
     import functools
@@ -559,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
                    "any registered suite (CortexBench protocol) on frozen encoders + the state ceiling", body)
 
 
-__all__ = ["config_factory", "suite_config", "compare", "main", "Suite", "get_suite", "parse_suite_tasks", "SuiteBudget", "SuiteEvalConfig", "config_from_budget",
+__all__ = ["config_factory", "suite_config", "compare", "engine", "main", "Suite", "get_suite", "parse_suite_tasks", "SuiteBudget", "SuiteEvalConfig", "config_from_budget",
            "suite_dataset", "SuiteRolloutSpec", "run_suite_episode", "run_suite", "episode_frame", "suite_configs",
            "score_intervals", "run_suite_comparison", "close_cached_envs", "suite_main", "run_suite_cli", "SuiteCLIArgs",
            "AnySuiteCLIArgs", "CEILING", "OBS_MODES"]

@@ -20,9 +20,10 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Callable, Literal
+from typing import Annotated, Literal
 
 from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags
+from spa_lite.embodied.suites import Engine, describe, get_engine, suite_names
 
 SIZES = ("tasks", "demos", "episodes", "seeds", "epochs", "eval_every", "score", "horizon", "size", "history")
 
@@ -51,75 +52,15 @@ class EvalArgs(RunFlags, SizeFlags, ReadoutFlags):
     """no progress bars"""
 
 
-@dataclass(frozen=True)
-class Adapter:
-    """How ``spa-lite eval`` runs one suite: its config class (whose fields the sizes must be), and its comparison."""
-
-    config: Callable[[], type]
-    run: Callable[..., object]  # (encoders, out, budget, ceiling, demo_root, progress, **sizes)
-
-
-def _metaworld(encoders, out, budget, ceiling, demo_root, progress, **kw):
-    from spa_lite.embodied.__main__ import SMOKE_TASK
-    from spa_lite.embodied.compare import run_comparison
-
-    if budget == "smoke":  # as `spa-lite embodied`: the smoke budget's task is one whose expert is quick
-        kw.setdefault("tasks", SMOKE_TASK)
-    return run_comparison(encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress, **kw)
-
-
-def _kitchen(encoders, out, budget, ceiling, demo_root, progress, **kw):
-    from spa_lite.embodied.kitchen_eval import run_kitchen_comparison
-
-    return run_kitchen_comparison(encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress, **kw)
-
-
-def _diffusion(encoders, out, budget, ceiling, demo_root, progress, **kw):
-    from spa_lite.embodied.diffusion import run_dp_comparison
-
-    tasks = kw.pop("tasks", None)
-    return run_dp_comparison(encoders, out, budget, tasks=tasks, ceiling=ceiling, demo_root=demo_root,
-                             progress=progress, **kw)
-
-
-def _cortexbench(name: str) -> Adapter:
-    def run(encoders, out, budget, ceiling, demo_root, progress, **kw):
-        from spa_lite.embodied.cortexbench_eval import compare
-
-        return compare(name, encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress, **kw)
-
-    def config():
-        from spa_lite.embodied.cortexbench_eval import SuiteEvalConfig
-
-        return SuiteEvalConfig
-
-    return Adapter(config, run)
-
-
-def _cls(module: str, name: str) -> Callable[[], type]:
-    def load():
-        import importlib
-
-        return getattr(importlib.import_module(module), name)
-
-    return load
-
-
-def adapters() -> dict[str, Adapter]:
-    """Every suite ``spa-lite eval`` runs: Meta-World, Kitchen, the diffusion policy, and every registered
-    CortexBench suite (:mod:`spa_lite.embodied.suites`)."""
-    from spa_lite.embodied.suites import suite_names
-
-    out = {"metaworld": Adapter(_cls("spa_lite.embodied.runner", "EmbodiedConfig"), _metaworld),
-           "kitchen": Adapter(_cls("spa_lite.embodied.kitchen_eval", "KitchenEvalConfig"), _kitchen),
-           "diffusion": Adapter(_cls("spa_lite.embodied.diffusion", "DPEvalConfig"), _diffusion)}
-    out.update({name: _cortexbench(name) for name in suite_names()})
-    return out
+def adapters() -> dict[str, Engine]:
+    """Every suite ``spa-lite eval`` runs, from the one registry (:mod:`spa_lite.embodied.suites`): Meta-World,
+    the CortexBench suites, Kitchen, the diffusion policy, and any registered at run time."""
+    return {name: get_engine(name) for name in suite_names()}
 
 
 def sizes_for(suite: str, args: EvalArgs) -> dict:
     """The sizes given on the command line, checked against what ``suite``'s protocol has."""
-    cls = adapters()[suite].config()
+    cls = get_engine(suite).config()
     fields = {f.name for f in dataclasses.fields(cls)}
     given = {k: getattr(args, k) for k in SIZES if getattr(args, k) is not None}
     for k in given:
@@ -135,14 +76,13 @@ def run(suite: str, args: EvalArgs) -> Path:
     from spa_lite.embodied.controls import readout_specs
     from spa_lite.utils.validate import check_choice, check_out_dir
 
-    table = adapters()
-    check_choice("suite", suite, tuple(table))
+    check_choice("suite", suite, suite_names())
     kw = sizes_for(suite, args)
     out = Path(args.out or f"results/eval/{suite}/{args.budget}")
     check_out_dir("out", str(out))
     encoders = readout_specs(list(args.encoder) or ["random:tiny"], args.readout)
-    table[suite].run(encoders, out, args.budget, args.ceiling, args.demo_root, not args.quiet,
-                     workers=args.workers, device=args.device, **kw)
+    get_engine(suite).compare(encoders, out, args.budget, args.ceiling, args.demo_root, not args.quiet,
+                              workers=args.workers, device=args.device, **kw)
     return out
 
 
@@ -162,7 +102,7 @@ def _tree():
 
     names = tuple(adapters())
     tree = tyro.extras.subcommand_type_from_defaults({n: EvalArgs() for n in names},
-                                                     descriptions={n: f"the {n} suite" for n in names})
+                                                     descriptions={n: describe(n) for n in names})
     return names, Annotated[tree, tyro.conf.arg(name="")], (tyro.conf.UseAppendAction, tyro.conf.OmitArgPrefixes)
 
 
@@ -195,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["EvalArgs", "Adapter", "adapters", "sizes_for", "parse", "run", "main", "SIZES"]
+__all__ = ["EvalArgs", "adapters", "sizes_for", "parse", "run", "main", "SIZES"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,4 +1,7 @@
-"""Adroit relocate and pen (:mod:`spa_lite.embodied.adroit`): a scripted and a SAC expert, success %, joint proprio."""
+"""Adroit, CortexBench's protocol: relocate and pen, success %.
+
+:mod:`spa_lite.embodied.adroit`: a DAgger-distilled (or scripted) relocate expert and a SAC pen expert; the joint
+angles as proprioception."""
 from __future__ import annotations
 
 import numpy as np

@@ -42,6 +42,17 @@ class Suite:
     goal_frame: Callable[..., Any] | None = None
 
 
+@dataclass(frozen=True)
+class Engine:
+    """How ``spa-lite eval`` runs one suite: the config class whose fields are the suite's sizes (a size it lacks is
+    refused naming the flag), and its comparison of several encoders beside the state ceiling."""
+
+    name: str
+    config: Callable[[], type]  # the one-method config class (imported on call: it pulls in the simulator)
+    compare: Callable[..., Any]  # (encoders, out, budget, ceiling, demo_root, progress, **sizes) → the comparison
+    engine: str  # the module that trains, rolls out and writes the records
+
+
 SuiteBudget = Budget  # the one budget concept (spa_lite.embodied.budgets)
 
-__all__ = ["Suite", "SuiteBudget", "Budget"]
+__all__ = ["Suite", "SuiteBudget", "Budget", "Engine"]

@@ -1,4 +1,6 @@
-"""DMControl's five CortexBench tasks (:mod:`spa_lite.embodied.dmc`): SAC experts, return ÷ 10, no proprioception."""
+"""DMControl, CortexBench's protocol: 5 tasks, SAC experts, return / 10.
+
+:mod:`spa_lite.embodied.dmc`; no proprioception."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,7 @@
-"""TriFinger reach-cube and move-cube (:mod:`spa_lite.embodied.trifinger`): scripted experts, CortexBench's own BC
-(no history, lr 1e-4, batch 32, per-task epochs), scaled success, the goal frame for move."""
+"""TriFinger, CortexBench's protocol: reach-cube and move-cube, scaled success.
+
+:mod:`spa_lite.embodied.trifinger`: scripted experts, CortexBench's own BC (no history, lr 1e-4, batch 32, per-task
+epochs), the goal frame for move."""
 from __future__ import annotations
 
 import numpy as np
