@@ -212,6 +212,40 @@ def test_shipped_pen_expert_replays_its_card_and_beats_the_zero_action_floor():
     assert ep["actions"].shape[1] == 24 and len(expert_id("pen")) == 12
 
 
+def test_paired_outcomes_match_a_hand_count():
+    """Two experts on the same 6 starts: b wins starts 0, 1, 2 and loses start 5, so McNemar's exact p is the
+    two-sided binomial of 3 of 4 at 1/2 (10/16 = 0.625); the returns' mean difference is hand-computed."""
+    from spa_lite.embodied.experts import paired_outcomes
+
+    a = {"returns": [0, 0, 0, 5, 5, 5], "success": [0, 0, 0, 1, 1, 1], "dropped": [1, 1, 0, 0, 0, 0]}
+    b = {"returns": [4, 4, 4, 5, 5, 1], "success": [1, 1, 1, 1, 1, 0], "dropped": [0, 0, 0, 0, 0, 1]}
+    out = paired_outcomes(a, b)
+    assert (out["successes_a"], out["successes_b"], out["both"], out["b_only"], out["a_only"]) == (3, 5, 2, 3, 1)
+    assert out["mcnemar_exact_p"] == pytest.approx(0.625) and (out["drops_a"], out["drops_b"]) == (2, 1)
+    assert out["return_difference"] == pytest.approx((12 - 4) / 6)
+    same = paired_outcomes(a, a)
+    assert same["mcnemar_exact_p"] == 1.0 and same["return_wilcoxon_p"] == 1.0 and same["b_only"] == 0
+    with pytest.raises(ValueError, match="the same starts"):
+        paired_outcomes(a, {"returns": [1.0]})
+
+
+def test_experts_compare_cli_pairs_the_shipped_pen_expert_with_itself(tmp_path, capsys):
+    """``experts compare`` of the shipped pen expert against itself: the same starts give no discordant start,
+    the saved JSON is what it printed, and a missing --against is refused naming it."""
+    import json
+
+    from spa_lite.embodied import experts
+
+    save = tmp_path / "cmp.json"
+    assert experts.main(["compare", "--suite", "adroit", "--task", "pen", "--against", str(experts.DEFAULT_OUT),
+                         "--episodes", "2", "--save", str(save), "--no-progress"]) == 0
+    got = json.loads(save.read_text())
+    assert got["episodes"] == 2 and got["b_only"] == got["a_only"] == 0 and got["return_difference"] == 0.0
+    assert json.loads(capsys.readouterr().out) == got
+    assert experts.main(["compare", "--suite", "adroit", "--task", "pen"]) == 2
+    assert "--against is required" in capsys.readouterr().err
+
+
 def test_relocate_expert_is_markov_in_the_observation():
     """The script's action is a function of the 39-D observation only: no phase, timer or IK warm start carried
     over (the DAgger student distilled from it is an MLP of the observation by construction)."""

@@ -49,14 +49,15 @@ Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downlo
     below the expert's 88 % and varies much with the training seed; the learner's failures were not diagnosed
     (the noisy expert's own failures are mostly late grasps and balls dropped in the lift).
   * **pen**: a state-based **SAC** expert (:class:`PenExpert`; ``python -m spa_lite.embodied.experts train --suite
-    adroit --task pen``, stable-baselines3 with the DMC experts' settings, seed 0, 350k policy steps, 1.14 CPU h),
-    shipped under ``data/experts/adroit/pen/``: **36 % of 50 evaluation starts** meet the rule (drops 36 %;
-    zero action 2 / 50, uniform random 0 / 50). It trains on v1's dense reward with v1's time structure (a drop
+    adroit --task pen --steps 1000000``, stable-baselines3 with the DMC experts' settings, seed 0, 1M policy
+    steps, 2.2 CPU h), shipped under ``data/experts/adroit/pen/``: **56 % of 50 evaluation starts** meet the rule
+    (drops 10 %; the first expert, 350k steps of another run: 36 %, drops 36 %; zero action 2 / 50, uniform random
+    0 / 50). It trains on v1's dense reward with v1's time structure (a drop
     costs −5 a step, the episode goes on): v0's early end at the drop rewarded dropping the pen, whose per-step
     reward (orientation similarity − distance) is negative for targets that point away from the start, and a
     first run dropped more pens as it trained. Success appeared late (0 % on the curve's 5 starts up to 275k
-    steps, 20 → 35 % on 20 starts from 275k to 350k; seed 1 was at 10 % of 20 starts at 125k when stopped),
-    so a longer run would likely do better; the expert is far below a solved pen, a finding, not hidden. Its
+    steps, 20 → 35 % on 20 starts from 275k to 350k; seed 1 was at 10 % of 20 starts at 125k when stopped);
+    the longer run did better (46 % at 675k, 56 % at 1M), still below a solved pen, a finding, not hidden. Its
     demos are its successful episodes only (σ = 0, up to 10 × their number tried); an episode may end early
     when the pen drops after meeting the rule. Before it: sampling MPC with the simulator as its model (MPPI,
     32–64 samples, horizon 6–10) met the rule in 1 of 11 episodes, and a greedy finite-difference controller

@@ -14,7 +14,7 @@ the success rate (%). The state ceiling: the same BC on the full simulator obser
 Experts (:mod:`spa_lite.embodied.adroit`): relocate's is scripted and Markov in the observation (44 / 50 on its
 own starts); its demos are DART demos (σ = 0.05 on the executed action, clean labels), successful episodes only
 (about 36 % of the noisy episodes). Its BC state ceiling at 100 demos is 36.7 % (20 / 20 / 70 % over the three
-seeds), so the ``default`` budget keeps CortexBench's 100 demos. Pen's expert is a shipped SAC policy (36 % of 50
+seeds), so the ``default`` budget keeps CortexBench's 100 demos. Pen's expert is a shipped SAC policy (56 % of 50
 starts; :mod:`spa_lite.embodied.adroit`), its demos its successful episodes; without ``data/experts/adroit/pen``
 pen is refused naming the fix. The evaluation itself is
 :mod:`spa_lite.embodied.cortexbench_eval`, shared with DMControl, as CortexBench shares it.

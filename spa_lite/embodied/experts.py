@@ -6,6 +6,8 @@
     python -m spa_lite.embodied.experts evaluate --suite dmc --task reacher-easy [--episodes 20]
     python -m spa_lite.embodied.experts list
     python -m spa_lite.embodied.experts distill  --suite adroit --task relocate   # DAgger: a learnable relocate expert
+    python -m spa_lite.embodied.experts compare  --suite adroit --task pen --out data/reported/experts_pen_v1 \
+        --against data/experts --episodes 50                                      # two experts, the same starts
 
 CortexBench's DMC demonstrations came from DDPG experts (URLB) that cannot be downloaded, so the kit
 trains its own on the flat state (:class:`spa_lite.embodied.dmc.DMCEnv`, action repeat 2, 500 policy
@@ -46,6 +48,7 @@ from spa_lite.embodied.distill import DaggerSettings, distill, ship_distilled
 # the shipped experts' folder, their actor (read by the suites too) and the seeds of every card, re-exported
 from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE,  # noqa: F401
                                             MIN_SHIP_EPISODES, ExpertActor, load_actor, run_policy)
+from spa_lite.utils.io import atomic_write_json
 from spa_lite.utils.validate import check_choice, check_range
 
 SUITES = ("dmc", "adroit")
@@ -484,6 +487,39 @@ def ship(suite: str, task: str, work=DEFAULT_WORK, out=DEFAULT_OUT, episodes: in
     return card
 
 
+def paired_outcomes(a: dict, b: dict) -> dict:
+    """Two experts' outcomes on the same starts (:func:`evaluate_episodes` of each): the mean return difference
+    b − a with the Wilcoxon signed-rank p, and where the suite scores success the discordant starts (b only, a
+    only) with the exact McNemar p (a binomial test on the discordant starts)."""
+    from scipy.stats import binomtest, wilcoxon
+
+    ra, rb = np.asarray(a["returns"], float), np.asarray(b["returns"], float)
+    if ra.shape != rb.shape or ra.size == 0:
+        raise ValueError(f"a has {ra.size} episodes and b {rb.size}; allowed: the same non-zero number (the same starts)")
+    d = rb - ra
+    out = {"episodes": int(ra.size), "return_mean_a": float(ra.mean()), "return_mean_b": float(rb.mean()),
+           "return_difference": float(d.mean()),
+           "return_wilcoxon_p": float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0}
+    if "success" in a and "success" in b:
+        sa, sb = np.asarray(a["success"], bool), np.asarray(b["success"], bool)
+        won, lost = int((sb & ~sa).sum()), int((sa & ~sb).sum())
+        out.update(successes_a=int(sa.sum()), successes_b=int(sb.sum()), both=int((sa & sb).sum()), b_only=won,
+                   a_only=lost, mcnemar_exact_p=float(binomtest(won, won + lost, 0.5).pvalue) if won + lost else 1.0)
+        if "dropped" in a and "dropped" in b:
+            out.update(drops_a=int(np.sum(a["dropped"])), drops_b=int(np.sum(b["dropped"])))
+    return out
+
+
+def compare_experts(suite: str, task: str, a_out, b_out, episodes: int = 50, progress: bool = True) -> dict:
+    """The shipped expert of ``task`` under ``a_out`` against the one under ``b_out``, on the card's evaluation
+    starts (``EVAL_SEED_BASE + k``), episode by episode (:func:`paired_outcomes`)."""
+    t = _resolve(suite, task)
+    a, b = load_actor(suite, t.name, a_out), load_actor(suite, t.name, b_out)
+    ev = [evaluate_episodes(x, t.name, episodes, EVAL_SEED_BASE, progress=progress) for x in (a, b)]
+    return {"suite": suite, "task": t.name, "a": str(a_out), "b": str(b_out), "starts": f"{EVAL_SEED_BASE} + k, k < {episodes}",
+            **paired_outcomes(*ev)}
+
+
 # ----------------------------------------------------------------------------- CLI
 
 @dataclass
@@ -546,6 +582,16 @@ class DistillCmd(_ExpertArgs):
 
 
 @dataclass
+class CompareCmd(_ExpertArgs):
+    """two shipped experts of a task on the same evaluation starts, episode by episode (paired tests)"""
+
+    against: str = ""
+    """the other experts folder (its expert is b, --out's is a)"""
+    save: str | None = None
+    """also write the comparison to this JSON file"""
+
+
+@dataclass
 class ListCmd:
     """the shipped experts with their returns"""
 
@@ -553,6 +599,7 @@ class ListCmd:
 ExpertCommand = Union[Annotated[TrainCmd, tyro.conf.subcommand("train")], Annotated[ShipCmd, tyro.conf.subcommand("ship")],
                       Annotated[EvaluateCmd, tyro.conf.subcommand("evaluate")],
                       Annotated[DistillCmd, tyro.conf.subcommand("distill")],
+                      Annotated[CompareCmd, tyro.conf.subcommand("compare")],
                       Annotated[ListCmd, tyro.conf.subcommand("list")]]
 
 
@@ -582,8 +629,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.task:
             raise ValueError(f"task={args.task!r}: --task is required (a task of suite {args.suite!r})")
         _resolve(args.suite, args.task)
-        check_range("episodes", args.episodes, MIN_SHIP_EPISODES if not isinstance(args, EvaluateCmd) else 1,
-                    integer=True)
+        check_range("episodes", args.episodes,
+                    1 if isinstance(args, (EvaluateCmd, CompareCmd)) else MIN_SHIP_EPISODES, integer=True)
         if isinstance(args, DistillCmd):
             if args.suite != "adroit":
                 raise ValueError(f"suite={args.suite!r}: distill serves Adroit relocate's script; allowed: 'adroit'")
@@ -595,6 +642,13 @@ def main(argv: list[str] | None = None) -> int:
             check_range("eval_every", args.eval_every, 1, integer=True)
             card = train(args.suite, args.task, args.steps, args.seed, args.eval_every, args.work, args.out,
                          args.episodes, progress=not args.no_progress, gradient_steps=args.gradient_steps)
+        elif isinstance(args, CompareCmd):
+            if not args.against:
+                raise ValueError("against='': --against is required (the other experts folder)")
+            card = compare_experts(args.suite, args.task, args.out, args.against, args.episodes,
+                                   progress=not args.no_progress)
+            if args.save:
+                atomic_write_json(Path(args.save), card)
         elif isinstance(args, ShipCmd):
             card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
         else:
