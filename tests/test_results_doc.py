@@ -50,6 +50,12 @@ def test_both_result_schemas_read_alike(tmp_path):
     # the paired difference is turned round to zoo-x − random init; a bound 1e-12 from 0 touches it
     assert row["− random init [95 %]"] == "30.0 [0.0, 40.0]"
     assert fa.set_index("method").loc["state ceiling", "share of range"] == "-"
+    # a ceiling whose paired difference from random init touches 0 leaves no range to share
+    cmp = rd.read_comparison(a)
+    cmp["differences"] = diff + [{"a": "random-tiny", "b": "state-oracle", "difference": _iv(-60.0, -70.0, 5.0)}]
+    assert rd.comparison_frame(cmp).set_index("method").loc["zoo-x", "share of range"] == "no range"
+    cmp["differences"][-1]["difference"] = _iv(-60.0, -70.0, -50.0)
+    assert rd.comparison_frame(cmp).set_index("method").loc["zoo-x", "share of range"] == "0.50"
 
 
 def test_neither_schema_is_named(tmp_path):
