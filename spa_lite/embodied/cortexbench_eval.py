@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
+from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import check_seed_spacing, record_params, score_rule_text
 from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, given, out_dir, run_cli
 from spa_lite.embodied.demos import DEMO_ROOT
@@ -43,14 +43,13 @@ from spa_lite.embodied.envs import frames_to_tensor
 from spa_lite.embodied.policy import BCPolicy, HistoryBuffer, PolicyConfig, fuse_history
 from spa_lite.embodied.results import COLUMNS
 from spa_lite.embodied.rollout import cached_encoder, close_process_cached, map_episodes, process_cached
-from spa_lite.embodied.engine import (LazyPool, PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds,
-                                      score_snapshots, snapshot_epochs)
+from spa_lite.embodied.engine import (PairStore, Prepared, episode_seeds, frozen_encoder, method_name, parse_seeds,
+                                      run_units, snapshot_epochs)
 from spa_lite.utils.seed import PAPER_SEEDS
 from spa_lite.embodied.suites import Engine, Suite, SuiteBudget, cortexbench_names, get_suite
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json
-from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_choice, check_range
 
 CEILING = "state-oracle"
@@ -306,53 +305,46 @@ def run_suite(cfg: SuiteEvalConfig, out_dir: str | Path, demo_root: str | Path =
         for t in cfg.tasks:
             task_params[t].update(bc=s.bc, epochs=cfg.epochs_for(t), eval_every=cfg.eval_every_for(t))
     store = PairStore(out, task_params.__getitem__)
-    pairs: dict[tuple[str, int], dict] = {}
     timings: dict[str, float] = {}
     out.mkdir(parents=True, exist_ok=True)
-    with LazyPool(cfg.workers) as workers:
-        try:
-            for task in tqdm(cfg.tasks, desc=f"{s.name} [{cfg.method}]", disable=not progress):
-                done, todo = store.split(task, cfg.seeds)
-                pairs.update({k: _upgrade(v, s.name) for k, v in done.items()})
-                if not todo:
-                    continue
-                t0 = time.time()
-                demos = s.demos(cfg, task, size if encoder is not None else None, demo_root, progress, experts)
-                embs = None
-                if encoder is not None:
-                    cache = s.demo_path(cfg, task, size, demo_root, experts)
-                    embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
-                                           progress=progress)
-                pdim = s.proprio_dim(task)
-                goal = encoder is not None and task in s.goal_tasks
-                x, y = suite_dataset(demos, embs, cfg.history_used, cfg.obs_mode, pdim, goal=goal)
-                epochs, every = cfg.epochs_for(task), cfg.eval_every_for(task)
-                bcc = BCConfig(epochs=epochs, batch_size=cfg.batch_size, lr=cfg.lr, **(s.bc or {}))
-                pool = workers.get()
-                trained = train_policies(x, y, bcc, todo, keep_epochs=snapshot_epochs(epochs, every), pool=pool,
-                                         progress=progress, desc=f"bc {task} {cfg.obs_mode}", device=cfg.device)
-                timings[f"{task}/demos_bc_s"] = round(time.time() - t0, 2)
 
-                def roll_out(policy_config, policy_state, eps, desc, task=task, pdim=pdim, pool=pool):
-                    spec = SuiteRolloutSpec(suite=cfg.suite, task=task, size=size, horizon=cfg.horizon_for(task),
-                                            policy_config=dataclasses.asdict(policy_config), policy_state=policy_state,
-                                            encoder=cfg.encoder if encoder else None, history=cfg.history_used,
-                                            proprio_dim=pdim if encoder else 0, device=cfg.device)
-                    return map_episodes(_suite_job, spec, eps, pool=pool, progress=progress, desc=desc)
+    def prepare(task, _views) -> Prepared:
+        demos = s.demos(cfg, task, size if encoder is not None else None, demo_root, progress, experts)
+        embs = None
+        if encoder is not None:
+            cache = s.demo_path(cfg, task, size, demo_root, experts)
+            embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
+                                   progress=progress)
+        pdim = s.proprio_dim(task)
+        goal = encoder is not None and task in s.goal_tasks
+        x, y = suite_dataset(demos, embs, cfg.history_used, cfg.obs_mode, pdim, goal=goal)
+        epochs, every = cfg.epochs_for(task), cfg.eval_every_for(task)
+        bcc = BCConfig(epochs=epochs, batch_size=cfg.batch_size, lr=cfg.lr, **(s.bc or {}))
 
-                for r in score_snapshots(trained, todo, cfg.episodes, roll_out,
-                                         lambda res: float(np.mean([e["score"] for e in res])), cfg.score, task):
-                    best = r["best"]
-                    record = {"row": _row(cfg, s, task, r["seed"], best["episodes"]), **store.stamp(task),
-                              "bc": {"epochs": bcc.epochs, "samples": int(len(x)), "in_dim": int(x.shape[1]),
-                                     "loss": r["train"]["losses"]},
-                              "curve": [{"epoch": c["epoch"], "mean_score": c["value"]} for c in r["curve"]],
-                              "scored_epoch": best["epoch"], "episodes": best["episodes"], "wall_s": r["wall_s"],
-                              "demo_seeds": [int(d["episode_seed"]) for d in demos], "demos": s.demo_summary(demos),
-                              "environment": environment_info()}
-                    pairs[(task, r["seed"])] = store.save(task, r["seed"], record)
-        finally:
-            close_cached_envs()
+        def roll_out(policy_config, policy_state, eps, desc, pool):
+            spec = SuiteRolloutSpec(suite=cfg.suite, task=task, size=size, horizon=cfg.horizon_for(task),
+                                    policy_config=dataclasses.asdict(policy_config), policy_state=policy_state,
+                                    encoder=cfg.encoder if encoder else None, history=cfg.history_used,
+                                    proprio_dim=pdim if encoder else 0, device=cfg.device)
+            return map_episodes(_suite_job, spec, eps, pool=pool, progress=progress, desc=desc)
+
+        def record(r, _view):
+            best = r["best"]
+            return {"row": _row(cfg, s, task, r["seed"], best["episodes"]), **store.stamp(task),
+                    "bc": {"epochs": bcc.epochs, "samples": int(len(x)), "in_dim": int(x.shape[1]),
+                           "loss": r["train"]["losses"]},
+                    "curve": [{"epoch": c["epoch"], "mean_score": c["value"]} for c in r["curve"]],
+                    "scored_epoch": best["epoch"], "episodes": best["episodes"], "wall_s": r["wall_s"],
+                    "demo_seeds": [int(d["episode_seed"]) for d in demos], "demos": s.demo_summary(demos),
+                    "environment": environment_info()}
+
+        return Prepared(x, y, bcc, snapshot_epochs(epochs, every), roll_out,
+                        lambda res: float(np.mean([e["score"] for e in res])), record, task,
+                        f"bc {task} {cfg.obs_mode}")
+
+    pairs = run_units(store, [(t, None) for t in cfg.tasks], cfg.seeds, cfg.episodes, cfg.score, cfg.workers,
+                      prepare, device=cfg.device, progress=progress, desc=f"{s.name} [{cfg.method}]",
+                      close=close_cached_envs, loaded=lambda k, v: _upgrade(v, s.name), timings=timings)
     if encoder is not None and encoder_fingerprint(encoder) != fp:
         raise RuntimeError(f"the encoder's weights changed during the {s.name} evaluation (it must stay frozen)")
     order = [(t, sd) for t in cfg.tasks for sd in cfg.seeds]

@@ -17,18 +17,27 @@ Beside the store, what every engine shares: the training seeds (:func:`parse_see
 its render size and weight fingerprint (:func:`frozen_encoder`), the rollout workers started on first use
 (:class:`LazyPool`), and the train-then-roll-out step of the behaviour-cloning engines: the epochs a policy is
 kept at (:func:`snapshot_epochs`) and the rollouts of each kept snapshot, scored by the last epoch or the running
-maximum (:func:`score_snapshots`; Meta-World, the CortexBench suites and Franka Kitchen).
+maximum (:func:`score_snapshots`).
+
+:func:`run_units` is the one resumable loop of the behaviour-cloning engines (Meta-World's
+:func:`~spa_lite.embodied.runner.run_embodied`, the CortexBench suites' :func:`~spa_lite.embodied.cortexbench_eval.run_suite`
+and Franka Kitchen's :func:`~spa_lite.embodied.kitchen_eval.run_kitchen`): for each unit (a task, or a task and
+the views one training serves) the finished records are read, the seeds still to run are trained together, every
+kept snapshot is rolled out and scored, and each seed's record is written as soon as it is done. What differs per
+suite — its demos and dataset, its rollout, its record — comes in as a :class:`Prepared` unit.
 """
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
-from spa_lite.embodied.bc import check_image_size, encoder_fingerprint
+from spa_lite.embodied.bc import BCConfig, check_image_size, encoder_fingerprint, train_policies
 from spa_lite.embodied.envs import check_gl
 from spa_lite.utils.hashing import params_hash
 from spa_lite.utils.io import atomic_write_json, read_json
+from spa_lite.utils.progress import progress as tqdm
 
 
 class PairStore:
@@ -198,5 +207,62 @@ def score_snapshots(trained: list[dict], seeds: list[int], episodes: int, roll_o
         yield {"seed": seed, "train": tr, "curve": curve, "best": best, "wall_s": round(time.time() - t0, 2)}
 
 
-__all__ = ["PairStore", "parse_seeds", "method_name", "frozen_encoder", "episode_seeds", "LazyPool",
+@dataclass
+class Prepared:
+    """One unit made ready by its suite: the BC dataset, and how its policies are rolled out and recorded."""
+
+    x: Any  # inputs [N, F]
+    y: Any  # actions [N, A]
+    bc: BCConfig
+    keep_epochs: list[int]  # the snapshots kept before the last epoch (snapshot_epochs)
+    roll_out: Callable[..., list[dict]]  # (policy_config, policy_state, episode seeds, desc, pool) → outcomes
+    value: Callable[[list[dict]], float]  # outcomes → what the running maximum compares
+    record: Callable[[dict, Any], dict]  # (score_snapshots' item, view) → the record, stamped by the store
+    label: str  # the unit in bars and timings
+    train_desc: str  # the training bar
+
+
+def run_units(store: PairStore, units: Sequence[tuple[str, Sequence[str] | None]], seeds: list[int], episodes: int,
+              score: str, workers: int, prepare: Callable[[str, Any], Prepared], *, device: str = "cpu",
+              progress: bool = True, desc: str = "tasks", close: Callable[[], None] = lambda: None,
+              loaded: Callable[[tuple, dict], dict] | None = None, timings: dict | None = None) -> dict[tuple, dict]:
+    """Every unit's records, finished ones read and the rest run (resumable); keyed ``(task, seed)``, or
+    ``(task, view, seed)`` for a unit with views.
+
+    ``units``: ``(task, views)``, ``views`` None for a suite without a view dimension, else the views one training
+    serves (a record per view). ``prepare(task, views)`` → the unit's :class:`Prepared` (called only when a seed
+    is left to run). ``loaded(key, record)`` → a finished record as the engine uses it (an upgrade, or a refusal).
+    ``close()`` runs when the loop ends (this process's cached envs). ``timings`` gets each run unit's seconds."""
+    pairs: dict[tuple, dict] = {}
+    with LazyPool(workers) as lazy:
+        try:
+            for task, views in tqdm(list(units), desc=desc, disable=not progress):
+                vs = list(views) if views is not None else [None]
+                done, todo = store.split(task, seeds, vs)
+                pairs.update({k: loaded(k, v) for k, v in done.items()} if loaded else done)
+                if not todo:
+                    continue
+                t0 = time.time()
+                p = prepare(task, views)
+                pool = lazy.get()
+                t1 = time.time()
+                trained = train_policies(p.x, p.y, p.bc, todo, keep_epochs=p.keep_epochs, pool=pool,
+                                         progress=progress, desc=p.train_desc, device=device)
+                if timings is not None:
+                    timings[f"{p.label}/prepare_s"] = round(t1 - t0, 2)
+                    timings[f"{p.label}/bc_s"] = round(time.time() - t1, 2)
+
+                def roll_out(policy_config, policy_state, eps, bar, p=p, pool=pool):
+                    return p.roll_out(policy_config, policy_state, eps, bar, pool)
+
+                for r in score_snapshots(trained, todo, episodes, roll_out, p.value, score, p.label):
+                    for v in vs:
+                        key = (task, r["seed"]) if v is None else (task, v, r["seed"])
+                        pairs[key] = store.save(task, r["seed"], p.record(r, v), view=v)
+        finally:
+            close()
+    return pairs
+
+
+__all__ = ["PairStore", "Prepared", "run_units", "parse_seeds", "method_name", "frozen_encoder", "episode_seeds", "LazyPool",
            "snapshot_epochs", "score_snapshots"]

@@ -59,7 +59,7 @@ from typing import Any, Literal
 import pandas as pd
 import torch
 
-from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint, train_policies
+from spa_lite.embodied.bc import BCConfig, demo_embeddings, encoder_fingerprint
 from spa_lite.embodied.budgets import Budget, budget_power, check_seed_spacing, power_line, record_params, score_rule_text
 from spa_lite.embodied.cli_flags import ReadoutFlags, RunFlags, SizeFlags, given, out_dir, run_cli
 from spa_lite.embodied.demos import DEMO_ROOT
@@ -69,13 +69,12 @@ from spa_lite.embodied.kitchen import (KITCHEN_TASKS, KITCHEN_VIEWS, MAX_HORIZON
 from spa_lite.embodied.policy import BCPolicy, PolicyConfig
 from spa_lite.embodied.results import COLUMNS
 from spa_lite.embodied.rollout import cached_encoder, close_process_cached, map_episodes, process_cached
-from spa_lite.embodied.engine import (LazyPool, PairStore, episode_seeds, frozen_encoder, method_name, parse_seeds,
-                                      score_snapshots)
+from spa_lite.embodied.engine import (PairStore, Prepared, episode_seeds, frozen_encoder, method_name, parse_seeds,
+                                      run_units)
 from spa_lite.embodied.stats import EPISODE_COLUMNS
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json, read_json
-from spa_lite.utils.progress import progress as tqdm
 from spa_lite.utils.validate import check_bool, check_choice, check_range
 
 BENCHMARK = "franka-kitchen"
@@ -360,60 +359,53 @@ def run_kitchen(cfg: KitchenEvalConfig, out_dir: str | Path, demo_root: str | Pa
     encoder, size, fp = frozen_encoder(cfg.encoder if cfg.obs_mode == "pixels" else None, cfg.device, cfg.size)
     store = PairStore(out, {**cfg.pair_params(), "size": size})
     key = SUCCESS_KEYS[cfg.success]
-    pairs: dict[tuple[str, str, int], dict] = {}
     timings: dict[str, float] = {}
     out.mkdir(parents=True, exist_ok=True)
-    # a unit of training: (task, view) for pixels; (task, None) without images, whose results go under every view
-    units = [(t, v) for t in cfg.tasks for v in (cfg.views if encoder is not None else [None])]
-    with LazyPool(cfg.workers) as workers:
-        try:
-            for task, view in tqdm(units, desc=f"kitchen [{cfg.method}]", disable=not progress):
-                views = [view] if view is not None else cfg.views
-                done, todo = store.split(task, cfg.seeds, views)
-                pairs.update(done)
-                if not todo:
-                    continue
-                t0 = time.time()
-                demos = kitchen_demos(cfg, task, view, size, demo_root, progress)
-                embs = None
-                if encoder is not None:
-                    cache = demo_cache_path(demo_root, task, view, size, cfg.demos, cfg.demo_seed, cfg.horizon_of(task),
-                                            cfg.demo_noise, cfg.randomize)
-                    embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
-                                           progress=progress)
-                x, y = kitchen_dataset(demos, embs, cfg.proprio, cfg.obs_mode,
-                                       cfg.horizon_of(task) if cfg.time_input else None)
-                bcc, keep = cfg.bc_config(len(x))
-                pool = workers.get()
-                trained = train_policies(x, y, bcc, todo, keep_epochs=keep, pool=pool, progress=progress,
-                                         desc=f"bc {task} {view or cfg.obs_mode}", device=cfg.device)
-                timings[f"{task}/{view or cfg.obs_mode}/demos_bc_s"] = round(time.time() - t0, 2)
 
-                def roll_out(policy_config, policy_state, eps, desc, task=task, view=view, pool=pool):
-                    spec = KitchenRolloutSpec(task=task, view=view, size=size, horizon=cfg.eval_horizon_of(task),
-                                              policy_config=dataclasses.asdict(policy_config),
-                                              policy_state=policy_state, encoder=cfg.encoder if encoder else None,
-                                              proprio=cfg.proprio, obs_mode=cfg.obs_mode, device=cfg.device,
-                                              randomize=cfg.randomize,
-                                              time_horizon=cfg.horizon_of(task) if cfg.time_input else None)
-                    return map_episodes(_kitchen_job, spec, eps, pool=pool, progress=progress, desc=desc)
+    def prepare(task, views) -> Prepared:
+        view = views[0] if encoder is not None else None  # a unit without images trains once for every view
+        demos = kitchen_demos(cfg, task, view, size, demo_root, progress)
+        embs = None
+        if encoder is not None:
+            cache = demo_cache_path(demo_root, task, view, size, cfg.demos, cfg.demo_seed, cfg.horizon_of(task),
+                                    cfg.demo_noise, cfg.randomize)
+            embs = demo_embeddings(encoder, demos, cache=cache.with_name(cache.stem + f"__features_{fp}.pt"),
+                                   progress=progress)
+        x, y = kitchen_dataset(demos, embs, cfg.proprio, cfg.obs_mode,
+                               cfg.horizon_of(task) if cfg.time_input else None)
+        bcc, keep = cfg.bc_config(len(x))
+        per_epoch = math.ceil(len(x) / bcc.batch_size)
 
-                per_epoch = math.ceil(len(x) / bcc.batch_size)
-                for r in score_snapshots(trained, todo, cfg.episodes, roll_out, lambda res: sum(e[key] for e in res),
-                                         cfg.score, f"{task} {view or cfg.obs_mode}"):
-                    best, seed = r["best"], r["seed"]
-                    for v in views:
-                        record = {"row": _row(cfg, task, v, seed, best["value"]), **store.stamp(task),
-                                  "bc": {"epochs": bcc.epochs, "steps": bcc.epochs * per_epoch, "samples": int(len(x)),
-                                         "in_dim": int(x.shape[1]), "loss": r["train"]["losses"]},
-                                  "curve": [{"epoch": c["epoch"], "steps": c["epoch"] * per_epoch,
-                                             "success_rate": 100.0 * c["value"] / cfg.episodes} for c in r["curve"]],
-                                  "scored_epoch": best["epoch"], "episodes": best["episodes"], "wall_s": r["wall_s"],
-                                  "demo_seeds": [int(d["episode_seed"]) for d in demos],
-                                  "environment": environment_info()}
-                        pairs[(task, v, seed)] = store.save(task, seed, record, view=v)
-        finally:
-            close_kitchen_cached()
+        def roll_out(policy_config, policy_state, eps, desc, pool):
+            spec = KitchenRolloutSpec(task=task, view=view, size=size, horizon=cfg.eval_horizon_of(task),
+                                      policy_config=dataclasses.asdict(policy_config),
+                                      policy_state=policy_state, encoder=cfg.encoder if encoder else None,
+                                      proprio=cfg.proprio, obs_mode=cfg.obs_mode, device=cfg.device,
+                                      randomize=cfg.randomize,
+                                      time_horizon=cfg.horizon_of(task) if cfg.time_input else None)
+            return map_episodes(_kitchen_job, spec, eps, pool=pool, progress=progress, desc=desc)
+
+        def record(r, v):
+            best, seed = r["best"], r["seed"]
+            return {"row": _row(cfg, task, v, seed, best["value"]), **store.stamp(task),
+                    "bc": {"epochs": bcc.epochs, "steps": bcc.epochs * per_epoch, "samples": int(len(x)),
+                           "in_dim": int(x.shape[1]), "loss": r["train"]["losses"]},
+                    "curve": [{"epoch": c["epoch"], "steps": c["epoch"] * per_epoch,
+                               "success_rate": 100.0 * c["value"] / cfg.episodes} for c in r["curve"]],
+                    "scored_epoch": best["epoch"], "episodes": best["episodes"], "wall_s": r["wall_s"],
+                    "demo_seeds": [int(d["episode_seed"]) for d in demos],
+                    "environment": environment_info()}
+
+        label = f"{task} {view or cfg.obs_mode}"
+        return Prepared(x, y, bcc, keep, roll_out, lambda res: sum(e[key] for e in res), record, label,
+                        f"bc {label}")
+
+    # a unit of training: (task, [view]) for pixels; (task, every view) without images, whose records go under
+    # every view
+    units = [(t, [v]) for t in cfg.tasks for v in cfg.views] if encoder is not None else \
+        [(t, list(cfg.views)) for t in cfg.tasks]
+    pairs = run_units(store, units, cfg.seeds, cfg.episodes, cfg.score, cfg.workers, prepare, device=cfg.device,
+                      progress=progress, desc=f"kitchen [{cfg.method}]", close=close_kitchen_cached, timings=timings)
     if encoder is not None and encoder_fingerprint(encoder) != fp:
         raise RuntimeError("the encoder's weights changed during the kitchen evaluation (it must stay frozen)")
     order = [(t, v, s) for t in cfg.tasks for v in cfg.views for s in cfg.seeds]

@@ -30,21 +30,19 @@ intervals are optimistic.)
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import pandas as pd
-from spa_lite.utils.progress import progress as tqdm
 
 from spa_lite.embodied.bc import (BCConfig, FeatureConfig, bc_dataset, demo_embeddings, state_scale,
-                                  encoder_fingerprint, policy_from, train_policies)
+                                  encoder_fingerprint, policy_from)
 from spa_lite.embodied.demos import DEMO_ROOT, MAX_PATH_LENGTH, DemoConfig, collect_demos, load_demos
 from spa_lite.embodied.envs import CAMERAS
-from spa_lite.embodied.engine import (LazyPool, PairStore, episode_seeds, frozen_encoder,  # noqa: F401
+from spa_lite.embodied.engine import (PairStore, Prepared, episode_seeds, frozen_encoder,  # noqa: F401
                                       method_name, parse_seeds,  # (the shared helpers: re-exported here)
-                                      score_snapshots, snapshot_epochs)
+                                      run_units, snapshot_epochs)
 from spa_lite.embodied.budgets import check_seed_spacing, get_budget, record_params, score_rule_text
 from spa_lite.embodied.results import episode_frame, result_row, task_means, to_frame
 from spa_lite.embodied.stats import method_intervals
@@ -202,70 +200,61 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
     check_demos(cfg, [t for t in cfg.tasks if not all(store.exists(t, s) for s in cfg.seeds)],
                 demo_root, progress=progress)
     out.mkdir(parents=True, exist_ok=True)
-    fc = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
+    fc0 = FeatureConfig(obs_mode=cfg.obs_mode, history=cfg.history, proprio=cfg.proprio)
     bcc = BCConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
-    pairs: dict[tuple[str, int], dict] = {}  # (task, seed) → {"row", "episodes", "demo_seeds"}
     timings: dict[str, float] = {}
     key = "success_final" if cfg.success == "final" else "success_any"
-    with LazyPool(cfg.workers) as workers:
+
+    def loaded(k, rec):
+        if cfg.score == "max" and "scored_epoch" not in rec:
+            raise ValueError(f"out_dir={str(out)!r}: {store.path(k[0], k[-1]).name} predates per-episode results of "
+                             f"the scored evaluation (score='max'); use a new out_dir")
+        return rec
+
+    def prepare(task, _views) -> Prepared:
+        dcfg = _demo_config(cfg, task, size, pixels=cfg.obs_mode == "pixels")
         try:
-            for task in tqdm(cfg.tasks, desc=f"tasks [{cfg.method}]", disable=not progress):
-                done, todo = store.split(task, cfg.seeds)
-                for (_, seed), rec in done.items():
-                    if cfg.score == "max" and "scored_epoch" not in rec:
-                        raise ValueError(f"out_dir={str(out)!r}: {store.path(task, seed).name} predates per-episode "
-                                         f"results of the scored evaluation (score='max'); use a new out_dir")
-                pairs.update(done)
-                if not todo:
-                    continue
-                t0 = time.time()
-                dcfg = _demo_config(cfg, task, size, pixels=cfg.obs_mode == "pixels")
-                try:
-                    demos = load_demos(dcfg, root=demo_root, progress=progress)
-                except RuntimeError:  # check_demos passed, yet the rendered run kept too few
-                    raise ValueError(_demos_failed(dcfg, demo_root)) from None
-                emb = None
-                if encoder is not None:
-                    cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
-                    emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
-                if cfg.state_noise > 0:
-                    scale = state_scale(demos)
-                    if cfg.state_noise_dims is not None:
-                        if len(cfg.state_noise_dims) != len(scale):
-                            raise ValueError(f"state_noise_dims has {len(cfg.state_noise_dims)} values; allowed: one "
-                                             f"per state dimension ({len(scale)})")
-                        scale = tuple(s * m for s, m in zip(scale, cfg.state_noise_dims))
-                    fc = dataclasses.replace(fc, state_noise=cfg.state_noise, state_scale=scale)
-                x, y = bc_dataset(fc, demos, emb)
-                timings[f"{task}/demos_features_s"] = round(time.time() - t0, 2)
-                pool = workers.get()
-                t1 = time.time()
-                trained = train_policies(x, y, bcc, todo, keep_epochs=snapshot_epochs(cfg.epochs, cfg.eval_every),
-                                         pool=pool, progress=progress, desc=f"bc {task} seeds {todo}",
-                                         device=cfg.device)
-                timings[f"{task}/bc_s"] = round(time.time() - t1, 2)
-                kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
-                          camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render, device=cfg.device)
+            demos = load_demos(dcfg, root=demo_root, progress=progress)
+        except RuntimeError:  # check_demos passed, yet the rendered run kept too few
+            raise ValueError(_demos_failed(dcfg, demo_root)) from None
+        emb = None
+        if encoder is not None:
+            cache = Path(demo_root) / dcfg.cache_key() / f"features_{fp_before}.pt"
+            emb = demo_embeddings(encoder, demos, cache=cache, progress=progress)
+        fc = fc0
+        if cfg.state_noise > 0:
+            scale = state_scale(demos)
+            if cfg.state_noise_dims is not None:
+                if len(cfg.state_noise_dims) != len(scale):
+                    raise ValueError(f"state_noise_dims has {len(cfg.state_noise_dims)} values; allowed: one "
+                                     f"per state dimension ({len(scale)})")
+                scale = tuple(s * m for s, m in zip(scale, cfg.state_noise_dims))
+            fc = dataclasses.replace(fc, state_noise=cfg.state_noise, state_scale=scale)
+        x, y = bc_dataset(fc, demos, emb)
+        kw = dict(task=task, features=fc, encoder=cfg.encoder if encoder is not None else None, size=size,
+                  camera=cfg.camera, horizon=cfg.horizon, fast_render=cfg.fast_render, device=cfg.device)
 
-                def roll_out(policy_config, policy_state, eps, desc, kw=kw, pool=pool):
-                    policy = policy_from(policy_config, policy_state)  # periodic snapshots (VC-1), then the last
-                    return run_episodes(policy_spec(policy, **kw), eps, pool=pool, progress=progress, desc=desc)
+        def roll_out(policy_config, policy_state, eps, desc, pool):
+            policy = policy_from(policy_config, policy_state)  # periodic snapshots (VC-1), then the last
+            return run_episodes(policy_spec(policy, **kw), eps, pool=pool, progress=progress, desc=desc)
 
-                for r in score_snapshots(trained, todo, cfg.episodes, roll_out, lambda res: sum(e[key] for e in res),
-                                         cfg.score, task):
-                    best, curve, seed = r["best"], r["curve"], r["seed"]
-                    row = result_row(task, cfg.method, seed, best["value"], cfg.episodes, note=cfg.note())
-                    record = {
-                        "row": row, **store.stamp(task), "bc_loss": r["train"]["losses"],
-                        "curve": [{"epoch": c["epoch"], "success_rate": 100.0 * c["value"] / cfg.episodes}
-                                  for c in curve],
-                        "scored_epoch": best["epoch"], "episodes": best["episodes"],
-                        "episodes_last_epoch": None if best is curve[-1] else curve[-1]["episodes"],
-                        "wall_s": r["wall_s"],
-                        "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
-                    pairs[(task, seed)] = store.save(task, seed, record)
-        finally:
-            close_cached()
+        def record(r, _view):
+            best, curve = r["best"], r["curve"]
+            return {
+                "row": result_row(task, cfg.method, r["seed"], best["value"], cfg.episodes, note=cfg.note()),
+                **store.stamp(task), "bc_loss": r["train"]["losses"],
+                "curve": [{"epoch": c["epoch"], "success_rate": 100.0 * c["value"] / cfg.episodes} for c in curve],
+                "scored_epoch": best["epoch"], "episodes": best["episodes"],
+                "episodes_last_epoch": None if best is curve[-1] else curve[-1]["episodes"],
+                "wall_s": r["wall_s"],
+                "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
+
+        return Prepared(x, y, bcc, snapshot_epochs(cfg.epochs, cfg.eval_every), roll_out,
+                        lambda res: sum(e[key] for e in res), record, task, f"bc {task} seeds {cfg.seeds}")
+
+    pairs = run_units(store, [(t, None) for t in cfg.tasks], cfg.seeds, cfg.episodes, cfg.score, cfg.workers,
+                      prepare, device=cfg.device, progress=progress, desc=f"tasks [{cfg.method}]",
+                      close=close_cached, loaded=loaded, timings=timings)
     unchanged = None
     if encoder is not None:
         unchanged = encoder_fingerprint(encoder) == fp_before

@@ -5,10 +5,10 @@ A suite module has either
 - ``suite()`` returning a :class:`~spa_lite.embodied.suites.base.Suite` (env, expert and demos, proprioception,
   score rule, horizons, budgets): the CortexBench behaviour-cloning engine (:mod:`spa_lite.embodied.cortexbench_eval`)
   then trains, rolls out, scores, resumes and compares it with its state ceiling (DMControl, Adroit, TriFinger); or
-- ``engine()`` returning an :class:`~spa_lite.embodied.suites.base.Engine`: a suite with an engine of its own around
-  the shared train-then-roll-out step (:mod:`spa_lite.embodied.engine`) — Meta-World (VC-1's protocol; its
-  committed records' identity is that engine's), Franka Kitchen (R3M's protocol over task × view units) and
-  Meta-World with the diffusion policy.
+- ``engine()`` returning an :class:`~spa_lite.embodied.suites.base.Engine`: a suite with its own preparation
+  around the one resumable loop (:func:`spa_lite.embodied.engine.run_units`) — Meta-World (VC-1's protocol; its
+  committed records' identity is its config's), Franka Kitchen (R3M's protocol over task × view units) — or its
+  own trainer (Meta-World with the diffusion policy).
 
 Adding a suite is one module here and one line in :data:`REGISTRY`; ``spa-lite eval NAME`` (one config tree, the
 same flags for every suite) then runs it. :func:`register` adds one at run time (a test's toy suite, or a user's).
