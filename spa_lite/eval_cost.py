@@ -6,7 +6,7 @@ a budget that evaluates every N epochs and keeps the maximum repeats the rollout
 counted at its full horizon: an upper bound, since a success ends an episode early. The FLOPs are one
 frozen forward of the encoder at its family's input size, counted by ``torch.utils.flop_counter`` on
 the meta device (matmuls and convolutions: a lower bound on the work). GPU time is
-FLOPs / (dense bf16 peak × MFU) with :data:`spa_lite.budget.GPU_PEAK` and ``DEFAULT_MFU``: a projection,
+FLOPs / (dense bf16 peak × MFU) with :data:`spa_lite.gpu_cost.GPU_PEAK` and ``DEFAULT_MFU``: a projection,
 never a measurement, and only the encoder's share (simulation, rendering and policy training run on
 CPUs and are not in it).
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from spa_lite.budget import DEFAULT_MFU, GPU_PEAK
+from spa_lite.gpu_cost import DEFAULT_MFU, GPU_PEAK
 from spa_lite.utils.paths import REPO_ROOT
 
 DOC = REPO_ROOT / "docs" / "encoder_costs.md"

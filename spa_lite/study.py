@@ -6,7 +6,7 @@ each), ``default`` is the study's budget on a 2-core CPU (about an hour: the dow
 the encoders shipped with the kit, :mod:`spa_lite.zoo`), ``full`` every arm with seeds and the embodied
 stage at its default budget (hours), ``paper`` the ViT-B SPA at the paper's sizes
 for a CUDA machine (``--estimate`` prints its GPU-hours per pre-training point from counted FLOPs,
-:mod:`spa_lite.budget`). A rerun skips finished stages
+:mod:`spa_lite.gpu_cost`). A rerun skips finished stages
 (see :func:`spa_lite.sweep.execute_point`), and the notebooks' caches (datasets, run
 folders with checkpoints, per-seed probe results, per-(task, seed) rollouts) make an
 interrupted stage resume where it stopped.
@@ -175,10 +175,10 @@ def pretrain_points(budget: str) -> dict[str, dict[str, Any]]:
 
 
 def estimate_table(budget: str = "paper", recount: bool = False, mfu: float | None = None):
-    """GPU-hours per pre-training point of ``budget`` from counted FLOPs (:mod:`spa_lite.budget`)."""
+    """GPU-hours per pre-training point of ``budget`` from counted FLOPs (:mod:`spa_lite.gpu_cost`)."""
     import pandas as pd
 
-    from spa_lite import budget as B
+    from spa_lite import gpu_cost as B
 
     mfu = B.DEFAULT_MFU if mfu is None else mfu
     pts = pretrain_points(budget)
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.estimate:
             import pandas as pd
 
-            from spa_lite import budget as B
+            from spa_lite import gpu_cost as B
 
             table = estimate_table(args.budget, recount=args.recount, mfu=args.mfu)
             mfu = B.DEFAULT_MFU if args.mfu is None else args.mfu

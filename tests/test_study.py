@@ -65,7 +65,7 @@ def test_the_paper_budget_is_the_vit_b_spa_at_the_papers_sizes_on_cuda_with_bf16
 
 
 def test_counted_flops_are_linear_in_the_batch_and_grow_with_the_volume():
-    from spa_lite.budget import count_step_flops
+    from spa_lite.gpu_cost import count_step_flops
 
     kw = dict(views=2, size=32, img_size=32)
     one, two = (count_step_flops("spa", "tiny", batch_size=b, **kw) for b in (1, 2))
@@ -80,7 +80,7 @@ def test_counted_flops_are_linear_in_the_batch_and_grow_with_the_volume():
 def test_gpu_hours_match_a_hand_computation_and_the_estimate_table(capsys):
     import pytest as pt
 
-    from spa_lite.budget import GPU_PEAK, RECORDED, gpu_hours
+    from spa_lite.gpu_cost import GPU_PEAK, RECORDED, gpu_hours
     from spa_lite.study import estimate_table, main
 
     # 1e12 FLOP/sample x 16 samples/step x 1000 steps = 1.6e16 FLOP; H100 at 50 %: 494.5e12 FLOP/s
