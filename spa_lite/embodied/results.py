@@ -116,7 +116,7 @@ def read_comparison(folder: str | Path, r: dict | None = None) -> dict:
     ``{"methods": {m: {"mean": iv, "tasks": {task: estimate}}}, "ceiling": m | None, "differences":
     [{"a", "b", "difference": iv, "verdict", "p_holm"}], "score": str, "budget": str}``.
 
-    Two schemas exist (issue 28 merges the engines): the Meta-World / kitchen / diffusion comparison
+    Two schemas exist, read into this one shape: the Meta-World / kitchen / diffusion comparison
     (``methods`` with per-task intervals) and the CortexBench suites' (``per_task`` means, ``intervals``).
     ``r``: the file's contents when the caller has read it already."""
     folder = Path(folder)
