@@ -73,13 +73,14 @@ def comparison_frame(cmp: dict) -> pd.DataFrame:
 
     The share is (method − random init) / (ceiling − random init) of the mean score: 0 at random init, 1 at
     the state ceiling (issue 30's ratio, which makes suites comparable); "no range" where the paired ceiling −
-    random init difference does not exclude 0."""
+    random init difference does not exclude 0, "n/a" where none was recorded."""
     methods = cmp["methods"]
     rnd, ceil = random_of(methods), cmp["ceiling"]
     tasks = list(next(iter(methods.values()))["tasks"])
     # a ceiling that does not resolve from random init leaves no range to share: the ratio would divide by noise
     span_iv = paired_of(cmp, ceil, rnd) if rnd and ceil else None
     no_range = span_iv is not None and not _resolved(span_iv)
+    unknown = rnd and ceil and span_iv is None
     rows = []
     for m, d in methods.items():
         row = {"method": "state ceiling" if m == ceil else m, "mean [95 %]": _iv(d["mean"])}
@@ -87,8 +88,8 @@ def comparison_frame(cmp: dict) -> pd.DataFrame:
             row[t] = _num(d["tasks"].get(t))
         diff = paired_of(cmp, m, rnd) if rnd and m not in (rnd, ceil) else None
         row["− random init [95 %]"] = (_iv(diff) + (" *" if _resolved(diff) else "")) if diff else "-"
-        if rnd and ceil and m != ceil and no_range:
-            row["share of range"] = "no range"
+        if rnd and ceil and m != ceil and (no_range or unknown):
+            row["share of range"] = "no range" if no_range else "n/a"
         elif rnd and ceil and m != ceil:
             span = methods[ceil]["mean"]["estimate"] - methods[rnd]["mean"]["estimate"]
             row["share of range"] = _num((d["mean"]["estimate"] - methods[rnd]["mean"]["estimate"]) / span, 2) \
@@ -129,7 +130,7 @@ def embodied_section(root: Path) -> list[str]:
              "(`*`: its interval excludes 0, before any multiplicity correction — the pairwise table below says "
              "where a Holm correction was applied); `share of range` is (method − random init) / (ceiling − random "
              "init), \"no range\" where the ceiling's paired difference from random init does not exclude 0 (the ratio "
-             "would divide by noise). Every row's encoder reads [CLS] unless its name carries a readout.", ""]
+             "would divide by noise), \"n/a\" where that difference was not recorded. Every row's encoder reads [CLS] unless its name carries a readout.", ""]
     folders = [(FIG6_EMBODIED, FIG6_TITLE, "python scripts/fig6_zoo.py")]
     folders += [(f"data/reported/{f}", what, cmd) for f, what, cmd in reported_index(root)]
     folders.append(("data/reported/bc_decoded", "Meta-World BC on the positive controls' [CLS] and decoded "

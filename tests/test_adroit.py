@@ -1,5 +1,6 @@
 """Adroit (CortexBench's pen / relocate on gymnasium-robotics v1): camera, determinism, horizons, end and success rules."""
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -223,25 +224,36 @@ def test_paired_outcomes_match_a_hand_count():
     assert (out["successes_a"], out["successes_b"], out["both"], out["b_only"], out["a_only"]) == (3, 5, 2, 3, 1)
     assert out["mcnemar_exact_p"] == pytest.approx(0.625) and (out["drops_a"], out["drops_b"]) == (2, 1)
     assert out["return_difference"] == pytest.approx((12 - 4) / 6)
+    from scipy.stats import wilcoxon
+
+    assert out["return_wilcoxon_p"] == pytest.approx(wilcoxon([4, 4, 4, 0, 0, -4]).pvalue)  # b − a, zeros dropped
+    with pytest.raises(ValueError, match=r"b\['success'\] has shape \(1,\)"):
+        paired_outcomes(a, {**b, "success": [1]})
     same = paired_outcomes(a, a)
     assert same["mcnemar_exact_p"] == 1.0 and same["return_wilcoxon_p"] == 1.0 and same["b_only"] == 0
     with pytest.raises(ValueError, match="the same starts"):
         paired_outcomes(a, {"returns": [1.0]})
 
 
-def test_experts_compare_cli_pairs_the_shipped_pen_expert_with_itself(tmp_path, capsys):
-    """``experts compare`` of the shipped pen expert against itself: the same starts give no discordant start,
-    the saved JSON is what it printed, and a missing --against is refused naming it."""
+def test_experts_compare_cli_pairs_two_experts_on_their_cards_starts(tmp_path, capsys):
+    """``experts compare``: --out's expert is a and --against's is b, each replaying its own card's first
+    starts; an expert against itself has no discordant start; the saved JSON is what it printed; a missing
+    --against is refused naming it."""
     import json
 
     from spa_lite.embodied import experts
 
+    first = Path(__file__).resolve().parents[1] / "data" / "reported" / "experts_pen_v1"  # the first pen expert, kept as an experts folder
     save = tmp_path / "cmp.json"
-    assert experts.main(["compare", "--suite", "adroit", "--task", "pen", "--against", str(experts.DEFAULT_OUT),
+    assert experts.main(["compare", "--suite", "adroit", "--task", "pen", "--against", str(first),
                          "--episodes", "2", "--save", str(save), "--no-progress"]) == 0
     got = json.loads(save.read_text())
-    assert got["episodes"] == 2 and got["b_only"] == got["a_only"] == 0 and got["return_difference"] == 0.0
-    assert json.loads(capsys.readouterr().out) == got
+    assert json.loads(capsys.readouterr().out) == got and got["episodes"] == 2
+    for side, folder in (("a", experts.DEFAULT_OUT), ("b", first)):
+        card = experts.read_card("adroit", "pen", folder)["evaluation"]["returns"][:2]
+        assert got[f"return_mean_{side}"] == pytest.approx(np.mean(card), abs=0.05), side
+    same = experts.compare_experts("adroit", "pen", first, first, episodes=2, progress=False)
+    assert same["b_only"] == same["a_only"] == 0 and same["return_difference"] == 0.0
     assert experts.main(["compare", "--suite", "adroit", "--task", "pen"]) == 2
     assert "--against is required" in capsys.readouterr().err
 

@@ -185,3 +185,46 @@ def test_a_suite_with_its_own_engine_is_one_registration(tmp_path):
             eval_cli.run("own", eval_cli.parse(["own", "--demos", "4", "--out", str(tmp_path / "p")])[1])
     finally:
         suites.unregister("own")
+
+
+def test_the_own_engine_suites_dispatch_to_their_comparisons(monkeypatch, tmp_path):
+    """``spa-lite eval metaworld|kitchen|diffusion`` call Meta-World's, Kitchen's and the diffusion policy's own
+    comparison with the encoders, folder, budget, ceiling and sizes; Meta-World's smoke budget runs its quick task."""
+    from spa_lite.embodied import compare, diffusion, eval_cli, kitchen_eval
+    from spa_lite.embodied.suites.metaworld import SMOKE_TASK
+
+    calls = {}
+
+    def spy(name):
+        def run(encoders, out, budget="default", *a, **kw):
+            calls[name] = (list(encoders), Path(out), budget, kw)
+        return run
+
+    monkeypatch.setattr(compare, "run_comparison", spy("metaworld"))
+    monkeypatch.setattr(kitchen_eval, "run_kitchen_comparison", spy("kitchen"))
+    monkeypatch.setattr(diffusion, "run_dp_comparison", spy("diffusion"))
+    for suite, argv in (("metaworld", ["--budget", "smoke"]), ("kitchen", ["--episodes", "3", "--no-ceiling"]),
+                        ("diffusion", ["--tasks", "reach", "--episodes", "2"])):
+        out = tmp_path / suite
+        eval_cli.run(suite, eval_cli.parse([suite, "--encoder", "random:tiny", "--out", str(out), *argv])[1])
+        encoders, folder, budget, kw = calls[suite]
+        assert encoders == ["random:tiny"] and folder == out, suite
+    assert calls["metaworld"][2] == "smoke" and calls["metaworld"][3]["tasks"] == SMOKE_TASK
+    assert calls["kitchen"][3]["episodes"] == 3 and calls["kitchen"][3]["ceiling"] is False
+    assert calls["diffusion"][3]["tasks"] == "reach" and calls["diffusion"][3]["ceiling"] is True
+
+
+def test_a_cortexbench_suite_runs_under_its_registry_name(tmp_path):
+    """A Suite registered under another name than its own runs under the registry's name; an unknown name is
+    refused listing the CortexBench engine's suites only."""
+    suites.register("toy2", toy_suite)
+    try:
+        eng = suites.get_engine("toy2")
+        assert eng.name == "toy2"
+        s = eng.compare(["control:pixels8"], tmp_path / "c", "smoke", False, tmp_path, False, workers=1)
+        assert set(s["mean"]) == {"control-pixels8"}
+        with pytest.raises(ValueError, match=r"suite='nosuch'.*dmc.*toy2") as e:
+            get_suite("nosuch")
+        assert "kitchen" not in str(e.value) and "metaworld" not in str(e.value)
+    finally:
+        suites.unregister("toy2")

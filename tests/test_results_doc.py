@@ -33,16 +33,20 @@ def test_both_result_schemas_read_alike(tmp_path):
     methods = {"random-tiny": _iv(20.0, 10.0, 30.0), "zoo-x": _iv(50.0, 40.0, 60.0),
                "state-oracle": _iv(80.0, 70.0, 90.0)}
     diff = [{"a": "random-tiny", "b": "zoo-x", "difference": _iv(-30.0, -40.0, -1e-12), "verdict": "v"}]
+    span = _iv(60.0, 45.0, 75.0)  # ceiling − random init, resolved
     (a / "result.json").write_text(json.dumps({
         "budget": {"name": "default"}, "pixel_methods": ["random-tiny", "zoo-x"], "ceiling": "state-oracle",
         "score_rule": "last epoch", "differences": diff,
+        "gap_to_ceiling": {"random-tiny": {"difference": span, "verdict": "v"},
+                           "zoo-x": {"difference": _iv(30.0, 20.0, 40.0), "verdict": "v"}},
         "methods": {m: {"mean": iv, "tasks": {"t1": iv}} for m, iv in methods.items()}}))
     b = tmp_path / "cortexbench"
     b.mkdir()
     (b / "result.json").write_text(json.dumps({
         "budget": "default", "score": "last epoch", "per_task": {m: {"t1": {"mean": iv["estimate"]}}
                                                                  for m, iv in methods.items()},
-        "intervals": {"methods": methods, "differences": diff}}))
+        "intervals": {"methods": methods, "differences": diff + [
+            {"a": "random-tiny", "b": "state-oracle", "difference": _iv(-60.0, -75.0, -45.0), "verdict": "v"}]}}))
     fa, fb = (rd.comparison_frame(rd.read_comparison(d)) for d in (a, b))
     assert fa.equals(fb)
     row = fa.set_index("method").loc["zoo-x"]
@@ -50,12 +54,19 @@ def test_both_result_schemas_read_alike(tmp_path):
     # the paired difference is turned round to zoo-x − random init; a bound 1e-12 from 0 touches it
     assert row["− random init [95 %]"] == "30.0 [0.0, 40.0]"
     assert fa.set_index("method").loc["state ceiling", "share of range"] == "-"
-    # a ceiling whose paired difference from random init touches 0 leaves no range to share
-    cmp = rd.read_comparison(a)
-    cmp["differences"] = diff + [{"a": "random-tiny", "b": "state-oracle", "difference": _iv(-60.0, -70.0, 5.0)}]
-    assert rd.comparison_frame(cmp).set_index("method").loc["zoo-x", "share of range"] == "no range"
-    cmp["differences"][-1]["difference"] = _iv(-60.0, -70.0, -50.0)
-    assert rd.comparison_frame(cmp).set_index("method").loc["zoo-x", "share of range"] == "0.50"
+    # a ceiling whose paired difference from random init touches 0 leaves no range to share, in either schema
+    for d in (a, b):
+        cmp = rd.read_comparison(d)
+        if "ceiling_gaps" in cmp:
+            cmp["ceiling_gaps"]["random-tiny"] = _iv(60.0, -5.0, 70.0)
+        else:
+            cmp["differences"][-1]["difference"] = _iv(-60.0, -70.0, 5.0)
+        shares = rd.comparison_frame(cmp).set_index("method")["share of range"]
+        assert shares["zoo-x"] == shares["random-tiny"] == "no range" and shares["state ceiling"] == "-"
+        # and where that difference was never recorded, no ratio is printed
+        cmp.pop("ceiling_gaps", None)
+        cmp["differences"] = diff
+        assert rd.comparison_frame(cmp).set_index("method").loc["zoo-x", "share of range"] == "n/a"
 
 
 def test_neither_schema_is_named(tmp_path):

@@ -46,7 +46,7 @@ from spa_lite.embodied.rollout import cached_encoder, close_process_cached, map_
 from spa_lite.embodied.engine import (PairStore, Prepared, episode_seeds, frozen_encoder, method_name, parse_seeds,
                                       run_units, snapshot_epochs)
 from spa_lite.utils.seed import PAPER_SEEDS
-from spa_lite.embodied.suites import Engine, Suite, SuiteBudget, cortexbench_names, get_suite
+from spa_lite.embodied.suites import Engine, Suite, SuiteBudget, get_suite, suite_names
 from spa_lite.utils.device import module_device, resolve_device
 from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_csv, atomic_write_json
@@ -232,7 +232,7 @@ def _env(suite: str, task: str, horizon: int):
 
 
 def close_cached_envs() -> None:
-    for s in cortexbench_names():
+    for s in suite_names():  # an uncached name is a no-op; no suite is built
         close_process_cached(s)
 
 
@@ -540,14 +540,15 @@ def compare(suite: str, encoders, out_dir: str | Path, budget: str = "default", 
 
 
 def engine(suite: str) -> Engine:
-    """How ``spa-lite eval`` runs a suite of this engine (:func:`spa_lite.embodied.suites.get_engine`)."""
-    s = get_suite(suite)
+    """How ``spa-lite eval`` runs a suite of this engine (:func:`spa_lite.embodied.suites.get_engine`), by its
+    registry name."""
+    get_suite(suite)  # a suite of this engine, or refused naming the allowed ones
 
     def run(encoders, out, budget, ceiling, demo_root, progress, **sizes):
-        return compare(s.name, encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress,
+        return compare(suite, encoders, out, budget, ceiling=ceiling, demo_root=demo_root, progress=progress,
                        **sizes)
 
-    return Engine(s.name, lambda: SuiteEvalConfig, run, __name__)
+    return Engine(suite, lambda: SuiteEvalConfig, run, __name__)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -219,7 +219,7 @@ class Prepared:
     value: Callable[[list[dict]], float]  # outcomes → what the running maximum compares
     record: Callable[[dict, Any], dict]  # (score_snapshots' item, view) → the record, stamped by the store
     label: str  # the unit in bars and timings
-    train_desc: str  # the training bar
+    train_desc: str  # the training bar (the seeds trained are appended)
 
 
 def run_units(store: PairStore, units: Sequence[tuple[str, Sequence[str] | None]], seeds: list[int], episodes: int,
@@ -244,12 +244,13 @@ def run_units(store: PairStore, units: Sequence[tuple[str, Sequence[str] | None]
                     continue
                 t0 = time.time()
                 p = prepare(task, views)
-                pool = lazy.get()
+                prepared_s = time.time() - t0
+                pool = lazy.get()  # started once, after the first unit's demos (not in any unit's timing)
                 t1 = time.time()
                 trained = train_policies(p.x, p.y, p.bc, todo, keep_epochs=p.keep_epochs, pool=pool,
-                                         progress=progress, desc=p.train_desc, device=device)
+                                         progress=progress, desc=f"{p.train_desc} seeds {todo}", device=device)
                 if timings is not None:
-                    timings[f"{p.label}/prepare_s"] = round(t1 - t0, 2)
+                    timings[f"{p.label}/prepare_s"] = round(prepared_s, 2)
                     timings[f"{p.label}/bc_s"] = round(time.time() - t1, 2)
 
                 def roll_out(policy_config, policy_state, eps, bar, p=p, pool=pool):

@@ -100,7 +100,7 @@ def _tree():
     """The config tree: one :class:`EvalArgs` subcommand per suite, and tyro's settings for it."""
     import tyro
 
-    names = tuple(adapters())
+    names = suite_names()  # nothing built: the help lines are the modules' docstrings
     tree = tyro.extras.subcommand_type_from_defaults({n: EvalArgs() for n in names},
                                                      descriptions={n: describe(n) for n in names})
     return names, Annotated[tree, tyro.conf.arg(name="")], (tyro.conf.UseAppendAction, tyro.conf.OmitArgPrefixes)

@@ -496,6 +496,11 @@ def paired_outcomes(a: dict, b: dict) -> dict:
     ra, rb = np.asarray(a["returns"], float), np.asarray(b["returns"], float)
     if ra.shape != rb.shape or ra.size == 0:
         raise ValueError(f"a has {ra.size} episodes and b {rb.size}; allowed: the same non-zero number (the same starts)")
+    for k in ("success", "dropped"):
+        for name, ev in (("a", a), ("b", b)):
+            if k in ev and np.shape(ev[k]) != ra.shape:
+                raise ValueError(f"{name}[{k!r}] has shape {np.shape(ev[k])}; allowed: one value per episode "
+                                 f"({ra.size}), as its returns")
     d = rb - ra
     out = {"episodes": int(ra.size), "return_mean_a": float(ra.mean()), "return_mean_b": float(rb.mean()),
            "return_difference": float(d.mean()),
@@ -587,6 +592,8 @@ class CompareCmd(_ExpertArgs):
 
     against: str = ""
     """the other experts folder (its expert is b, --out's is a)"""
+    episodes: int = 50
+    """evaluation starts, EVAL_SEED_BASE + k (a card's: 50)"""
     save: str | None = None
     """also write the comparison to this JSON file"""
 

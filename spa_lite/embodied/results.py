@@ -114,7 +114,8 @@ def result_schema(r: dict) -> str | None:
 def read_comparison(folder: str | Path, r: dict | None = None) -> dict:
     """One comparison folder's ``result.json`` in one shape, whichever engine wrote it:
     ``{"methods": {m: {"mean": iv, "tasks": {task: estimate}}}, "ceiling": m | None, "differences":
-    [{"a", "b", "difference": iv, "verdict", "p_holm"}], "score": str, "budget": str}``.
+    [{"a", "b", "difference": iv, "verdict", "p_holm"}], "score": str, "budget": str}``, and for the comparison
+    schema ``"ceiling_gaps": {m: iv}`` (the paired ceiling − m difference of each pixel method).
 
     Two schemas exist, read into this one shape: the Meta-World / kitchen / diffusion comparison
     (``methods`` with per-task intervals) and the CortexBench suites' (``per_task`` means, ``intervals``).
@@ -134,6 +135,9 @@ def read_comparison(folder: str | Path, r: dict | None = None) -> dict:
         out["ceiling"] = r.get("ceiling")
         out["score"] = r.get("score_rule", "success rate (%)")
         out["differences"] = r.get("differences", [])
+        # the paired ceiling − method differences (the comparison keeps them apart from the pixel methods' pairs)
+        out["ceiling_gaps"] = {m: g["difference"] for m, g in (r.get("gap_to_ceiling") or {}).items()
+                               if isinstance(g, dict) and "difference" in g}
     elif kind == "cortexbench":
         means = r["intervals"]["methods"]
         out["methods"] = {m: {"mean": means[m], "tasks": {t: v["mean"] for t, v in r["per_task"][m].items()}}
@@ -155,8 +159,15 @@ def random_of(methods) -> str | None:
 
 
 def paired_of(cmp: dict, a: str, b: str) -> dict | None:
-    """The paired difference a − b from the recorded differences (either orientation); what does not depend on
-    the orientation (``p_value``, ``n_units``, ``level``, ...) is kept."""
+    """The paired difference a − b from the recorded differences (either orientation), or from the ceiling gaps
+    when one of them is the ceiling; what does not depend on the orientation (``p_value``, ``n_units``,
+    ``level``, ...) is kept."""
+    gaps = cmp.get("ceiling_gaps") or {}
+    if a == cmp.get("ceiling") and b in gaps:
+        return gaps[b]
+    if b == cmp.get("ceiling") and a in gaps:
+        iv = gaps[a]
+        return {**iv, "estimate": -iv["estimate"], "lo": -iv["hi"], "hi": -iv["lo"]}
     for d in cmp["differences"]:
         if (d["a"], d["b"]) == (a, b):
             return d["difference"]

@@ -250,7 +250,7 @@ def run_embodied(cfg: EmbodiedConfig, out_dir: str | Path, demo_root: str | Path
                 "demo_seeds": [int(d["episode_seed"]) for d in demos], "environment": environment_info()}
 
         return Prepared(x, y, bcc, snapshot_epochs(cfg.epochs, cfg.eval_every), roll_out,
-                        lambda res: sum(e[key] for e in res), record, task, f"bc {task} seeds {cfg.seeds}")
+                        lambda res: sum(e[key] for e in res), record, task, f"bc {task}")
 
     pairs = run_units(store, [(t, None) for t in cfg.tasks], cfg.seeds, cfg.episodes, cfg.score, cfg.workers,
                       prepare, device=cfg.device, progress=progress, desc=f"tasks [{cfg.method}]",

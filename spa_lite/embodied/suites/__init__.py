@@ -80,6 +80,8 @@ def describe(name: str) -> str:
 
 def get_suite(name: str) -> Suite:
     """The :class:`Suite` of a suite the CortexBench engine runs; a suite with its own engine is refused, naming it."""
+    if name not in suite_names():
+        check_choice("suite", name, cortexbench_names())
     built = _built(name)
     if not isinstance(built, Suite):
         raise ValueError(f"suite={name!r} runs its own engine ({built.engine}), not the CortexBench one; allowed: "
@@ -95,7 +97,7 @@ def get_engine(name: str) -> Engine:
         return built
     from spa_lite.embodied import cortexbench_eval  # the engine imports this registry: loaded on call
 
-    return cortexbench_eval.engine(built.name)
+    return cortexbench_eval.engine(name)
 
 
 __all__ = ["REGISTRY", "Suite", "SuiteBudget", "Engine", "get_suite", "get_engine", "register", "unregister",
