@@ -114,3 +114,77 @@ def test_lazy_pool_starts_no_processes_for_one_worker_or_until_asked(monkeypatch
         p = w.get()
         assert w.get() is p and started == [2]
     assert started == [2, "closed", "joined"] and w.pool is None
+
+
+def _unit_prepare(calls, episodes_of):
+    """A fake suite: a tiny real BC dataset, rollouts whose outcome is a function of (epoch kept, episode seed)."""
+    import torch
+
+    from spa_lite.embodied.bc import BCConfig
+    from spa_lite.embodied.engine import Prepared
+
+    def prepare(task, views):
+        calls.append((task, None if views is None else tuple(views)))
+        x, y = torch.randn(16, 3, generator=torch.Generator().manual_seed(0)), torch.zeros(16, 2)
+
+        def roll_out(policy_config, policy_state, eps, desc, pool):
+            return [{"episode_seed": e, "success": episodes_of(e)} for e in eps]
+
+        def record(r, view):
+            return {"row": {"task": task, "view": view, "seed": r["seed"]}, **store_of[0].stamp(task),
+                    "scored_epoch": r["best"]["epoch"], "episodes": r["best"]["episodes"]}
+
+        return Prepared(x, y, BCConfig(epochs=4, batch_size=8), [2], roll_out, lambda res: sum(e["success"] for e in res),
+                        record, task, f"bc {task}")
+
+    store_of = []
+    return prepare, store_of
+
+
+def test_run_units_writes_a_record_per_view_resumes_and_closes(tmp_path):
+    """The one BC loop: a unit with views writes its one training's record under every view; a finished unit
+    is read (through ``loaded``) without preparing it again; ``close`` runs even when a unit fails; the timings
+    name each run unit."""
+    from spa_lite.embodied.engine import run_units
+
+    calls, closed, timings = [], [], {}
+    prepare, store_of = _unit_prepare(calls, lambda e: e % 2 == 0)
+    store = PairStore(tmp_path, {"a": 1})
+    store_of.append(store)
+    units = [("t", None), ("k", ["left", "right"])]
+    pairs = run_units(store, units, [100, 200], 3, "last", 1, prepare, progress=False,
+                      close=lambda: closed.append(1), timings=timings)
+    assert set(pairs) == {("t", 100), ("t", 200), ("k", "left", 100), ("k", "right", 100), ("k", "left", 200),
+                          ("k", "right", 200)}
+    assert pairs[("k", "left", 100)]["row"]["view"] == "left" and pairs[("k", "right", 100)]["row"]["view"] == "right"
+    assert pairs[("k", "left", 200)]["episodes"] == pairs[("k", "right", 200)]["episodes"]  # one training, two records
+    assert [e["episode_seed"] for e in pairs[("t", 200)]["episodes"]] == [200, 201, 202]
+    assert pairs[("t", 100)]["scored_epoch"] == 4 and calls == [("t", None), ("k", ("left", "right"))]
+    assert closed == [1] and set(timings) == {"t/prepare_s", "t/bc_s", "k/prepare_s", "k/bc_s"}
+    before = {p.name: p.read_text() for p in (tmp_path / "pairs").iterdir()}
+    seen = []
+    again = run_units(store, units, [100, 200], 3, "last", 1, prepare, progress=False,
+                      loaded=lambda k, r: seen.append(k) or r)
+    assert again == pairs and len(calls) == 2 and len(seen) == 6  # nothing prepared again, every record loaded
+    assert {p.name: p.read_text() for p in (tmp_path / "pairs").iterdir()} == before
+
+    def failing(task, views):
+        raise ValueError("demos: too few")
+
+    with pytest.raises(ValueError, match="too few"):
+        run_units(store, [("new", None)], [100], 3, "last", 1, failing, progress=False,
+                  close=lambda: closed.append(2))
+    assert closed == [1, 2]
+
+
+def test_run_units_scores_the_running_maximum_over_the_kept_snapshots(tmp_path):
+    """With score='max' the record holds the first of the best snapshots (here the epoch-2 one, kept by
+    ``keep_epochs``), not the last epoch."""
+    from spa_lite.embodied.engine import run_units
+
+    calls = []
+    prepare, store_of = _unit_prepare(calls, lambda e: True)
+    store = PairStore(tmp_path, {"a": 2})
+    store_of.append(store)
+    pairs = run_units(store, [("t", None)], [100], 2, "max", 1, prepare, progress=False)
+    assert pairs[("t", 100)]["scored_epoch"] == 2  # ties: every snapshot succeeds, the first is kept
