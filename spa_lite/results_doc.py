@@ -158,7 +158,16 @@ def vc1_share_frame(v: dict) -> pd.DataFrame | None:
     if rnd is None or ceil not in methods:
         return None
 
-    def share(x, lo, hi):
+    span = next((d for d in v.get("differences", []) if {d["a"], d["b"]} == {rnd, ceil}), None)
+
+    def resolved(iv):  # the ceiling − random init difference excludes 0 (no record of it: unknown)
+        return None if iv is None else _resolved(iv)
+
+    def share(x, lo, hi, ok=True):
+        if ok is None:
+            return "n/a"
+        if not ok:
+            return "no range"
         return _num((x - lo) / (hi - lo), 2) if abs(hi - lo) > 1e-12 else "-"
 
     rows = []
@@ -166,10 +175,12 @@ def vc1_share_frame(v: dict) -> pd.DataFrame | None:
         if m in (rnd, ceil):
             continue
         row = {"method": m, "Mean S.R. (tasks)": share(d["paper_mean"]["estimate"], methods[rnd]["paper_mean"]["estimate"],
-                                                        methods[ceil]["paper_mean"]["estimate"])}
+                                                        methods[ceil]["paper_mean"]["estimate"],
+                                                        resolved(span and span["difference"]))}
         for suite, x in d["per_suite"].items():
             lo, hi = methods[rnd]["per_suite"].get(suite), methods[ceil]["per_suite"].get(suite)
-            row[suite] = share(x["mean"], lo["mean"], hi["mean"]) if lo and hi else "-"
+            ok = resolved(span and span.get("per_suite", {}).get(suite))
+            row[suite] = share(x["mean"], lo["mean"], hi["mean"], ok) if lo and hi else "-"
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -192,7 +203,9 @@ def vc1_section(root: Path) -> list[str]:
         share = vc1_share_frame(v)
         if share is not None:
             parts += ["Share of the range closed, per suite and over the tasks: (method − random init) / (state "
-                      "ceiling − random init) of the means above; 0 at random init, 1 at the ceiling.", "",
+                      "ceiling − random init) of the means above; 0 at random init, 1 at the ceiling; \"no range\" "
+                      "where the paired ceiling − random init difference (over the tasks, or inside the suite) does "
+                      "not exclude 0, \"n/a\" where it was not recorded.", "",
                       md_table(share, index=False), ""]
         if v.get("differences"):
             dd = [{"a − b": f"{d['a']} − {d['b']}", "difference [95 %]": _iv(d["difference"]),

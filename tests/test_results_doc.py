@@ -139,9 +139,17 @@ def test_vc1_share_of_range_is_hand_computed():
     def m(mean, ad, dmc):
         return {"paper_mean": {"estimate": mean}, "per_suite": {"adroit": {"mean": ad}, "dmc": {"mean": dmc}}}
 
-    v = {"methods": {"random-tiny": m(20.0, 10.0, 5.0), "state-oracle": m(70.0, 50.0, 5.0), "x": m(45.0, 0.0, 9.0)}}
+    span = {"a": "state-oracle", "b": "random-tiny", "difference": _iv(50.0, 40.0, 60.0),
+            "per_suite": {"adroit": _iv(40.0, 20.0, 60.0), "dmc": _iv(0.0, 0.0, 0.0)}}
+    v = {"methods": {"random-tiny": m(20.0, 10.0, 5.0), "state-oracle": m(70.0, 50.0, 5.0), "x": m(45.0, 0.0, 9.0)},
+         "differences": [span]}
     f = vc1_share_frame(v)
     assert list(f["method"]) == ["x"]
     row = f.iloc[0]
-    assert row["Mean S.R. (tasks)"] == "0.50" and row["adroit"] == "-0.25" and row["dmc"] == "-"  # a zero range
+    assert row["Mean S.R. (tasks)"] == "0.50" and row["adroit"] == "-0.25"
+    assert row["dmc"] == "no range"  # the suite's ceiling does not resolve from random init (a zero range)
+    span["per_suite"]["adroit"] = _iv(40.0, -5.0, 60.0)
+    assert vc1_share_frame(v).iloc[0]["adroit"] == "no range"
+    v["differences"] = []  # no paired ceiling − random init difference recorded: no ratio printed
+    assert set(vc1_share_frame(v).iloc[0].drop("method")) == {"n/a"}
     assert vc1_share_frame({"methods": {"x": m(1, 1, 1), "state-oracle": m(2, 2, 2)}}) is None

@@ -215,10 +215,16 @@ def vc1_summary(scores: pd.DataFrame, n_boot: int = 2000, level: float = 0.95, s
             both = wide[[a, b]].dropna()
             if both.empty:
                 continue
-            d = hierarchical_bootstrap((both[a] - both[b]).to_numpy(), both.index.get_level_values("unit").to_numpy(),
-                                       both.index.get_level_values("cluster").to_numpy(), n_boot, level, seed)
-            out["differences"].append({"a": a, "b": b, "tasks": sorted(set(both.index.get_level_values("unit"))),
+            diff, units = (both[a] - both[b]).to_numpy(), both.index.get_level_values("unit").to_numpy()
+            clusters = both.index.get_level_values("cluster").to_numpy()
+            d = hierarchical_bootstrap(diff, units, clusters, n_boot, level, seed)
+            suites = np.array([u.split("/")[0] for u in units])
+            per_suite = {n: hierarchical_bootstrap(diff[suites == n], units[suites == n], clusters[suites == n],
+                                                   n_boot, level, seed).as_dict()
+                         for n in SUITE_ORDER if (suites == n).any()}
+            out["differences"].append({"a": a, "b": b, "tasks": sorted(set(units)),
                                        "difference": d.as_dict(), "verdict": verdict(d, a, b, lower_is_better=False),
+                                       "per_suite": per_suite,  # the same paired difference inside each suite
                                        "unit": "points of the task-weighted mean score (0-100)"})
     return out
 
