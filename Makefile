@@ -39,9 +39,13 @@ study: setup
 # outputs; spa_lite.utils.progress bars ignore it and write one plain line per stage.
 NBVAL_FIGURES ?= results/nbval/figures
 NBVAL_ENV ?= SPA_LITE_FIGURES_ROOT=$(NBVAL_FIGURES) TQDM_DELAY=1e9
+# The tests run in TEST_WORKERS processes (pytest-xdist; 0 = in this process), a test file per process at a time,
+# each process on one BLAS / torch thread so that the workers do not oversubscribe the cores.
+TEST_WORKERS ?= 2
+XDIST := -n $(TEST_WORKERS) --dist loadfile
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider tests
-	$(NBVAL_ENV) $(PY) -m pytest -q -p no:cacheprovider --nbval --nbval-current-env \
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) tests
+	$(NBVAL_ENV) OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --nbval --nbval-current-env \
 	  --nbval-sanitize-with tests/nbval_sanitize.cfg --nbval-cell-timeout 600 notebooks
 
 # The paper's three ablations (mask ratio, loss components, dataset mix) on equal budgets, scored by the dense
