@@ -68,6 +68,17 @@ def _digits(metric: str) -> int:
 
 # ----------------------------------------------------------------------------- embodied comparisons
 
+def _share_of_range(x: float, lo: float, hi: float, span: dict | None) -> str:
+    """(x − lo) / (hi − lo), random init at ``lo`` and the ceiling at ``hi``: "no range" where ``span`` (the
+    paired ceiling − random init difference) does not exclude 0, as the ratio would divide by noise; "n/a" where
+    it was not recorded; "-" at a zero range."""
+    if span is None:
+        return "n/a"
+    if not _resolved(span):
+        return "no range"
+    return _num((x - lo) / (hi - lo), 2) if abs(hi - lo) > 1e-12 else "-"
+
+
 def comparison_frame(cmp: dict) -> pd.DataFrame:
     """Methods × (mean [95 %], per task, paired − random init, share of the range closed).
 
@@ -77,10 +88,7 @@ def comparison_frame(cmp: dict) -> pd.DataFrame:
     methods = cmp["methods"]
     rnd, ceil = random_of(methods), cmp["ceiling"]
     tasks = list(next(iter(methods.values()))["tasks"])
-    # a ceiling that does not resolve from random init leaves no range to share: the ratio would divide by noise
-    span_iv = paired_of(cmp, ceil, rnd) if rnd and ceil else None
-    no_range = span_iv is not None and not _resolved(span_iv)
-    unknown = rnd and ceil and span_iv is None
+    span = paired_of(cmp, ceil, rnd) if rnd and ceil else None
     rows = []
     for m, d in methods.items():
         row = {"method": "state ceiling" if m == ceil else m, "mean [95 %]": _iv(d["mean"])}
@@ -88,12 +96,9 @@ def comparison_frame(cmp: dict) -> pd.DataFrame:
             row[t] = _num(d["tasks"].get(t))
         diff = paired_of(cmp, m, rnd) if rnd and m not in (rnd, ceil) else None
         row["− random init [95 %]"] = (_iv(diff) + (" *" if _resolved(diff) else "")) if diff else "-"
-        if rnd and ceil and m != ceil and (no_range or unknown):
-            row["share of range"] = "no range" if no_range else "n/a"
-        elif rnd and ceil and m != ceil:
-            span = methods[ceil]["mean"]["estimate"] - methods[rnd]["mean"]["estimate"]
-            row["share of range"] = _num((d["mean"]["estimate"] - methods[rnd]["mean"]["estimate"]) / span, 2) \
-                if abs(span) > 1e-12 else "-"
+        if rnd and ceil and m != ceil:
+            row["share of range"] = _share_of_range(d["mean"]["estimate"], methods[rnd]["mean"]["estimate"],
+                                                    methods[ceil]["mean"]["estimate"], span)
         else:
             row["share of range"] = "-"
         rows.append(row)
@@ -159,28 +164,17 @@ def vc1_share_frame(v: dict) -> pd.DataFrame | None:
         return None
 
     span = next((d for d in v.get("differences", []) if {d["a"], d["b"]} == {rnd, ceil}), None)
-
-    def resolved(iv):  # the ceiling − random init difference excludes 0 (no record of it: unknown)
-        return None if iv is None else _resolved(iv)
-
-    def share(x, lo, hi, ok=True):
-        if ok is None:
-            return "n/a"
-        if not ok:
-            return "no range"
-        return _num((x - lo) / (hi - lo), 2) if abs(hi - lo) > 1e-12 else "-"
-
     rows = []
     for m, d in methods.items():
         if m in (rnd, ceil):
             continue
-        row = {"method": m, "Mean S.R. (tasks)": share(d["paper_mean"]["estimate"], methods[rnd]["paper_mean"]["estimate"],
-                                                        methods[ceil]["paper_mean"]["estimate"],
-                                                        resolved(span and span["difference"]))}
+        row = {"method": m, "Mean S.R. (tasks)": _share_of_range(
+            d["paper_mean"]["estimate"], methods[rnd]["paper_mean"]["estimate"], methods[ceil]["paper_mean"]["estimate"],
+            span["difference"] if span else None)}
         for suite, x in d["per_suite"].items():
             lo, hi = methods[rnd]["per_suite"].get(suite), methods[ceil]["per_suite"].get(suite)
-            ok = resolved(span and span.get("per_suite", {}).get(suite))
-            row[suite] = share(x["mean"], lo["mean"], hi["mean"], ok) if lo and hi else "-"
+            suite_span = span.get("per_suite", {}).get(suite) if span else None
+            row[suite] = _share_of_range(x["mean"], lo["mean"], hi["mean"], suite_span) if lo and hi else "-"
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -73,9 +73,8 @@ def _built(name: str) -> Suite | Engine:
 def describe(name: str) -> str:
     """One line on a suite, without building it (no simulator is imported): its module's first docstring line."""
     check_choice("suite", name, suite_names())
-    if name in _REGISTERED:
-        return (_REGISTERED[name].__doc__ or f"the {name} suite").strip().splitlines()[0]
-    return (importlib.import_module(REGISTRY[name]).__doc__ or f"the {name} suite").strip().splitlines()[0]
+    source = _REGISTERED[name] if name in _REGISTERED else importlib.import_module(REGISTRY[name])
+    return (source.__doc__ or f"the {name} suite").strip().splitlines()[0]
 
 
 def get_suite(name: str) -> Suite:
