@@ -72,6 +72,7 @@ from pathlib import Path
 import numpy as np
 
 from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays, source_text
+from spa_lite.embodied.lookahead import Lookahead, LookaheadExpert, mujoco_restore, mujoco_snapshot
 from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 
@@ -176,6 +177,15 @@ class AdroitEnv(FastFrames):
     def state(self) -> np.ndarray:
         return self._obs
 
+    def snapshot(self) -> tuple:
+        """The simulator's full state and this env's counters, for :meth:`restore` (a lookahead expert's search)."""
+        return mujoco_snapshot(self.model, self.data), self.t, self.goal_steps, self._obs
+
+    def restore(self, snap: tuple) -> None:
+        """Back to a :meth:`snapshot` exactly: the episode goes on as if nothing had run since."""
+        sim, self.t, self.goal_steps, self._obs = snap
+        mujoco_restore(self.model, self.data, sim)
+
     def proprio(self) -> np.ndarray:
         """CortexBench's proprioception: the hand (pen) or arm + hand (relocate) joint angles."""
         return self._obs[: self.task.proprio_dim]
@@ -212,6 +222,7 @@ class PenSettings:
     """The pen expert's demo settings (part of its id)."""
 
     dart: float = 0.0  # DART σ on the normalised action executed in a demo (the label stays the clean action)
+    lookahead: Lookahead | None = Lookahead()  # the actor plus a search in the simulator; None: the actor alone
 
 
 class PenExpert:
@@ -227,12 +238,15 @@ class PenExpert:
         self.env, self.s = env, settings
         self.actor = load_actor("adroit", "pen", out)
         self.info: dict = {}
+        self._plan = None if settings.lookahead is None else LookaheadExpert(env, self.actor, settings.lookahead)
 
-    def reset(self) -> None:
-        """Nothing to reset (the actor has no state)."""
+    def reset(self, episode_seed: int = 0) -> None:
+        """Seeds the lookahead's candidates (the actor alone has no state)."""
+        if self._plan is not None:
+            self._plan.reset(episode_seed)
 
     def act(self, obs) -> np.ndarray:
-        return self.actor(obs)
+        return self.actor(obs) if self._plan is None else self._plan.act(obs)
 
     def __call__(self) -> np.ndarray:
         return self.act(self.env.state())
@@ -279,6 +293,7 @@ class RelocateStudent(PenExpert):
         self.env, self.s = env, settings
         self.actor = load_actor("adroit", "relocate", out)
         self.info: dict = {}
+        self._plan = None
 
 
 @dataclass(frozen=True)
@@ -352,7 +367,7 @@ class RelocateExpert:
                 self._closed[i] = thumb[n]
         self.info: dict = {}
 
-    def reset(self) -> None:
+    def reset(self, episode_seed: int = 0) -> None:
         """Nothing to reset (the expert has no state); kept for the episode loop."""
 
     def _ik(self, q_arm: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -411,7 +426,7 @@ def expert_id(task) -> str:
     if t.name not in expert_tasks():
         raise ValueError(f"task={t.name!r}: {NO_EXPERT[t.name]}; tasks with an expert: {list(expert_tasks())}")
     if t.name == "pen":
-        src = source_text(PenExpert, run_expert_episode) + repr(asdict(PenSettings()))
+        src = source_text(PenExpert, LookaheadExpert, run_expert_episode) + repr(asdict(PenSettings()))
         return hashlib.sha1(src.encode() + _pen_actor_path().read_bytes()).hexdigest()[:12]
     if relocate_student_shipped():
         src = source_text(PenExpert, RelocateStudent, run_expert_episode) + repr(asdict(StudentSettings()))
@@ -442,7 +457,7 @@ def run_expert_episode(env: AdroitEnv, episode_seed: int, size: int | None = 64,
     clean path; an episode is still a pure function of its seed. Rendering does not touch the physics."""
     s = env.reset(int(episode_seed))
     expert = make_expert(env) if expert is None else expert
-    expert.reset()
+    expert.reset(episode_seed)
     sigma = float(expert.s.dart)
     rng = np.random.default_rng([int(episode_seed), 0xDA27])
     frames, acts, states, ret, done = [], [], [], 0.0, False
@@ -544,7 +559,7 @@ def _load_demos(path: Path) -> list[dict]:
     return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
 
-source_text(PenExpert, run_expert_episode)  # read now: the text of the code this process runs (expert ids)
+source_text(PenExpert, LookaheadExpert, run_expert_episode)  # read now: the text of the code this process runs (expert ids)
 source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",

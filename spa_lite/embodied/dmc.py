@@ -30,12 +30,14 @@ Choices (not verifiable):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays
+from spa_lite.embodied.demos import load_episode_arrays, save_episode_arrays, source_text
+from spa_lite.embodied.lookahead import Lookahead, LookaheadExpert
 from spa_lite.embodied.envs import FastFrames
 from spa_lite.utils.validate import check_range
 from spa_lite.utils.hashing import file_sha1
@@ -137,6 +139,22 @@ class DMCEnv(FastFrames):
         """The current flat state vector (as returned by ``reset`` / ``step``)."""
         return flat_observation(self._ts.observation)
 
+    def snapshot(self) -> tuple:
+        """The simulator's full state and the episode's counters, for :meth:`restore` (a lookahead expert's
+        search, :mod:`spa_lite.embodied.lookahead`)."""
+        from spa_lite.embodied.lookahead import mujoco_snapshot
+
+        p = self.physics
+        return (mujoco_snapshot(p.model.ptr, p.data.ptr), self._ts, self.t, self._env._step_count,
+                self._env._reset_next_step)
+
+    def restore(self, snap: tuple) -> None:
+        """Back to a :meth:`snapshot` exactly: the episode goes on as if nothing had run since."""
+        from spa_lite.embodied.lookahead import mujoco_restore
+
+        sim, self._ts, self.t, self._env._step_count, self._env._reset_next_step = snap
+        mujoco_restore(self.physics.model.ptr, self.physics.data.ptr, sim)
+
     def render(self, size: int = 64) -> np.ndarray:
         """Camera id 0 of the current state as uint8 [size, size, 3], row 0 = top."""
         return self._frame(self.physics.model.ptr, self.physics.data.ptr, CAMERA_ID, size)
@@ -186,16 +204,32 @@ def run_expert_episode(env: DMCEnv, policy, episode_seed: int, size: int | None 
     return out
 
 
+# the tasks whose demos come from the actor plus a search in the simulator (spa_lite.embodied.lookahead): those
+# whose SAC actor stays below the task's usual level (finger-spin: 800 alone, issue 30; the settings were chosen
+# on the curve's starts, 2.5e6 + k, not the card's)
+LOOKAHEAD = {"finger-spin": Lookahead(candidates=8, horizon=10, sigma=0.3)}
+
+
+def expert_lookahead(task) -> Lookahead | None:
+    """The search a task's demo expert runs around its actor (:data:`LOOKAHEAD`), or None: the actor alone."""
+    return LOOKAHEAD.get(resolve_dmc_task(task).name)
+
+
 def expert_id(task, out=None) -> str:
-    """12 hex digits of the shipped expert's weights (``actor.pt``): part of the demo cache key, so demos
-    of a re-trained expert never mix with an older one's."""
+    """12 hex digits of the shipped expert's weights (``actor.pt``), and of the lookahead's settings and code where
+    the task's demos plan (:data:`LOOKAHEAD`): part of the demo cache key, so demos of a re-trained expert or
+    another search never mix with an older one's."""
     from spa_lite.embodied.expert_actor import actor_path
 
     path = actor_path("dmc", resolve_dmc_task(task).name, out)
     if not path.exists():
         raise FileNotFoundError(f"no shipped expert for task={resolve_dmc_task(task).name!r}: {path} is missing "
                                 f"(python -m spa_lite.embodied.experts train --suite dmc --task {resolve_dmc_task(task).name})")
-    return file_sha1(path)
+    la = expert_lookahead(task)
+    if la is None:
+        return file_sha1(path)
+    src = file_sha1(path) + repr(asdict(la)) + source_text(LookaheadExpert, DMCEnv.snapshot, DMCEnv.restore)
+    return hashlib.sha1(src.encode()).hexdigest()[:12]
 
 
 def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert: str,
@@ -208,8 +242,8 @@ def demo_cache_path(root, task: str, size: int | None, n: int, seed: int, expert
 
 def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root=None, experts=None,
                   min_return: float | None = None, max_attempts_factor: int = 3, progress: bool = True) -> list[dict]:
-    """``n`` demonstrations of ``task`` by its shipped SAC expert (deterministic actions), rendered from camera 0
-    at ``size`` px (``None``: no frames — the state ceiling's; the same episodes).
+    """``n`` demonstrations of ``task`` by its shipped SAC expert (deterministic actions; plus the simulator search
+    of :data:`LOOKAHEAD` for the tasks it names, seeded by each episode's seed), rendered from camera 0 at ``size`` px (``None``: no frames — the state ceiling's; the same episodes).
 
     Demo k of ``seed`` is episode seed 1e6 + 1e4·seed + k. **No filter by default** (``min_return=None``): every
     expert episode is kept, as CortexBench keeps all of its expert demos (each demo's ``return`` is recorded, and
@@ -238,12 +272,17 @@ def collect_demos(task, n: int = 100, size: int | None = 64, seed: int = 0, root
     demos = []
     attempts = n if min_return is None else n * max_attempts_factor
     with DMCEnv(t) as env:
+        la = expert_lookahead(t)
+        plan = None if la is None else LookaheadExpert(env, actor, la)
         bar = tqdm(total=n, desc=f"demos dmc {t.name} {f'{size}px' if size else 'state'}", disable=not progress,
                    leave=False)
         for k in range(attempts):
             if len(demos) >= n:
                 break
-            ep = run_expert_episode(env, actor, DEMO_SEED_BASE + 10_000 * seed + k, size)
+            episode_seed = DEMO_SEED_BASE + 10_000 * seed + k
+            if plan is not None:
+                plan.reset(episode_seed)
+            ep = run_expert_episode(env, actor if plan is None else plan.act, episode_seed, size)
             if min_return is None or ep["return"] >= min_return:
                 demos.append(ep)
                 bar.update(1)
@@ -273,6 +312,9 @@ def _load_demos(path: Path) -> list[dict]:
     return load_episode_arrays(path, _DEMO_STEPS, _DEMO_SCALARS)
 
 
-__all__ = ["DMC_TASKS", "DMCTask", "resolve_dmc_task", "DMCEnv", "make_gym_env", "flat_observation",
+source_text(LookaheadExpert, DMCEnv.snapshot, DMCEnv.restore)  # read now: the text of the code this process runs (expert ids)
+
+__all__ = ["DMC_TASKS", "DMCTask", "resolve_dmc_task", "DMCEnv", "make_gym_env", "flat_observation", "LOOKAHEAD",
+           "expert_lookahead",
            "ACTION_REPEAT", "HORIZON", "CAMERA_ID", "DEMO_SEED_BASE", "PAPER_TASK_NAMES", "run_expert_episode",
            "expert_id", "demo_cache_path", "collect_demos", "demo_returns"]

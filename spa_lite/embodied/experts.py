@@ -37,7 +37,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any, Callable, Union
 
@@ -45,9 +45,11 @@ import numpy as np
 import tyro
 
 from spa_lite.embodied.distill import DaggerSettings, distill, ship_distilled
+from spa_lite.embodied.lookahead import Lookahead
 # the shipped experts' folder, their actor (read by the suites too) and the seeds of every card, re-exported
 from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE,  # noqa: F401
                                             MIN_SHIP_EPISODES, ExpertActor, load_actor, run_policy)
+from spa_lite.utils.env import environment_info
 from spa_lite.utils.io import atomic_write_json
 from spa_lite.utils.validate import check_choice, check_range
 
@@ -525,6 +527,79 @@ def compare_experts(suite: str, task: str, a_out, b_out, episodes: int = 50, pro
             **paired_outcomes(*ev)}
 
 
+def run_lookahead(env, expert, seeds, progress: bool = True, desc: str = "lookahead") -> dict:
+    """Episodes of a :class:`~spa_lite.embodied.lookahead.LookaheadExpert` in ``env``, one from each seed (the
+    candidates' noise seeded by it): as :func:`~spa_lite.embodied.expert_actor.run_policy`, plus ``overrides``
+    (int [episodes]: steps at which a candidate other than the actor's own won) and ``steps``."""
+    from spa_lite.utils.progress import progress as tqdm
+
+    rets, succ, drop, over, steps = [], [], [], [], []
+    for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
+        s, done, ret, info = env.reset(int(seed)), False, 0.0, {}
+        expert.reset(int(seed))
+        while not done:
+            s, r, done, info = env.step(expert.act(s))
+            ret += r
+        rets.append(ret)
+        over.append(expert.overrides)
+        steps.append(expert.steps)
+        if hasattr(env, "success"):
+            succ.append(bool(env.success()))
+            drop.append(bool(info.get("dropped", False)))
+    out = {"returns": np.array(rets), "overrides": np.array(over), "steps": np.array(steps)}
+    if succ:
+        out.update(success=np.array(succ), dropped=np.array(drop))
+    return out
+
+
+def demo_lookahead(suite: str, task: str) -> Lookahead | None:
+    """The search a task's demo expert runs around its shipped actor (None: the actor alone): Adroit pen's
+    :class:`~spa_lite.embodied.adroit.PenSettings`, DMC's :data:`~spa_lite.embodied.dmc.LOOKAHEAD`."""
+    t = _resolve(suite, task)
+    if suite == "dmc":
+        from spa_lite.embodied.dmc import expert_lookahead
+
+        return expert_lookahead(t.name)
+    if t.name == "pen":
+        from spa_lite.embodied.adroit import PenSettings
+
+        return PenSettings().lookahead
+    return None
+
+
+def lookahead_card(suite: str, task: str, settings: Lookahead = Lookahead(), out=DEFAULT_OUT, episodes: int = 50,
+                   progress: bool = True, write: bool = True) -> dict:
+    """The shipped actor of ``task`` plus the simulator search of ``settings`` (:mod:`spa_lite.embodied.lookahead`)
+    on the card's evaluation starts, against the actor alone on the same starts (:func:`paired_outcomes`, a = the
+    actor, b = the lookahead); with ``write``, stored as the card's ``lookahead`` entry (atomic)."""
+    from spa_lite.embodied.lookahead import LookaheadExpert
+    from spa_lite.utils.io import atomic_write_json
+
+    t = _resolve(suite, task)
+    check_range("episodes", episodes, 1, integer=True)
+    card = read_card(suite, t.name, out)
+    actor = load_expert(suite, t.name, out)
+    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes)
+    with expert_suite(suite).make_env(t.name, None) as env:
+        alone = run_policy(env, actor, seeds, progress, f"actor {t.name}")
+        t0 = time.process_time()
+        ev = run_lookahead(env, LookaheadExpert(env, actor, settings), seeds, progress, f"lookahead {t.name}")
+        cpu = time.process_time() - t0
+    rets = ev["returns"]
+    evaluation = {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "return_mean": round(float(rets.mean()), 2),
+                  "return_std": round(float(rets.std()), 2), "returns": [round(float(r), 2) for r in rets],
+                  "override_fraction": round(float(ev["overrides"].sum() / ev["steps"].sum()), 4),
+                  "cpu_s": round(cpu, 1), "cpu_s_per_episode": round(cpu / episodes, 2)}
+    if "success" in ev:
+        evaluation.update(success_rate=round(float(ev["success"].mean()), 4), successes=int(ev["success"].sum()),
+                          drop_rate=round(float(ev["dropped"].mean()), 4))
+    entry = {"settings": asdict(settings), "evaluation": evaluation,
+             "paired_vs_actor": paired_outcomes(alone, ev), "time_utc": environment_info().get("time_utc")}
+    if write:
+        atomic_write_json(expert_dir(suite, t.name, out) / "card.json", dict(card, lookahead=entry))
+    return entry
+
+
 # ----------------------------------------------------------------------------- CLI
 
 @dataclass
@@ -599,6 +674,23 @@ class CompareCmd(_ExpertArgs):
 
 
 @dataclass
+class LookaheadCmd(_ExpertArgs):
+    """the shipped actor plus a search in the simulator (spa_lite.embodied.lookahead) on the card's starts,
+    against the actor alone on the same starts; written into the card as its 'lookahead' entry"""
+
+    episodes: int = 50
+    """evaluation starts, EVAL_SEED_BASE + k (a card's: 50)"""
+    candidates: int | None = None
+    """first actions tried at each step (unset: the task's demo setting, demo_lookahead)"""
+    horizon: int | None = None
+    """steps each candidate is rolled out (unset: the task's demo setting)"""
+    sigma: float | None = None
+    """Gaussian σ around the actor's normalised action (unset: the task's demo setting)"""
+    dry_run: bool = False
+    """print the evaluation, leave the card as it is"""
+
+
+@dataclass
 class ListCmd:
     """the shipped experts with their returns"""
 
@@ -607,6 +699,7 @@ ExpertCommand = Union[Annotated[TrainCmd, tyro.conf.subcommand("train")], Annota
                       Annotated[EvaluateCmd, tyro.conf.subcommand("evaluate")],
                       Annotated[DistillCmd, tyro.conf.subcommand("distill")],
                       Annotated[CompareCmd, tyro.conf.subcommand("compare")],
+                      Annotated[LookaheadCmd, tyro.conf.subcommand("lookahead")],
                       Annotated[ListCmd, tyro.conf.subcommand("list")]]
 
 
@@ -637,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"task={args.task!r}: --task is required (a task of suite {args.suite!r})")
         _resolve(args.suite, args.task)
         check_range("episodes", args.episodes,
-                    1 if isinstance(args, (EvaluateCmd, CompareCmd)) else MIN_SHIP_EPISODES, integer=True)
+                    1 if isinstance(args, (EvaluateCmd, CompareCmd, LookaheadCmd)) else MIN_SHIP_EPISODES, integer=True)
         if isinstance(args, DistillCmd):
             if args.suite != "adroit":
                 raise ValueError(f"suite={args.suite!r}: distill serves Adroit relocate's script; allowed: 'adroit'")
@@ -656,6 +749,11 @@ def main(argv: list[str] | None = None) -> int:
                                    progress=not args.no_progress)
             if args.save:
                 atomic_write_json(Path(args.save), card)
+        elif isinstance(args, LookaheadCmd):
+            base = demo_lookahead(args.suite, args.task) or Lookahead()
+            given = {k: getattr(args, k) for k in ("candidates", "horizon", "sigma") if getattr(args, k) is not None}
+            card = lookahead_card(args.suite, args.task, replace(base, **given), args.out, args.episodes,
+                                  progress=not args.no_progress, write=not args.dry_run)
         elif isinstance(args, ShipCmd):
             card = ship(args.suite, args.task, args.work, args.out, args.episodes, progress=not args.no_progress)
         else:
