@@ -299,8 +299,23 @@ def experts_frame(root: Path) -> pd.DataFrame:
                      "return mean ± std": f"{_num(e['return_mean'])} ± {_num(e['return_std'])}",
                      "min / max": f"{_num(e.get('return_min'), 0)} / {_num(e.get('return_max'), 0)}",
                      "episodes below half the best": low if rets else "-",
-                     "success": f"{e['success_rate']:.0%}" if "success_rate" in e else "-"})
+                     "success": f"{e['success_rate']:.0%}" if "success_rate" in e else "-",
+                     **_demo_expert_cells(c)})
     return pd.DataFrame(rows)
+
+
+def _demo_expert_cells(card: dict) -> dict:
+    """What a card's demos come from: the actor alone, or the actor plus its simulator search (the card's
+    ``lookahead`` entry, ``experts lookahead``) with that search's return and success on the same starts."""
+    la = card.get("lookahead")
+    if la is None:
+        return {"demos from": "the actor", "demo expert return": "-", "demo expert success": "-"}
+    s, e, p = la["settings"], la["evaluation"], la["paired_vs_actor"]
+    succ = "-"
+    if "success_rate" in e:
+        succ = f"{e['success_rate']:.0%} ({p['b_only']} won, {p['a_only']} lost; McNemar p {_num(p['mcnemar_exact_p'], 3)})"
+    return {"demos from": f"actor + lookahead ({s['candidates']} candidates × {s['horizon']} steps, σ {s['sigma']:g})",
+            "demo expert return": f"{_num(e['return_mean'])} ± {_num(e['return_std'])}", "demo expert success": succ}
 
 
 def experts_section(root: Path) -> list[str]:
@@ -308,7 +323,9 @@ def experts_section(root: Path) -> list[str]:
             "Experts trained here (`spa_lite.embodied.experts`): SAC on DMControl and pen; relocate's a DAgger student "
             "distilled from its script (`experts distill`; steps: the env steps of its DAgger episodes). The suites "
             "without one use scripted experts. Each card's evaluation: deterministic episodes on seeds disjoint from "
-            "the demos'.", "",
+            "the demos'. Where an actor stays below its task's usual level, its demos come from the actor plus a "
+            "shooting search in the simulator (`spa_lite.embodied.lookahead`; `experts lookahead` evaluates it on "
+            "the card's starts, paired with the actor alone); the behaviour-cloned policies never plan.", "",
             md_table(experts_frame(root), index=False), ""]
 
 

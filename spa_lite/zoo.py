@@ -85,9 +85,15 @@ RECIPES: dict[str, dict[str, Any]] = {
     "sup-state-adroit-relocate": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
                                       overrides={"model.target": "state", "model.state_dim": 39}, data="adroit-demos",
                                       tasks=("relocate",), demos=300),
+    # Adroit pen's: the 45-D observation behind vil_camera frames of its demo expert's demos (the SAC actor plus its
+    # simulator lookahead; demo seed family 7, the BC demos are family 0): the pen BC instrument's positive control
+    "sup-state-adroit-pen": dict(method="sup", preset="tiny", steps=5000, releases=(5000,),
+                                 overrides={"model.target": "state", "model.state_dim": 45}, data="adroit-demos",
+                                 tasks=("pen",), demos=300),
 }
 POSITIVE_CONTROLS = ("sup-depth", "sup-xyz", "sup-state-metaworld", "sup-state-metaworld-30",
-                     "sup-state-dmc-reacher", "sup-state-dmc-cheetah", "sup-state-adroit-relocate")  # calibrators
+                     "sup-state-dmc-reacher", "sup-state-dmc-cheetah", "sup-state-adroit-relocate",
+                     "sup-state-adroit-pen")  # calibrators
 
 
 def recipe_dataset(name: str, progress: bool = True, heldout: bool = False):

@@ -197,7 +197,7 @@ def test_shipped_pen_expert_replays_its_card_and_beats_the_zero_action_floor():
     (return and success), its card is complete, and its success rate is above the zero action's floor
     (2 of 50 starts, README)."""
     from spa_lite.embodied import experts
-    from spa_lite.embodied.adroit import PenExpert, expert_id, expert_tasks, run_expert_episode
+    from spa_lite.embodied.adroit import PenExpert, PenSettings, expert_id, expert_tasks, run_expert_episode
 
     assert "pen" in expert_tasks(), "no pen expert under data/experts/adroit/pen"
     card = experts.read_card("adroit", "pen")
@@ -207,8 +207,9 @@ def test_shipped_pen_expert_replays_its_card_and_beats_the_zero_action_floor():
     again = experts.evaluate_episodes(experts.load_expert("adroit", "pen"), "pen", episodes=3, progress=False)
     np.testing.assert_allclose(again["returns"], ev["returns"][:3], atol=0.05)
     with AdroitEnv("pen") as env:
-        ep = run_expert_episode(env, 1_000_000, None, PenExpert(env))
-        ep2 = run_expert_episode(env, 1_000_000, None, PenExpert(env))
+        actor = PenSettings(lookahead=None)  # the actor alone (its demos add a search: tests/test_lookahead.py)
+        ep = run_expert_episode(env, 1_000_000, None, PenExpert(env, actor))
+        ep2 = run_expert_episode(env, 1_000_000, None, PenExpert(env, actor))
     np.testing.assert_array_equal(ep["actions"], ep2["actions"])  # deterministic, Markov in the 45-D state
     assert ep["actions"].shape[1] == 24 and len(expert_id("pen")) == 12
 

@@ -1,5 +1,6 @@
 """The lookahead demo expert (an actor plus a shooting search in the simulator): exact snapshots, the search's
 choice rule, and the card entry that pairs it with the actor alone."""
+import dataclasses
 import os
 
 import numpy as np
@@ -161,3 +162,22 @@ def test_demo_experts_plan_where_named_and_their_ids_say_so(monkeypatch):
     from spa_lite.embodied.expert_actor import actor_path
 
     assert dmc.expert_id("finger-spin") == file_sha1(actor_path("dmc", "finger-spin"))  # the actor alone: as before
+
+
+def test_every_planning_demo_expert_has_its_search_on_its_card():
+    """The card's ``lookahead`` entry is the search the demos run (not another one read once), and every task
+    whose demos plan carries one: the experts table reports what made the demos."""
+    import json
+
+    from spa_lite.embodied import experts
+
+    for suite in experts.SUITES:
+        for task in experts._tasks(suite):
+            path = experts.expert_dir(suite, task) / "card.json"
+            if not path.exists():
+                continue
+            la, card = experts.demo_lookahead(suite, task), json.loads(path.read_text())
+            if la is None:
+                assert "lookahead" not in card, (suite, task)
+            else:
+                assert card.get("lookahead", {}).get("settings") == dataclasses.asdict(la), (suite, task)

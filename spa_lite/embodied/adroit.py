@@ -57,11 +57,17 @@ Experts: CortexBench's demonstrations (probably DAPG policies') cannot be downlo
     reward (orientation similarity − distance) is negative for targets that point away from the start, and a
     first run dropped more pens as it trained. Success appeared late (0 % on the curve's 5 starts up to 275k
     steps, 20 → 35 % on 20 starts from 275k to 350k; seed 1 was at 10 % of 20 starts at 125k when stopped);
-    the longer run did better (46 % at 675k, 56 % at 1M), still below a solved pen, a finding, not hidden. Its
-    demos are its successful episodes only (σ = 0, up to 10 × their number tried); an episode may end early
-    when the pen drops after meeting the rule. Before it: sampling MPC with the simulator as its model (MPPI,
-    32–64 samples, horizon 6–10) met the rule in 1 of 11 episodes, and a greedy finite-difference controller
-    (the gradient of orientation similarity over a 3-step look-ahead) dropped the pen in 6 of 6.
+    the longer run did better (46 % at 675k, 56 % at 1M), still below a solved pen, a finding, not hidden.
+    **Its demos come from the actor plus a search in the simulator** (:attr:`PenSettings.lookahead`,
+    :mod:`spa_lite.embodied.lookahead`: at each step 8 first actions — the actor's and 7 with σ 0.1 Gaussian
+    noise — each rolled out 15 steps by the actor in the simulator, the best summed reward executed, a drop ranked
+    last): **78 % of the same 50 starts** (39; 11 won and 0 lost against the actor alone, exact McNemar
+    p = 0.001; drops 4 %; ``python -m spa_lite.embodied.experts lookahead --suite adroit --task pen``, the card's
+    ``lookahead`` entry), 4.5 CPU s an episode. The demos are its successful episodes only, labelled with the
+    action it executed (σ = 0, up to 10 × their number tried); an episode may end early when the pen drops after
+    meeting the rule. Before it: sampling MPC with the simulator as its model and no actor (MPPI, 32–64 samples,
+    horizon 6–10) met the rule in 1 of 11 episodes, and a greedy finite-difference controller (the gradient of
+    orientation similarity over a 3-step look-ahead) dropped the pen in 6 of 6.
 """
 from __future__ import annotations
 

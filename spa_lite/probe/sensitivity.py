@@ -269,10 +269,10 @@ def markdown(sens: pd.DataFrame, question: pd.DataFrame, root: str) -> str:
 # (a task's state has its own width), so a DMC instrument is named by its task
 EMBODIED_POSITIVE = {"metaworld": ("zoo-sup-state-metaworld-5k",),
                      "dmc": ("zoo-sup-state-dmc-reacher-5k", "zoo-sup-state-dmc-cheetah-5k"),
-                     "adroit": ("zoo-sup-state-adroit-relocate-5k",)}
+                     "adroit": ("zoo-sup-state-adroit-relocate-5k", "zoo-sup-state-adroit-pen-5k")}
 # a DMC control's own task: its row is read only from a comparison of that task alone (its mean is the task's)
 CONTROL_TASK = {"zoo-sup-state-dmc-reacher-5k": "reacher-easy", "zoo-sup-state-dmc-cheetah-5k": "cheetah-run",
-                "zoo-sup-state-adroit-relocate-5k": "relocate"}
+                "zoo-sup-state-adroit-relocate-5k": "relocate", "zoo-sup-state-adroit-pen-5k": "pen"}
 EMBODIED_BASELINE = "random-tiny"
 EMBODIED_SOURCES = "embodied_sources.txt"  # ROOT/<this>: more comparison folders, one path (relative to ROOT) a line
 
