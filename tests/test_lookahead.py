@@ -181,3 +181,32 @@ def test_every_planning_demo_expert_has_its_search_on_its_card():
                 assert "lookahead" not in card, (suite, task)
             else:
                 assert card.get("lookahead", {}).get("settings") == dataclasses.asdict(la), (suite, task)
+
+
+def test_planned_demos_are_labelled_with_the_action_executed(monkeypatch):
+    """A planning expert's demo: replaying its labels from the same start reproduces its states exactly (the label
+    is the action the env executed, not the actor's), and the search did change some of them."""
+    pytest.importorskip("dm_control")
+    pytest.importorskip("gymnasium_robotics")
+    from spa_lite.embodied import adroit, dmc
+    from spa_lite.embodied.expert_actor import load_actor
+
+    monkeypatch.setitem(dmc.LOOKAHEAD, "finger-spin", Lookahead(candidates=2, horizon=2, sigma=0.3))
+    (demo,) = dmc.collect_demos("finger-spin", n=1, size=None, root=None, progress=False)
+    actor = load_actor("dmc", "finger-spin")
+    with dmc.DMCEnv("finger-spin") as env:
+        s, states = env.reset(demo["episode_seed"]), []
+        for a in demo["actions"]:
+            states.append(s)
+            s, *_ = env.step(a)
+    np.testing.assert_array_equal(np.stack(states), demo["state"])
+    assert any(not np.array_equal(actor(x), a) for x, a in zip(demo["state"], demo["actions"]))
+    with adroit.AdroitEnv("pen") as env:
+        expert = adroit.PenExpert(env, adroit.PenSettings(lookahead=Lookahead(candidates=2, horizon=2, sigma=0.1)))
+        ep = adroit.run_expert_episode(env, 1_000_003, None, expert)
+        s, states = env.reset(1_000_003), []
+        for a in ep["actions"]:
+            states.append(s)
+            s, *_ = env.step(a)
+    np.testing.assert_array_equal(np.stack(states), ep["state"])
+    assert any(not np.array_equal(expert.actor(x), a) for x, a in zip(ep["state"], ep["actions"]))
