@@ -121,8 +121,8 @@ def test_snapshot_restore_is_exact_in_mujoco(suite, task):
 
 def test_lookahead_card_pairs_the_search_with_the_actor_on_the_cards_starts(tmp_path):
     """``experts lookahead``: a = the actor alone replays its card's first starts, b = the search; with σ = 0
-    the two are the same episodes (no discordant start, no override). The card gains the entry; --dry-run
-    leaves it as it was."""
+    the two are the same episodes (no discordant start, no override). --dry-run leaves the card as it was, other
+    settings than the demos' are refused without it, and the demos' search replays the card's own first start."""
     import json
     import shutil
 
@@ -136,13 +136,21 @@ def test_lookahead_card_pairs_the_search_with_the_actor_on_the_cards_starts(tmp_
                          "--dry-run", "--no-progress"]) == 0
     assert (tmp_path / "adroit" / "pen" / "card.json").read_text() == before
     entry = experts.lookahead_card("adroit", "pen", Lookahead(candidates=2, horizon=2, sigma=0.0), tmp_path, 2,
-                                   progress=False)
-    card = json.loads((tmp_path / "adroit" / "pen" / "card.json").read_text())
-    assert card["lookahead"] == json.loads(json.dumps(entry)) and card["evaluation"] == json.loads(before)["evaluation"]
+                                   progress=False, write=False)
     p = entry["paired_vs_actor"]
     assert p["episodes"] == 2 and p["b_only"] == p["a_only"] == 0 and p["return_difference"] == 0.0
     assert entry["evaluation"]["override_fraction"] == 0.0 and entry["settings"]["candidates"] == 2
-    np.testing.assert_allclose(p["return_mean_a"], np.mean(card["evaluation"]["returns"][:2]), atol=0.05)
+    np.testing.assert_allclose(p["return_mean_a"], np.mean(json.loads(before)["evaluation"]["returns"][:2]), atol=0.05)
+    # the card records only the search the demos run: other settings are refused unless dry
+    assert experts.main(["lookahead", "--suite", "adroit", "--task", "pen", "--out", str(tmp_path), "--episodes", "1",
+                         "--sigma", "0", "--no-progress"]) == 2
+    assert (tmp_path / "adroit" / "pen" / "card.json").read_text() == before
+    entry = experts.lookahead_card("adroit", "pen", experts.demo_lookahead("adroit", "pen"), tmp_path, 1,
+                                   progress=False)
+    card = json.loads((tmp_path / "adroit" / "pen" / "card.json").read_text())
+    assert card["lookahead"] == json.loads(json.dumps(entry)) and card["evaluation"] == json.loads(before)["evaluation"]
+    shipped = json.loads(before)["lookahead"]["evaluation"]["returns"][0]
+    assert entry["evaluation"]["returns"][0] == pytest.approx(shipped, abs=0.05)  # the card's first start, replayed
 
 
 def test_demo_experts_plan_where_named_and_their_ids_say_so(monkeypatch):

@@ -577,6 +577,10 @@ def lookahead_card(suite: str, task: str, settings: Lookahead = Lookahead(), out
 
     t = _resolve(suite, task)
     check_range("episodes", episodes, 1, integer=True)
+    if write and settings != demo_lookahead(suite, t.name):
+        raise ValueError(f"lookahead={settings}: the card records the search its demos run, "
+                         f"{demo_lookahead(suite, t.name)}; allowed: those settings, or other ones with --dry-run "
+                         f"(write=False)")
     card = read_card(suite, t.name, out)
     actor = load_expert(suite, t.name, out)
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes)
