@@ -258,6 +258,11 @@ class PenExpert:
         return self.act(self.env.state())
 
 
+def expert_lookahead(task) -> Lookahead | None:
+    """The search a task's demo expert runs around its actor (pen: :attr:`PenSettings.lookahead`), or None."""
+    return PenSettings().lookahead if resolve_adroit_task(task).name == "pen" else None
+
+
 def expert_dart(task) -> float:
     """The DART σ of a task's demos (pen: :attr:`PenSettings.dart`; relocate: :attr:`StudentSettings.dart` for the
     shipped DAgger student, else :attr:`RelocateScript.dart`)."""
@@ -569,7 +574,7 @@ source_text(PenExpert, LookaheadExpert, run_expert_episode)  # read now: the tex
 source_text(_smooth, _ramp, RelocateExpert, run_expert_episode)
 
 __all__ = ["ADROIT_TASKS", "AdroitTask", "AdroitEnv", "resolve_adroit_task", "episode_success", "CAMERA",
-           "PEN_DROP_Z", "EXPERT_TASKS", "expert_tasks", "expert_dart", "PenSettings", "PenExpert", "RelocateScript",
+           "PEN_DROP_Z", "EXPERT_TASKS", "expert_tasks", "expert_dart", "expert_lookahead", "PenSettings", "PenExpert", "RelocateScript",
            "StudentSettings", "RelocateStudent", "relocate_student_shipped",
            "RelocateExpert", "expert_id", "make_expert",
            "run_expert_episode", "collect_demos", "demo_cache_path", "demo_stats", "DEMO_SEED_BASE", "PAPER_TASK_NAMES"]

@@ -60,15 +60,19 @@ def load_actor(suite: str, task_name: str, out=None) -> ExpertActor:
     return ExpertActor(blob["state_dict"], blob["meta"])
 
 
-def run_policy(env, policy, seeds, progress: bool = False, desc: str = "evaluate") -> dict:
+def run_policy(env, policy, seeds, progress: bool = False, desc: str = "evaluate", reset=None, extra=None) -> dict:
     """Deterministic episodes of ``policy`` (state → action) in ``env``, one from each seed: ``returns`` (float
     [episodes]) and, where the env scores success (Adroit: CortexBench's rule), ``success`` and ``dropped`` (bool
-    [episodes], the last step's ``info["dropped"]``)."""
+    [episodes], the last step's ``info["dropped"]``). ``reset(seed)``, if given, runs after each env reset (a
+    lookahead expert seeds its search); ``extra()``, if given, is read after each episode, and each of its keys
+    becomes an array [episodes] of the output."""
     from spa_lite.utils.progress import progress as tqdm
 
-    rets, succ, drop = [], [], []
+    rets, succ, drop, more = [], [], [], {}
     for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
         s, done, ret, info = env.reset(int(seed)), False, 0.0, {}
+        if reset is not None:
+            reset(int(seed))
         while not done:
             s, r, done, info = env.step(policy(s))
             ret += r
@@ -76,7 +80,9 @@ def run_policy(env, policy, seeds, progress: bool = False, desc: str = "evaluate
         if hasattr(env, "success"):
             succ.append(bool(env.success()))
             drop.append(bool(info.get("dropped", False)))
-    out = {"returns": np.array(rets)}
+        for k, v in (extra() if extra is not None else {}).items():
+            more.setdefault(k, []).append(v)
+    out = {"returns": np.array(rets), **{k: np.array(v) for k, v in more.items()}}
     if succ:
         out.update(success=np.array(succ), dropped=np.array(drop))
     return out

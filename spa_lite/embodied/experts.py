@@ -45,7 +45,7 @@ import numpy as np
 import tyro
 
 from spa_lite.embodied.distill import DaggerSettings, distill, ship_distilled
-from spa_lite.embodied.lookahead import Lookahead
+from spa_lite.embodied.lookahead import Lookahead, LookaheadExpert
 # the shipped experts' folder, their actor (read by the suites too) and the seeds of every card, re-exported
 from spa_lite.embodied.expert_actor import (CURVE_SEED_BASE, DEFAULT_OUT, EVAL_SEED_BASE,  # noqa: F401
                                             MIN_SHIP_EPISODES, ExpertActor, load_actor, run_policy)
@@ -95,6 +95,7 @@ class ExpertSuite:
     ylim: tuple | None = None
     curve_counts_episodes: bool = False  # the curve has an episodes column (its evaluation size changed once)
     success_label: str = "success %"  # the curve's success axis (suites whose tasks score success)
+    lookahead: Callable[[str], Any] = lambda task: None  # a task name → the search its demo expert runs, or None
 
 
 def _dmc_suite() -> ExpertSuite:
@@ -108,7 +109,8 @@ def _dmc_suite() -> ExpertSuite:
     return ExpertSuite("dmc", dmc.DMC_TASKS, dmc.resolve_dmc_task, dmc.make_gym_env,
                        lambda task, horizon: dmc.DMCEnv(task, horizon=horizon or dmc.HORIZON), env_fields,
                        CURVE_EPISODES, "policy steps (action repeat 2: ×2 dm_control steps)",
-                       "evaluation return ({episodes} episodes, 0–1000)", ylim=(0, 1000))
+                       "evaluation return ({episodes} episodes, 0–1000)", ylim=(0, 1000),
+                       lookahead=dmc.expert_lookahead)
 
 
 def _adroit_suite() -> ExpertSuite:
@@ -124,7 +126,8 @@ def _adroit_suite() -> ExpertSuite:
                        lambda task, horizon: adroit.AdroitEnv(task, horizon=horizon), env_fields,
                        CURVE_EPISODES_SUITE["adroit"], "policy steps (frame skip 5)",
                        "evaluation return ({episodes} episodes a point, v1 dense)", figsize=(6.4, 3.8),
-                       curve_counts_episodes=True, success_label="success % (goal held > 20 steps)")
+                       curve_counts_episodes=True, success_label="success % (goal held > 20 steps)",
+                       lookahead=adroit.expert_lookahead)
 
 
 EXPERT_SUITES: dict[str, Callable[[], ExpertSuite]] = {"dmc": _dmc_suite, "adroit": _adroit_suite}
@@ -527,44 +530,12 @@ def compare_experts(suite: str, task: str, a_out, b_out, episodes: int = 50, pro
             **paired_outcomes(*ev)}
 
 
-def run_lookahead(env, expert, seeds, progress: bool = True, desc: str = "lookahead") -> dict:
-    """Episodes of a :class:`~spa_lite.embodied.lookahead.LookaheadExpert` in ``env``, one from each seed (the
-    candidates' noise seeded by it): as :func:`~spa_lite.embodied.expert_actor.run_policy`, plus ``overrides``
-    (int [episodes]: steps at which a candidate other than the actor's own won) and ``steps``."""
-    from spa_lite.utils.progress import progress as tqdm
-
-    rets, succ, drop, over, steps = [], [], [], [], []
-    for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
-        s, done, ret, info = env.reset(int(seed)), False, 0.0, {}
-        expert.reset(int(seed))
-        while not done:
-            s, r, done, info = env.step(expert.act(s))
-            ret += r
-        rets.append(ret)
-        over.append(expert.overrides)
-        steps.append(expert.steps)
-        if hasattr(env, "success"):
-            succ.append(bool(env.success()))
-            drop.append(bool(info.get("dropped", False)))
-    out = {"returns": np.array(rets), "overrides": np.array(over), "steps": np.array(steps)}
-    if succ:
-        out.update(success=np.array(succ), dropped=np.array(drop))
-    return out
-
-
 def demo_lookahead(suite: str, task: str) -> Lookahead | None:
-    """The search a task's demo expert runs around its shipped actor (None: the actor alone): Adroit pen's
-    :class:`~spa_lite.embodied.adroit.PenSettings`, DMC's :data:`~spa_lite.embodied.dmc.LOOKAHEAD`."""
-    t = _resolve(suite, task)
-    if suite == "dmc":
-        from spa_lite.embodied.dmc import expert_lookahead
-
-        return expert_lookahead(t.name)
-    if t.name == "pen":
-        from spa_lite.embodied.adroit import PenSettings
-
-        return PenSettings().lookahead
-    return None
+    """The search a task's demo expert runs around its shipped actor (None: the actor alone): the suite's
+    ``expert_lookahead`` (:data:`spa_lite.embodied.dmc.LOOKAHEAD`, Adroit pen's
+    :class:`~spa_lite.embodied.adroit.PenSettings`)."""
+    spec = expert_suite(suite)
+    return spec.lookahead(spec.resolve(task).name)
 
 
 def lookahead_card(suite: str, task: str, settings: Lookahead = Lookahead(), out=DEFAULT_OUT, episodes: int = 50,
@@ -572,22 +543,21 @@ def lookahead_card(suite: str, task: str, settings: Lookahead = Lookahead(), out
     """The shipped actor of ``task`` plus the simulator search of ``settings`` (:mod:`spa_lite.embodied.lookahead`)
     on the card's evaluation starts, against the actor alone on the same starts (:func:`paired_outcomes`, a = the
     actor, b = the lookahead); with ``write``, stored as the card's ``lookahead`` entry (atomic)."""
-    from spa_lite.embodied.lookahead import LookaheadExpert
-    from spa_lite.utils.io import atomic_write_json
-
     t = _resolve(suite, task)
     check_range("episodes", episodes, 1, integer=True)
-    if write and settings != demo_lookahead(suite, t.name):
-        raise ValueError(f"lookahead={settings}: the card records the search its demos run, "
-                         f"{demo_lookahead(suite, t.name)}; allowed: those settings, or other ones with --dry-run "
-                         f"(write=False)")
+    demo = demo_lookahead(suite, t.name)
+    if write and settings != demo:
+        raise ValueError(f"lookahead={settings}: the card records the search its demos run, {demo}; allowed: "
+                         f"those settings, or other ones with --dry-run (write=False)")
     card = read_card(suite, t.name, out)
     actor = load_expert(suite, t.name, out)
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes)
     with expert_suite(suite).make_env(t.name, None) as env:
         alone = run_policy(env, actor, seeds, progress, f"actor {t.name}")
         t0 = time.process_time()
-        ev = run_lookahead(env, LookaheadExpert(env, actor, settings), seeds, progress, f"lookahead {t.name}")
+        plan = LookaheadExpert(env, actor, settings)
+        ev = run_policy(env, plan.act, seeds, progress, f"lookahead {t.name}", reset=plan.reset,
+                        extra=lambda: {"overrides": plan.overrides, "steps": plan.steps})
         cpu = time.process_time() - t0
     rets = ev["returns"]
     evaluation = {"episodes": episodes, "seeds": f"{EVAL_SEED_BASE} + k", "return_mean": round(float(rets.mean()), 2),
